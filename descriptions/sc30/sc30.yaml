@@ -1,0 +1,62 @@
+# sprayarm robot description: what the URDF cannot hold.
+# Every number is explained, with its source, in README.md beside this file.
+# Joints are named by their URDF joint names; fractions may be written as "a/b".
+format: sprayarm-description/1
+name: sc30
+urdf: sc30.urdf
+base_link: base_link
+tip_link: nozzle_tip            # tool centre point, jet along its z axis
+
+# Joint 9 of the paper: circles the jet for a better spread; not in the kinematic model.
+nozzle_circling:
+  joint: nozzle_circling
+  frequency_hz: 1.0
+  cone_half_angle_deg: 6.5
+
+redundancy:
+  # Paper eq. (14): W = diag(37, 78, 100, 39, 25, 25, 12, 9), cost qdot^T W qdot (eq. 13).
+  weights:
+    boom_slew: 37
+    main_boom_lift: 78
+    telescope_1: 100
+    knuckle_lift: 39
+    outer_boom_swing: 25
+    telescope_2: 25
+    head_rotation: 12
+    nozzle_tilt: 9
+
+  # Paper 3.1: static constraints solved with the task by Newton-Raphson.
+  # Each constraint is  sum_j coefficient_j * q_j + constant = 0.
+  # hold: the joint keeps a value given before the task (eq. 5).
+  static_constraints:
+    - name: "eq3: q5 + q1/3 = 0"
+      coefficients: {outer_boom_swing: 1, boom_slew: "1/3"}
+      constant: 0
+    - name: "eq4: q4 - (1 + q2)/6 = 0"
+      coefficients: {knuckle_lift: 1, main_boom_lift: "-1/6"}
+      constant: "-1/6"
+    - name: "eq5: q3 = const"
+      hold: telescope_1          # value given per solve; default: its value in the seed
+
+  # Paper 3.2.2: the same relations kept through the null space, eq. (16).
+  # drive: the joint whose entry of phi_dot carries the constraint (eq. 16 rows 1-3).
+  # gain: k_i of eq. (16) [1/s]: phi_dot[drive] = k_i * (constraint residual).
+  nullspace_constraints:
+    - name: "eq3: q5 + q1/3 = 0"
+      coefficients: {outer_boom_swing: 1, boom_slew: "1/3"}
+      constant: 0
+      drive: boom_slew
+      gain: 1.0
+    - name: "eq4: q4 - (1 + q2)/6 = 0"
+      coefficients: {knuckle_lift: 1, main_boom_lift: "-1/6"}
+      constant: "-1/6"
+      drive: main_boom_lift
+      gain: 1.0
+    - name: "eq15: q6/3 - q3/1.85 = 0"
+      coefficients: {telescope_2: "1/3", telescope_1: "-1/1.85"}
+      constant: 0
+      drive: telescope_1
+      gain: 1.0
+
+  # Feedback of the task error when joint velocities are integrated [1/s].
+  task_feedback_gain: 5.0

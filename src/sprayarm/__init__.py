@@ -1,0 +1,19 @@
+"""sprayarm: control and simulation of redundant hydraulic shotcrete spraying arms."""
+
+from sprayarm.errors import DescriptionError, InputError, SprayarmError
+from sprayarm.resolve import ConstrainedSolver, IkResult, NullSpaceResolver, StepResult, solve_constrained
+from sprayarm.robot import Robot, load_robot
+
+__all__ = [
+    "ConstrainedSolver",
+    "DescriptionError",
+    "IkResult",
+    "InputError",
+    "NullSpaceResolver",
+    "Robot",
+    "SprayarmError",
+    "StepResult",
+    "load_robot",
+    "solve_constrained",
+]
+__version__ = "0.1.0"

@@ -1,0 +1,162 @@
+"""Paper 3.1: static constraints on the redundant joints, solved with the task by
+Newton-Raphson.
+
+For the sc30 the 8 x 8 system is the 5 task equations x(q) = x_target and
+
+    q5 + q1/3 = 0            (eq. 3)
+    q4 - (1 + q2)/6 = 0      (eq. 4)
+    q3 = const               (eq. 5: the value is given before the task)
+
+The constraints come from the description file. The solver never raises inside a control
+loop for an expected outcome (unreachable target, singular system, no convergence): it
+returns an IkResult with the reason. Bad input (non-finite values, wrong shapes, beta
+outside [-90, 90] deg) raises InputError.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm import _validate
+from sprayarm.errors import InputError
+from sprayarm.resolve import kernels
+from sprayarm.resolve._status import is_input_error, raise_input_error
+from sprayarm.robot.model import NEAR_SINGULAR_COS_BETA, Robot
+
+FloatArray = NDArray[np.float64]
+
+
+class IkResult(NamedTuple):
+    """Outcome of an inverse-kinematics solve."""
+
+    q: FloatArray  # (n,) the last iterate (the solution when converged)
+    converged: bool
+    iterations: int
+    residual: float  # 2-norm of [task error (alpha wrapped); constraint residuals]
+    reason: str
+    violated_limits: tuple[str, ...] = ()  # joints of q outside their position limits
+    near_singular: bool = False  # target jet within about 2.6 deg of beta = +-90 deg
+
+
+class ConstrainedSolver:
+    """Newton-Raphson on the task equations plus the description's static constraints.
+
+    max_iterations: iteration cap. tolerance: residual norm for convergence.
+    max_step_rad, max_step_m: step control, the largest joint change per iteration.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        max_iterations: int = 50,
+        tolerance: float = 1e-12,
+        max_step_rad: float = 0.5,
+        max_step_m: float = 0.5,
+    ) -> None:
+        if not 1 <= int(max_iterations) <= 10_000:
+            raise InputError(f"max_iterations: {max_iterations}; valid: 1 to 10000")
+        for name, value in (("tolerance", tolerance), ("max_step_rad", max_step_rad), ("max_step_m", max_step_m)):
+            if not (np.isfinite(value) and value > 0):
+                raise InputError(f"{name}: {value} must be a positive finite number")
+        constraints = robot.redundancy.static_constraints
+        holds = [c.hold_joint for c in constraints if c.hold_joint >= 0]
+        self.robot = robot
+        self.hold_joint: int | None = holds[0] if holds else None
+        self.max_iterations = int(max_iterations)
+        self.tolerance = float(tolerance)
+        n = robot.n_joints
+        coefficients = np.array([c.coefficients for c in constraints]).reshape(len(constraints), n)
+        hold_row = next((k for k, c in enumerate(constraints) if c.hold_joint >= 0), -1)
+        params = kernels.pack_newton(
+            coefficients,
+            np.array([c.constant for c in constraints]),
+            hold_row,
+            self.max_iterations,
+            self.tolerance,
+            max_step_rad,
+            max_step_m,
+            robot.lower,
+            robot.upper,
+        )
+        packed = np.concatenate([robot.packed, params])
+        packed.setflags(write=False)
+        self._packed = packed
+        self._n = n
+        self._names = robot.joint_names
+
+    def solve(self, x_target: Any, q_seed: Any, q3: float | None = None) -> IkResult:
+        """Solve for x_target [x, y, z, alpha, beta] from q_seed (n,).
+
+        q3: the value of the held joint (paper eq. 5; telescope 1 on the sc30) [m];
+        None keeps its value in q_seed.
+        """
+        n = self._n
+        if self.hold_joint is None:
+            if q3 is not None:
+                raise InputError("q3: this robot's description has no held joint (eq. 5); pass None")
+            hold_value = 0.0
+        elif q3 is None:
+            try:
+                hold_value = float(q_seed[self.hold_joint])
+            except (TypeError, IndexError, ValueError):
+                hold_value = 0.0  # the seed's own check reports the problem
+        else:
+            hold_value = q3
+        out = np.empty(n + 4)
+        try:
+            status = kernels.newton_kernel(x_target, q_seed, hold_value, self._packed, out)
+        except TypeError:
+            x_target = _validate.vector("x_target", x_target, 5, what="[x, y, z, alpha, beta] [m, rad]")
+            q_seed = _validate.vector("q_seed", q_seed, n)
+            hold_value = _validate.vector("q3", [hold_value], 1)[0]
+            status = kernels.newton_kernel(x_target, q_seed, hold_value, self._packed, out)
+        if status == kernels.BETA_RANGE:
+            raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
+        if is_input_error(status):
+            raise_input_error(
+                status,
+                (
+                    ("x_target", x_target, 5, "[x, y, z, alpha, beta] [m, rad]"),
+                    ("q_seed", q_seed, n, "joint values"),
+                    ("q3", [hold_value], 1, "the held joint's value"),
+                ),
+            )
+        iterations, residual, cos_beta, mask = out[n:].tolist()
+        near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
+        reason = "converged" if status == kernels.OK else _reason(status, int(iterations), residual)
+        if near_singular:
+            reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
+        violated = () if mask == 0 else tuple(name for i, name in enumerate(self._names) if int(mask) >> i & 1)
+        return IkResult(out[:n], status == kernels.OK, int(iterations), residual, reason, violated, near_singular)
+
+
+def _reason(status: int, iterations: int, residual: float) -> str:
+    if status == kernels.OK:
+        return "converged"
+    if status == kernels.MAX_ITERATIONS:
+        return f"not converged after {iterations} iterations (residual {residual:.3g})"
+    if status == kernels.SINGULAR:
+        return f"singular system at iteration {iterations} (residual {residual:.3g})"
+    if status == kernels.STALLED:
+        return f"stalled at iteration {iterations}: no step reduces the residual {residual:.3g} (target probably unreachable)"
+    return f"status {status}"
+
+
+_DEFAULT_SOLVERS: weakref.WeakKeyDictionary[Robot, ConstrainedSolver] = weakref.WeakKeyDictionary()
+
+
+def solve_constrained(robot: Robot, x_target: Any, q_seed: Any, q3: float | None = None) -> IkResult:
+    """Paper 3.1: joints q (n,) with task(q) = x_target and the static constraints.
+
+    q3: value of the held joint (eq. 5) [m]; None keeps its value in q_seed.
+    Uses a ConstrainedSolver with default settings, kept per robot.
+    """
+    solver = _DEFAULT_SOLVERS.get(robot)
+    if solver is None:
+        solver = _DEFAULT_SOLVERS[robot] = ConstrainedSolver(robot)
+    return solver.solve(x_target, q_seed, q3)

@@ -1,0 +1,392 @@
+"""Compiled redundancy-resolution kernels (Numba, cached): one null-space step (paper
+eq. 10 with 16) and the Newton-Raphson solve of paper 3.1. Each is fused with the
+kinematics so that a call does the whole job. NumPy references: `reference.py`."""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from sprayarm.resolve._linalg import cholesky_factor, cholesky_solve, cholesky_substitute, lu_solve
+from sprayarm.robot.kernels import (
+    BAD_LENGTH,
+    F1,
+    I64,
+    JOINT_STRIDE,
+    MODEL,
+    NOT_FINITE,
+    OK,
+    PRISMATIC_CODE,
+    TIP_STRIDE,
+    _chain,
+    _task_rows,
+    check_vector,
+)
+
+# statuses beyond OK / BAD_LENGTH / NOT_FINITE of the kinematics kernels; the argument
+# that failed an input check is reported as status + 10 * argument index
+SINGULAR = 3  # the task Jacobian lost rank: no step (null-space) / no Newton step
+CONSTRAINT_SINGULAR = 4  # exact constraint motion impossible; the paper's motion was used
+MAX_ITERATIONS = 5
+STALLED = 6  # the line search found no decrease: a local minimum of the residual
+BETA_RANGE = 7  # the target's beta is outside [-pi/2, pi/2]
+
+PAPER = 0  # constraint motion phi_dot of eq. (16), projected by (I - J# J)
+EXACT = 1  # constraint motion that makes each constraint decay exactly at its rate k
+
+RANK_TOLERANCE = 1e-13
+
+
+def pack_nullspace(weights, coefficients, constants, drives, gains, mode, task_gain):  # type: ignore[no-untyped-def]
+    """Pack the null-space parameters (n weights, m constraints) into one array."""
+    n = len(weights)
+    m = len(gains)
+    params = np.zeros(3 + n + m * n + 3 * m)
+    params[0], params[1], params[2] = m, mode, task_gain
+    params[3 : 3 + n] = 1.0 / np.asarray(weights)
+    base = 3 + n
+    params[base : base + m * n] = np.asarray(coefficients, dtype=np.float64).ravel()
+    base += m * n
+    params[base : base + m] = constants
+    params[base + m : base + 2 * m] = drives
+    params[base + 2 * m : base + 3 * m] = gains
+    return params
+
+
+@nb.njit(I64(F1, F1, F1, MODEL, F1), cache=True)
+def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-untyped-def]
+    """qdot = Jw# xc + (I - J# J) phi_dot  (paper eq. 10), into qdot (n,).
+
+    Jw# = W^-1 J^T (J W^-1 J^T)^-1 (eq. 9), J# = J^T (J J^T)^-1 (eq. 8). xc = xdot, or with
+    x_ref of length 5, xdot + k_task * (x_ref - x(q)) with the alpha error wrapped (x_ref
+    of length 0: no reference). packed = the chain (pack_chain) followed by the
+    parameters (pack_nullspace).
+    PAPER: phi_dot[drive_i] = k_i c_i with c_i the constraint residual (eq. 16). EXACT: the
+    null-space motion that gives c_dot = -K c while the task is tracked.
+    """
+    model = packed
+    n = int(model[0])
+    params = packed[1 + JOINT_STRIDE * n + TIP_STRIDE :]
+    status = check_vector(q, n)
+    if status != OK:
+        return status
+    status = check_vector(xdot, 5)
+    if status != OK:
+        return status + 10
+    use_ref = x_ref.shape[0] != 0
+    if use_ref:
+        status = check_vector(x_ref, 5)
+        if status != OK:
+            return status + 20
+    if qdot.shape[0] != n:
+        return BAD_LENGTH + 30
+    m = int(params[0])
+    mode = int(params[1])
+    task_gain = params[2]
+    winv = params[3 : 3 + n]
+    cbase = 3 + n
+    # two scratch allocations, cut by rows into the working arrays (m <= n - 5)
+    wide = np.empty((13, n))
+    jac6 = wide[0:6]
+    jac = wide[6:11]
+    phidot = wide[11]
+    resid = wide[12]
+    small = np.empty((13, 5))
+    a = small[0:5]
+    bmat = small[5:10]
+    x = small[10]
+    xc = small[11]
+    jp = small[12]
+    pose = _chain(q, model, jac6)
+    cosb = _task_rows(pose, jac6, x, jac)
+    for i in range(n):
+        qdot[i] = 0.0
+    if not cosb > 1e-9:
+        return SINGULAR
+    for r in range(5):
+        xc[r] = xdot[r]
+    if use_ref:
+        for r in range(5):
+            err = x_ref[r] - x[r]
+            if r == 3:
+                err = (err + math.pi) % (2.0 * math.pi) - math.pi
+            xc[r] += task_gain * err
+    # particular solution, eq. (9): qdot_p = W^-1 J^T (J W^-1 J^T)^-1 xc
+    for r in range(5):
+        for c in range(r, 5):
+            s = 0.0
+            for i in range(n):
+                s += jac[r, i] * winv[i] * jac[c, i]
+            a[r, c] = s
+            a[c, r] = s
+    if not cholesky_solve(a, xc, 5, RANK_TOLERANCE):
+        return SINGULAR
+    for i in range(n):
+        s = 0.0
+        for r in range(5):
+            s += jac[r, i] * xc[r]
+        qdot[i] = winv[i] * s
+    if m == 0:
+        return OK
+    # constraint residuals c = C q + c0
+    for k in range(m):
+        s = params[cbase + m * n + k]
+        for i in range(n):
+            s += params[cbase + k * n + i] * q[i]
+        resid[k] = s
+    gains = params[cbase + m * n + 2 * m : cbase + m * n + 3 * m]
+    # B = J J^T factor, reused for the projection
+    for r in range(5):
+        for c in range(r, 5):
+            s = 0.0
+            for i in range(n):
+                s += jac[r, i] * jac[c, i]
+            bmat[r, c] = s
+            bmat[c, r] = s
+    if not cholesky_factor(bmat, 5, RANK_TOLERANCE):
+        for i in range(n):
+            qdot[i] = 0.0
+        return SINGULAR
+    status = OK
+    if mode == EXACT:
+        # N = I - J^T B^-1 J; CN = C N; qdot_n = CN^T (CN CN^T)^-1 (-K c - C qdot_p)
+        bjac = np.empty((5, n))
+        col = np.empty(5)
+        for i in range(n):
+            for r in range(5):
+                col[r] = jac[r, i]
+            cholesky_substitute(bmat, col, 5)
+            for r in range(5):
+                bjac[r, i] = col[r]
+        cn = np.empty((m, n))
+        for k in range(m):
+            for j in range(n):
+                s = params[cbase + k * n + j]  # C I
+                for i in range(n):
+                    jb = 0.0
+                    for r in range(5):
+                        jb += jac[r, i] * bjac[r, j]
+                    s -= params[cbase + k * n + i] * jb
+                cn[k, j] = s
+        smat = np.empty((m, m))
+        for k in range(m):
+            for l2 in range(k, m):
+                s = 0.0
+                for j in range(n):
+                    s += cn[k, j] * cn[l2, j]
+                smat[k, l2] = s
+                smat[l2, k] = s
+        rhs = np.empty(m)
+        for k in range(m):
+            s = -gains[k] * resid[k]
+            for i in range(n):
+                s -= params[cbase + k * n + i] * qdot[i]
+            rhs[k] = s
+        if cholesky_solve(smat, rhs, m, RANK_TOLERANCE):
+            for j in range(n):
+                s = 0.0
+                for k in range(m):
+                    s += cn[k, j] * rhs[k]
+                qdot[j] += s
+            return OK
+        status = CONSTRAINT_SINGULAR
+    # eq. (16): phi_dot carries constraint i, times k_i, on its drive joint
+    for i in range(n):
+        phidot[i] = 0.0
+    drives = params[cbase + m * n + m : cbase + m * n + 2 * m]
+    for k in range(m):
+        phidot[int(drives[k])] += gains[k] * resid[k]
+    # (I - J# J) phi_dot = phi_dot - J^T B^-1 (J phi_dot)
+    for r in range(5):
+        s = 0.0
+        for i in range(n):
+            s += jac[r, i] * phidot[i]
+        jp[r] = s
+    cholesky_substitute(bmat, jp, 5)
+    for i in range(n):
+        s = phidot[i]
+        for r in range(5):
+            s -= jac[r, i] * jp[r]
+        qdot[i] += s
+    return status
+
+
+def pack_newton(coefficients, constants, hold_index, max_iterations, tolerance, max_step_rad, max_step_m, lower, upper):  # type: ignore[no-untyped-def]
+    """Pack the Newton-Raphson parameters (m static constraints over n joints, limits)."""
+    coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), -1)
+    m = len(constants)
+    head = [m, hold_index, max_iterations, tolerance, max_step_rad, max_step_m]
+    return np.concatenate([np.array(head, dtype=np.float64), coefficients.ravel(), constants, lower, upper])
+
+
+NEWTON_HEAD = 6
+
+
+@nb.njit(inline="always", cache=True)
+def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  # type: ignore[no-untyped-def]
+    """f = [x(q) - x_target (alpha wrapped); C q + c0] and jac = [J; C]; returns |f|."""
+    n = int(model[0])
+    m = int(params[0])
+    hold = int(params[1])
+    pose = _chain(q, model, jac6)
+    _task_rows(pose, jac6, x, jac)
+    for r in range(5):
+        err = x[r] - x_target[r]
+        if r == 3:
+            err = (err + math.pi) % (2.0 * math.pi) - math.pi
+        f[r] = err
+    cb = NEWTON_HEAD
+    for k in range(m):
+        s = params[cb + m * n + k]
+        if k == hold:
+            s = -hold_value
+        for i in range(n):
+            coef = params[cb + k * n + i]
+            jac[5 + k, i] = coef
+            s += coef * q[i]
+        f[5 + k] = s
+    total = 0.0
+    for r in range(5 + m):
+        total += f[r] * f[r]
+    return math.sqrt(total)
+
+
+@nb.njit(I64(F1, F1, nb.float64, MODEL, F1), cache=True)
+def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no-untyped-def]
+    """Newton-Raphson on the 5 task equations and the m static constraints (paper 3.1).
+
+    packed = the chain (pack_chain) followed by the parameters (pack_newton).
+    out (n + 4,) receives [q (the last iterate), iterations, residual norm, cos(beta) of
+    the target, bit mask of the joints outside their limits].
+    Step control: each step is scaled so that no revolute joint moves more than
+    max_step_rad and no prismatic joint more than max_step_m, then halved until the
+    residual norm decreases (Armijo). A square system is solved by LU, a non-square one in
+    the minimum-norm (or least-squares) sense.
+    """
+    model = packed
+    n = int(model[0])
+    params = packed[1 + JOINT_STRIDE * n + TIP_STRIDE :]
+    status = check_vector(x_target, 5)
+    if status != OK:
+        return status
+    status = check_vector(q_seed, n)
+    if status != OK:
+        return status + 10
+    if not math.isfinite(hold_value):
+        return NOT_FINITE + 20
+    if abs(x_target[4]) > 0.5 * math.pi:
+        return BETA_RANGE
+    if out.shape[0] != n + 4:
+        return BAD_LENGTH + 30
+    m = int(params[0])
+    rows = 5 + m
+    max_iterations = int(params[2])
+    tolerance = params[3]
+    max_step_rad = params[4]
+    max_step_m = params[5]
+    size = max(rows, n)
+    wide = np.empty((6 + 2 * rows + 3, n))
+    jac6 = wide[0:6]
+    jac = wide[6 : 6 + rows]
+    jac_new = wide[6 + rows : 6 + 2 * rows]
+    q = wide[6 + 2 * rows]
+    q_new = wide[7 + 2 * rows]
+    step = wide[8 + 2 * rows]
+    square = np.empty((size + 4, size))
+    system = square[0:size]
+    rhs = square[size]
+    f = square[size + 1]
+    f_new = square[size + 2]
+    x = square[size + 3]
+    for i in range(n):
+        q[i] = q_seed[i]
+    norm = _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x)
+    iterations = 0
+    while True:
+        if norm <= tolerance:
+            status = OK
+            break
+        if iterations >= max_iterations:
+            status = MAX_ITERATIONS
+            break
+        iterations += 1
+        # Newton step: jac step = -f
+        if rows == n:
+            for r in range(rows):
+                rhs[r] = -f[r]
+                for c in range(n):
+                    system[r, c] = jac[r, c]
+            if not lu_solve(system, rhs, n, 1e-14):
+                status = SINGULAR
+                break
+            for i in range(n):
+                step[i] = rhs[i]
+        elif rows < n:  # minimum norm: step = -J^T (J J^T)^-1 f
+            for r in range(rows):
+                rhs[r] = -f[r]
+                for c in range(rows):
+                    s = 0.0
+                    for i in range(n):
+                        s += jac[r, i] * jac[c, i]
+                    system[r, c] = s
+            if not cholesky_solve(system, rhs, rows, RANK_TOLERANCE):
+                status = SINGULAR
+                break
+            for i in range(n):
+                s = 0.0
+                for r in range(rows):
+                    s += jac[r, i] * rhs[r]
+                step[i] = s
+        else:  # least squares: step = -(J^T J)^-1 J^T f
+            for i in range(n):
+                s = 0.0
+                for r in range(rows):
+                    s -= jac[r, i] * f[r]
+                rhs[i] = s
+                for c in range(n):
+                    s = 0.0
+                    for r in range(rows):
+                        s += jac[r, i] * jac[r, c]
+                    system[i, c] = s
+            if not cholesky_solve(system, rhs, n, RANK_TOLERANCE):
+                status = SINGULAR
+                break
+            for i in range(n):
+                step[i] = rhs[i]
+        scale = 1.0
+        for i in range(n):
+            limit = max_step_m if model[1 + JOINT_STRIDE * i + 15] == PRISMATIC_CODE else max_step_rad
+            if abs(step[i]) * scale > limit:
+                scale = limit / abs(step[i])
+        t = scale
+        accepted = False
+        new_norm = norm
+        for _ in range(40):
+            for i in range(n):
+                q_new[i] = q[i] + t * step[i]
+            new_norm = _newton_residual(q_new, x_target, hold_value, model, params, f_new, jac6, jac_new, x)
+            if new_norm <= (1.0 - 1e-4 * t) * norm:
+                accepted = True
+                break
+            t *= 0.5
+        if not accepted:
+            status = STALLED
+            break
+        q, q_new = q_new, q
+        f, f_new = f_new, f
+        jac, jac_new = jac_new, jac
+        norm = new_norm
+    lower = params[NEWTON_HEAD + m * n + m : NEWTON_HEAD + m * n + m + n]
+    upper = params[NEWTON_HEAD + m * n + m + n : NEWTON_HEAD + m * n + m + 2 * n]
+    mask = 0
+    for i in range(n):
+        out[i] = q[i]
+        if not lower[i] <= q[i] <= upper[i]:
+            mask |= 1 << i
+    out[n] = iterations
+    out[n + 1] = norm
+    out[n + 2] = math.cos(x_target[4])
+    out[n + 3] = mask
+    return status
