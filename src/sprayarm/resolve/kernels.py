@@ -215,7 +215,7 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
 
 def pack_newton(coefficients, constants, hold_index, max_iterations, tolerance, max_step_rad, max_step_m, lower, upper):  # type: ignore[no-untyped-def]
     """Pack the Newton-Raphson parameters (m static constraints over n joints, limits)."""
-    coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), -1)
+    coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), len(lower))
     m = len(constants)
     head = [m, hold_index, max_iterations, tolerance, max_step_rad, max_step_m]
     return np.concatenate([np.array(head, dtype=np.float64), coefficients.ravel(), constants, lower, upper])

@@ -34,12 +34,14 @@ from numpy.typing import NDArray
 from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.resolve import kernels
-from sprayarm.resolve._status import is_input_error, raise_input_error
+from sprayarm.resolve._status import raise_input_error
 from sprayarm.robot.model import Robot
 
 FloatArray = NDArray[np.float64]
 ConstraintMotion = Literal["paper", "exact"]
 _NO_REFERENCE = np.zeros(0)  # an empty x_ref tells the kernel: no task feedback
+_step_kernel = kernels.nullspace_step_kernel
+_INPUT_ERRORS = (kernels.BAD_LENGTH, kernels.NOT_FINITE)
 
 STATUS_TEXT = {
     kernels.OK: "ok",
@@ -122,14 +124,14 @@ class NullSpaceResolver:
         qdot = np.empty(self._n)
         ref = _NO_REFERENCE if x_ref is None else x_ref
         try:
-            status = kernels.nullspace_step_kernel(q, xdot, ref, self._packed, qdot)
+            status = _step_kernel(q, xdot, ref, self._packed, qdot)
         except TypeError:
             q = _validate.vector("q", q, self._n)
             xdot = _validate.vector("xdot", xdot, 5, what="task velocity [m/s, rad/s]")
             if x_ref is not None:
                 ref = _validate.vector("x_ref", ref, 5, what="[x, y, z, alpha, beta]")
-            status = kernels.nullspace_step_kernel(q, xdot, ref, self._packed, qdot)
-        if is_input_error(status):
+            status = _step_kernel(q, xdot, ref, self._packed, qdot)
+        if status % 10 in _INPUT_ERRORS:
             raise_input_error(
                 status,
                 (
@@ -147,7 +149,14 @@ class NullSpaceResolver:
         added. At a singular Jacobian the result is zero (hold); `resolve` says so.
         Raises InputError for wrong shapes or non-finite values.
         """
-        return self._call(q, xdot, x_ref)[0]
+        qdot = np.empty(self._n)
+        try:  # the fast path: arrays of the right type; the kernel checks the values
+            status = _step_kernel(q, xdot, _NO_REFERENCE if x_ref is None else x_ref, self._packed, qdot)
+        except TypeError:
+            return self._call(q, xdot, x_ref)[0]
+        if status and status % 10 in _INPUT_ERRORS:
+            return self._call(q, xdot, x_ref)[0]  # raises with the precise message
+        return qdot
 
     def resolve(self, q: Any, xdot: Any, *, x_ref: Any = None) -> StepResult:
         """Like `step`, with the status of the step."""

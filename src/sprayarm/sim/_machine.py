@@ -1,0 +1,47 @@
+"""What the benchmarks ran on: CPU, cores and library versions."""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+from importlib import metadata
+from pathlib import Path
+
+
+def cpu_model() -> str:
+    """The CPU's model name from /proc/cpuinfo ("unknown" elsewhere)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace")
+    except OSError:
+        return platform.processor() or "unknown"
+    for line in text.splitlines():
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or "unknown"
+
+
+def _version(distribution: str) -> str:
+    try:
+        return metadata.version(distribution)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def describe() -> dict[str, str]:
+    """Machine and software of this run, as printable strings."""
+    import numba
+
+    cores = os.cpu_count() or 0
+    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else cores
+    return {
+        "cpu": cpu_model(),
+        "cores": f"{cores} logical, {usable} usable by this process, {numba.get_num_threads()} Numba threads",
+        "os": platform.platform(),
+        "python": f"{platform.python_implementation()} {sys.version.split()[0]} ({sys.executable})",
+        "numpy": _version("numpy"),
+        "numba": _version("numba"),
+        "pinocchio": _version("pin"),
+        "roboticstoolbox": _version("roboticstoolbox-python"),
+        "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE", "not set"),
+    }

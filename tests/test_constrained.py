@@ -1,0 +1,204 @@
+"""Paper 3.1: static constraints (eqs. 3-5) solved with the task by Newton-Raphson."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import sprayarm
+from sprayarm.resolve import reference
+from sprayarm.robot.reference import task_error
+
+RNG_SEED = 3_1
+
+
+@pytest.fixture(scope="module")
+def sc30() -> sprayarm.Robot:
+    return sprayarm.load_robot()
+
+
+def constrained_configurations(robot: sprayarm.Robot, count: int, seed: int) -> np.ndarray:
+    """Random in-limit configurations that satisfy eqs. (3) and (4): q5 = -q1/3,
+    q4 = (1 + q2)/6 (both inside their limits for every q1, q2 in range)."""
+    rng = np.random.default_rng(seed)
+    qs = rng.uniform(robot.lower, robot.upper, size=(count, robot.n_joints))
+    qs[:, 4] = -qs[:, 0] / 3
+    qs[:, 3] = (1 + qs[:, 1]) / 6
+    assert (qs >= robot.lower).all() and (qs <= robot.upper).all()
+    return qs
+
+
+def test_converges_on_reachable_targets(sc30: sprayarm.Robot) -> None:
+    """>= 99.9 % of 10,000 reachable targets, seeded 0.1 rad / 0.1 m away, converge to a
+    residual <= 1e-10; the solution satisfies the task and all three constraints."""
+    count = 10_000
+    rng = np.random.default_rng(RNG_SEED)
+    truth = constrained_configurations(sc30, count, RNG_SEED)
+    targets, _ = sc30.task_batch(truth)
+    seeds = truth + rng.choice([-0.1, 0.1], size=truth.shape)
+    solver = sprayarm.ConstrainedSolver(sc30)
+    good = 0
+    for target, seed, q_true in zip(targets, seeds, truth, strict=True):
+        result = solver.solve(target, seed, q3=q_true[2])
+        if result.converged and result.residual <= 1e-10:
+            good += 1
+            q = result.q
+            error = sc30.task(q) - target
+            error[3] = (error[3] + np.pi) % (2 * np.pi) - np.pi
+            assert np.abs(error).max() <= 1e-10
+            assert abs(q[4] + q[0] / 3) <= 1e-10  # eq. (3)
+            assert abs(q[3] - (1 + q[1]) / 6) <= 1e-10  # eq. (4)
+            assert abs(q[2] - q_true[2]) <= 1e-10  # eq. (5)
+    assert good / count >= 0.999, f"{good} of {count} converged"
+
+
+def test_q3_defaults_to_the_seed(sc30: sprayarm.Robot) -> None:
+    """q3 = None keeps telescope 1 where the seed has it (eq. 5: set before the task)."""
+    q_true = constrained_configurations(sc30, 1, 7)[0]
+    seed = q_true + 0.05
+    result = sprayarm.solve_constrained(sc30, sc30.task(q_true), seed)
+    assert result.converged
+    assert result.q[2] == pytest.approx(seed[2], abs=1e-12)
+
+
+def test_matches_numpy_reference(sc30: sprayarm.Robot) -> None:
+    """The compiled solver and the plain NumPy Newton iteration reach the same q."""
+    truth = constrained_configurations(sc30, 50, 11)
+    rng = np.random.default_rng(11)
+    for q_true in truth:
+        target = sc30.task(q_true)
+        seed = q_true + rng.uniform(-0.05, 0.05, size=8)
+        ours = sprayarm.solve_constrained(sc30, target, seed, q3=q_true[2])
+        q_ref, _, residual = reference.newton_solve(sc30, target, seed, q_true[2])
+        assert ours.converged and residual < 1e-10
+        np.testing.assert_allclose(ours.q, q_ref, atol=1e-9)
+
+
+def test_alpha_error_is_wrapped(sc30: sprayarm.Robot) -> None:
+    """A target alpha given as alpha + 2 pi is the same target."""
+    q_true = constrained_configurations(sc30, 1, 5)[0]
+    target = sc30.task(q_true)
+    target[3] += 2 * np.pi
+    result = sprayarm.solve_constrained(sc30, target, q_true + 0.05, q3=q_true[2])
+    assert result.converged
+    np.testing.assert_allclose(result.q, q_true, atol=1e-9)
+
+
+def test_unreachable_target_returns_a_reason(sc30: sprayarm.Robot) -> None:
+    """A target 40 m away does not raise: converged is False, with a reason."""
+    result = sprayarm.solve_constrained(sc30, [40.0, 0, 3, 0, 0], np.zeros(8), q3=1.0)
+    assert not result.converged
+    assert result.reason and result.reason != "converged"
+    assert result.residual > 1.0
+    assert np.isfinite(result.q).all()
+
+
+def test_step_control_prevents_divergence(sc30: sprayarm.Robot) -> None:
+    """From a far seed the residual never grows (Armijo steps) and q stays finite."""
+    rng = np.random.default_rng(2)
+    truth = constrained_configurations(sc30, 200, 2)
+    for q_true in truth:
+        seed = rng.uniform(sc30.lower, sc30.upper)
+        start = np.linalg.norm(
+            np.r_[
+                task_error(sc30.task(q_true), sc30.task(seed)),
+                seed[4] + seed[0] / 3,
+                seed[3] - (1 + seed[1]) / 6,
+                seed[2] - q_true[2],
+            ]
+        )
+        result = sprayarm.solve_constrained(sc30, sc30.task(q_true), seed, q3=q_true[2])
+        assert np.isfinite(result.q).all()
+        assert result.residual <= start + 1e-12
+
+
+def test_reports_violated_limits(sc30: sprayarm.Robot) -> None:
+    """A reachable target whose only constrained solution has q8 past its limit: the
+    result names nozzle_tilt."""
+    q = np.zeros(8)
+    q[3] = 1 / 6
+    q[7] = 1.7  # beyond +90 deg
+    target = sc30.task(q)
+    result = sprayarm.solve_constrained(sc30, target, q + 0.01, q3=0.0)
+    assert result.converged
+    assert "nozzle_tilt" in result.violated_limits
+
+
+def test_near_singular_target_is_reported(sc30: sprayarm.Robot) -> None:
+    """A target with the jet within 2.6 deg of the tunnel axis is flagged near-singular."""
+    target = np.array([7.0, 0.0, 3.0, 0.0, np.radians(89.5)])
+    result = sprayarm.solve_constrained(sc30, target, np.zeros(8), q3=0.5)
+    assert result.near_singular
+    assert "singular" in result.reason
+    ordinary = sprayarm.solve_constrained(sc30, [7.0, 0.0, 3.0, 0.0, 0.3], np.zeros(8), q3=0.5)
+    assert not ordinary.near_singular
+
+
+@pytest.mark.parametrize(
+    ("x_target", "q_seed", "q3", "name"),
+    [
+        ([np.nan, 0, 3, 0, 0], np.zeros(8), 0.5, "x_target"),
+        ([7.0, 0, 3, np.inf, 0], np.zeros(8), 0.5, "x_target"),
+        ([7.0, 0, 3, 0, 0], np.r_[np.zeros(7), np.nan], 0.5, "q_seed"),
+        ([7.0, 0, 3, 0, 0], np.zeros(8), np.nan, "q3"),
+        ([7.0, 0, 3, 0], np.zeros(8), 0.5, "x_target"),
+        ([7.0, 0, 3, 0, 0], np.zeros(9), 0.5, "q_seed"),
+        ([7.0, 0, 3, 0, 2.0], np.zeros(8), 0.5, "beta"),
+        ("up", np.zeros(8), 0.5, "x_target"),
+    ],
+)
+def test_bad_input_raises(sc30: sprayarm.Robot, x_target: object, q_seed: object, q3: float, name: str) -> None:
+    """NaN, inf, wrong shapes and a beta outside [-90, 90] deg raise InputError naming it."""
+    with pytest.raises(sprayarm.InputError, match=name):
+        sprayarm.solve_constrained(sc30, x_target, q_seed, q3=q3)
+
+
+def test_bad_solver_options_raise(sc30: sprayarm.Robot) -> None:
+    """Solver options out of range raise InputError naming the option."""
+    for kwargs, name in (
+        ({"max_iterations": 0}, "max_iterations"),
+        ({"tolerance": -1.0}, "tolerance"),
+        ({"max_step_rad": float("nan")}, "max_step_rad"),
+    ):
+        with pytest.raises(sprayarm.InputError, match=name):
+            sprayarm.ConstrainedSolver(sc30, **kwargs)  # type: ignore[arg-type]
+
+
+def test_bare_urdf_uses_minimum_norm_steps(tmp_path: object) -> None:
+    """The bare sc30 URDF (no parameter file: 9 joints with the circling joint, no
+    constraints, 9 unknowns > 5 equations) solves in the minimum-norm sense and rejects a
+    q3 it has no held joint for."""
+    robot = sprayarm.load_robot(sprayarm.load_robot().urdf_path)
+    assert robot.n_joints == 9
+    assert not robot.redundancy.static_constraints
+    q_true = np.array([0.2, 0.3, 0.5, 0.2, -0.1, 1.0, 0.3, 0.2, 0.0])
+    result = sprayarm.solve_constrained(robot, robot.task(q_true), q_true + 0.05)
+    assert result.converged
+    np.testing.assert_allclose(robot.task(result.q), robot.task(q_true), atol=1e-10)
+    with pytest.raises(sprayarm.InputError, match="q3"):
+        sprayarm.solve_constrained(robot, robot.task(q_true), q_true, q3=0.5)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_result_is_consistent(seed: int) -> None:
+    """For any in-limit target and seed: a finite q, a residual that matches q, and
+    converged exactly when the residual is within the tolerance."""
+    robot = sprayarm.load_robot()
+    q_true = constrained_configurations(robot, 1, seed)[0]
+    rng = np.random.default_rng(seed)
+    seed_q = q_true + rng.uniform(-0.3, 0.3, size=8)
+    result = sprayarm.solve_constrained(robot, robot.task(q_true), seed_q, q3=q_true[2])
+    assert np.isfinite(result.q).all()
+    residual = np.linalg.norm(
+        np.r_[
+            task_error(robot.task(result.q), robot.task(q_true)),
+            result.q[4] + result.q[0] / 3,
+            result.q[3] - (1 + result.q[1]) / 6,
+            result.q[2] - q_true[2],
+        ]
+    )
+    assert residual == pytest.approx(result.residual, abs=1e-12)
+    assert result.converged == (result.residual <= 1e-12)
