@@ -149,7 +149,9 @@ def test_near_singular_target_is_reported(sc30: sprayarm.Robot) -> None:
         ("up", np.zeros(8), 0.5, "x_target"),
     ],
 )
-def test_bad_input_raises(sc30: sprayarm.Robot, x_target: object, q_seed: object, q3: float, name: str) -> None:
+def test_bad_input_raises(
+    sc30: sprayarm.Robot, x_target: object, q_seed: object, q3: float, name: str
+) -> None:
     """NaN, inf, wrong shapes and a beta outside [-90, 90] deg raise InputError naming it."""
     with pytest.raises(sprayarm.InputError, match=name):
         sprayarm.solve_constrained(sc30, x_target, q_seed, q3=q3)

@@ -65,8 +65,12 @@ def test_joint_names_in_chain_order(robot):
 def test_limits(robot):
     """Position and velocity limits as in sc30.urdf (SI units)."""
     deg = np.pi / 180
-    np.testing.assert_allclose(robot.lower, [-90 * deg, -20 * deg, 0, -30 * deg, -45 * deg, 0, -np.pi, -90 * deg])
-    np.testing.assert_allclose(robot.upper, [90 * deg, 70 * deg, 1.85, 60 * deg, 45 * deg, 3.0, np.pi, 90 * deg])
+    np.testing.assert_allclose(
+        robot.lower, [-90 * deg, -20 * deg, 0, -30 * deg, -45 * deg, 0, -np.pi, -90 * deg]
+    )
+    np.testing.assert_allclose(
+        robot.upper, [90 * deg, 70 * deg, 1.85, 60 * deg, 45 * deg, 3.0, np.pi, 90 * deg]
+    )
     np.testing.assert_allclose(robot.velocity_limits, [0.15, 0.12, 0.25, 0.20, 0.20, 0.35, 0.6, 0.6])
     np.testing.assert_array_equal(robot.prismatic, [False, False, True, False, False, True, False, False])
 
@@ -104,7 +108,11 @@ def test_nullspace_constraints(robot):
     expected15[[J["telescope_2"], J["telescope_1"]]] = 1.0 / 3.0, -1.0 / 1.85
     np.testing.assert_allclose(eq15.coefficients, expected15, rtol=0, atol=1e-15)
     assert eq15.constant == 0.0
-    assert [c.drive_joint for c in (eq3, eq4, eq15)] == [J["boom_slew"], J["main_boom_lift"], J["telescope_1"]]
+    assert [c.drive_joint for c in (eq3, eq4, eq15)] == [
+        J["boom_slew"],
+        J["main_boom_lift"],
+        J["telescope_1"],
+    ]
     assert [c.gain for c in (eq3, eq4, eq15)] == [1.0, 1.0, 1.0]
     assert robot.redundancy.task_feedback_gain == 5.0
 
@@ -224,7 +232,9 @@ def test_malformed_urdf(sc30, old, new, expected):
 
 
 YAML_CORRUPTIONS = [
-    pytest.param("urdf: sc30.urdf\n", "urdf: sc30.urdf\ncolour: yellow\n", ["top level", "colour"], id="unknown-key"),
+    pytest.param(
+        "urdf: sc30.urdf\n", "urdf: sc30.urdf\ncolour: yellow\n", ["top level", "colour"], id="unknown-key"
+    ),
     pytest.param(
         "    nozzle_tilt: 9\n",
         "    nozzle_tilt: 9\n    elbow: 5\n",

@@ -85,7 +85,9 @@ def test_weighted_step_is_the_constrained_minimum(sc30: sprayarm.Robot) -> None:
             lambda v: v @ weights @ v,
             np.zeros(8),
             jac=lambda v: 2.0 * weights @ v,
-            constraints=[{"type": "eq", "fun": lambda v, j=jac, x=xdot: j @ v - x, "jac": lambda v, j=jac: j}],
+            constraints=[
+                {"type": "eq", "fun": lambda v, j=jac, x=xdot: j @ v - x, "jac": lambda v, j=jac: j}
+            ],
             method="SLSQP",
             options={"ftol": 1e-14, "maxiter": 500},
         )
@@ -170,7 +172,7 @@ def integrate(resolver: sprayarm.NullSpaceResolver, q0: np.ndarray, seconds: flo
 
 
 def test_exact_constraint_motion_decays_at_rate_k(sc30: sprayarm.Robot) -> None:
-    """"exact": with xdot = 0, c(t) = c(0) exp(-k t) for each constraint while the nozzle
+    """ "exact": with xdot = 0, c(t) = c(0) exp(-k t) for each constraint while the nozzle
     moves less than 1e-6 m over 10 s."""
     gains = np.array([0.5, 1.0, 2.0])
     resolver = sprayarm.NullSpaceResolver(sc30, gains=gains, constraint_motion="exact")
@@ -178,13 +180,15 @@ def test_exact_constraint_motion_decays_at_rate_k(sc30: sprayarm.Robot) -> None:
     c0 = resolver.constraint_residuals(Q_WORK)
     for t_index in (100, 500, 1000):
         expected = c0 * np.exp(-gains * t_index * 0.01)
-        np.testing.assert_allclose(resolver.constraint_residuals(path[t_index]), expected, rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(
+            resolver.constraint_residuals(path[t_index]), expected, rtol=1e-6, atol=1e-12
+        )
     tips = np.array([sc30.forward(q)[:3, 3] for q in path])
     assert np.linalg.norm(tips - tips[0], axis=1).max() < 1e-6
 
 
 def test_paper_constraint_motion_decays_at_the_predicted_rates(sc30: sprayarm.Robot) -> None:
-    """"paper" (eq. 16): with xdot = 0 the residuals follow c_dot = C N P K c, whose rates
+    """ "paper" (eq. 16): with xdot = 0 the residuals follow c_dot = C N P K c, whose rates
     scale with k (constraint_decay_rates); the nozzle moves less than 1e-6 m over 10 s."""
     q0 = Q_WORK.copy()
     q0[[4, 3, 2]] = [-q0[0] / 3 + 0.01, (1 + q0[1]) / 6 - 0.01, 0.6]  # small violations
