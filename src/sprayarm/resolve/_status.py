@@ -6,13 +6,13 @@ from typing import Any
 
 from sprayarm import _validate
 from sprayarm.errors import InputError
-from sprayarm.resolve import kernels
+from sprayarm.robot import kernels as status_codes
 
 
 def raise_input_error(status: int, arguments: tuple[tuple[str, Any, int, str], ...]) -> None:
     """Raise the InputError for an input status (code + 10 * argument index)."""
     index, code = divmod(status, 10)
-    if code in (kernels.BAD_LENGTH, kernels.NOT_FINITE) and index < len(arguments):
+    if code in (status_codes.BAD_LENGTH, status_codes.NOT_FINITE) and index < len(arguments):
         name, value, length, what = arguments[index]
         _validate.vector(name, value, length, what=what)  # raises with the precise message
     raise InputError(f"rejected input (status {status})")  # pragma: no cover - defensive
@@ -20,4 +20,4 @@ def raise_input_error(status: int, arguments: tuple[tuple[str, Any, int, str], .
 
 def is_input_error(status: int) -> bool:
     """Bad length or non-finite value of some argument."""
-    return status % 10 in (kernels.BAD_LENGTH, kernels.NOT_FINITE)
+    return status % 10 in (status_codes.BAD_LENGTH, status_codes.NOT_FINITE)

@@ -25,6 +25,7 @@ from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.resolve import kernels
 from sprayarm.resolve._status import is_input_error, raise_input_error
+from sprayarm.robot import kernels as status_codes
 from sprayarm.robot.model import NEAR_SINGULAR_COS_BETA, Robot
 
 FloatArray = NDArray[np.float64]
@@ -60,7 +61,11 @@ class ConstrainedSolver:
     ) -> None:
         if not 1 <= int(max_iterations) <= 10_000:
             raise InputError(f"max_iterations: {max_iterations}; valid: 1 to 10000")
-        for name, value in (("tolerance", tolerance), ("max_step_rad", max_step_rad), ("max_step_m", max_step_m)):
+        for name, value in (
+            ("tolerance", tolerance),
+            ("max_step_rad", max_step_rad),
+            ("max_step_m", max_step_m),
+        ):
             if not (np.isfinite(value) and value > 0):
                 raise InputError(f"{name}: {value} must be a positive finite number")
         constraints = robot.redundancy.static_constraints
@@ -128,22 +133,29 @@ class ConstrainedSolver:
             )
         iterations, residual, cos_beta, mask = out[n:].tolist()
         near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
-        reason = "converged" if status == kernels.OK else _reason(status, int(iterations), residual)
+        reason = "converged" if status == status_codes.OK else _reason(status, int(iterations), residual)
         if near_singular:
             reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
-        violated = () if mask == 0 else tuple(name for i, name in enumerate(self._names) if int(mask) >> i & 1)
-        return IkResult(out[:n], status == kernels.OK, int(iterations), residual, reason, violated, near_singular)
+        violated = (
+            () if mask == 0 else tuple(name for i, name in enumerate(self._names) if int(mask) >> i & 1)
+        )
+        return IkResult(
+            out[:n], status == status_codes.OK, int(iterations), residual, reason, violated, near_singular
+        )
 
 
 def _reason(status: int, iterations: int, residual: float) -> str:
-    if status == kernels.OK:
+    if status == status_codes.OK:
         return "converged"
     if status == kernels.MAX_ITERATIONS:
         return f"not converged after {iterations} iterations (residual {residual:.3g})"
     if status == kernels.SINGULAR:
         return f"singular system at iteration {iterations} (residual {residual:.3g})"
     if status == kernels.STALLED:
-        return f"stalled at iteration {iterations}: no step reduces the residual {residual:.3g} (target probably unreachable)"
+        return (
+            f"stalled at iteration {iterations}: no step reduces the residual {residual:.3g}"
+            " (target probably unreachable)"
+        )
     return f"status {status}"
 
 

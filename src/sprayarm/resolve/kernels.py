@@ -8,6 +8,7 @@ import math
 
 import numba as nb
 import numpy as np
+from numpy.typing import NDArray
 
 from sprayarm.resolve._linalg import cholesky_factor, cholesky_solve, cholesky_substitute, lu_solve
 from sprayarm.robot.kernels import (
@@ -39,7 +40,15 @@ EXACT = 1  # constraint motion that makes each constraint decay exactly at its r
 RANK_TOLERANCE = 1e-13
 
 
-def pack_nullspace(weights, coefficients, constants, drives, gains, mode, task_gain):  # type: ignore[no-untyped-def]
+def pack_nullspace(
+    weights: NDArray[np.float64],
+    coefficients: NDArray[np.float64],
+    constants: NDArray[np.float64],
+    drives: NDArray[np.int64],
+    gains: NDArray[np.float64],
+    mode: int,
+    task_gain: float,
+) -> NDArray[np.float64]:
     """Pack the null-space parameters (n weights, m constraints) into one array."""
     n = len(weights)
     m = len(gains)
@@ -213,7 +222,17 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
     return status
 
 
-def pack_newton(coefficients, constants, hold_index, max_iterations, tolerance, max_step_rad, max_step_m, lower, upper):  # type: ignore[no-untyped-def]
+def pack_newton(
+    coefficients: NDArray[np.float64],
+    constants: NDArray[np.float64],
+    hold_index: int,
+    max_iterations: int,
+    tolerance: float,
+    max_step_rad: float,
+    max_step_m: float,
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+) -> NDArray[np.float64]:
     """Pack the Newton-Raphson parameters (m static constraints over n joints, limits)."""
     coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), len(lower))
     m = len(constants)

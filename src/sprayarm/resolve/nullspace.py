@@ -35,16 +35,17 @@ from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.resolve import kernels
 from sprayarm.resolve._status import raise_input_error
+from sprayarm.robot import kernels as status_codes
 from sprayarm.robot.model import Robot
 
 FloatArray = NDArray[np.float64]
 ConstraintMotion = Literal["paper", "exact"]
 _NO_REFERENCE = np.zeros(0)  # an empty x_ref tells the kernel: no task feedback
 _step_kernel = kernels.nullspace_step_kernel
-_INPUT_ERRORS = (kernels.BAD_LENGTH, kernels.NOT_FINITE)
+_INPUT_ERRORS = (status_codes.BAD_LENGTH, status_codes.NOT_FINITE)
 
 STATUS_TEXT = {
-    kernels.OK: "ok",
+    status_codes.OK: "ok",
     kernels.SINGULAR: "singular task Jacobian: holding (qdot = 0)",
     kernels.CONSTRAINT_SINGULAR: "constraints not independent in the null space: paper motion used",
 }
@@ -88,7 +89,9 @@ class NullSpaceResolver:
             raise InputError(f"weights: {weights.tolist()} must all be positive")
         if gains is None:
             gains = [c.gain for c in constraints]
-        gains = _validate.vector("gains", gains, m, what=f"one per null-space constraint {[c.name for c in constraints]}")
+        gains = _validate.vector(
+            "gains", gains, m, what=f"one per null-space constraint {[c.name for c in constraints]}"
+        )
         if constraint_motion not in ("paper", "exact"):
             raise InputError(f"constraint_motion: {constraint_motion!r}; valid: 'paper', 'exact'")
         if constraint_motion == "exact" and (gains < 0).any():
@@ -161,7 +164,9 @@ class NullSpaceResolver:
     def resolve(self, q: Any, xdot: Any, *, x_ref: Any = None) -> StepResult:
         """Like `step`, with the status of the step."""
         qdot, status = self._call(q, xdot, x_ref)
-        return StepResult(qdot=qdot, ok=status == kernels.OK, reason=STATUS_TEXT.get(status, f"status {status}"))
+        return StepResult(
+            qdot=qdot, ok=status == status_codes.OK, reason=STATUS_TEXT.get(status, f"status {status}")
+        )
 
     def constraint_residuals(self, q: Any) -> FloatArray:
         """c(q) = C q + c0 of the null-space constraints (eqs. 3, 4, 15), shape (m,)."""

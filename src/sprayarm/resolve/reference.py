@@ -68,7 +68,13 @@ def nullspace_step(
 
 
 def newton_solve(
-    robot: Robot, x_target: Any, q_seed: Any, hold_value: float, *, iterations: int = 50, tolerance: float = 1e-12
+    robot: Robot,
+    x_target: Any,
+    q_seed: Any,
+    hold_value: float,
+    *,
+    iterations: int = 50,
+    tolerance: float = 1e-12,
 ) -> tuple[FloatArray, int, float]:
     """Plain Newton-Raphson on [task(q) - x_target; C q + c0] = 0 with full steps and
     NumPy's solver. Returns (q, iterations, residual norm)."""

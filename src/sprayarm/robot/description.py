@@ -100,9 +100,7 @@ def number(file: Path, element: str, value: Any, *, low: float = -math.inf, high
             else:
                 raise ValueError(value)
         except (ValueError, ZeroDivisionError):
-            raise DescriptionError(
-                file, element, f"{value!r} is not a number or a fraction a/b"
-            ) from None
+            raise DescriptionError(file, element, f"{value!r} is not a number or a fraction a/b") from None
     else:
         raise DescriptionError(file, element, f"expected a number, got {value!r}")
     if not math.isfinite(result):
@@ -140,9 +138,15 @@ def read_parameter_file(path: Path) -> ParameterFile:
         _check_keys(path, "nozzle_circling", node, {"joint"}, {"frequency_hz", "cone_half_angle_deg"})
         circling = NozzleCircling(
             joint=str(node["joint"]),
-            frequency_hz=number(path, "nozzle_circling.frequency_hz", node.get("frequency_hz", 1.0), low=0.0, high=20.0),
+            frequency_hz=number(
+                path, "nozzle_circling.frequency_hz", node.get("frequency_hz", 1.0), low=0.0, high=20.0
+            ),
             cone_half_angle_deg=number(
-                path, "nozzle_circling.cone_half_angle_deg", node.get("cone_half_angle_deg", 6.5), low=0.0, high=30.0
+                path,
+                "nozzle_circling.cone_half_angle_deg",
+                node.get("cone_half_angle_deg", 6.5),
+                low=0.0,
+                high=30.0,
             ),
         )
     return ParameterFile(
@@ -221,7 +225,9 @@ def parse_redundancy(file: Path, node: Any, joint_names: tuple[str, ...]) -> Red
     )
     weights_node = node["weights"]
     if not isinstance(weights_node, Mapping):
-        raise DescriptionError(file, "redundancy.weights", f"expected joint: weight pairs, got {weights_node!r}")
+        raise DescriptionError(
+            file, "redundancy.weights", f"expected joint: weight pairs, got {weights_node!r}"
+        )
     missing = [j for j in joint_names if j not in weights_node]
     if missing:
         raise DescriptionError(file, "redundancy.weights", f"no weight for joint(s) {missing}")
@@ -247,10 +253,16 @@ def parse_redundancy(file: Path, node: Any, joint_names: tuple[str, ...]) -> Red
             "redundancy.nullspace_constraints",
             f"{len(null)} constraints, but the null space has only {len(joint_names) - 5} dimensions",
         )
-    gain = number(file, "redundancy.task_feedback_gain", node.get("task_feedback_gain", 5.0), low=0.0, high=1e4)
-    return Redundancy(weights=weights, static_constraints=static, nullspace_constraints=null, task_feedback_gain=gain)
+    gain = number(
+        file, "redundancy.task_feedback_gain", node.get("task_feedback_gain", 5.0), low=0.0, high=1e4
+    )
+    return Redundancy(
+        weights=weights, static_constraints=static, nullspace_constraints=null, task_feedback_gain=gain
+    )
 
 
 def default_redundancy(n: int) -> Redundancy:
     """For a bare URDF: unit weights, no constraints, feedback gain 5 1/s."""
-    return Redundancy(weights=np.ones(n), static_constraints=(), nullspace_constraints=(), task_feedback_gain=5.0)
+    return Redundancy(
+        weights=np.ones(n), static_constraints=(), nullspace_constraints=(), task_feedback_gain=5.0
+    )

@@ -93,7 +93,7 @@ class Robot:
     @property
     def prismatic(self) -> NDArray[np.bool_]:
         """True for prismatic joints, shape (n,)."""
-        return self.chain.joint_types == PRISMATIC
+        return np.asarray(self.chain.joint_types == PRISMATIC)
 
     # -- kinematics ------------------------------------------------------------------------
 
@@ -167,7 +167,7 @@ class Robot:
     def within_limits(self, q: Any, *, margin: float = 0.0) -> NDArray[np.bool_]:
         """Per joint: lower + margin <= q <= upper - margin, shape (n,)."""
         q = self._q(q)
-        return (q >= self.lower + margin) & (q <= self.upper - margin)
+        return np.asarray((q >= self.lower + margin) & (q <= self.upper - margin))
 
     def violated_limits(self, q: Any) -> tuple[str, ...]:
         """Names of the joints outside their position limits."""
@@ -178,11 +178,15 @@ class Robot:
 
     def reference_forward(self, q: Any) -> FloatArray:
         """NumPy reference of `forward`."""
-        return reference.joint_frames(self._q(q), self.chain.origins, self.chain.axes, self.chain.joint_types, self.tip)[0]
+        return reference.joint_frames(
+            self._q(q), self.chain.origins, self.chain.axes, self.chain.joint_types, self.tip
+        )[0]
 
     def reference_geometric_jacobian(self, q: Any) -> FloatArray:
         """NumPy reference of `geometric_jacobian`."""
-        return reference.geometric_jacobian(self._q(q), self.chain.origins, self.chain.axes, self.chain.joint_types, self.tip)
+        return reference.geometric_jacobian(
+            self._q(q), self.chain.origins, self.chain.axes, self.chain.joint_types, self.tip
+        )
 
     def reference_task_jacobian(self, q: Any) -> FloatArray:
         """NumPy reference of `task_jacobian`."""
@@ -233,11 +237,19 @@ def load_robot(path: str | Path | None = None) -> Robot:
     if path.is_dir():
         found = sorted(path.glob("*.yaml"))
         if len(found) != 1:
-            raise DescriptionError(path, "directory", f"expected one *.yaml parameter file, found {len(found)}")
+            raise DescriptionError(
+                path, "directory", f"expected one *.yaml parameter file, found {len(found)}"
+            )
         path = found[0]
     if path.suffix.lower() == ".urdf":
         return _from_chain(
-            path, name=None, base_link=None, tip_link=None, circling=None, parameter_path=None, raw_redundancy=None
+            path,
+            name=None,
+            base_link=None,
+            tip_link=None,
+            circling=None,
+            parameter_path=None,
+            raw_redundancy=None,
         )
     if path.suffix.lower() not in (".yaml", ".yml"):
         raise DescriptionError(path, "file", "expected a .yaml parameter file, a .urdf file or a directory")

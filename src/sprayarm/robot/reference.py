@@ -19,7 +19,7 @@ FloatArray = NDArray[np.float64]
 def axis_angle(axis: FloatArray, angle: float) -> FloatArray:
     """Rotation matrix about a unit axis (Rodrigues). Shape (3, 3)."""
     k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k)
+    return np.asarray(np.eye(3) + np.sin(angle) * k + (1.0 - np.cos(angle)) * (k @ k), dtype=np.float64)
 
 
 def joint_motion(joint_type: int, axis: FloatArray, value: float) -> FloatArray:

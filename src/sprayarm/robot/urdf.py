@@ -101,9 +101,7 @@ def _read_joint(file: Path, node: ET.Element) -> UrdfJoint:
     element = f"joint {name!r}"
     jtype = node.get("type", "")
     if jtype not in _ALL_TYPES:
-        raise DescriptionError(
-            file, element, f"type {jtype!r} is not supported; valid: {sorted(_ALL_TYPES)}"
-        )
+        raise DescriptionError(file, element, f"type {jtype!r} is not supported; valid: {sorted(_ALL_TYPES)}")
     parent, child = node.find("parent"), node.find("child")
     if parent is None or child is None or not parent.get("link") or not child.get("link"):
         raise DescriptionError(file, element, "needs <parent link=...> and <child link=...>")
@@ -144,9 +142,7 @@ def _read_joint(file: Path, node: ET.Element) -> UrdfJoint:
     velocity = _limit(file, element, limit, "velocity")
     if jtype in ("revolute", "prismatic"):
         if limit is None or lower is None or upper is None or velocity is None:
-            raise DescriptionError(
-                file, element, f"a {jtype} joint needs <limit lower= upper= velocity=>"
-            )
+            raise DescriptionError(file, element, f"a {jtype} joint needs <limit lower= upper= velocity=>")
         if not lower < upper:
             raise DescriptionError(
                 file, f"{element} <limit>", f"lower {lower} must be less than upper {upper}"
@@ -154,9 +150,7 @@ def _read_joint(file: Path, node: ET.Element) -> UrdfJoint:
     if jtype == "continuous":
         lower, upper = -math.inf, math.inf
     if velocity is not None and velocity <= 0:
-        raise DescriptionError(
-            file, f"{element} <limit velocity>", f"{velocity} must be positive"
-        )
+        raise DescriptionError(file, f"{element} <limit velocity>", f"{velocity} must be positive")
     return UrdfJoint(
         name=name,
         type=jtype,
@@ -202,9 +196,7 @@ def load_chain(
     by_child = {}
     for joint in joints:
         if joint.child in by_child:
-            raise DescriptionError(
-                file, f"link {joint.child!r}", "has two parent joints; a chain needs one"
-            )
+            raise DescriptionError(file, f"link {joint.child!r}", "has two parent joints; a chain needs one")
         by_child[joint.child] = joint
     for name in exclude:
         if name not in {j.name for j in joints}:
@@ -229,9 +221,7 @@ def load_chain(
     link = tip_link
     while link != base_link:
         if link not in by_child:
-            raise DescriptionError(
-                file, f"link {tip_link!r}", f"is not below the base link {base_link!r}"
-            )
+            raise DescriptionError(file, f"link {tip_link!r}", f"is not below the base link {base_link!r}")
         joint = by_child[link]
         path.append(joint)
         link = joint.parent
