@@ -305,3 +305,29 @@ def test_malformed_parameter_file(sc30, old, new, expected):
     assert "sc30.yaml" in message
     for part in expected:
         assert part in message
+
+
+def test_cyclic_urdf_is_rejected(tmp_path):
+    """A URDF whose links form a loop below the tip is not a chain: an error, not a hang."""
+    urdf = tmp_path / "loop.urdf"
+    joint = (
+        '<joint name="{0}" type="revolute"><parent link="{1}"/><child link="{2}"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1" upper="1" velocity="1" effort="1"/></joint>'
+    )
+    urdf.write_text(
+        '<robot name="loop"><link name="base"/><link name="b"/><link name="c"/><link name="d"/>'
+        + joint.format("j1", "base", "d")
+        + joint.format("j2", "b", "c")
+        + joint.format("j3", "c", "b")
+        + "</robot>",
+        encoding="utf-8",
+    )
+    params = tmp_path / "loop.yaml"
+    params.write_text(
+        "format: sprayarm-description/1\nurdf: loop.urdf\nbase_link: base\ntip_link: c\n"
+        "redundancy:\n  weights: {j2: 1, j3: 1}\n",
+        encoding="utf-8",
+    )
+    err = load_error(params)
+    assert "loop.urdf" in str(err)
+    assert "'c'" in str(err)

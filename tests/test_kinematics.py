@@ -7,11 +7,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import pin_model_of, pin_pose_and_jacobian, q_within_limits, random_q
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import sprayarm
+from conftest import pin_model_of, pin_pose_and_jacobian, q_within_limits, random_q
 from sprayarm.robot import kernels
 
 N_PIN = 250  # random configurations compared with Pinocchio
@@ -245,8 +245,13 @@ BAD_Q = [
     pytest.param(np.zeros(7), "shape (7,)", id="shape-7"),
     pytest.param(np.zeros((8, 1)), "shape (8, 1)", id="shape-8x1"),
     pytest.param(np.zeros((2, 8)), "shape (2, 8)", id="shape-2x8"),
-    pytest.param("abcdefgh", "not a numeric vector", id="string"),
-    pytest.param(["0"] * 7 + ["x"], "not a numeric vector", id="list-of-strings"),
+    pytest.param("abcdefgh", "expected real numbers", id="string"),
+    pytest.param(["0"] * 7 + ["x"], "expected real numbers", id="list-of-strings"),
+    pytest.param([10**400] + [0] * 7, "too large", id="huge-int"),
+    pytest.param(_with(2, 1e300), "beyond", id="huge-float"),
+    pytest.param(np.zeros(8, dtype=complex), "expected real numbers", id="complex"),
+    pytest.param(None, "expected real numbers", id="none"),
+    pytest.param(0.5, "shape ()", id="scalar"),
 ]
 
 
@@ -270,7 +275,7 @@ def test_task_batch_nan_row_raises(robot):
     """task_batch with a NaN in row 2 raises InputError naming 'qs' and the row."""
     qs = np.zeros((4, 8))
     qs[2, 5] = np.nan
-    with pytest.raises(sprayarm.InputError, match=r"^qs: rows \[2\] hold non-finite values"):
+    with pytest.raises(sprayarm.InputError, match=r"^qs: rows \[2\] hold values that are not finite"):
         robot.task_batch(qs)
 
 
@@ -280,12 +285,6 @@ def test_task_batch_bad_shape_raises(robot):
         robot.task_batch(np.zeros(8))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TypeError,
-    reason="bug: a read-only C-contiguous float64 q reaches the Numba kernel twice "
-    "(model.Robot.forward: _validate.vector returns it uncopied) and raises TypeError",
-)
 def test_read_only_q_is_accepted(robot):
     """A read-only q (e.g. a frozen result array) gives the same pose as a writable one."""
     q = np.zeros(8)
@@ -311,31 +310,26 @@ def test_near_singular_rejects_bad_x(robot):
 
 # -- any serial chain URDF ---------------------------------------------------------------
 
-LIMIT = '<limit lower="{lo}" upper="{hi}" velocity="1.0" effort="1.0"/>'
-
-
-def _joint(name, jtype, parent, child, xyz, rpy, axis=None, lo=-2.0, hi=2.0):
-    """One URDF joint element."""
-    parts = [
-        f'<joint name="{name}" type="{jtype}">',
-        f'<parent link="{parent}"/><child link="{child}"/>',
-        f'<origin xyz="{xyz}" rpy="{rpy}"/>',
-    ]
-    if axis is not None:
-        parts.append(f'<axis xyz="{axis}"/>')
-    if jtype in ("revolute", "prismatic"):
-        parts.append(LIMIT.format(lo=lo, hi=hi))
-    if jtype == "continuous":
-        parts.append('<limit velocity="2.0" effort="1.0"/>')
-    parts.append("</joint>")
-    return "".join(parts)
+LIMITS = {
+    "revolute": '<limit lower="-2.0" upper="2.0" velocity="1.0" effort="1.0"/>',
+    "prismatic": '<limit lower="-0.5" upper="1.5" velocity="1.0" effort="1.0"/>',
+    "continuous": '<limit velocity="2.0" effort="1.0"/>',
+    "fixed": "",
+}
 
 
 def _urdf(name, joints):
     """A serial chain URDF from (name, type, xyz, rpy, axis) tuples; links l0 .. lk."""
     body = [f'<link name="l{i}"/>' for i in range(len(joints) + 1)]
     for i, (jname, jtype, xyz, rpy, axis) in enumerate(joints):
-        body.append(_joint(jname, jtype, f"l{i}", f"l{i + 1}", xyz, rpy, axis))
+        body.append(
+            f'<joint name="{jname}" type="{jtype}">'
+            f'<parent link="l{i}"/><child link="l{i + 1}"/>'
+            f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+            + ("" if axis is None else f'<axis xyz="{axis}"/>')
+            + LIMITS[jtype]
+            + "</joint>"
+        )
     return f'<?xml version="1.0"?><robot name="{name}">{"".join(body)}</robot>'
 
 
@@ -441,3 +435,18 @@ def test_bare_sc30_urdf_keeps_the_circling_joint(robot):
         # its position and jet
         pose8 = robot.forward(q[:8])
         np.testing.assert_allclose(pose[:3, 2:], pose8[:3, 2:], rtol=0, atol=PIN_TOL)
+
+
+def test_robot_arrays_are_read_only(robot):
+    """The description cannot be changed in place: limits, chain and weights are frozen."""
+    for array in (
+        robot.lower,
+        robot.upper,
+        robot.velocity_limits,
+        robot.chain.origins,
+        robot.chain.axes,
+        robot.redundancy.weights,
+        robot.redundancy.static_constraints[0].coefficients,
+    ):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 1.0

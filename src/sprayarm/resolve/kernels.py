@@ -233,14 +233,54 @@ def pack_newton(
     lower: NDArray[np.float64],
     upper: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Pack the Newton-Raphson parameters (m static constraints over n joints, limits)."""
-    coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), len(lower))
+    """Pack the Newton-Raphson parameters (m static constraints over n joints, limits).
+
+    When the system is square (5 + m = n) the constant constraints are eliminated once
+    here: with m dependent joints d and n - m independent joints i (chosen by column
+    pivoting), C_i dq_i + C_d dq_d = -f_c gives dq_d = -C_d^-1 f_c - M dq_i with
+    M = C_d^-1 C_i, and each Newton step solves only the 5 x 5 system
+    (J_i - J_d M) dq_i = -f_t + J_d C_d^-1 f_c.
+    """
+    n = len(lower)
+    coefficients = np.asarray(coefficients, dtype=np.float64).reshape(len(constants), n)
     m = len(constants)
-    head = [m, hold_index, max_iterations, tolerance, max_step_rad, max_step_m]
-    return np.concatenate([np.array(head, dtype=np.float64), coefficients.ravel(), constants, lower, upper])
+    reduced = m > 0 and m + 5 == n
+    head = [m, hold_index, max_iterations, tolerance, max_step_rad, max_step_m, float(reduced)]
+    parts = [np.array(head, dtype=np.float64), coefficients.ravel(), constants, lower, upper]
+    if reduced:
+        dependent = _pivot_columns(coefficients)
+        independent = [j for j in range(n) if j not in dependent]
+        c_dep_inv = np.linalg.inv(coefficients[:, dependent])
+        coupling = c_dep_inv @ coefficients[:, independent]  # M (m, n - m)
+        parts += [
+            np.array(independent, float),
+            np.array(dependent, float),
+            coupling.ravel(),
+            c_dep_inv.ravel(),
+        ]
+    return np.concatenate(parts)
 
 
-NEWTON_HEAD = 6
+def _pivot_columns(matrix: NDArray[np.float64]) -> list[int]:
+    """m well-conditioned columns of a full-rank (m, n) matrix, by Gaussian elimination
+    with complete pivoting."""
+    work = np.array(matrix, dtype=np.float64)
+    chosen: list[int] = []
+    rows = list(range(work.shape[0]))
+    for _ in range(work.shape[0]):
+        sub = np.abs(work[np.ix_(rows, range(work.shape[1]))])
+        sub[:, chosen] = -1.0
+        r_local, col = np.unravel_index(int(np.argmax(sub)), sub.shape)
+        row = rows[int(r_local)]
+        chosen.append(int(col))
+        for other in rows:
+            if other != row:
+                work[other] -= work[other, col] / work[row, col] * work[row]
+        rows.remove(row)
+    return sorted(chosen)
+
+
+NEWTON_HEAD = 7
 
 
 @nb.njit(inline="always", cache=True)
@@ -281,8 +321,8 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
     the target, bit mask of the joints outside their limits].
     Step control: each step is scaled so that no revolute joint moves more than
     max_step_rad and no prismatic joint more than max_step_m, then halved until the
-    residual norm decreases (Armijo). A square system is solved by LU, a non-square one in
-    the minimum-norm (or least-squares) sense.
+    residual norm decreases (Armijo). A square system is solved with the constraints
+    eliminated (pack_newton), a non-square one in the minimum-norm (or least-squares) sense.
     """
     model = packed
     n = int(model[0])
@@ -305,6 +345,12 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
     tolerance = params[3]
     max_step_rad = params[4]
     max_step_m = params[5]
+    reduced = params[6] == 1.0
+    limits_at = NEWTON_HEAD + m * n + m
+    ind = params[limits_at + 2 * n : limits_at + 3 * n - m]
+    dep = params[limits_at + 3 * n - m : limits_at + 3 * n]
+    coupling = params[limits_at + 3 * n : limits_at + 3 * n + m * (n - m)]
+    cdinv = params[limits_at + 3 * n + m * (n - m) : limits_at + 3 * n + m * (n - m) + m * m]
     size = max(rows, n)
     wide = np.empty((6 + 2 * rows + 3, n))
     jac6 = wide[0:6]
@@ -332,7 +378,34 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
             break
         iterations += 1
         # Newton step: jac step = -f
-        if rows == n:
+        if reduced:  # square, constraints eliminated (see pack_newton): a 5 x 5 solve
+            free = n - m
+            for k in range(m):  # g = C_d^-1 f_c
+                s = 0.0
+                for l2 in range(m):
+                    s += cdinv[k * m + l2] * f[5 + l2]
+                rhs[5 + k] = s
+            for r in range(5):
+                s = -f[r]
+                for k in range(m):
+                    s += jac[r, int(dep[k])] * rhs[5 + k]
+                rhs[r] = s
+                for c in range(free):
+                    v = jac[r, int(ind[c])]
+                    for k in range(m):
+                        v -= jac[r, int(dep[k])] * coupling[k * free + c]
+                    system[r, c] = v
+            if not lu_solve(system, rhs, 5, 1e-14):
+                status = SINGULAR
+                break
+            for c in range(free):
+                step[int(ind[c])] = rhs[c]
+            for k in range(m):
+                s = -rhs[5 + k]
+                for c in range(free):
+                    s -= coupling[k * free + c] * rhs[c]
+                step[int(dep[k])] = s
+        elif rows == n:
             for r in range(rows):
                 rhs[r] = -f[r]
                 for c in range(n):
@@ -397,8 +470,8 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
         f, f_new = f_new, f
         jac, jac_new = jac_new, jac
         norm = new_norm
-    lower = params[NEWTON_HEAD + m * n + m : NEWTON_HEAD + m * n + m + n]
-    upper = params[NEWTON_HEAD + m * n + m + n : NEWTON_HEAD + m * n + m + 2 * n]
+    lower = params[limits_at : limits_at + n]
+    upper = params[limits_at + n : limits_at + 2 * n]
     mask = 0
     for i in range(n):
         out[i] = q[i]

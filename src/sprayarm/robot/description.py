@@ -35,6 +35,9 @@ class LinearConstraint:
     drive_joint: int = -1  # null space: the entry of phi_dot that carries it (eq. 16)
     gain: float = 0.0  # null space: k_i of eq. (16) [1/s], phi_dot[drive] = k_i c_i
 
+    def __post_init__(self) -> None:
+        self.coefficients.setflags(write=False)
+
 
 @dataclass(frozen=True)
 class NozzleCircling:
@@ -53,6 +56,9 @@ class Redundancy:
     static_constraints: tuple[LinearConstraint, ...]
     nullspace_constraints: tuple[LinearConstraint, ...]
     task_feedback_gain: float  # [1/s]
+
+    def __post_init__(self) -> None:
+        self.weights.setflags(write=False)
 
 
 @dataclass(frozen=True)

@@ -254,13 +254,16 @@ BAD_LENGTH = 1
 NOT_FINITE = 2
 
 
+MAX_MAGNITUDE = 1e9  # as sprayarm._validate.MAX_MAGNITUDE
+
+
 @nb.njit(cache=True, inline="always")
 def check_vector(values, length):  # type: ignore[no-untyped-def]
-    """OK, BAD_LENGTH or NOT_FINITE."""
+    """OK, BAD_LENGTH or NOT_FINITE (NaN, inf or a magnitude beyond MAX_MAGNITUDE)."""
     if values.shape[0] != length:
         return BAD_LENGTH
     for i in range(length):
-        if not math.isfinite(values[i]):
+        if not abs(values[i]) <= MAX_MAGNITUDE:
             return NOT_FINITE
     return OK
 

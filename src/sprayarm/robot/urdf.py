@@ -11,6 +11,7 @@ import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -219,12 +220,14 @@ def load_chain(
             raise DescriptionError(file, role, f"link {link!r} is not in the URDF")
     path: list[UrdfJoint] = []
     link = tip_link
+    seen = {link}
     while link != base_link:
-        if link not in by_child:
+        if link not in by_child or by_child[link].parent in seen:
             raise DescriptionError(file, f"link {tip_link!r}", f"is not below the base link {base_link!r}")
         joint = by_child[link]
         path.append(joint)
         link = joint.parent
+        seen.add(link)
     path.reverse()
 
     names, types, origins, axes, lower, upper, vel, excluded = [], [], [], [], [], [], [], []
@@ -245,17 +248,24 @@ def load_chain(
         pending = np.eye(4)
     if not names:
         raise DescriptionError(file, "chain", f"no moving joint between {base_link!r} and {tip_link!r}")
+
+    def frozen(values: list[Any], dtype: type = np.float64) -> NDArray[Any]:
+        array = np.array(values, dtype=dtype)
+        array.setflags(write=False)
+        return array
+
+    pending.setflags(write=False)
     return Chain(
         robot_name=robot_name,
         base_link=base_link,
         tip_link=tip_link,
         joint_names=tuple(names),
-        joint_types=np.array(types, dtype=np.int64),
-        origins=np.array(origins),
-        axes=np.array(axes),
-        lower=np.array(lower),
-        upper=np.array(upper),
-        velocity_limits=np.array(vel),
+        joint_types=frozen(types, np.int64),
+        origins=frozen(origins),
+        axes=frozen(axes),
+        lower=frozen(lower),
+        upper=frozen(upper),
+        velocity_limits=frozen(vel),
         tip=pending,
         excluded_joints=tuple(excluded),
     )
