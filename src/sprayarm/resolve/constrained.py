@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.resolve import kernels
-from sprayarm.resolve._status import is_input_error, raise_input_error
+from sprayarm.resolve._status import raise_input_error
 from sprayarm.robot import kernels as status_codes
 from sprayarm.robot.model import NEAR_SINGULAR_COS_BETA, Robot
 
@@ -101,47 +101,51 @@ class ConstrainedSolver:
         None keeps its value in q_seed.
         """
         n = self._n
-        if self.hold_joint is None:
-            if q3 is not None:
-                raise InputError("q3: this robot's description has no held joint (eq. 5); pass None")
-            hold_value = 0.0
-        elif q3 is None:
-            try:
-                hold_value = float(q_seed[self.hold_joint])
-            except (TypeError, IndexError, ValueError):
-                hold_value = 0.0  # the seed's own check reports the problem
+        if q3 is None or self.hold_joint is None:
+            hold_value = self._default_hold(q_seed, q3)
         else:
             hold_value = q3
         out = np.empty(n + 4)
         try:
-            status = kernels.newton_kernel(x_target, q_seed, hold_value, self._packed, out)
+            status = _newton_kernel(x_target, q_seed, hold_value, self._packed, out)
         except TypeError:
-            x_target = _validate.vector("x_target", x_target, 5, what="[x, y, z, alpha, beta] [m, rad]")
-            q_seed = _validate.vector("q_seed", q_seed, n)
-            hold_value = _validate.vector("q3", [hold_value], 1)[0]
-            status = kernels.newton_kernel(x_target, q_seed, hold_value, self._packed, out)
-        if status == kernels.BETA_RANGE:
-            raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
-        if is_input_error(status):
-            raise_input_error(
-                status,
-                (
-                    ("x_target", x_target, 5, "[x, y, z, alpha, beta] [m, rad]"),
-                    ("q_seed", q_seed, n, "joint values"),
-                    ("q3", [hold_value], 1, "the held joint's value"),
-                ),
-            )
+            status = self._checked_call(x_target, q_seed, hold_value, out)
+        if status not in _OUTCOMES:
+            self._checked_call(x_target, q_seed, hold_value, out)  # raises the precise error
         iterations, residual, cos_beta, mask = out[n:].tolist()
         near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
-        reason = "converged" if status == status_codes.OK else _reason(status, int(iterations), residual)
+        reason = "converged" if status == 0 else _reason(status, int(iterations), residual)
         if near_singular:
             reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
-        violated = (
-            () if mask == 0 else tuple(name for i, name in enumerate(self._names) if int(mask) >> i & 1)
-        )
-        return IkResult(
-            out[:n], status == status_codes.OK, int(iterations), residual, reason, violated, near_singular
-        )
+        violated = () if mask == 0 else tuple(n for i, n in enumerate(self._names) if int(mask) >> i & 1)
+        return IkResult(out[:n], status == 0, int(iterations), residual, reason, violated, near_singular)
+
+    def _default_hold(self, q_seed: Any, q3: float | None) -> float:
+        if self.hold_joint is None:
+            if q3 is not None:
+                raise InputError("q3: this robot's description has no held joint (eq. 5); pass None")
+            return 0.0
+        try:
+            return float(q_seed[self.hold_joint])
+        except (TypeError, IndexError, ValueError):
+            return 0.0  # the seed's own check reports the problem
+
+    def _checked_call(self, x_target: Any, q_seed: Any, hold_value: Any, out: FloatArray) -> int:
+        """The kernel call with every argument validated first; raises InputError."""
+        n = self._n
+        x_target = _validate.vector("x_target", x_target, 5, what="[x, y, z, alpha, beta] [m, rad]")
+        q_seed = _validate.vector("q_seed", q_seed, n)
+        hold_value = _validate.vector("q3", [hold_value], 1)[0]
+        if abs(x_target[4]) > np.pi / 2:
+            raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
+        status = int(_newton_kernel(x_target, q_seed, hold_value, self._packed, out))
+        if status not in _OUTCOMES:  # pragma: no cover - the checks above cover the kernel's
+            raise_input_error(status, ())
+        return status
+
+
+_newton_kernel = kernels.newton_kernel
+_OUTCOMES = frozenset((status_codes.OK, kernels.SINGULAR, kernels.MAX_ITERATIONS, kernels.STALLED))
 
 
 def _reason(status: int, iterations: int, residual: float) -> str:

@@ -308,14 +308,18 @@ def task_kernel(q, model, x_out, jac5_out):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(
-    nb.void(F2, MODEL, F2, F3),
+    nb.void(F2, MODEL, F2, F3, I64),
     cache=True,
     parallel=True,
 )
-def task_batch_kernel(qs, model, xs_out, jacs_out):  # type: ignore[no-untyped-def]
-    """Task coordinates (B, 5) and Jacobians (B, 5, n) of B configurations (B, n)."""
+def task_batch_kernel(qs, model, xs_out, jacs_out, blocks):  # type: ignore[no-untyped-def]
+    """Task coordinates (B, 5) and Jacobians (B, 5, n) of B configurations (B, n).
+
+    The batch is cut into `blocks` blocks (one per thread) so that each thread allocates
+    its scratch Jacobian once."""
     count, n = qs.shape
-    for k in nb.prange(count):
+    for block in nb.prange(blocks):
         jac6 = np.empty((6, n))
-        pose = _chain(qs[k], model, jac6)
-        _task_rows(pose, jac6, xs_out[k], jacs_out[k])
+        for k in range(block * count // blocks, (block + 1) * count // blocks):
+            pose = _chain(qs[k], model, jac6)
+            _task_rows(pose, jac6, xs_out[k], jacs_out[k])

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -155,7 +156,7 @@ class Robot:
         qs = _validate.matrix_rows("qs", qs, self.n_joints)
         xs = np.empty((qs.shape[0], 5))
         jacs = np.empty((qs.shape[0], 5, self.n_joints))
-        kernels.task_batch_kernel(qs, self.packed, xs, jacs)
+        kernels.task_batch_kernel(qs, self.packed, xs, jacs, max(1, min(numba.get_num_threads(), len(qs))))
         return xs, jacs
 
     def near_singular(self, x: Any) -> bool:
