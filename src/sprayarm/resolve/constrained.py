@@ -101,10 +101,7 @@ class ConstrainedSolver:
         None keeps its value in q_seed.
         """
         n = self._n
-        if q3 is None or self.hold_joint is None:
-            hold_value = self._default_hold(q_seed, q3)
-        else:
-            hold_value = q3
+        hold_value = self._default_hold(q_seed, q3) if q3 is None or self.hold_joint is None else q3
         out = np.empty(n + 4)
         try:
             status = _newton_kernel(x_target, q_seed, hold_value, self._packed, out)
