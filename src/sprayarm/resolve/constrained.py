@@ -15,7 +15,6 @@ outside [-90, 90] deg) raises InputError.
 
 from __future__ import annotations
 
-import weakref
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -100,22 +99,30 @@ class ConstrainedSolver:
         q3: the value of the held joint (paper eq. 5; telescope 1 on the sc30) [m];
         None keeps its value in q_seed.
         """
-        n = self._n
         hold_value = self._default_hold(q_seed, q3) if q3 is None or self.hold_joint is None else q3
-        out = np.empty(n + 4)
+        q = np.empty(self._n)
         try:
-            status = _newton_kernel(x_target, q_seed, hold_value, self._packed, out)
+            status, iterations, residual, cos_beta, mask = _newton_kernel(
+                x_target, q_seed, hold_value, self._packed, q
+            )
         except TypeError:
-            status = self._checked_call(x_target, q_seed, hold_value, out)
-        if status not in _OUTCOMES:
-            self._checked_call(x_target, q_seed, hold_value, out)  # raises the precise error
-        iterations, residual, cos_beta, mask = out[n:].tolist()
+            status, iterations, residual, cos_beta, mask = self._checked_call(x_target, q_seed, hold_value, q)
+        if status != 0.0:
+            if status not in _OUTCOMES:
+                self._checked_call(x_target, q_seed, hold_value, q)  # raises the precise error
+            reason = _reason(int(status), int(iterations), residual)
+        else:
+            reason = "converged"
         near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
-        reason = "converged" if status == 0 else _reason(status, int(iterations), residual)
         if near_singular:
             reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
-        violated = () if mask == 0 else tuple(n for i, n in enumerate(self._names) if int(mask) >> i & 1)
-        return IkResult(out[:n], status == 0, int(iterations), residual, reason, violated, near_singular)
+        violated = () if mask == 0.0 else self._violated(int(mask))
+        return _new_result(
+            IkResult, (q, status == 0.0, int(iterations), residual, reason, violated, near_singular)
+        )
+
+    def _violated(self, mask: int) -> tuple[str, ...]:
+        return tuple(name for i, name in enumerate(self._names) if mask >> i & 1)
 
     def _default_hold(self, q_seed: Any, q3: float | None) -> float:
         if self.hold_joint is None:
@@ -127,7 +134,9 @@ class ConstrainedSolver:
         except (TypeError, IndexError, ValueError):
             return 0.0  # the seed's own check reports the problem
 
-    def _checked_call(self, x_target: Any, q_seed: Any, hold_value: Any, out: FloatArray) -> int:
+    def _checked_call(
+        self, x_target: Any, q_seed: Any, hold_value: Any, q_out: FloatArray
+    ) -> tuple[float, float, float, float, float]:
         """The kernel call with every argument validated first; raises InputError."""
         n = self._n
         x_target = _validate.vector("x_target", x_target, 5, what="[x, y, z, alpha, beta] [m, rad]")
@@ -135,14 +144,19 @@ class ConstrainedSolver:
         hold_value = _validate.vector("q3", [hold_value], 1)[0]
         if abs(x_target[4]) > np.pi / 2:
             raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
-        status = int(_newton_kernel(x_target, q_seed, hold_value, self._packed, out))
-        if status not in _OUTCOMES:  # pragma: no cover - the checks above cover the kernel's
-            raise_input_error(status, ())
-        return status
+        result: tuple[float, float, float, float, float] = _newton_kernel(
+            x_target, q_seed, hold_value, self._packed, q_out
+        )
+        if result[0] not in _OUTCOMES:  # pragma: no cover - the checks above cover the kernel's
+            raise_input_error(int(result[0]), ())
+        return result
 
 
 _newton_kernel = kernels.newton_kernel
-_OUTCOMES = frozenset((status_codes.OK, kernels.SINGULAR, kernels.MAX_ITERATIONS, kernels.STALLED))
+_OUTCOMES = frozenset(
+    float(code) for code in (status_codes.OK, kernels.SINGULAR, kernels.MAX_ITERATIONS, kernels.STALLED)
+)
+_new_result = tuple.__new__  # IkResult without the keyword handling of its generated __new__
 
 
 def _reason(status: int, iterations: int, residual: float) -> str:
@@ -160,16 +174,14 @@ def _reason(status: int, iterations: int, residual: float) -> str:
     return f"status {status}"
 
 
-_DEFAULT_SOLVERS: weakref.WeakKeyDictionary[Robot, ConstrainedSolver] = weakref.WeakKeyDictionary()
-
-
 def solve_constrained(robot: Robot, x_target: Any, q_seed: Any, q3: float | None = None) -> IkResult:
     """Paper 3.1: joints q (n,) with task(q) = x_target and the static constraints.
 
     q3: value of the held joint (eq. 5) [m]; None keeps its value in q_seed.
     Uses a ConstrainedSolver with default settings, kept per robot.
     """
-    solver = _DEFAULT_SOLVERS.get(robot)
+    solver = robot.derived.get("constrained_solver")
     if solver is None:
-        solver = _DEFAULT_SOLVERS[robot] = ConstrainedSolver(robot)
-    return solver.solve(x_target, q_seed, q3)
+        solver = robot.derived["constrained_solver"] = ConstrainedSolver(robot)
+    result: IkResult = solver.solve(x_target, q_seed, q3)
+    return result

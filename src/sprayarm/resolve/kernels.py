@@ -5,6 +5,7 @@ kinematics so that a call does the whole job. NumPy references: `reference.py`."
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 import numpy as np
@@ -16,6 +17,7 @@ from sprayarm.robot.kernels import (
     F1,
     I64,
     JOINT_STRIDE,
+    MAX_MAGNITUDE,
     MODEL,
     NOT_FINITE,
     OK,
@@ -38,6 +40,7 @@ PAPER = 0  # constraint motion phi_dot of eq. (16), projected by (I - J# J)
 EXACT = 1  # constraint motion that makes each constraint decay exactly at its rate k
 
 RANK_TOLERANCE = 1e-13
+NEWTON_RESULT = nb.types.UniTuple(nb.float64, 5)  # type: ignore[no-untyped-call]
 
 
 def pack_nullspace(
@@ -246,15 +249,21 @@ def pack_newton(
     m = len(constants)
     reduced = m > 0 and m + 5 == n
     head = [m, hold_index, max_iterations, tolerance, max_step_rad, max_step_m, float(reduced)]
-    parts = [np.array(head, dtype=np.float64), coefficients.ravel(), constants, lower, upper]
+    parts: list[NDArray[Any]] = [
+        np.array(head, dtype=np.float64),
+        coefficients.ravel(),
+        constants,
+        lower,
+        upper,
+    ]
     if reduced:
         dependent = _pivot_columns(coefficients)
         independent = [j for j in range(n) if j not in dependent]
         c_dep_inv = np.linalg.inv(coefficients[:, dependent])
         coupling = c_dep_inv @ coefficients[:, independent]  # M (m, n - m)
         parts += [
-            np.array(independent, float),
-            np.array(dependent, float),
+            np.array(independent, dtype=np.float64),
+            np.array(dependent, dtype=np.float64),
             coupling.ravel(),
             c_dep_inv.ravel(),
         ]
@@ -312,13 +321,13 @@ def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  
     return math.sqrt(total)
 
 
-@nb.njit(I64(F1, F1, nb.float64, MODEL, F1), cache=True)
-def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no-untyped-def]
+@nb.njit(NEWTON_RESULT(F1, F1, nb.float64, MODEL, F1), cache=True)
+def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[no-untyped-def]
     """Newton-Raphson on the 5 task equations and the m static constraints (paper 3.1).
 
     packed = the chain (pack_chain) followed by the parameters (pack_newton).
-    out (n + 4,) receives [q (the last iterate), iterations, residual norm, cos(beta) of
-    the target, bit mask of the joints outside their limits].
+    q_out (n,) receives the last iterate. Returns (status, iterations, residual norm,
+    cos(beta) of the target, bit mask of the joints outside their limits) as floats.
     Step control: each step is scaled so that no revolute joint moves more than
     max_step_rad and no prismatic joint more than max_step_m, then halved until the
     residual norm decreases (Armijo). A square system is solved with the constraints
@@ -329,16 +338,16 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
     params = packed[1 + JOINT_STRIDE * n + TIP_STRIDE :]
     status = check_vector(x_target, 5)
     if status != OK:
-        return status
+        return float(status), 0.0, 0.0, 0.0, 0.0
     status = check_vector(q_seed, n)
     if status != OK:
-        return status + 10
-    if not math.isfinite(hold_value):
-        return NOT_FINITE + 20
+        return float(status + 10), 0.0, 0.0, 0.0, 0.0
+    if not abs(hold_value) <= MAX_MAGNITUDE:
+        return float(NOT_FINITE + 20), 0.0, 0.0, 0.0, 0.0
     if abs(x_target[4]) > 0.5 * math.pi:
-        return BETA_RANGE
-    if out.shape[0] != n + 4:
-        return BAD_LENGTH + 30
+        return float(BETA_RANGE), 0.0, 0.0, 0.0, 0.0
+    if q_out.shape[0] != n:
+        return float(BAD_LENGTH + 30), 0.0, 0.0, 0.0, 0.0
     m = int(params[0])
     rows = 5 + m
     max_iterations = int(params[2])
@@ -474,11 +483,7 @@ def newton_kernel(x_target, q_seed, hold_value, packed, out):  # type: ignore[no
     upper = params[limits_at + n : limits_at + 2 * n]
     mask = 0
     for i in range(n):
-        out[i] = q[i]
+        q_out[i] = q[i]
         if not lower[i] <= q[i] <= upper[i]:
             mask |= 1 << i
-    out[n] = iterations
-    out[n + 1] = norm
-    out[n + 2] = math.cos(x_target[4])
-    out[n + 3] = mask
-    return status
+    return float(status), float(iterations), norm, math.cos(x_target[4]), float(mask)

@@ -65,6 +65,9 @@ class Robot:
     urdf_path: Path
     parameter_path: Path | None
     packed: FloatArray = field(repr=False)  # chain packed for the kernels
+    # objects derived from this robot by other layers (e.g. the default solver of
+    # solve_constrained), kept with it; not part of the description
+    derived: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_joints(self) -> int:

@@ -250,7 +250,7 @@ def load_chain(
         raise DescriptionError(file, "chain", f"no moving joint between {base_link!r} and {tip_link!r}")
 
     def frozen(values: list[Any], dtype: type = np.float64) -> NDArray[Any]:
-        array = np.array(values, dtype=dtype)
+        array: NDArray[Any] = np.array(values, dtype=dtype)
         array.setflags(write=False)
         return array
 

@@ -53,7 +53,9 @@ class PinocchioArm:
         """The 5 x n task Jacobian from Pinocchio's kinematics and NumPy algebra."""
         jac6 = self.geometric_jacobian(q)  # (6, n); also updates data.oMf of the tip frame
         jet = self.data.oMf[self.frame_id].rotation[:, 2]  # d, third column of R_O_tcp
-        jet_rate = np.cross(jac6[3:].T, jet).T  # (3, n): dd = omega x d per column
+        wx, wy, wz = jac6[3], jac6[4], jac6[5]  # omega rows, (n,) each
+        # dd = omega x d per column, (3, n); written out, as np.cross costs about 15 us here
+        jet_rate = np.array([wy * jet[2] - wz * jet[1], wz * jet[0] - wx * jet[2], wx * jet[1] - wy * jet[0]])
         cos2 = jet[1] ** 2 + jet[2] ** 2
         jac5 = np.empty((5, jac6.shape[1]))
         jac5[:3] = jac6[:3]

@@ -23,14 +23,11 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sprayarm.sim import _machine
-from sprayarm.sim._rows import (
-    Outcome,
-    Row,
-    bench_batch,
-    bench_newton,
-    bench_startup,
-    bench_step,
-)
+from sprayarm.sim._batch import bench_batch
+from sprayarm.sim._common import Outcome, Row
+from sprayarm.sim._newton import bench_newton
+from sprayarm.sim._startup import bench_startup
+from sprayarm.sim._step import bench_step
 from sprayarm.sim._timing import format_time, loop_overhead_ns
 
 
@@ -47,8 +44,8 @@ class Settings(NamedTuple):
     process_runs: int  # timed fresh processes (after one warm-up run)
 
 
-FULL = Settings(200, 300, 100, 10, 1_000_000, 7, 20_000, 3)
-QUICK = Settings(40, 60, 50, 5, 1_000_000, 3, 5_000, 3)
+FULL = Settings(500, 500, 200, 20, 1_000_000, 9, 50_000, 3)  # about 15 s on the 2-core machine
+QUICK = Settings(50, 60, 50, 5, 1_000_000, 3, 5_000, 3)  # about 8 s
 
 
 @dataclass(frozen=True)
@@ -59,6 +56,7 @@ class Report:
     quick: bool
     machine: dict[str, str]
     harness_overhead_ns: float
+    load_at_end: str
     rows: list[Row]
     checks: list[str] = field(default_factory=list)  # cross-checks, as printed
     checks_passed: bool = True
@@ -68,6 +66,7 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
     """Measure every row; print progress to stderr when echo."""
     from sprayarm import load_robot
 
+    machine = _machine.describe()  # before measuring: the load at the start
     robot = load_robot()
     rows: list[Row] = []
     checks: list[str] = []
@@ -105,8 +104,9 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
     return Report(
         date=datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
         quick=quick,
-        machine=_machine.describe(),
+        machine=machine,
         harness_overhead_ns=overhead,
+        load_at_end=_machine.load_average(),
         rows=rows,
         checks=checks,
         checks_passed=passed,
@@ -133,6 +133,10 @@ def render(report: Report) -> str:
     out.append(
         f"Per-call figures include the timing loop: an empty two-argument Python call in the "
         f"same loop costs {format_time(report.harness_overhead_ns)}."
+    )
+    out.append(
+        f"Load average at the end: {report.load_at_end} (1, 5, 15 min); other processes on the "
+        "machine slow the figures down, the batch row (all cores) most."
     )
     judged = [r for r in report.rows if r.met is not None]
     met = [r for r in judged if r.met]
@@ -163,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="sprayarm bench", description="benchmark suite: kernels against anchors"
     )
-    parser.add_argument("--quick", action="store_true", help="fewer blocks and targets (about a minute)")
+    parser.add_argument("--quick", action="store_true", help="fewer blocks, targets and repeats")
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the figures as JSON to PATH")
     args = parser.parse_args(argv)
     report = run(QUICK if args.quick else FULL, quick=args.quick)
