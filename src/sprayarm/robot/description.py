@@ -72,6 +72,7 @@ class ParameterFile:
     tip_link: str | None
     circling: NozzleCircling | None
     raw_redundancy: Mapping[str, Any]
+    raw_hydraulics: Mapping[str, Any] | None  # read by sprayarm.hydraulics
 
 
 def _check_keys(file: Path, element: str, node: Any, required: set[str], optional: set[str]) -> None:
@@ -133,7 +134,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
         "top level",
         doc,
         {"format", "urdf", "redundancy"},
-        {"name", "base_link", "tip_link", "nozzle_circling"},
+        {"name", "base_link", "tip_link", "nozzle_circling", "hydraulics"},
     )
     if doc["format"] != FORMAT:
         raise DescriptionError(path, "format", f"{doc['format']!r}; this version reads {FORMAT!r}")
@@ -163,6 +164,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
         tip_link=doc.get("tip_link"),
         circling=circling,
         raw_redundancy=doc["redundancy"],
+        raw_hydraulics=doc.get("hydraulics"),
     )
 
 
