@@ -1,0 +1,327 @@
+"""Scenarios: what to run, as a YAML file in scenarios/ or built in Python.
+
+    format: sprayarm-scenario/1
+    name: crown-arc
+    method: nullspace            # nullspace (paper 3.2) | constrained (paper 3.1)
+    control_rate: 1000 Hz
+    trajectory:
+      kind: arc                  # line | arc | raster
+      station: 8 m
+      from: -60 deg
+      to: 60 deg
+      stand_off: 1.5 m
+      speed: 0.3 m/s
+
+Dimensional values carry their unit ("0.3 m/s", "60 deg"); SI inside. An unknown key, a
+missing field, a bare number or a wrong unit raises ScenarioError naming the file, the
+line and the field. docs/scenarios.md lists every key.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+
+from sprayarm.errors import InputError
+from sprayarm.sim import trajectory as paths
+from sprayarm.sim.units import UnitError, parse_quantity
+
+FORMAT = "sprayarm-scenario/1"
+Method = Literal["nullspace", "constrained"]
+
+
+class ScenarioError(InputError):
+    """A scenario file or value that is not valid; names the file, line and field."""
+
+
+@dataclass(frozen=True)
+class LinePath:
+    """Straight nozzle motion between two poses [m, rad] at a speed [m/s]."""
+
+    start: tuple[float, float, float, float, float]
+    end: tuple[float, float, float, float, float]
+    speed_m_s: float
+    kind: Literal["line"] = "line"
+
+
+@dataclass(frozen=True)
+class ArcPath:
+    """Nozzle along a wall cross-section, jet normal to the wall."""
+
+    station_m: float
+    from_rad: float
+    to_rad: float
+    stand_off_m: float
+    speed_m_s: float
+    kind: Literal["arc"] = "arc"
+
+
+@dataclass(frozen=True)
+class RasterPath:
+    """Passes along the tunnel over a wall patch, from the bottom up."""
+
+    station_from_m: float
+    station_to_m: float
+    theta_from_rad: float
+    theta_to_rad: float
+    spacing_m: float
+    stand_off_m: float
+    speed_m_s: float
+    kind: Literal["raster"] = "raster"
+
+
+PathSpec = LinePath | ArcPath | RasterPath
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A closed-loop run: robot, method, rates and the programmed path."""
+
+    name: str
+    trajectory: PathSpec
+    method: Method = "nullspace"
+    constraint_motion: Literal["paper", "exact"] = "paper"
+    robot: Path | None = None  # a description file or directory; None: the sc30
+    control_rate_hz: float = 1000.0
+    plant_substeps: int = 4
+    seed: int = 0
+    q3_start_m: float = 0.6  # telescope 1 for the start pose (and held by "constrained")
+    wall: paths.Wall = field(default_factory=paths.Wall)
+    servo_gain: float = 8.0  # joint position feedback [1/s]
+    settle_s: float = 0.5  # time at the start pose before the path starts
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if self.method not in ("nullspace", "constrained"):
+            raise ScenarioError(f"method: {self.method!r}; valid: 'nullspace', 'constrained'")
+        if self.constraint_motion not in ("paper", "exact"):
+            raise ScenarioError(f"constraint_motion: {self.constraint_motion!r}; valid: 'paper', 'exact'")
+        checks = (
+            ("control_rate_hz", self.control_rate_hz, 10.0, 100_000.0),
+            ("plant_substeps", self.plant_substeps, 1, 1000),
+            ("servo_gain", self.servo_gain, 0.0, 1000.0),
+            ("settle_s", self.settle_s, 0.0, 3600.0),
+        )
+        for name, value, low, high in checks:
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ScenarioError(f"{name}: {value!r} is outside [{low}, {high}]")
+
+    def path_table(self) -> paths.PathTable:
+        """The sampled path of this scenario."""
+        spec = self.trajectory
+        if isinstance(spec, LinePath):
+            return paths.line(spec.start, spec.end, spec.speed_m_s)  # type: ignore[arg-type]
+        if isinstance(spec, ArcPath):
+            return paths.arc(
+                self.wall, spec.station_m, spec.from_rad, spec.to_rad, spec.stand_off_m, spec.speed_m_s
+            )
+        return paths.raster(
+            self.wall,
+            spec.station_from_m,
+            spec.station_to_m,
+            spec.theta_from_rad,
+            spec.theta_to_rad,
+            spec.spacing_m,
+            spec.stand_off_m,
+            spec.speed_m_s,
+        )
+
+
+# -- reading files, with line numbers ---------------------------------------------------
+
+
+class _Reader:
+    """Values of a composed YAML document with the line of every key."""
+
+    def __init__(self, path: Path, text: str) -> None:
+        self.path = path
+        try:
+            root = yaml.compose(text, Loader=yaml.SafeLoader)
+        except yaml.YAMLError as err:
+            raise ScenarioError(f"{path}: not valid YAML: {str(err).replace(chr(10), ' ')}") from err
+        if not isinstance(root, yaml.MappingNode):
+            raise ScenarioError(f"{path}: line 1: the scenario must be a mapping of keys")
+        self.root = root
+
+    def fail(self, node: yaml.Node, field_name: str, problem: str) -> ScenarioError:
+        return ScenarioError(f"{self.path}: line {node.start_mark.line + 1}: {field_name}: {problem}")
+
+    def mapping(
+        self, node: yaml.Node, where: str, required: set[str], optional: set[str]
+    ) -> dict[str, yaml.Node]:
+        if not isinstance(node, yaml.MappingNode):
+            raise self.fail(node, where, "expected a mapping of keys")
+        out: dict[str, yaml.Node] = {}
+        for key_node, value_node in node.value:
+            key = str(key_node.value)
+            name = f"{where}.{key}" if where else key
+            if key not in required | optional:
+                raise self.fail(
+                    key_node, name, f"unknown key; valid here: {', '.join(sorted(required | optional))}"
+                )
+            if key in out:
+                raise self.fail(key_node, name, "given twice")
+            out[key] = value_node
+        missing = required - set(out)
+        if missing:
+            raise self.fail(node, where or "scenario", f"missing field(s): {', '.join(sorted(missing))}")
+        return out
+
+    def scalar(self, node: yaml.Node, name: str) -> Any:
+        if not isinstance(node, yaml.ScalarNode):
+            raise self.fail(node, name, "expected a single value")
+        return yaml.safe_load(yaml.serialize(node))
+
+    def quantity(self, node: yaml.Node, name: str, dimension: str) -> float:
+        try:
+            return parse_quantity(self.scalar(node, name), dimension)
+        except UnitError as err:
+            raise self.fail(node, name, str(err)) from None
+
+    def number(self, node: yaml.Node, name: str, *, integer: bool = False) -> float:
+        value = self.scalar(node, name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(node, name, f"{value!r} is not a finite number")
+        if integer and value != int(value):
+            raise self.fail(node, name, f"{value!r} is not a whole number")
+        return float(value)
+
+    def choice(self, node: yaml.Node, name: str, valid: tuple[str, ...]) -> str:
+        value = self.scalar(node, name)
+        if value not in valid:
+            raise self.fail(node, name, f"{value!r}; valid: {', '.join(valid)}")
+        return str(value)
+
+
+_POSE_KEYS = {"x": "length", "y": "length", "z": "length", "alpha": "angle", "beta": "angle"}
+
+
+def _pose(reader: _Reader, node: yaml.Node, name: str) -> tuple[float, float, float, float, float]:
+    fields = reader.mapping(node, name, set(_POSE_KEYS), set())
+    x, y, z, alpha, beta = (reader.quantity(fields[k], f"{name}.{k}", d) for k, d in _POSE_KEYS.items())
+    return (x, y, z, alpha, beta)
+
+
+def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
+    if not isinstance(node, yaml.MappingNode):
+        raise reader.fail(node, "trajectory", "expected a mapping with a kind")
+    kinds = {str(k.value): v for k, v in node.value}
+    if "kind" not in kinds:
+        raise reader.fail(node, "trajectory", "missing field(s): kind")
+    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster"))
+    q = reader.quantity
+    if kind == "line":
+        f = reader.mapping(node, "trajectory", {"kind", "from", "to", "speed"}, set())
+        return LinePath(
+            start=_pose(reader, f["from"], "trajectory.from"),
+            end=_pose(reader, f["to"], "trajectory.to"),
+            speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+        )
+    if kind == "arc":
+        f = reader.mapping(node, "trajectory", {"kind", "station", "from", "to", "stand_off", "speed"}, set())
+        return ArcPath(
+            station_m=q(f["station"], "trajectory.station", "length"),
+            from_rad=q(f["from"], "trajectory.from", "angle"),
+            to_rad=q(f["to"], "trajectory.to", "angle"),
+            stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length"),
+            speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+        )
+    keys = {"kind", "station_from", "station_to", "from", "to", "spacing", "stand_off", "speed"}
+    f = reader.mapping(node, "trajectory", keys, set())
+    return RasterPath(
+        station_from_m=q(f["station_from"], "trajectory.station_from", "length"),
+        station_to_m=q(f["station_to"], "trajectory.station_to", "length"),
+        theta_from_rad=q(f["from"], "trajectory.from", "angle"),
+        theta_to_rad=q(f["to"], "trajectory.to", "angle"),
+        spacing_m=q(f["spacing"], "trajectory.spacing", "length"),
+        stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length"),
+        speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read a scenario file. Raises ScenarioError naming the file, line and field."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: the scenario file does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"{path}: cannot be read: {err}") from err
+    reader = _Reader(path, text)
+    optional = {
+        "description",
+        "robot",
+        "method",
+        "constraint_motion",
+        "control_rate",
+        "plant_substeps",
+        "seed",
+        "start",
+        "wall",
+        "servo_gain",
+        "settle",
+    }
+    f = reader.mapping(reader.root, "", {"format", "name", "trajectory"}, optional)
+    if reader.scalar(f["format"], "format") != FORMAT:
+        raise reader.fail(f["format"], "format", f"this version reads {FORMAT!r}")
+    values: dict[str, Any] = {"name": str(reader.scalar(f["name"], "name"))}
+    values["trajectory"] = _trajectory(reader, f["trajectory"])
+    if "description" in f:
+        values["description"] = str(reader.scalar(f["description"], "description"))
+    if "robot" in f:
+        robot = str(reader.scalar(f["robot"], "robot"))
+        values["robot"] = None if robot == "sc30" else (path.parent / robot)
+    if "method" in f:
+        values["method"] = reader.choice(f["method"], "method", ("nullspace", "constrained"))
+    if "constraint_motion" in f:
+        values["constraint_motion"] = reader.choice(
+            f["constraint_motion"], "constraint_motion", ("paper", "exact")
+        )
+    if "control_rate" in f:
+        values["control_rate_hz"] = reader.quantity(f["control_rate"], "control_rate", "frequency")
+    if "plant_substeps" in f:
+        values["plant_substeps"] = int(reader.number(f["plant_substeps"], "plant_substeps", integer=True))
+    if "seed" in f:
+        values["seed"] = int(reader.number(f["seed"], "seed", integer=True))
+    if "servo_gain" in f:
+        values["servo_gain"] = reader.number(f["servo_gain"], "servo_gain")
+    if "settle" in f:
+        values["settle_s"] = reader.quantity(f["settle"], "settle", "time")
+    if "start" in f:
+        start = reader.mapping(f["start"], "start", set(), {"q3"})
+        if "q3" in start:
+            values["q3_start_m"] = reader.quantity(start["q3"], "start.q3", "length")
+    if "wall" in f:
+        wall = reader.mapping(f["wall"], "wall", set(), {"radius", "centre_height"})
+        values["wall"] = paths.Wall(
+            radius_m=reader.quantity(wall["radius"], "wall.radius", "length") if "radius" in wall else 5.25,
+            centre_height_m=(
+                reader.quantity(wall["centre_height"], "wall.centre_height", "length")
+                if "centre_height" in wall
+                else 2.2
+            ),
+        )
+    try:
+        return Scenario(**values)
+    except ScenarioError as err:
+        raise ScenarioError(f"{path}: {err}") from None
+
+
+def scenario_to_mapping(scenario: Scenario) -> Mapping[str, Any]:
+    """The scenario as plain values (SI), for summaries."""
+    spec = scenario.trajectory
+    return {
+        "name": scenario.name,
+        "method": scenario.method,
+        "constraint_motion": scenario.constraint_motion,
+        "control_rate_hz": scenario.control_rate_hz,
+        "plant_substeps": scenario.plant_substeps,
+        "seed": scenario.seed,
+        "trajectory": {k: v for k, v in vars(spec).items()},
+    }

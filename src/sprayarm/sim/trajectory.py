@@ -1,0 +1,173 @@
+"""Programmed nozzle paths: lines, arcs and wall rasters, sampled for the closed loop.
+
+A path is a table of task poses x(s) and tangents dx/ds over its parameter s, the time
+[s] the path takes at its nominal speed. The loop advances s by sigma * dt each tick,
+sigma in [0, 1] the saturation factor, so a slowed nozzle keeps to the path instead of
+cutting corners. Poses are [x, y, z, alpha, beta] in frame O (paper eq. 2).
+
+Wall paths use a circular tunnel section: radius R, centre on the tunnel axis at height
+h above the road (frame O on the road, x along the axis). A wall point at angle theta
+from the crown towards +y is c + R (0, sin theta, cos theta); the jet normal to the wall
+points outwards, d = (0, sin theta, cos theta), so alpha = -theta and beta = 0.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError
+
+FloatArray = NDArray[np.float64]
+
+#: Sampling step of the path tables [s of nominal time]: 1 ms, the default control period.
+SAMPLE_S = 1e-3
+
+
+@dataclass(frozen=True)
+class PathTable:
+    """x(s) (N, 5) and dx/ds (N, 5) at s = 0, ds, 2 ds, ... (N,) [s]."""
+
+    s: FloatArray
+    x: FloatArray
+    dxds: FloatArray
+    description: str
+
+    @property
+    def duration_s(self) -> float:
+        """Duration at the nominal speed [s]."""
+        return float(self.s[-1])
+
+    @property
+    def length_m(self) -> float:
+        """Length of the nozzle path [m]."""
+        return float(np.linalg.norm(np.diff(self.x[:, :3], axis=0), axis=1).sum())
+
+
+def _table(points: FloatArray, duration_s: float, description: str) -> PathTable:
+    """A table from poses sampled uniformly in s over [0, duration_s]."""
+    count = len(points)
+    s = np.linspace(0.0, duration_s, count)
+    unwrapped = points.copy()
+    unwrapped[:, 3] = np.unwrap(points[:, 3])
+    dxds = np.gradient(unwrapped, s, axis=0, edge_order=2)
+    unwrapped.setflags(write=False)
+    dxds.setflags(write=False)
+    s.setflags(write=False)
+    return PathTable(s=s, x=unwrapped, dxds=dxds, description=description)
+
+
+def _samples(duration_s: float) -> int:
+    return max(3, round(duration_s / SAMPLE_S) + 1)
+
+
+def _positive(name: str, value: float) -> float:
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name}: {value!r} must be a positive finite number")
+    return value
+
+
+def line(start: FloatArray, end: FloatArray, speed_m_s: float) -> PathTable:
+    """Straight nozzle motion from pose start to pose end (5,) at speed [m/s]; the jet
+    angles move linearly (alpha the short way round)."""
+    speed = _positive("speed_m_s", speed_m_s)
+    start = np.asarray(start, dtype=float)
+    end = np.asarray(end, dtype=float)
+    delta = end - start
+    delta[3] = (delta[3] + math.pi) % (2 * math.pi) - math.pi
+    length = float(np.linalg.norm(delta[:3]))
+    if length == 0.0:
+        raise InputError("line: start and end positions are the same; a line needs a length")
+    duration = length / speed
+    u = np.linspace(0.0, 1.0, _samples(duration))[:, None]
+    return _table(start + u * delta, duration, f"line {length:.2f} m at {speed:.3g} m/s")
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A circular tunnel wall: radius [m], centre height above the road [m]."""
+
+    radius_m: float = 5.25
+    centre_height_m: float = 2.2
+
+    def pose(self, station_m: float, theta_rad: float, stand_off_m: float) -> FloatArray:
+        """Nozzle pose at a tunnel station, an angle from the crown and a stand-off,
+        jet normal to the wall."""
+        radius = self.radius_m - stand_off_m
+        return np.array(
+            [
+                station_m,
+                radius * math.sin(theta_rad),
+                self.centre_height_m + radius * math.cos(theta_rad),
+                -theta_rad,
+                0.0,
+            ]
+        )
+
+
+def arc(
+    wall: Wall, station_m: float, from_rad: float, to_rad: float, stand_off_m: float, speed_m_s: float
+) -> PathTable:
+    """Nozzle along a cross-section of the wall from one angle to another at a stand-off,
+    jet normal to the wall, at speed [m/s] along the nozzle path."""
+    speed = _positive("speed_m_s", speed_m_s)
+    radius = _positive("wall radius - stand_off", wall.radius_m - stand_off_m)
+    length = radius * abs(to_rad - from_rad)
+    if length == 0.0:
+        raise InputError("arc: from and to angles are the same; an arc needs a length")
+    duration = length / speed
+    thetas = np.linspace(from_rad, to_rad, _samples(duration))
+    points = np.array([wall.pose(station_m, t, stand_off_m) for t in thetas])
+    return _table(
+        points,
+        duration,
+        f"arc {math.degrees(from_rad):.0f}..{math.degrees(to_rad):.0f} deg at {station_m:g} m,"
+        f" {stand_off_m:g} m stand-off, {speed:.3g} m/s",
+    )
+
+
+def raster(
+    wall: Wall,
+    station_from_m: float,
+    station_to_m: float,
+    theta_from_rad: float,
+    theta_to_rad: float,
+    spacing_m: float,
+    stand_off_m: float,
+    speed_m_s: float,
+) -> PathTable:
+    """A raster over a wall patch: passes along the tunnel from station_from to
+    station_to, alternating direction, stepped by `spacing_m` (on the wall) from
+    theta_from up to theta_to (spray from the bottom of the wall up), jet normal to the
+    wall, at speed [m/s] along the nozzle path."""
+    speed = _positive("speed_m_s", speed_m_s)
+    spacing = _positive("spacing_m", spacing_m)
+    if station_to_m == station_from_m:
+        raise InputError("raster: the stations are the same; a pass needs a length")
+    step_rad = spacing / wall.radius_m
+    passes = max(1, math.floor(abs(theta_to_rad - theta_from_rad) / step_rad + 1e-9) + 1)
+    direction = 1.0 if theta_to_rad >= theta_from_rad else -1.0
+    corners = []
+    for k in range(passes):
+        theta = theta_from_rad + direction * k * step_rad
+        stations = (station_from_m, station_to_m) if k % 2 == 0 else (station_to_m, station_from_m)
+        corners.append(wall.pose(stations[0], theta, stand_off_m))
+        corners.append(wall.pose(stations[1], theta, stand_off_m))
+    pieces = []
+    for a, b in itertools.pairwise(corners):
+        length = float(np.linalg.norm(b[:3] - a[:3]))
+        count = max(2, round(length / speed / SAMPLE_S) + 1)
+        pieces.append(a + np.linspace(0.0, 1.0, count)[:-1, None] * (b - a))
+    pieces.append(corners[-1][None, :])
+    points = np.vstack(pieces)
+    length = float(np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1).sum())
+    return _table(
+        points,
+        length / speed,
+        f"raster {passes} passes x {abs(station_to_m - station_from_m):g} m, spacing {spacing:g} m,"
+        f" {stand_off_m:g} m stand-off, {speed:.3g} m/s",
+    )
