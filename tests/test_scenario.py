@@ -120,18 +120,22 @@ def test_python_scenarios_equal_files(tmp_path: Path) -> None:
     np.testing.assert_allclose(loaded.path_table().x, built.path_table().x, atol=1e-12)
 
 
-def test_paths_have_the_nominal_speed() -> None:
-    """Line, arc and raster tables: |dp/ds| equals the speed (raster: away from corners)."""
+def test_paths_have_the_nominal_speed_and_start_and_end_at_rest() -> None:
+    """Line, arc and raster tables: |dp/ds| is the speed between the ramps, zero at the
+    ends; each leg takes length / speed plus one ramp time (a raster stops at corners)."""
     wall = trajectory.Wall()
     tables = [
-        trajectory.line(np.array([7, 0, 5, 0, 0.0]), np.array([9, 1, 5, 0.2, 0.0]), 0.4),
-        trajectory.arc(wall, 8.0, -0.5, 0.5, 1.5, 0.4),
-        trajectory.raster(wall, 7.0, 9.0, 1.4, 1.0, 0.25, 1.5, 0.4),
+        (trajectory.line(np.array([7, 0, 5, 0, 0.0]), np.array([9, 1, 5, 0.2, 0.0]), 0.4), 1),
+        (trajectory.arc(wall, 8.0, -0.5, 0.5, 1.5, 0.4), 1),
+        (trajectory.raster(wall, 7.0, 9.0, 1.4, 1.0, 0.25, 1.5, 0.4), 0),
     ]
-    for table in tables:
+    for table, legs in tables:
         speed = np.linalg.norm(table.dxds[:, :3], axis=1)
         assert np.median(speed) == pytest.approx(0.4, rel=1e-3)
-        assert table.duration_s == pytest.approx(table.length_m / 0.4, rel=2e-3)
+        assert speed.max() <= 0.4 * (1 + 1e-3)
+        assert speed[0] < 1e-3 and speed[-1] < 1e-3
+        if legs:
+            assert table.duration_s == pytest.approx(table.length_m / 0.4 + trajectory.RAMP_S, rel=2e-3)
 
 
 def test_bad_path_parameters() -> None:

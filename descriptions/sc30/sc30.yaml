@@ -60,3 +60,71 @@ redundancy:
 
   # Feedback of the task error when joint velocities are integrated [1/s].
   task_feedback_gain: 5.0
+
+# Hydraulic plant (sprayarm.hydraulics): one actuator per kinematic joint (joint 9 is not
+# modelled) and one load-sensing pump. Units as in the keys (datasheet units); SI inside.
+# Every number, with its reasoning, is in README.md, section Hydraulics.
+# lever: L(q) = sqrt(ra^2 + rb^2 - 2 ra rb cos(q + phi0)), ra = base_pivot_m,
+#        rb = rod_pivot_m, phi0 = angle_offset_deg; telescope: L(q) = length_at_zero_m + q.
+# valve: deadband and saturation are fractions of the command; the spool is closed up to
+#        the deadband and fully open from the saturation on.
+hydraulics:
+  pump:
+    max_flow_lpm: 160
+    pressure_bar: 200
+  actuators:
+    boom_slew:
+      kind: rotary
+      displacement_cm3_per_rad: 4400
+      valve: {rated_flow_lpm: 40, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+    main_boom_lift:
+      kind: cylinder
+      bore_mm: 140
+      rod_mm: 90
+      stroke_mm: 710
+      lever: {base_pivot_m: 1.55, rod_pivot_m: 0.50, angle_offset_deg: 52}
+      valve: {rated_flow_lpm: 55, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+    telescope_1:
+      kind: cylinder
+      bore_mm: 100
+      rod_mm: 70
+      stroke_mm: 1850
+      telescope: {length_at_zero_m: 2.25}
+      valve: {rated_flow_lpm: 120, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_m: 10000, noise_sigma_counts: 0.5}
+    knuckle_lift:
+      kind: cylinder
+      bore_mm: 100
+      rod_mm: 63
+      stroke_mm: 430
+      lever: {base_pivot_m: 1.10, rod_pivot_m: 0.30, angle_offset_deg: 64}
+      valve: {rated_flow_lpm: 28, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+    outer_boom_swing:
+      kind: cylinder
+      bore_mm: 80
+      rod_mm: 50
+      stroke_mm: 360
+      lever: {base_pivot_m: 1.00, rod_pivot_m: 0.25, angle_offset_deg: 80}
+      valve: {rated_flow_lpm: 15, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+    telescope_2:
+      kind: cylinder
+      bore_mm: 63
+      rod_mm: 40
+      stroke_mm: 3000
+      telescope: {length_at_zero_m: 3.30}
+      valve: {rated_flow_lpm: 65, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_m: 10000, noise_sigma_counts: 0.5}
+    head_rotation:
+      kind: rotary
+      displacement_cm3_per_rad: 415
+      valve: {rated_flow_lpm: 15, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+    nozzle_tilt:
+      kind: rotary
+      displacement_cm3_per_rad: 275
+      valve: {rated_flow_lpm: 10, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
+      encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}

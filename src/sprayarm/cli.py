@@ -4,14 +4,35 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sprayarm", description="control and simulation of shotcrete spraying arms"
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("demo", help="headless demo: follow a path along a tunnel wall (null-space method)")
+    sub.add_parser(
+        "bench", help="benchmark suite: kernels against the anchors, one table (--quick, --json PATH)"
+    )
+    run = sub.add_parser("run", help="run a scenario file in the closed loop")
+    run.add_argument("scenario", type=Path, help="a scenario YAML file (see scenarios/)")
+    run.add_argument(
+        "--out", type=Path, required=True, help="folder for timeseries, summary.json, report.html"
+    )
+    run.add_argument("--format", choices=("csv", "parquet"), default="csv", help="time-series format")
+    compare = sub.add_parser("compare", help="the paper's comparison of both methods at rising speeds")
+    compare.add_argument(
+        "--out", type=Path, required=True, help="folder for comparison.md and comparison.json"
+    )
+    compare.add_argument("--quick", action="store_true", help="three speeds instead of eight")
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `sprayarm` console command."""
-    parser = argparse.ArgumentParser(prog="sprayarm", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("demo", help="headless demo: follow a path along a tunnel wall (null-space method)")
-    sub.add_parser("bench", help="benchmark suite: kernels against the anchors, one table")
+    parser = _parser()
     args, extra = parser.parse_known_args(argv)
     if args.command == "bench":  # the suite parses its own options (--quick, --json)
         from sprayarm.sim.bench import main as bench
@@ -23,7 +44,42 @@ def main(argv: list[str] | None = None) -> int:
         from sprayarm.sim.demo import main as demo
 
         return demo()
+    if args.command == "run":
+        return _run(args.scenario, args.out, args.format)
+    if args.command == "compare":
+        from sprayarm.sim.compare import SPEEDS_M_S, compare
+
+        results = compare(args.out, speeds=(0.1, 0.3, 1.0) if args.quick else SPEEDS_M_S)
+        print(
+            f"wrote {args.out / 'comparison.md'} and comparison.json ({len(results['scenarios'])} scenarios)"
+        )
+        return 0
     return 2  # pragma: no cover
+
+
+def _run(scenario_path: Path, out: Path, fmt: str) -> int:
+    from sprayarm.errors import SprayarmError
+    from sprayarm.sim.output import write_run
+    from sprayarm.sim.run import run_scenario
+    from sprayarm.sim.scenario import load_scenario
+
+    try:
+        scenario = load_scenario(scenario_path)
+        result = run_scenario(scenario)
+    except SprayarmError as err:
+        print(f"sprayarm run: {err}", file=sys.stderr)
+        return 2
+    files = write_run(result, out, fmt=fmt)
+    s = result.summary
+    print(
+        f"{scenario.name}: {s['method']}, {s['duration_s']:.1f} s,"
+        f" max error {s['tracking_error_max_m'] * 1e3:.2f} mm,"
+        f" oil {s['oil_l']:.1f} L, peak pump {s['peak_pump_demand_lpm']:.0f} L/min,"
+        f" {s['realtime_factor']:.0f}x real time"
+    )
+    for kind, path in files.items():
+        print(f"  {kind}: {path}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,7 +1,10 @@
 """Programmed nozzle paths: lines, arcs and wall rasters, sampled for the closed loop.
 
 A path is a table of task poses x(s) and tangents dx/ds over its parameter s, the time
-[s] the path takes at its nominal speed. The loop advances s by sigma * dt each tick,
+[s] the path takes at its nominal speed. Every path starts and ends at rest: the speed
+ramps up and down smoothly (a raised-cosine acceleration over RAMP_S), as a controller
+does so as not to ask a step of velocity of the hydraulics; a raster stops at each
+corner. The loop advances s by sigma * dt each tick,
 sigma in [0, 1] the saturation factor, so a slowed nozzle keeps to the path instead of
 cutting corners. Poses are [x, y, z, alpha, beta] in frame O (paper eq. 2).
 
@@ -26,6 +29,8 @@ FloatArray = NDArray[np.float64]
 
 #: Sampling step of the path tables [s of nominal time]: 1 ms, the default control period.
 SAMPLE_S = 1e-3
+#: Time to reach the nominal speed from rest, and to stop [s].
+RAMP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -65,6 +70,33 @@ def _samples(duration_s: float) -> int:
     return max(3, round(duration_s / SAMPLE_S) + 1)
 
 
+def _ramp_distance(t: FloatArray, ramp_s: float, speed: float, length: float) -> FloatArray:
+    """Distance along a path of `length` at time t with raised-cosine ramps of ramp_s at
+    both ends and `speed` in between. Total time length / speed + ramp_s."""
+    total = length / speed + ramp_s
+
+    def up(time: FloatArray) -> FloatArray:  # distance while accelerating from rest
+        time = np.clip(time, 0.0, ramp_s)
+        return np.asarray(speed * (time / 2 - ramp_s / (2 * math.pi) * np.sin(math.pi * time / ramp_s)))
+
+    cruise = speed * ramp_s / 2 + speed * (t - ramp_s)
+    distance = np.where(t <= ramp_s, up(t), np.where(t >= total - ramp_s, length - up(total - t), cruise))
+    return np.asarray(np.clip(distance, 0.0, length))
+
+
+def _timed(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
+    """Resample poses (N, 5), dense along the path, uniformly in time with ramps."""
+    steps = np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    length = float(arc[-1])
+    ramp = min(RAMP_S, length / speed)
+    total = length / speed + ramp
+    t = np.linspace(0.0, total, _samples(total))
+    distance = _ramp_distance(t, ramp, speed, length)
+    resampled = np.column_stack([np.interp(distance, arc, points[:, r]) for r in range(5)])
+    return resampled, total
+
+
 def _positive(name: str, value: float) -> float:
     if not (math.isfinite(value) and value > 0):
         raise InputError(f"{name}: {value!r} must be a positive finite number")
@@ -82,9 +114,9 @@ def line(start: FloatArray, end: FloatArray, speed_m_s: float) -> PathTable:
     length = float(np.linalg.norm(delta[:3]))
     if length == 0.0:
         raise InputError("line: start and end positions are the same; a line needs a length")
-    duration = length / speed
-    u = np.linspace(0.0, 1.0, _samples(duration))[:, None]
-    return _table(start + u * delta, duration, f"line {length:.2f} m at {speed:.3g} m/s")
+    u = np.linspace(0.0, 1.0, _samples(length / speed))[:, None]
+    points, duration = _timed(start + u * delta, speed)
+    return _table(points, duration, f"line {length:.2f} m at {speed:.3g} m/s")
 
 
 @dataclass(frozen=True)
@@ -119,9 +151,8 @@ def arc(
     length = radius * abs(to_rad - from_rad)
     if length == 0.0:
         raise InputError("arc: from and to angles are the same; an arc needs a length")
-    duration = length / speed
-    thetas = np.linspace(from_rad, to_rad, _samples(duration))
-    points = np.array([wall.pose(station_m, t, stand_off_m) for t in thetas])
+    thetas = np.linspace(from_rad, to_rad, _samples(length / speed))
+    points, duration = _timed(np.array([wall.pose(station_m, t, stand_off_m) for t in thetas]), speed)
     return _table(
         points,
         duration,
@@ -157,17 +188,17 @@ def raster(
         stations = (station_from_m, station_to_m) if k % 2 == 0 else (station_to_m, station_from_m)
         corners.append(wall.pose(stations[0], theta, stand_off_m))
         corners.append(wall.pose(stations[1], theta, stand_off_m))
-    pieces = []
-    for a, b in itertools.pairwise(corners):
+    pieces = [corners[0][None, :]]
+    total = 0.0
+    for a, b in itertools.pairwise(corners):  # each leg from rest to rest
         length = float(np.linalg.norm(b[:3] - a[:3]))
-        count = max(2, round(length / speed / SAMPLE_S) + 1)
-        pieces.append(a + np.linspace(0.0, 1.0, count)[:-1, None] * (b - a))
-    pieces.append(corners[-1][None, :])
-    points = np.vstack(pieces)
-    length = float(np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1).sum())
+        dense = a + np.linspace(0.0, 1.0, max(3, round(length / speed / SAMPLE_S) + 1))[:, None] * (b - a)
+        timed, duration = _timed(dense, speed)
+        pieces.append(timed[1:])
+        total += duration
     return _table(
-        points,
-        length / speed,
+        np.vstack(pieces),
+        total,
         f"raster {passes} passes x {abs(station_to_m - station_from_m):g} m, spacing {spacing:g} m,"
         f" {stand_off_m:g} m stand-off, {speed:.3g} m/s",
     )

@@ -1,0 +1,239 @@
+"""The paper's comparison: static constraints with Newton-Raphson (3.1) against the
+null-space method (3.2), in the closed loop with the hydraulics.
+
+For each scenario of the standard suite (scenarios/: a crown arc, a vertical side-wall
+stroke, a long translation along the tunnel that needs joint 3, a raster on a wall
+patch) and each method, the scenario runs at rising nozzle speeds. A speed counts as
+tracked when the run completes its path with the nozzle within 10 mm and the jet within
+1 deg of the reference and takes at most 5 % longer than at the nominal speed (the
+saturation slows the nozzle when an actuator or the pump runs out). Reported: the
+highest speed tracked, oil per metre of path and peak pump demand at the reference speed,
+and the share of a 10.5 m wide section each method reaches with the jet normal to the
+wall at 1.5 m.
+
+The paper says the null-space method gives a large workspace and higher dynamics at
+once; comparison.md reports what the simulation shows, whatever it is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sprayarm.resolve import NullSpaceResolver, solve_constrained
+from sprayarm.robot import Robot, load_robot
+from sprayarm.sim.output import write_summary
+from sprayarm.sim.run import RunResult, run_scenario
+from sprayarm.sim.scenario import Method, Scenario, load_scenario
+from sprayarm.sim.trajectory import Wall
+
+SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
+SPEEDS_M_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)
+REFERENCE_SPEED_M_S = 0.3
+MAX_ERROR_M = 0.010
+MAX_ANGLE_RAD = math.radians(1.0)
+MAX_SLOWDOWN = 1.05
+METHODS: tuple[Method, ...] = ("constrained", "nullspace")
+
+
+def scenarios_dir() -> Path:
+    """The shipped scenarios: inside the installed package, or the repository's."""
+    here = Path(__file__).resolve().parent.parent
+    for candidate in (here / "scenarios", here.parent.parent / "scenarios"):
+        if (candidate / "crown-arc.yaml").is_file():
+            return candidate
+    raise FileNotFoundError("the shipped scenarios are missing")
+
+
+def with_speed(scenario: Scenario, method: Method, speed_m_s: float) -> Scenario:
+    """The scenario with another method and nozzle speed."""
+    trajectory = dataclasses.replace(scenario.trajectory, speed_m_s=speed_m_s)
+    return dataclasses.replace(
+        scenario, method=method, trajectory=trajectory, name=f"{scenario.name}@{speed_m_s:g}"
+    )
+
+
+def tracked(result: RunResult) -> bool:
+    """Completed within 10 mm, 1 deg and 5 % of the nominal duration."""
+    s = result.summary
+    return bool(
+        s["completed"]
+        and s["tracking_error_max_m"] <= MAX_ERROR_M
+        and s["angle_error_max_rad"] <= MAX_ANGLE_RAD
+        and s["path_duration_s"] <= MAX_SLOWDOWN * s["nominal_path_duration_s"] + 1e-9
+    )
+
+
+def section_reach(robot: Robot, method: str, *, points: int = 73, station_m: float = 8.0) -> dict[str, Any]:
+    """Share of a 10.5 m wide circular section (centre 2.2 m up) that the method reaches
+    with the jet normal to the wall at 1.5 m, within the joint limits.
+
+    "constrained": each wall point solved by Newton-Raphson with eqs. (3)-(5), q3 at one
+    of 0, 0.6, 1.2, 1.85 m, seeded from the neighbouring solution. "nullspace": the
+    nozzle follows the section from the crown to each side with the null-space method
+    (task feedback on) until a joint leaves its limits.
+    """
+    wall = Wall(radius_m=5.25, centre_height_m=2.2)
+    angles = np.linspace(-math.pi * 0.75, math.pi * 0.75, points)  # to 135 deg each side
+    on_wall = [wall.pose(station_m, a, 1.5) for a in angles]
+    above_road = np.array([p[2] > 0.3 for p in on_wall])  # the nozzle must stay above the road
+    reached = np.zeros(points, dtype=bool)
+    crown = points // 2
+    if method == "constrained":
+        for q3 in (0.0, 0.6, 1.2, 1.85):
+            for side in (range(crown, points), range(crown, -1, -1)):
+                seed = np.zeros(robot.n_joints)
+                seed[3], seed[2] = 1.0 / 6.0, q3
+                for k in side:
+                    result = solve_constrained(robot, on_wall[k], seed, q3=q3)
+                    if result.converged and not result.violated_limits and above_road[k]:
+                        reached[k] = True
+                        seed = result.q
+    else:
+        resolver = NullSpaceResolver(robot)
+        seed = np.zeros(robot.n_joints)
+        seed[3], seed[2] = 1.0 / 6.0, 0.6
+        start = solve_constrained(robot, on_wall[crown], seed, q3=0.6)
+        for side in (range(crown, points), range(crown, -1, -1)):
+            q = start.q.copy()
+            for k in side:
+                target = on_wall[k]
+                for _ in range(100):  # the task feedback pulls the nozzle to the next point
+                    q = q + 0.02 * resolver.step(q, np.zeros(5), x_ref=target)
+                error = np.linalg.norm(robot.task(q)[:3] - target[:3])
+                if robot.violated_limits(q) or error > 1e-3 or not above_road[k]:
+                    break
+                reached[k] = True
+    share = float(reached[above_road].mean())
+    return {
+        "share": share,
+        "angles_deg": np.degrees(angles[above_road]).round(1).tolist(),
+        "reached": reached[above_road].tolist(),
+    }
+
+
+def compare(
+    out_dir: Path, *, speeds: tuple[float, ...] = SPEEDS_M_S, progress: bool = True
+) -> dict[str, Any]:
+    """Run the comparison and write comparison.json and comparison.md into out_dir."""
+    robot = load_robot()
+    folder = scenarios_dir()
+    results: dict[str, Any] = {"speeds_m_s": list(speeds), "scenarios": {}, "criteria": _criteria()}
+    for name in SUITE:
+        base = load_scenario(folder / f"{name}.yaml")
+        entry: dict[str, Any] = {"description": base.description, "methods": {}}
+        for method in METHODS:
+            runs = []
+            for speed in speeds:
+                result = run_scenario(with_speed(base, method, speed), robot=robot, progress=False)
+                s = result.summary
+                runs.append(
+                    {
+                        "speed_m_s": speed,
+                        "tracked": tracked(result),
+                        "completed": s["completed"],
+                        "tracking_error_max_m": s["tracking_error_max_m"],
+                        "angle_error_max_rad": s["angle_error_max_rad"],
+                        "path_duration_s": s["path_duration_s"],
+                        "nominal_path_duration_s": s["nominal_path_duration_s"],
+                        "oil_per_metre_l": s["oil_per_metre_l"],
+                        "peak_pump_demand_lpm": s["peak_pump_demand_lpm"],
+                        "saturation_time_s": s["saturation_time_s"],
+                        "solver_failures": s["solver_failures"],
+                    }
+                )
+                if progress:
+                    print(
+                        f"  {name:<20} {method:<12} {speed:5.2f} m/s  tracked={runs[-1]['tracked']}",
+                        flush=True,
+                    )
+            best = max((r["speed_m_s"] for r in runs if r["tracked"]), default=None)
+            reference = (
+                next(r for r in runs if r["speed_m_s"] == REFERENCE_SPEED_M_S)
+                if REFERENCE_SPEED_M_S in speeds
+                else runs[0]
+            )
+            entry["methods"][method] = {
+                "highest_tracked_speed_m_s": best,
+                "oil_per_metre_l": reference["oil_per_metre_l"],
+                "peak_pump_demand_lpm": reference["peak_pump_demand_lpm"],
+                "reference_speed_m_s": reference["speed_m_s"],
+                "runs": runs,
+            }
+        results["scenarios"][name] = entry
+    results["section_reach"] = {method: section_reach(robot, method) for method in METHODS}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_summary(results, out_dir / "comparison.json")
+    (out_dir / "comparison.md").write_text(format_markdown(results), encoding="utf-8")
+    return results
+
+
+def _criteria() -> dict[str, Any]:
+    return {
+        "max_error_m": MAX_ERROR_M,
+        "max_angle_rad": MAX_ANGLE_RAD,
+        "max_slowdown": MAX_SLOWDOWN,
+        "reference_speed_m_s": REFERENCE_SPEED_M_S,
+    }
+
+
+def _speed(value: float | None) -> str:
+    return "none" if value is None else f"{value:g} m/s"
+
+
+def format_markdown(results: dict[str, Any]) -> str:
+    """comparison.md: one table per figure, then what it shows."""
+    lines = [
+        "# Static constraints (paper 3.1) against the null-space method (paper 3.2)",
+        "",
+        "Closed loop with the hydraulic plant of the sc30 description. A speed is tracked when",
+        "the run completes with the nozzle within 10 mm and the jet within 1 deg of the path and",
+        "takes at most 5 % longer than nominal. Oil and pump demand at "
+        f"{results['criteria']['reference_speed_m_s']:g} m/s. Speeds tried: "
+        + ", ".join(f"{v:g}" for v in results["speeds_m_s"])
+        + " m/s.",
+        "",
+        "| scenario | method | highest speed tracked | oil per metre [L/m] | peak pump demand [L/min] |",
+        "|---|---|---|---|---|",
+    ]
+    for name, entry in results["scenarios"].items():
+        for method, m in entry["methods"].items():
+            oil = m["oil_per_metre_l"]
+            lines.append(
+                f"| {name} | {method} | {_speed(m['highest_tracked_speed_m_s'])} |"
+                f" {oil:.2f} | {m['peak_pump_demand_lpm']:.0f} |"
+            )
+    lines += ["", "| method | share of the 10.5 m section reached |", "|---|---|"]
+    for method, reach in results["section_reach"].items():
+        lines.append(f"| {method} | {reach['share'] * 100:.0f} % |")
+    lines += ["", "## What the simulation shows", ""]
+    faster = [
+        name
+        for name, e in results["scenarios"].items()
+        if (e["methods"]["nullspace"]["highest_tracked_speed_m_s"] or 0)
+        > (e["methods"]["constrained"]["highest_tracked_speed_m_s"] or 0)
+    ]
+    slower = [
+        name
+        for name, e in results["scenarios"].items()
+        if (e["methods"]["nullspace"]["highest_tracked_speed_m_s"] or 0)
+        < (e["methods"]["constrained"]["highest_tracked_speed_m_s"] or 0)
+    ]
+    lines.append(
+        "- The null-space method tracks a higher nozzle speed in"
+        f" {len(faster)} of {len(results['scenarios'])}"
+        f" scenarios ({', '.join(faster) or 'none'}); the static constraints in {len(slower)}"
+        f" ({', '.join(slower) or 'none'})."
+    )
+    reach = results["section_reach"]
+    lines.append(
+        f"- Workspace: the null-space method reaches {reach['nullspace']['share'] * 100:.0f} %"
+        f" of the section, the static constraints {reach['constrained']['share'] * 100:.0f} %"
+        " (q3 chosen from 0, 0.6, 1.2, 1.85 m)."
+    )
+    lines.append("")
+    return "\n".join(lines)

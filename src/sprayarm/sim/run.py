@@ -1,0 +1,200 @@
+"""Run a scenario in the closed loop and measure it.
+
+`run_scenario(scenario)` finds the start pose (paper 3.1 from the home pose), builds the
+compiled loop's inputs (path table, resolver, hydraulics, encoder noise from the seed),
+runs `sim.loop.run_loop` in chunks (a progress bar for long runs) and returns a RunResult
+with the time series and the summary. The same scenario and seed give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
+from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, solve_constrained
+from sprayarm.robot import Robot, load_robot
+from sprayarm.sim import loop
+from sprayarm.sim.scenario import Scenario, ScenarioError, scenario_to_mapping
+
+FloatArray = NDArray[np.float64]
+M3S_TO_LPM = 60_000.0
+CAP_MARGIN = 0.9  # the resolved velocity may use 90 % of each cap and of the pump
+CHUNK_TICKS = 5_000
+PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Time series (one row per control tick) and the summary of a run."""
+
+    scenario: Scenario
+    joint_names: tuple[str, ...]
+    time_s: FloatArray  # (T,)
+    path_s: FloatArray  # (T,) path parameter [s of nominal time]
+    sigma: FloatArray  # (T,) path speed factor
+    mu: FloatArray  # (T,) overall speed factor
+    limited_by: FloatArray  # (T,) -1 none, joint index, n = pump
+    pump_demand_m3s: FloatArray  # (T,)
+    supply_factor: FloatArray  # (T,)
+    position_error_m: FloatArray  # (T,)
+    angle_error_rad: FloatArray  # (T,)
+    solver_failed: FloatArray  # (T,)
+    q: FloatArray  # (T, n) true joint positions
+    q_set: FloatArray  # (T, n) joint setpoints
+    flows_m3s: FloatArray  # (T, n) signed oil flow per joint
+    x: FloatArray  # (T, 5) nozzle task pose
+    x_ref: FloatArray  # (T, 5) reference pose
+    pump_limit_m3s: float
+    summary: dict[str, Any]
+
+
+def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
+    seed = np.zeros(robot.n_joints)
+    seed[3] = 1.0 / 6.0  # eq. (4) at q2 = 0
+    seed[2] = q3
+    result = solve_constrained(robot, x_start, seed, q3=q3)
+    if not result.converged:
+        raise ScenarioError(
+            f"the start pose {np.round(x_start, 3).tolist()} is not reachable: {result.reason}"
+        )
+    if result.violated_limits:
+        raise ScenarioError(
+            f"the start pose {np.round(x_start, 3).tolist()} needs joints beyond their limits:"
+            f" {', '.join(result.violated_limits)}"
+        )
+    return np.asarray(result.q)
+
+
+def run_scenario(
+    scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
+) -> RunResult:
+    """Run the scenario; see the module docstring."""
+    robot = robot if robot is not None else load_robot(scenario.robot)
+    hydraulics = load_hydraulics(robot)
+    table = scenario.path_table()
+    dt = 1.0 / scenario.control_rate_hz
+    q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
+    resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
+    solver = ConstrainedSolver(robot)
+    settle = round(scenario.settle_s / dt)
+    # room for the path at a fifth of its nominal speed, plus settling at both ends
+    steps = round(table.duration_s / dt * 5) + 2 * settle + 10
+    rng = np.random.default_rng(scenario.seed)
+    noise = rng.standard_normal((steps, robot.n_joints))
+    rows = steps + 1
+    scalars = np.zeros((rows, loop.SCALAR_COLUMNS))
+    q_log, q_set_log, flow_log = (np.zeros((rows, robot.n_joints)) for _ in range(3))
+    x_log, x_ref_log = np.zeros((rows, 5)), np.zeros((rows, 5))
+    state = loop.initial_state(q0)
+    hyd_packed = pack_hydraulics(hydraulics)
+    method = loop.NULLSPACE if scenario.method == "nullspace" else loop.CONSTRAINED
+    caps = np.ascontiguousarray(robot.velocity_limits * CAP_MARGIN)
+    pump = hydraulics.pump.max_flow_m3s * CAP_MARGIN
+    lead = np.ascontiguousarray(hydraulics.spool_time_constant_s)
+    show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
+    started = time.perf_counter()
+    end, k = 0, 0
+    while end == 0:
+        k_stop = min(k + CHUNK_TICKS, steps)
+        end = loop.run_loop(
+            method,
+            table.x,
+            table.dxds,
+            table.s[1] - table.s[0],
+            settle,
+            state,
+            k,
+            k_stop,
+            dt,
+            scenario.plant_substeps,
+            resolver._packed,
+            solver._packed,
+            scenario.q3_start_m,
+            hyd_packed,
+            caps,
+            pump,
+            scenario.servo_gain,
+            lead,
+            noise,
+            scalars,
+            q_log,
+            q_set_log,
+            flow_log,
+            x_log,
+            x_ref_log,
+        )
+        k = k_stop
+        if show:
+            print(f"\r{scenario.name}: {k * dt:7.1f} s simulated", end="", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - started
+    if show:
+        print(file=sys.stderr)
+    cut = slice(0, end)
+    result = RunResult(
+        scenario=scenario,
+        joint_names=robot.joint_names,
+        time_s=scalars[cut, loop.LOG_T].copy(),
+        path_s=scalars[cut, loop.LOG_S].copy(),
+        sigma=scalars[cut, loop.LOG_SIGMA].copy(),
+        mu=scalars[cut, loop.LOG_MU].copy(),
+        limited_by=scalars[cut, loop.LOG_LIMITED_BY].copy(),
+        pump_demand_m3s=scalars[cut, loop.LOG_PUMP_DEMAND].copy(),
+        supply_factor=scalars[cut, loop.LOG_SUPPLY].copy(),
+        position_error_m=scalars[cut, loop.LOG_POS_ERROR].copy(),
+        angle_error_rad=scalars[cut, loop.LOG_ANGLE_ERROR].copy(),
+        solver_failed=scalars[cut, loop.LOG_SOLVER_FAIL].copy(),
+        q=q_log[cut].copy(),
+        q_set=q_set_log[cut].copy(),
+        flows_m3s=flow_log[cut].copy(),
+        x=x_log[cut].copy(),
+        x_ref=x_ref_log[cut].copy(),
+        pump_limit_m3s=hydraulics.pump.max_flow_m3s,
+        summary={},
+    )
+    result.summary.update(summarise(result, table.duration_s, table.length_m, wall, dt))
+    return result
+
+
+def summarise(
+    result: RunResult, nominal_s: float, length_m: float, wall_s: float, dt: float
+) -> dict[str, Any]:
+    """The figures of summary.json (SI, with the unit in each name)."""
+    duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
+    completed = bool(len(result.path_s) and result.path_s[-1] >= nominal_s - 1e-9)
+    slowed = (result.sigma * result.mu < 0.999) & (result.path_s < nominal_s)
+    oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
+    moving = result.path_s > 0
+    path_time = float(moving.sum() * dt)
+    summary: dict[str, Any] = {
+        "scenario": dict(scenario_to_mapping(result.scenario)),
+        "method": result.scenario.method,
+        "duration_s": duration,
+        "nominal_path_duration_s": nominal_s,
+        "path_duration_s": path_time,
+        "path_length_m": length_m,
+        "completed": completed,
+        "tracking_error_max_m": float(result.position_error_m.max()),
+        "tracking_error_rms_m": float(math.sqrt(np.mean(result.position_error_m**2))),
+        "angle_error_max_rad": float(result.angle_error_rad.max()),
+        "oil_l": oil_m3 * 1000.0,
+        "oil_per_metre_l": oil_m3 * 1000.0 / length_m if length_m > 0 else None,
+        "peak_pump_demand_lpm": float(result.pump_demand_m3s.max() * M3S_TO_LPM),
+        "pump_limit_lpm": result.pump_limit_m3s * M3S_TO_LPM,
+        "pump_starved_time_s": float((result.supply_factor < 0.999).sum() * dt),
+        "saturation_time_s": float(slowed.sum() * dt),
+        "solver_failures": int(result.solver_failed.sum()),
+        "realtime_factor": duration / wall_s if wall_s > 0 else None,
+        "wall_time_s": wall_s,
+        "joint_oil_l": {
+            name: float(np.abs(result.flows_m3s[:, i]).sum() * dt * 1000.0)
+            for i, name in enumerate(result.joint_names)
+        },
+    }
+    return summary
