@@ -135,7 +135,9 @@ def test_paths_have_the_nominal_speed_and_start_and_end_at_rest() -> None:
         assert speed.max() <= 0.4 * (1 + 1e-3)
         assert speed[0] < 1e-3 and speed[-1] < 1e-3
         if legs:
-            assert table.duration_s == pytest.approx(table.length_m / 0.4 + trajectory.RAMP_S, rel=2e-3)
+            assert table.duration_s == pytest.approx(
+                table.length_m / 0.4 + trajectory.ramp_time(0.4), rel=2e-3
+            )
 
 
 def test_bad_path_parameters() -> None:

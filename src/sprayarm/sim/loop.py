@@ -52,7 +52,14 @@ LOG_SUPPLY = 6  # pump supply factor (1: enough oil)
 LOG_POS_ERROR = 7  # |p_true - p_ref| [m]
 LOG_ANGLE_ERROR = 8  # max(|alpha err|, |beta err|) [rad]
 LOG_SOLVER_FAIL = 9  # 1 when the Newton-Raphson solve of this tick failed (method 3.1)
-SCALAR_COLUMNS = 10
+LOG_FAULT = 10  # 0 running; FAULT_* once the supervisor stopped the run
+SCALAR_COLUMNS = 11
+
+# why the supervisor stops a run early
+FAULT_NONE = 0
+FAULT_FOLLOWING_ERROR = 1  # the nozzle left the path by more than FOLLOWING_ERROR_M
+FAULT_UNREACHABLE = 2  # Newton-Raphson found no in-limit solution for settle_steps ticks
+FOLLOWING_ERROR_M = 0.2
 
 NULLSPACE = 0
 CONSTRAINED = 1
@@ -86,7 +93,8 @@ STATE_SIGMA = 4
 STATE_MU = 5
 STATE_LIMITED = 6
 STATE_FAILED = 7
-STATE_SCALARS = 8
+STATE_FAILED_TICKS = 8
+STATE_SCALARS = 9
 
 
 def initial_state(q0: np.ndarray) -> np.ndarray:
@@ -133,8 +141,9 @@ def run_loop(  # type: ignore[no-untyped-def]
     """Run ticks k_start .. k_stop - 1 from `state` (updated in place; see initial_state).
     Log row k is the state at the start of tick k. Returns 0 when the run goes on (call
     again from k_stop), else the number of log rows: the run ends after len(noise) ticks,
-    or when the path is done and the arm has then held its end pose for settle_steps
-    ticks."""
+    when the path is done and the arm has then held its end pose for settle_steps ticks,
+    or when the supervisor stops it (LOG_FAULT: the nozzle more than FOLLOWING_ERROR_M off
+    the path, or no in-limit Newton-Raphson solution for settle_steps ticks)."""
     steps, n = noise.shape
     o = STATE_SCALARS
     q_true = state[o : o + n]
@@ -170,6 +179,8 @@ def run_loop(  # type: ignore[no-untyped-def]
     mu = state[STATE_MU]
     limited = int(state[STATE_LIMITED])
     failed = int(state[STATE_FAILED])
+    failed_ticks = int(state[STATE_FAILED_TICKS])
+    fault = FAULT_NONE
     end = 0
     for k in range(k_start, min(k_stop, steps) + 1):
         # log the state at the start of tick k
@@ -191,6 +202,13 @@ def run_loop(  # type: ignore[no-untyped-def]
         scalars[k, LOG_POS_ERROR] = math.sqrt(err_p)
         scalars[k, LOG_ANGLE_ERROR] = max(err_a, err_b)
         scalars[k, LOG_SOLVER_FAIL] = failed
+        if k != k_start or k == 0:  # the first row of a later chunk repeats the last one
+            failed_ticks = failed_ticks + 1 if failed == 1 else 0
+        if math.sqrt(err_p) > FOLLOWING_ERROR_M:
+            fault = FAULT_FOLLOWING_ERROR
+        elif failed_ticks > settle_steps:
+            fault = FAULT_UNREACHABLE
+        scalars[k, LOG_FAULT] = fault
         for i in range(n):
             q_true_log[k, i] = q_true[i]
             q_set_log[k, i] = q_set[i]
@@ -198,8 +216,8 @@ def run_loop(  # type: ignore[no-untyped-def]
         for r in range(5):
             x_log[k, r] = x_true[r]
             x_ref_log[k, r] = x_ref[r]
-        if k == steps:
-            end = steps + 1
+        if k == steps or fault != FAULT_NONE:
+            end = k + 1
             break
         if k == k_stop:
             end = 0  # not finished: the next chunk starts at tick k_stop
@@ -242,7 +260,7 @@ def run_loop(  # type: ignore[no-untyped-def]
             for attempt in range(3):  # shorten the step along the path until it is feasible
                 _reference(path_x, path_dxds, ds, s + sigma * dt, x_next, dxds)
                 result = newton_kernel(x_next, q_set, hold_value, newton_packed, q_new)
-                if result[0] != 0.0:
+                if result[0] != 0.0 or result[4] != 0.0:  # no solution, or one beyond a limit
                     failed = 1
                     break
                 for i in range(n):
@@ -285,4 +303,5 @@ def run_loop(  # type: ignore[no-untyped-def]
     state[STATE_MU] = mu
     state[STATE_LIMITED] = limited
     state[STATE_FAILED] = failed
+    state[STATE_FAILED_TICKS] = failed_ticks
     return end

@@ -46,6 +46,7 @@ class RunResult:
     position_error_m: FloatArray  # (T,)
     angle_error_rad: FloatArray  # (T,)
     solver_failed: FloatArray  # (T,)
+    fault: str | None  # why the supervisor stopped the run early, if it did
     q: FloatArray  # (T, n) true joint positions
     q_set: FloatArray  # (T, n) joint setpoints
     flows_m3s: FloatArray  # (T, n) signed oil flow per joint
@@ -53,6 +54,27 @@ class RunResult:
     x_ref: FloatArray  # (T, 5) reference pose
     pump_limit_m3s: float
     summary: dict[str, Any]
+
+
+FAULTS = {loop.FAULT_FOLLOWING_ERROR: "following error", loop.FAULT_UNREACHABLE: "unreachable"}
+
+
+def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> FloatArray:
+    """The start pose moved, nozzle fixed, onto the null-space constraints (eqs. 3, 4, 15)
+    before the run, so that the run does not begin with the internal motion that pulls
+    the constraints to zero (kinematic, exact constraint motion at 2 1/s, 30 s)."""
+    exact = NullSpaceResolver(
+        resolver.robot, constraint_motion="exact", gains=np.full(len(resolver.gains), 2.0)
+    )
+    zero = np.zeros(5)
+    for _ in range(3000):
+        q = q + 0.01 * exact.step(q, zero, x_ref=x_ref)
+    if resolver.robot.violated_limits(q):
+        raise ScenarioError(
+            "the start pose on the null-space constraints needs joints beyond their limits:"
+            f" {', '.join(resolver.robot.violated_limits(q))}"
+        )
+    return q
 
 
 def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
@@ -83,6 +105,8 @@ def run_scenario(
     q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
     resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
     solver = ConstrainedSolver(robot)
+    if scenario.method == "nullspace" and resolver.gains.size:
+        q0 = _settled(resolver, q0, table.x[0])
     settle = round(scenario.settle_s / dt)
     # room for the path at a fifth of its nominal speed, plus settling at both ends
     steps = round(table.duration_s / dt * 5) + 2 * settle + 10
@@ -150,6 +174,7 @@ def run_scenario(
         position_error_m=scalars[cut, loop.LOG_POS_ERROR].copy(),
         angle_error_rad=scalars[cut, loop.LOG_ANGLE_ERROR].copy(),
         solver_failed=scalars[cut, loop.LOG_SOLVER_FAIL].copy(),
+        fault=FAULTS.get(int(scalars[end - 1, loop.LOG_FAULT])),
         q=q_log[cut].copy(),
         q_set=q_set_log[cut].copy(),
         flows_m3s=flow_log[cut].copy(),
@@ -167,11 +192,12 @@ def summarise(
 ) -> dict[str, Any]:
     """The figures of summary.json (SI, with the unit in each name)."""
     duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
-    completed = bool(len(result.path_s) and result.path_s[-1] >= nominal_s - 1e-9)
-    slowed = (result.sigma * result.mu < 0.999) & (result.path_s < nominal_s)
+    on_path = result.path_s < nominal_s - 1e-9
+    completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None)
+    started = result.path_s > 0
+    slowed = (result.sigma * result.mu < 0.999) & on_path & started
     oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
-    moving = result.path_s > 0
-    path_time = float(moving.sum() * dt)
+    path_time = float((started & on_path).sum() * dt) + (dt if completed else 0.0)
     summary: dict[str, Any] = {
         "scenario": dict(scenario_to_mapping(result.scenario)),
         "method": result.scenario.method,
@@ -180,6 +206,7 @@ def summarise(
         "path_duration_s": path_time,
         "path_length_m": length_m,
         "completed": completed,
+        "fault": result.fault,
         "tracking_error_max_m": float(result.position_error_m.max()),
         "tracking_error_rms_m": float(math.sqrt(np.mean(result.position_error_m**2))),
         "angle_error_max_rad": float(result.angle_error_rad.max()),

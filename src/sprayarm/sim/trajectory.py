@@ -3,8 +3,8 @@
 A path is a table of task poses x(s) and tangents dx/ds over its parameter s, the time
 [s] the path takes at its nominal speed. Every path starts and ends at rest: the speed
 ramps up and down smoothly (a raised-cosine acceleration over RAMP_S), as a controller
-does so as not to ask a step of velocity of the hydraulics; a raster stops at each
-corner. The loop advances s by sigma * dt each tick,
+does so as not to ask a step of velocity of the hydraulics (peak acceleration at most
+MAX_ACCELERATION_M_S2); a raster stops at each corner. The loop advances s by sigma * dt each tick,
 sigma in [0, 1] the saturation factor, so a slowed nozzle keeps to the path instead of
 cutting corners. Poses are [x, y, z, alpha, beta] in frame O (paper eq. 2).
 
@@ -29,8 +29,16 @@ FloatArray = NDArray[np.float64]
 
 #: Sampling step of the path tables [s of nominal time]: 1 ms, the default control period.
 SAMPLE_S = 1e-3
-#: Time to reach the nominal speed from rest, and to stop [s].
+#: Shortest time to reach the nominal speed from rest, and to stop [s] ...
 RAMP_S = 0.5
+#: ... longer for fast paths, so that the peak acceleration stays within this [m/s^2].
+MAX_ACCELERATION_M_S2 = 0.6
+
+
+def ramp_time(speed: float) -> float:
+    """Duration of the raised-cosine ramp to `speed` [m/s]: at least RAMP_S, and long
+    enough for a peak acceleration (pi/2 speed/ramp) of at most MAX_ACCELERATION_M_S2."""
+    return max(RAMP_S, math.pi * speed / (2.0 * MAX_ACCELERATION_M_S2))
 
 
 @dataclass(frozen=True)
@@ -89,7 +97,7 @@ def _timed(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
     steps = np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     length = float(arc[-1])
-    ramp = min(RAMP_S, length / speed)
+    ramp = min(ramp_time(speed), length / speed)
     total = length / speed + ramp
     t = np.linspace(0.0, total, _samples(total))
     distance = _ramp_distance(t, ramp, speed, length)
