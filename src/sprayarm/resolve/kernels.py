@@ -16,6 +16,7 @@ from sprayarm.robot.kernels import (
     BAD_LENGTH,
     F1,
     I64,
+    IN1,
     JOINT_STRIDE,
     MAX_MAGNITUDE,
     MODEL,
@@ -67,7 +68,7 @@ def pack_nullspace(
     return params
 
 
-@nb.njit(I64(F1, F1, F1, MODEL, F1), cache=True)
+@nb.njit(I64(IN1, IN1, IN1, MODEL, F1), cache=True)
 def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-untyped-def]
     """qdot = Jw# xc + (I - J# J) phi_dot  (paper eq. 10), into qdot (n,).
 
@@ -321,7 +322,7 @@ def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  
     return math.sqrt(total)
 
 
-@nb.njit(NEWTON_RESULT(F1, F1, nb.float64, MODEL, F1), cache=True)
+@nb.njit(NEWTON_RESULT(IN1, IN1, nb.float64, MODEL, F1), cache=True)
 def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[no-untyped-def]
     """Newton-Raphson on the 5 task equations and the m static constraints (paper 3.1).
 

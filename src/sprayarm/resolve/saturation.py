@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.errors import InputError
-from sprayarm.robot.kernels import F1
+from sprayarm.robot.kernels import IN1
 
 FloatArray = NDArray[np.float64]
 BISECTION_STEPS = 40
@@ -99,7 +99,7 @@ def task_scale(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped
 SCALE_RESULT = nb.types.Tuple((nb.float64, nb.float64, nb.int64))  # type: ignore[no-untyped-call]
 
 
-@nb.njit(SCALE_RESULT(F1, F1, F1, F1, F1, nb.float64), cache=True)
+@nb.njit(SCALE_RESULT(IN1, IN1, IN1, IN1, IN1, nb.float64), cache=True)
 def task_scale_kernel(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
     """Entry point of `task_scale` from Python."""
     return task_scale(a, b, cap, d_extend, d_retract, pump)

@@ -42,6 +42,9 @@ F1 = nb.float64[::1]
 F2 = nb.float64[:, ::1]
 F3 = nb.float64[:, :, ::1]
 MODEL = nb.types.Array(nb.float64, 1, "C", readonly=True)  # the packed chain, read-only
+# inputs that are only read: read-only types accept writable and read-only arrays alike
+IN1 = nb.types.Array(nb.float64, 1, "C", readonly=True)
+IN2 = nb.types.Array(nb.float64, 2, "C", readonly=True)
 
 
 def model_length(n: int) -> int:
@@ -268,7 +271,7 @@ def check_vector(values, length):  # type: ignore[no-untyped-def]
     return OK
 
 
-@nb.njit(I64(F1, MODEL, F2), cache=True)
+@nb.njit(I64(IN1, MODEL, F2), cache=True)
 def forward_kernel(q, model, pose_out):  # type: ignore[no-untyped-def]
     """Tip pose T_O_tip into pose_out (4, 4). Returns a status (OK, BAD_LENGTH, NOT_FINITE)."""
     status = check_vector(q, int(model[0]))
@@ -285,7 +288,7 @@ def forward_kernel(q, model, pose_out):  # type: ignore[no-untyped-def]
     return OK
 
 
-@nb.njit(I64(F1, MODEL, F2), cache=True)
+@nb.njit(I64(IN1, MODEL, F2), cache=True)
 def geometric_jacobian_kernel(q, model, jac6_out):  # type: ignore[no-untyped-def]
     """Geometric Jacobian (6, n), rows [v; omega] in O. Returns a status."""
     status = check_vector(q, int(model[0]))
@@ -295,7 +298,7 @@ def geometric_jacobian_kernel(q, model, jac6_out):  # type: ignore[no-untyped-de
     return OK
 
 
-@nb.njit(I64(F1, MODEL, F1, F2), cache=True)
+@nb.njit(I64(IN1, MODEL, F1, F2), cache=True)
 def task_kernel(q, model, x_out, jac5_out):  # type: ignore[no-untyped-def]
     """Task coordinates (5,) and task Jacobian (5, n). Returns a status."""
     status = check_vector(q, int(model[0]))
@@ -308,7 +311,7 @@ def task_kernel(q, model, x_out, jac5_out):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(
-    nb.void(F2, MODEL, F2, F3, I64),
+    nb.void(IN2, MODEL, F2, F3, I64),
     cache=True,
     parallel=True,
 )

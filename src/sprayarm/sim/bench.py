@@ -25,6 +25,7 @@ import numpy as np
 from sprayarm.sim import _machine
 from sprayarm.sim._batch import bench_batch
 from sprayarm.sim._common import Outcome, Row
+from sprayarm.sim._loop import bench_closed_loop
 from sprayarm.sim._newton import bench_newton
 from sprayarm.sim._startup import bench_startup
 from sprayarm.sim._step import bench_step
@@ -92,6 +93,7 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
             ),
         ),
         ("start-up", lambda: bench_startup(runs=settings.process_runs)),
+        ("closed loop", lambda: bench_closed_loop(runs=settings.process_runs)),
     )
     for name, stage in stages:
         if echo:

@@ -130,6 +130,7 @@ def run_loop(  # type: ignore[no-untyped-def]
     pump_limit,
     servo_gain,
     spool_lead,
+    steps,
     noise,
     scalars,
     q_true_log,
@@ -140,11 +141,11 @@ def run_loop(  # type: ignore[no-untyped-def]
 ):
     """Run ticks k_start .. k_stop - 1 from `state` (updated in place; see initial_state).
     Log row k is the state at the start of tick k. Returns 0 when the run goes on (call
-    again from k_stop), else the number of log rows: the run ends after len(noise) ticks,
+    again from k_stop), else the number of log rows: the run ends after `steps` ticks,
     when the path is done and the arm has then held its end pose for settle_steps ticks,
     or when the supervisor stops it (LOG_FAULT: the nozzle more than FOLLOWING_ERROR_M off
     the path, or no in-limit Newton-Raphson solution for settle_steps ticks)."""
-    steps, n = noise.shape
+    n = q_set_log.shape[1]  # noise (>= k_stop - k_start, n): this chunk's standard normals
     o = STATE_SCALARS
     q_true = state[o : o + n]
     qdot_true = state[o + n : o + 2 * n]
@@ -229,7 +230,7 @@ def run_loop(  # type: ignore[no-untyped-def]
                 break
         moving = k >= settle_steps
         # 1. encoders
-        encoder_read_inline(q_true, noise[k], hyd_packed, q_meas)
+        encoder_read_inline(q_true, noise[k - k_start], hyd_packed, q_meas)
         # 2-4. resolution and saturation at the setpoint
         velocity_capacity_inline(q_meas, hyd_packed, cap)
         for i in range(n):

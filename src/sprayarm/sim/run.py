@@ -111,7 +111,6 @@ def run_scenario(
     # room for the path at a fifth of its nominal speed, plus settling at both ends
     steps = round(table.duration_s / dt * 5) + 2 * settle + 10
     rng = np.random.default_rng(scenario.seed)
-    noise = rng.standard_normal((steps, robot.n_joints))
     rows = steps + 1
     scalars = np.zeros((rows, loop.SCALAR_COLUMNS))
     q_log, q_set_log, flow_log = (np.zeros((rows, robot.n_joints)) for _ in range(3))
@@ -127,6 +126,7 @@ def run_scenario(
     end, k = 0, 0
     while end == 0:
         k_stop = min(k + CHUNK_TICKS, steps)
+        noise = rng.standard_normal((CHUNK_TICKS, robot.n_joints))  # the same draws for a seed
         end = loop.run_loop(
             method,
             table.x,
@@ -146,6 +146,7 @@ def run_scenario(
             pump,
             scenario.servo_gain,
             lead,
+            steps,
             noise,
             scalars,
             q_log,

@@ -137,14 +137,19 @@ class Wall:
     def pose(self, station_m: float, theta_rad: float, stand_off_m: float) -> FloatArray:
         """Nozzle pose at a tunnel station, an angle from the crown and a stand-off,
         jet normal to the wall."""
+        return self.poses(station_m, np.array([theta_rad]), stand_off_m)[0]
+
+    def poses(self, station_m: float, theta_rad: FloatArray, stand_off_m: float) -> FloatArray:
+        """pose() for an array of angles, shape (N, 5)."""
         radius = self.radius_m - stand_off_m
-        return np.array(
+        theta = np.asarray(theta_rad, dtype=np.float64)
+        return np.column_stack(
             [
-                station_m,
-                radius * math.sin(theta_rad),
-                self.centre_height_m + radius * math.cos(theta_rad),
-                -theta_rad,
-                0.0,
+                np.full(theta.shape, station_m),
+                radius * np.sin(theta),
+                self.centre_height_m + radius * np.cos(theta),
+                -theta,
+                np.zeros(theta.shape),
             ]
         )
 
@@ -160,7 +165,7 @@ def arc(
     if length == 0.0:
         raise InputError("arc: from and to angles are the same; an arc needs a length")
     thetas = np.linspace(from_rad, to_rad, _samples(length / speed))
-    points, duration = _timed(np.array([wall.pose(station_m, t, stand_off_m) for t in thetas]), speed)
+    points, duration = _timed(wall.poses(station_m, thetas, stand_off_m), speed)
     return _table(
         points,
         duration,

@@ -1,0 +1,65 @@
+"""Row 5: a 60 s closed-loop scenario at 1 kHz, in a fresh process (cache warm), against
+real time, with the process's peak memory."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from sprayarm.sim._common import Outcome, Row, verdict
+
+REALTIME_TARGET = 200.0
+MEMORY_TARGET_MB = 500.0
+# the crown arc of scenarios/crown-arc.yaml at the speed that makes it last about 60 s
+LOOP_CODE = """
+import json, resource, time
+from sprayarm.sim.run import run_scenario
+from sprayarm.sim.scenario import ArcPath, Scenario
+scenario = Scenario(name="bench-60s", seed=1, control_rate_hz=1000.0, plant_substeps=4,
+    trajectory=ArcPath(station_m=8.0, from_rad=-1.0471975511965976, to_rad=1.0471975511965976,
+                       stand_off_m=1.5, speed_m_s=0.1325))
+run_scenario(scenario)  # warm: compile cache loaded
+started = time.perf_counter()
+result = run_scenario(scenario)
+wall = time.perf_counter() - started
+print(json.dumps({"simulated_s": result.summary["duration_s"], "wall_s": wall,
+                  "loop_wall_s": result.summary["wall_time_s"],
+                  "ticks": len(result.time_s), "completed": result.summary["completed"],
+                  "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def bench_closed_loop(*, runs: int) -> Outcome:
+    """Median over fresh processes of the whole run_scenario call (start pose, setup,
+    the compiled loop, the summary) for a 60 s scenario at 1 kHz with 4 plant sub-steps."""
+    figures = []
+    for _ in range(runs):
+        done = subprocess.run([sys.executable, "-c", LOOP_CODE], capture_output=True, text=True, check=True)
+        figures.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    factors = [f["simulated_s"] / f["wall_s"] for f in figures]
+    factor = float(np.median(factors))
+    memory = max(f["max_rss_mb"] for f in figures)
+    simulated = figures[0]["simulated_s"]
+    failures = []
+    if factor < REALTIME_TARGET:
+        failures.append(f"{factor:.0f}x < {REALTIME_TARGET:.0f}x")
+    if memory > MEMORY_TARGET_MB:
+        failures.append(f"{memory:.0f} MB > {MEMORY_TARGET_MB:.0f} MB")
+    if not all(f["completed"] for f in figures):
+        failures.append("the scenario did not complete")
+    row = Row(
+        "5",
+        f"closed loop: run_scenario of a {simulated:.0f} s crown arc at 1 kHz, 4 plant sub-steps,"
+        f" one core, fresh process (median of {runs}); peak memory of the process",
+        f"{factor:.0f}x real time",
+        f"{min(factors):.0f}x",
+        f"{memory:.0f} MB peak",
+        f">= {REALTIME_TARGET:.0f}x real time; < {MEMORY_TARGET_MB:.0f} MB",
+        verdict(failures),
+        not failures,
+        {"realtime_factor": factor, "factors": factors, "max_rss_mb": memory, "runs": figures},
+    )
+    return Outcome([row], [], True)
