@@ -137,7 +137,8 @@ class Wall:
     def pose(self, station_m: float, theta_rad: float, stand_off_m: float) -> FloatArray:
         """Nozzle pose at a tunnel station, an angle from the crown and a stand-off,
         jet normal to the wall."""
-        return self.poses(station_m, np.array([theta_rad]), stand_off_m)[0]
+        pose: FloatArray = self.poses(station_m, np.array([theta_rad]), stand_off_m)[0]
+        return pose
 
     def poses(self, station_m: float, theta_rad: FloatArray, stand_off_m: float) -> FloatArray:
         """pose() for an array of angles, shape (N, 5)."""
