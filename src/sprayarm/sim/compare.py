@@ -28,7 +28,7 @@ from sprayarm.resolve import NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import Method, Scenario, load_scenario
+from sprayarm.sim.scenario import Method, Scenario, ScenarioError, load_scenario
 from sprayarm.sim.trajectory import Wall
 
 SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
@@ -38,6 +38,9 @@ MAX_ERROR_M = 0.010
 MAX_ANGLE_RAD = math.radians(1.0)
 MAX_SLOWDOWN = 1.05
 METHODS: tuple[Method, ...] = ("constrained", "nullspace")
+#: telescope 1 values tried for the static constraints (eq. 5: set by hand before the task);
+#: the comparison keeps the one that tracks the highest speed
+Q3_CHOICES_M = (0.3, 0.9, 1.5)
 
 
 def scenarios_dir() -> Path:
@@ -117,59 +120,81 @@ def section_reach(robot: Robot, method: str, *, points: int = 73, station_m: flo
 
 
 def compare(
-    out_dir: Path, *, speeds: tuple[float, ...] = SPEEDS_M_S, progress: bool = True
+    out_dir: Path,
+    *,
+    speeds: tuple[float, ...] = SPEEDS_M_S,
+    suite: tuple[str, ...] = SUITE,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Run the comparison and write comparison.json and comparison.md into out_dir."""
     robot = load_robot()
     folder = scenarios_dir()
     results: dict[str, Any] = {"speeds_m_s": list(speeds), "scenarios": {}, "criteria": _criteria()}
-    for name in SUITE:
+    for name in suite:
         base = load_scenario(folder / f"{name}.yaml")
         entry: dict[str, Any] = {"description": base.description, "methods": {}}
         for method in METHODS:
-            runs = []
-            for speed in speeds:
-                result = run_scenario(with_speed(base, method, speed), robot=robot, progress=False)
-                s = result.summary
-                runs.append(
-                    {
-                        "speed_m_s": speed,
-                        "tracked": tracked(result),
-                        "completed": s["completed"],
-                        "tracking_error_max_m": s["tracking_error_max_m"],
-                        "angle_error_max_rad": s["angle_error_max_rad"],
-                        "path_duration_s": s["path_duration_s"],
-                        "nominal_path_duration_s": s["nominal_path_duration_s"],
-                        "oil_per_metre_l": s["oil_per_metre_l"],
-                        "peak_pump_demand_lpm": s["peak_pump_demand_lpm"],
-                        "saturation_time_s": s["saturation_time_s"],
-                        "solver_failures": s["solver_failures"],
-                    }
-                )
-                if progress:
-                    print(
-                        f"  {name:<20} {method:<12} {speed:5.2f} m/s  tracked={runs[-1]['tracked']}",
-                        flush=True,
-                    )
-            best = max((r["speed_m_s"] for r in runs if r["tracked"]), default=None)
-            reference = (
-                next(r for r in runs if r["speed_m_s"] == REFERENCE_SPEED_M_S)
-                if REFERENCE_SPEED_M_S in speeds
-                else runs[0]
+            choices = Q3_CHOICES_M if method == "constrained" else (base.q3_start_m,)
+            candidates = [
+                _method_entry(robot, dataclasses.replace(base, q3_start_m=q3), method, speeds, progress)
+                for q3 in choices
+            ]
+            entry["methods"][method] = max(
+                candidates,
+                key=lambda c: (c["highest_tracked_speed_m_s"] or 0.0, -(c["oil_per_metre_l"] or 0.0)),
             )
-            entry["methods"][method] = {
-                "highest_tracked_speed_m_s": best,
-                "oil_per_metre_l": reference["oil_per_metre_l"],
-                "peak_pump_demand_lpm": reference["peak_pump_demand_lpm"],
-                "reference_speed_m_s": reference["speed_m_s"],
-                "runs": runs,
-            }
         results["scenarios"][name] = entry
     results["section_reach"] = {method: section_reach(robot, method) for method in METHODS}
     out_dir.mkdir(parents=True, exist_ok=True)
     write_summary(results, out_dir / "comparison.json")
     (out_dir / "comparison.md").write_text(format_markdown(results), encoding="utf-8")
     return results
+
+
+def _method_entry(
+    robot: Robot, base: Scenario, method: Method, speeds: tuple[float, ...], progress: bool
+) -> dict[str, Any]:
+    """Runs of one method at every speed, and its figures."""
+    runs: list[dict[str, Any]] = []
+    for speed in speeds:
+        try:
+            result = run_scenario(with_speed(base, method, speed), robot=robot, progress=False)
+        except ScenarioError as err:  # e.g. this q3 puts the start pose out of reach
+            runs.append({"speed_m_s": speed, "tracked": False, "error": str(err)})
+            continue
+        s = result.summary
+        runs.append(
+            {
+                "speed_m_s": speed,
+                "tracked": tracked(result),
+                "completed": s["completed"],
+                "fault": s["fault"],
+                "tracking_error_max_m": s["tracking_error_max_m"],
+                "angle_error_max_rad": s["angle_error_max_rad"],
+                "path_duration_s": s["path_duration_s"],
+                "nominal_path_duration_s": s["nominal_path_duration_s"],
+                "oil_per_metre_l": s["oil_per_metre_l"],
+                "peak_pump_demand_lpm": s["peak_pump_demand_lpm"],
+                "saturation_time_s": s["saturation_time_s"],
+                "solver_failures": s["solver_failures"],
+            }
+        )
+        if progress:
+            print(
+                f"  {base.name:<20} {method:<12} q3 {base.q3_start_m:.2f} m {speed:5.2f} m/s"
+                f"  tracked={runs[-1]['tracked']}",
+                flush=True,
+            )
+    best = max((r["speed_m_s"] for r in runs if r["tracked"]), default=None)
+    reference = next((r for r in runs if r["speed_m_s"] == REFERENCE_SPEED_M_S), runs[0])
+    return {
+        "highest_tracked_speed_m_s": best,
+        "q3_m": base.q3_start_m,
+        "oil_per_metre_l": reference.get("oil_per_metre_l"),
+        "peak_pump_demand_lpm": reference.get("peak_pump_demand_lpm"),
+        "reference_speed_m_s": reference["speed_m_s"],
+        "runs": runs,
+    }
 
 
 def _criteria() -> dict[str, Any]:
@@ -197,15 +222,16 @@ def format_markdown(results: dict[str, Any]) -> str:
         + ", ".join(f"{v:g}" for v in results["speeds_m_s"])
         + " m/s.",
         "",
-        "| scenario | method | highest speed tracked | oil per metre [L/m] | peak pump demand [L/min] |",
-        "|---|---|---|---|---|",
+        "| scenario | method | q3 [m] | highest speed tracked | oil per metre [L/m]"
+        " | peak pump demand [L/min] |",
+        "|---|---|---|---|---|---|",
     ]
     for name, entry in results["scenarios"].items():
         for method, m in entry["methods"].items():
-            oil = m["oil_per_metre_l"]
+            oil, pump = m["oil_per_metre_l"], m["peak_pump_demand_lpm"]
             lines.append(
-                f"| {name} | {method} | {_speed(m['highest_tracked_speed_m_s'])} |"
-                f" {oil:.2f} | {m['peak_pump_demand_lpm']:.0f} |"
+                f"| {name} | {method} | {m['q3_m']:.2f} | {_speed(m['highest_tracked_speed_m_s'])} |"
+                f" {'-' if oil is None else f'{oil:.2f}'} | {'-' if pump is None else f'{pump:.0f}'} |"
             )
     lines += ["", "| method | share of the 10.5 m section reached |", "|---|---|"]
     for method, reach in results["section_reach"].items():
@@ -223,11 +249,22 @@ def format_markdown(results: dict[str, Any]) -> str:
         if (e["methods"]["nullspace"]["highest_tracked_speed_m_s"] or 0)
         < (e["methods"]["constrained"]["highest_tracked_speed_m_s"] or 0)
     ]
+    count = len(results["scenarios"])
     lines.append(
-        "- The null-space method tracks a higher nozzle speed in"
-        f" {len(faster)} of {len(results['scenarios'])}"
-        f" scenarios ({', '.join(faster) or 'none'}); the static constraints in {len(slower)}"
-        f" ({', '.join(slower) or 'none'})."
+        f"- Dynamics: the null-space method tracks a higher nozzle speed in {len(faster)} of {count}"
+        f" scenarios ({', '.join(faster) or 'none'}), the static constraints in {len(slower)}"
+        f" ({', '.join(slower) or 'none'}); the others are even."
+    )
+    thirstier = [
+        name
+        for name, e in results["scenarios"].items()
+        if None
+        not in (e["methods"]["nullspace"]["oil_per_metre_l"], e["methods"]["constrained"]["oil_per_metre_l"])
+        and e["methods"]["nullspace"]["oil_per_metre_l"] > e["methods"]["constrained"]["oil_per_metre_l"]
+    ]
+    lines.append(
+        f"- Oil: at the reference speed the null-space method uses more oil per metre in {len(thirstier)}"
+        f" of the scenarios both complete ({', '.join(thirstier) or 'none'})."
     )
     reach = results["section_reach"]
     lines.append(
