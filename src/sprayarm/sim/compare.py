@@ -28,7 +28,7 @@ from sprayarm.resolve import NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import Method, Scenario, ScenarioError, load_scenario
+from sprayarm.sim.scenario import Method, Scenario, ScenarioError, StreamPath, load_scenario
 from sprayarm.sim.trajectory import Wall
 
 SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
@@ -54,7 +54,10 @@ def scenarios_dir() -> Path:
 
 def with_speed(scenario: Scenario, method: Method, speed_m_s: float) -> Scenario:
     """The scenario with another method and nozzle speed."""
-    trajectory = dataclasses.replace(scenario.trajectory, speed_m_s=speed_m_s)
+    spec = scenario.trajectory
+    if isinstance(spec, StreamPath):
+        raise ScenarioError(f"{scenario.name}: a recorded stream has no nozzle speed to vary")
+    trajectory = dataclasses.replace(spec, speed_m_s=speed_m_s)
     return dataclasses.replace(
         scenario, method=method, trajectory=trajectory, name=f"{scenario.name}@{speed_m_s:g}"
     )

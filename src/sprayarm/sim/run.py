@@ -47,6 +47,7 @@ class RunResult:
     angle_error_rad: FloatArray  # (T,)
     solver_failed: FloatArray  # (T,)
     fault: str | None  # why the supervisor stopped the run early, if it did
+    path_description: str
     q: FloatArray  # (T, n) true joint positions
     q_set: FloatArray  # (T, n) joint setpoints
     flows_m3s: FloatArray  # (T, n) signed oil flow per joint
@@ -176,6 +177,7 @@ def run_scenario(
         angle_error_rad=scalars[cut, loop.LOG_ANGLE_ERROR].copy(),
         solver_failed=scalars[cut, loop.LOG_SOLVER_FAIL].copy(),
         fault=FAULTS.get(int(scalars[end - 1, loop.LOG_FAULT])),
+        path_description=table.description,
         q=q_log[cut].copy(),
         q_set=q_set_log[cut].copy(),
         flows_m3s=flow_log[cut].copy(),
@@ -206,6 +208,7 @@ def summarise(
         "nominal_path_duration_s": nominal_s,
         "path_duration_s": path_time,
         "path_length_m": length_m,
+        "path": result.path_description,
         "completed": completed,
         "fault": result.fault,
         "tracking_error_max_m": float(result.position_error_m.max()),

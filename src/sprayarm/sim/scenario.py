@@ -5,7 +5,7 @@
     method: nullspace            # nullspace (paper 3.2) | constrained (paper 3.1)
     control_rate: 1000 Hz
     trajectory:
-      kind: arc                  # line | arc | raster
+      kind: arc                  # line | arc | raster | stream
       station: 8 m
       from: -60 deg
       to: 60 deg
@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
 
 from sprayarm.errors import InputError
@@ -75,7 +76,22 @@ class RasterPath:
     kind: Literal["raster"] = "raster"
 
 
-PathSpec = LinePath | ArcPath | RasterPath
+@dataclass(frozen=True)
+class StreamPath:
+    """A recorded space-mouse stream (sim.stream) from a start pose [m, rad]."""
+
+    file: Path
+    start: tuple[float, float, float, float, float]
+    frame: Literal["vehicle", "nozzle"] = "vehicle"
+    max_linear_speed_m_s: float = 0.3
+    max_angular_speed_rad_s: float = 0.3
+    max_tcp_speed_m_s: float = 0.4
+    deadband: float = 0.05
+    timeout_s: float = 0.1
+    kind: Literal["stream"] = "stream"
+
+
+PathSpec = LinePath | ArcPath | RasterPath | StreamPath
 
 
 @dataclass(frozen=True)
@@ -114,6 +130,26 @@ class Scenario:
     def path_table(self) -> paths.PathTable:
         """The sampled path of this scenario."""
         spec = self.trajectory
+        if isinstance(spec, StreamPath):
+            from sprayarm.control import CartesianConfig, Frame
+            from sprayarm.sim.stream import read_stream, stream_path
+
+            config = CartesianConfig(
+                max_linear_speed=spec.max_linear_speed_m_s,
+                max_angular_speed=spec.max_angular_speed_rad_s,
+                max_tcp_speed=spec.max_tcp_speed_m_s,
+                deadband=spec.deadband,
+            )
+            frame = Frame.NOZZLE if spec.frame == "nozzle" else Frame.VEHICLE
+            table, _ = stream_path(
+                read_stream(spec.file),
+                np.array(spec.start),
+                frame=frame,
+                config=config,
+                timeout_s=spec.timeout_s,
+                dt=1.0 / self.control_rate_hz,
+            )
+            return table
         if isinstance(spec, LinePath):
             return paths.line(spec.start, spec.end, spec.speed_m_s)  # type: ignore[arg-type]
         if isinstance(spec, ArcPath):
@@ -213,8 +249,29 @@ def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
     kinds = {str(k.value): v for k, v in node.value}
     if "kind" not in kinds:
         raise reader.fail(node, "trajectory", "missing field(s): kind")
-    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster"))
+    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream"))
     q = reader.quantity
+    if kind == "stream":
+        optional = {"frame", "max_linear_speed", "max_angular_speed", "max_tcp_speed", "deadband", "timeout"}
+        f = reader.mapping(node, "trajectory", {"kind", "file", "start"}, optional)
+        values: dict[str, Any] = {
+            "file": reader.path.parent / str(reader.scalar(f["file"], "trajectory.file")),
+            "start": _pose(reader, f["start"], "trajectory.start"),
+        }
+        if "frame" in f:
+            values["frame"] = reader.choice(f["frame"], "trajectory.frame", ("vehicle", "nozzle"))
+        for key, dimension in (
+            ("max_linear_speed", "speed"),
+            ("max_angular_speed", "angular_speed"),
+            ("max_tcp_speed", "speed"),
+            ("timeout", "time"),
+        ):
+            if key in f:
+                suffix = {"speed": "_m_s", "angular_speed": "_rad_s", "time": "_s"}[dimension]
+                values[key + suffix] = q(f[key], f"trajectory.{key}", dimension)
+        if "deadband" in f:
+            values["deadband"] = reader.number(f["deadband"], "trajectory.deadband")
+        return StreamPath(**values)
     if kind == "line":
         f = reader.mapping(node, "trajectory", {"kind", "from", "to", "speed"}, set())
         return LinePath(
