@@ -53,7 +53,9 @@ LOG_POS_ERROR = 7  # |p_true - p_ref| [m]
 LOG_ANGLE_ERROR = 8  # max(|alpha err|, |beta err|) [rad]
 LOG_SOLVER_FAIL = 9  # 1 when the Newton-Raphson solve of this tick failed (method 3.1)
 LOG_FAULT = 10  # 0 running; FAULT_* once the supervisor stopped the run
-SCALAR_COLUMNS = 11
+LOG_SPEED_SCALE = 11  # the control unit's velocity scale (0: no motion allowed)
+LOG_VALVES = 12  # 1 valves enabled, 0 disabled (e-stop, fault: every valve closed)
+SCALAR_COLUMNS = 13
 
 # why the supervisor stops a run early
 FAULT_NONE = 0
@@ -130,6 +132,8 @@ def run_loop(  # type: ignore[no-untyped-def]
     pump_limit,
     servo_gain,
     spool_lead,
+    speed_scale,
+    valves_enabled,
     steps,
     noise,
     scalars,
@@ -210,6 +214,8 @@ def run_loop(  # type: ignore[no-untyped-def]
         elif failed_ticks > settle_steps:
             fault = FAULT_UNREACHABLE
         scalars[k, LOG_FAULT] = fault
+        scalars[k, LOG_SPEED_SCALE] = speed_scale
+        scalars[k, LOG_VALVES] = valves_enabled
         for i in range(n):
             q_true_log[k, i] = q_true[i]
             q_set_log[k, i] = q_set[i]
@@ -228,9 +234,25 @@ def run_loop(  # type: ignore[no-untyped-def]
             if done_ticks > settle_steps:
                 end = k + 1
                 break
-        moving = k >= settle_steps
+        moving = k >= settle_steps and speed_scale > 0.0
         # 1. encoders
         encoder_read_inline(q_true, noise[k - k_start], hyd_packed, q_meas)
+        if valves_enabled == 0 or speed_scale <= 0.0:
+            # e-stop or fault (valve enable off), or no motion allowed (enable released,
+            # mode off): every valve closed, the boom holds on its valves; the setpoint
+            # follows the measurement so that nothing is inherited when motion resumes
+            for i in range(n):
+                command[i] = 0.0
+                q_set[i] = q_meas[i]
+                qdot_prev[i] = 0.0
+            sigma = 0.0
+            mu = 0.0
+            limited = -1
+            failed = 0
+            demand, supply = plant_advance_inline(
+                q_true, qdot_true, spool, command, dt, substeps, hyd_packed, flows
+            )
+            continue
         # 2-4. resolution and saturation at the setpoint
         velocity_capacity_inline(q_meas, hyd_packed, cap)
         for i in range(n):
@@ -248,12 +270,12 @@ def run_loop(  # type: ignore[no-untyped-def]
                 for i in range(n):
                     b[i] = 0.0
             sigma, mu, limited = task_scale(a, b, cap, d_extend, d_retract, pump_limit)
-            for i in range(n):
-                qdot_cmd[i] = mu * (a[i] + sigma * b[i])
+            for i in range(n):  # the control unit's scale ramps a controlled stop
+                qdot_cmd[i] = speed_scale * mu * (a[i] + sigma * b[i])
             if moving:
-                s += sigma * mu * dt
+                s += speed_scale * sigma * mu * dt
         else:
-            sigma = 1.0 if moving else 0.0
+            sigma = speed_scale if moving else 0.0
             mu = 1.0
             limited = -1
             for i in range(n):

@@ -17,16 +17,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.control import ControlUnit, Mode, UnitOutput
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
-from sprayarm.sim.scenario import Scenario, ScenarioError, scenario_to_mapping
+from sprayarm.sim.scenario import Event, Scenario, ScenarioError, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
 CAP_MARGIN = 0.9  # the resolved velocity may use 90 % of each cap and of the pump
 CHUNK_TICKS = 5_000
+STOP_CHUNK_TICKS = 10  # the control unit is ticked every 10 control ticks during a stop
 PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
 
 
@@ -48,6 +50,8 @@ class RunResult:
     solver_failed: FloatArray  # (T,)
     fault: str | None  # why the supervisor stopped the run early, if it did
     path_description: str
+    unit_events: tuple[tuple[float, str, str], ...]  # (time [s], event, detail) of the control unit
+    unit_final: dict[str, Any]  # the control unit's state at the end
     q: FloatArray  # (T, n) true joint positions
     q_set: FloatArray  # (T, n) joint setpoints
     flows_m3s: FloatArray  # (T, n) signed oil flow per joint
@@ -95,6 +99,102 @@ def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
     return np.asarray(result.q)
 
 
+class _Noise:
+    """Encoder noise in blocks of CHUNK_TICKS rows drawn in order from the seed, so that
+    tick k gets the same draw however the run is cut into chunks."""
+
+    def __init__(self, rng: np.random.Generator, n: int) -> None:
+        self.rng, self.n = rng, n
+        self.blocks: list[FloatArray] = []
+
+    def rows(self, k: int, k_stop: int) -> FloatArray:
+        while len(self.blocks) * CHUNK_TICKS < k_stop + 1:
+            self.blocks.append(self.rng.standard_normal((CHUNK_TICKS, self.n)))
+        first, last = k // CHUNK_TICKS, k_stop // CHUNK_TICKS
+        stacked = np.vstack(self.blocks[first : last + 1])
+        offset = k - first * CHUNK_TICKS
+        return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
+
+
+def _arm_speed(q_log: FloatArray, k: int, dt: float, limits: FloatArray) -> float:
+    """max |qdot_i| / v_max_i from the last two logged rows (0 at the start)."""
+    if k < 1:
+        return 0.0
+    return float(np.max(np.abs(q_log[k] - q_log[k - 1]) / dt / limits))
+
+
+class _Operator:
+    """The control unit and the scenario's operator actions, between chunks of ticks.
+
+    Before the path the operator selects CARTESIAN, presses the enable and switches the
+    pump on; then the scenario's events happen at their times. The unit's output decides
+    each chunk's velocity scale and whether the valves are enabled."""
+
+    def __init__(self, scenario: Scenario, dt: float) -> None:
+        self.unit = ControlUnit()
+        self.dt = dt
+        self.events = sorted(scenario.events, key=lambda e: e.at_s)
+        self.next = 0
+        self.idle_since: int | None = None
+        self.events_log: list[tuple[float, str, str]] = []
+        self.unit.tick(0.0, 0.0)
+        self.unit.select_mode(Mode.CARTESIAN, 0.0)
+        self.unit.set_enable(True, 0.0)
+        self.unit.pump_on(0.0)
+
+    def before(self, k: int, arm_speed: float) -> UnitOutput:
+        now = k * self.dt
+        output = self.unit.tick(now, arm_speed)  # the unit learns the arm's speed first
+        self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
+        applied = False
+        while self.next < len(self.events) and self.events[self.next].at_s <= now + 1e-12:
+            _apply(self.unit, self.events[self.next], now)
+            self.next += 1
+            applied = True
+        if applied:
+            output = self.unit.tick(now, arm_speed)
+        self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
+        self.last = output
+        idle = not output.motion_allowed and self.next == len(self.events) and not output.stopping
+        self.idle_since = (self.idle_since if self.idle_since is not None else k) if idle else None
+        return output
+
+    def final(self) -> dict[str, Any]:
+        out = self.unit.snapshot()
+        self.events_log.extend((e.time, str(e.name), e.detail) for e in out.events)
+        return {
+            "mode": out.mode.value,
+            "pump_on": out.pump_on,
+            "estop_latched": out.estop_latched,
+            "motion_allowed": out.motion_allowed,
+            "fault": out.fault,
+        }
+
+    def chunk_end(self, k: int, output: UnitOutput) -> int:
+        """Short chunks while the unit ramps a stop; else up to the next event."""
+        if output.stopping:
+            return k + STOP_CHUNK_TICKS
+        end = k + CHUNK_TICKS
+        if self.next < len(self.events):
+            end = min(end, max(k + 1, round(self.events[self.next].at_s / self.dt)))
+        return end
+
+
+def _apply(unit: ControlUnit, event: Event, now: float) -> None:
+    actions = {
+        "emergency_stop": lambda: unit.emergency_stop(now),
+        "reset": lambda: unit.reset(now),
+        "press_enable": lambda: unit.set_enable(True, now),
+        "release_enable": lambda: unit.set_enable(False, now),
+        "pump_on": lambda: unit.pump_on(now),
+        "pump_off": lambda: unit.pump_off(now),
+        "mode_off": lambda: unit.select_mode(Mode.OFF, now),
+        "mode_cartesian": lambda: unit.select_mode(Mode.CARTESIAN, now),
+        "mode_manual": lambda: unit.select_mode(Mode.MANUAL, now),
+    }
+    actions[event.action]()
+
+
 def run_scenario(
     scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
 ) -> RunResult:
@@ -123,11 +223,13 @@ def run_scenario(
     pump = hydraulics.pump.max_flow_m3s * CAP_MARGIN
     lead = np.ascontiguousarray(hydraulics.spool_time_constant_s)
     show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
+    noise = _Noise(rng, robot.n_joints)
+    operator = _Operator(scenario, dt)
     started = time.perf_counter()
     end, k = 0, 0
     while end == 0:
-        k_stop = min(k + CHUNK_TICKS, steps)
-        noise = rng.standard_normal((CHUNK_TICKS, robot.n_joints))  # the same draws for a seed
+        output = operator.before(k, _arm_speed(q_log, k, dt, robot.velocity_limits))
+        k_stop = min(operator.chunk_end(k, output), steps)
         end = loop.run_loop(
             method,
             table.x,
@@ -147,8 +249,10 @@ def run_scenario(
             pump,
             scenario.servo_gain,
             lead,
+            output.velocity_scale if output.motion_allowed else 0.0,
+            0 if output.estop_latched or output.fault is not None else 1,
             steps,
-            noise,
+            noise.rows(k, k_stop),
             scalars,
             q_log,
             q_set_log,
@@ -156,6 +260,8 @@ def run_scenario(
             x_log,
             x_ref_log,
         )
+        if end == 0 and operator.idle_since is not None and k_stop - operator.idle_since > settle:
+            end = k_stop + 1  # stopped for good (no motion allowed, nothing more planned)
         k = k_stop
         if show:
             print(f"\r{scenario.name}: {k * dt:7.1f} s simulated", end="", file=sys.stderr, flush=True)
@@ -178,6 +284,8 @@ def run_scenario(
         solver_failed=scalars[cut, loop.LOG_SOLVER_FAIL].copy(),
         fault=FAULTS.get(int(scalars[end - 1, loop.LOG_FAULT])),
         path_description=table.description,
+        unit_events=tuple(operator.events_log),
+        unit_final=operator.final(),
         q=q_log[cut].copy(),
         q_set=q_set_log[cut].copy(),
         flows_m3s=flow_log[cut].copy(),
@@ -209,6 +317,10 @@ def summarise(
         "path_duration_s": path_time,
         "path_length_m": length_m,
         "path": result.path_description,
+        "unit_final": result.unit_final,
+        "unit_events": [
+            {"time_s": t, "event": name, "detail": detail} for t, name, detail in result.unit_events
+        ],
         "completed": completed,
         "fault": result.fault,
         "tracking_error_max_m": float(result.position_error_m.max()),

@@ -93,6 +93,32 @@ class StreamPath:
 
 PathSpec = LinePath | ArcPath | RasterPath | StreamPath
 
+ACTIONS = (
+    "emergency_stop",
+    "reset",
+    "press_enable",
+    "release_enable",
+    "pump_on",
+    "pump_off",
+    "mode_off",
+    "mode_cartesian",
+    "mode_manual",
+)
+
+
+@dataclass(frozen=True)
+class Event:
+    """An operator action on the control unit at a time of the run [s]."""
+
+    at_s: float
+    action: str
+
+    def __post_init__(self) -> None:
+        if self.action not in ACTIONS:
+            raise ScenarioError(f"event action {self.action!r}; valid: {', '.join(ACTIONS)}")
+        if not (math.isfinite(self.at_s) and self.at_s >= 0):
+            raise ScenarioError(f"event time {self.at_s!r} must be finite and >= 0")
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -109,6 +135,7 @@ class Scenario:
     q3_start_m: float = 0.6  # telescope 1 for the start pose (and held by "constrained")
     wall: paths.Wall = field(default_factory=paths.Wall)
     servo_gain: float = 8.0  # joint position feedback [1/s]
+    events: tuple[Event, ...] = ()  # operator actions on the control unit
     settle_s: float = 0.5  # time at the start pose before the path starts
     description: str = ""
 
@@ -323,6 +350,7 @@ def load_scenario(path: str | Path) -> Scenario:
         "wall",
         "servo_gain",
         "settle",
+        "events",
     }
     f = reader.mapping(reader.root, "", {"format", "name", "trajectory"}, optional)
     if reader.scalar(f["format"], "format") != FORMAT:
@@ -350,6 +378,20 @@ def load_scenario(path: str | Path) -> Scenario:
         values["servo_gain"] = reader.number(f["servo_gain"], "servo_gain")
     if "settle" in f:
         values["settle_s"] = reader.quantity(f["settle"], "settle", "time")
+    if "events" in f:
+        node = f["events"]
+        if not isinstance(node, yaml.SequenceNode):
+            raise reader.fail(node, "events", "expected a list of {at: time, do: action}")
+        events = []
+        for i, item in enumerate(node.value):
+            e = reader.mapping(item, f"events[{i}]", {"at", "do"}, set())
+            events.append(
+                Event(
+                    at_s=reader.quantity(e["at"], f"events[{i}].at", "time"),
+                    action=reader.choice(e["do"], f"events[{i}].do", ACTIONS),
+                )
+            )
+        values["events"] = tuple(events)
     if "start" in f:
         start = reader.mapping(f["start"], "start", set(), {"q3"})
         if "q3" in start:

@@ -1,0 +1,83 @@
+"""The control unit in the closed loop: e-stop and reset, passive stop, controlled stop
+before a mode change (safety.md cases 17 and 24)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from sprayarm.sim.run import RunResult, run_scenario
+from sprayarm.sim.scenario import ArcPath, Event, Scenario
+
+ARC = Scenario(
+    name="arc-with-events",
+    trajectory=ArcPath(station_m=8.0, from_rad=-0.8, to_rad=0.8, stand_off_m=1.5, speed_m_s=0.3),
+    seed=11,
+)
+
+
+def at(result: RunResult, t: float) -> int:
+    return int(np.searchsorted(result.time_s, t))
+
+
+def joint_speed(result: RunResult) -> np.ndarray:
+    dt = result.time_s[1] - result.time_s[0]
+    return np.abs(np.diff(result.q, axis=0)).max(axis=1) / dt
+
+
+def test_estop_while_spraying_then_reset_restarts_nothing() -> None:
+    """Case 24: e-stop at 3 s with the pump on closes every valve; after the reset at 4 s
+    the pump is off, the mode is OFF and the boom stays where it stopped."""
+    result = run_scenario(
+        dataclasses.replace(ARC, events=(Event(3.0, "emergency_stop"), Event(4.0, "reset")))
+    )
+    speed = joint_speed(result)
+    assert speed[at(result, 2.5)] > 0.01  # moving before
+    assert speed[at(result, 3.3) :].max() < 1e-3  # the spools closed within 0.3 s
+    assert np.abs(result.q[at(result, 4.0) :] - result.q[at(result, 4.0)]).max() < 1e-4
+    assert result.unit_final["pump_on"] is False
+    assert result.unit_final["mode"] == "off"
+    assert result.unit_final["motion_allowed"] is False
+    assert not result.summary["completed"]
+    names = [name for _, name, _ in result.unit_events]
+    assert any("estop" in n or "emergency" in n for n in names)
+    assert any("reset" in n for n in names)
+
+
+def test_released_enable_holds_and_a_new_press_resumes() -> None:
+    """Releasing the enable is a passive stop (the valves close: the nozzle coasts about
+    v tau = 15 mm off the path); pressing it again resumes from where the arm is, back to
+    the path, which then completes later than nominal."""
+    result = run_scenario(
+        dataclasses.replace(ARC, events=(Event(3.0, "release_enable"), Event(5.0, "press_enable")))
+    )
+    speed = joint_speed(result)
+    assert speed[at(result, 3.5) : at(result, 4.9)].max() < 2e-3
+    s = result.summary
+    assert s["completed"]
+    assert s["path_duration_s"] > s["nominal_path_duration_s"] + 1.5
+    assert s["tracking_error_max_m"] < 20e-3
+    end = at(result, 7.0)
+    assert result.position_error_m[end:].max() < 5e-3  # back on the path
+
+
+def test_mode_change_while_moving_is_a_controlled_stop() -> None:
+    """Case 17: MANUAL requested at 3 s while the arm moves: the velocity scale ramps to 0
+    (no jump: the joint speed falls over about a second), then the mode changes."""
+    result = run_scenario(dataclasses.replace(ARC, events=(Event(3.0, "mode_manual"),)))
+    speed = joint_speed(result)
+    before = speed[at(result, 2.9)]
+    assert speed[at(result, 3.3)] > 0.3 * before  # still slowing down, not stopped dead
+    assert speed[at(result, 4.3) :].max() < 2e-3
+    assert result.unit_final["mode"] == "manual"
+    assert not result.summary["completed"]
+    names = [name for _, name, _ in result.unit_events]
+    assert any("stop" in n for n in names)
+
+
+def test_unknown_action_is_rejected() -> None:
+    """An event with an action the unit does not know is refused when built."""
+    with pytest.raises(ValueError, match="valid"):
+        Event(1.0, "launch")
