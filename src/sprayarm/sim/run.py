@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from sprayarm.control import ControlUnit, Mode, UnitOutput
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
+from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
@@ -294,12 +295,13 @@ def run_scenario(
         pump_limit_m3s=hydraulics.pump.max_flow_m3s,
         summary={},
     )
-    result.summary.update(summarise(result, table.duration_s, table.length_m, wall, dt))
+    weights = paper_coefficients(robot)
+    result.summary.update(summarise(result, table.duration_s, table.length_m, wall, dt, weights))
     return result
 
 
 def summarise(
-    result: RunResult, nominal_s: float, length_m: float, wall_s: float, dt: float
+    result: RunResult, nominal_s: float, length_m: float, wall_s: float, dt: float, paper_weights: FloatArray
 ) -> dict[str, Any]:
     """The figures of summary.json (SI, with the unit in each name)."""
     duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
@@ -328,6 +330,10 @@ def summarise(
         "angle_error_max_rad": float(result.angle_error_rad.max()),
         "oil_l": oil_m3 * 1000.0,
         "oil_per_metre_l": oil_m3 * 1000.0 / length_m if length_m > 0 else None,
+        # paper eq. (11) summed over time: sum_t sum_i w_i |qdot_i| dt, w_i = sqrt(W_ii)
+        "oil_paper_units": float(
+            (np.abs(np.diff(result.q, axis=0)) * paper_weights).sum() if len(result.q) > 1 else 0.0
+        ),
         "peak_pump_demand_lpm": float(result.pump_demand_m3s.max() * M3S_TO_LPM),
         "pump_limit_lpm": result.pump_limit_m3s * M3S_TO_LPM,
         "pump_starved_time_s": float((result.supply_factor < 0.999).sum() * dt),
