@@ -15,9 +15,17 @@ REALTIME_TARGET = 200.0
 MEMORY_TARGET_MB = 500.0
 # the crown arc of scenarios/crown-arc.yaml at the speed that makes it last about 60 s
 LOOP_CODE = """
-import json, resource, time
+import json, time
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import ArcPath, Scenario
+def peak_mb():
+    # VmHWM of this process image; getrusage's ru_maxrss would include the parent's size
+    # at the fork, which Linux keeps across exec
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    import resource
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 scenario = Scenario(name="bench-60s", seed=1, control_rate_hz=1000.0, plant_substeps=4,
     trajectory=ArcPath(station_m=8.0, from_rad=-1.0471975511965976, to_rad=1.0471975511965976,
                        stand_off_m=1.5, speed_m_s=0.1325))
@@ -28,13 +36,16 @@ wall = time.perf_counter() - started
 print(json.dumps({"simulated_s": result.summary["duration_s"], "wall_s": wall,
                   "loop_wall_s": result.summary["wall_time_s"],
                   "ticks": len(result.time_s), "completed": result.summary["completed"],
-                  "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "max_rss_mb": peak_mb()}))
 """
 
 
 def bench_closed_loop(*, runs: int) -> Outcome:
     """Median over fresh processes of the whole run_scenario call (start pose, setup,
-    the compiled loop, the summary) for a 60 s scenario at 1 kHz with 4 plant sub-steps."""
+    the compiled loop, the summary) for a 60 s scenario at 1 kHz with 4 plant sub-steps,
+    after one untimed process that warms the compile cache."""
+    # one untimed process first: it compiles (and caches) the loop kernel if it must
+    subprocess.run([sys.executable, "-c", LOOP_CODE], capture_output=True, text=True, check=True)
     figures = []
     for _ in range(runs):
         done = subprocess.run([sys.executable, "-c", LOOP_CODE], capture_output=True, text=True, check=True)
