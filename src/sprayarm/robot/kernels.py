@@ -86,6 +86,22 @@ def pack_chain(
 
 
 @nb.njit(cache=True, inline="always")
+def _mat3_mul(r00, r01, r02, r10, r11, r12, r20, r21, r22, m00, m01, m02, m10, m11, m12, m20, m21, m22):  # type: ignore[no-untyped-def]
+    """R @ M of two 3 x 3 matrices given row-major, as a 9-tuple."""
+    return (
+        r00 * m00 + r01 * m10 + r02 * m20,
+        r00 * m01 + r01 * m11 + r02 * m21,
+        r00 * m02 + r01 * m12 + r02 * m22,
+        r10 * m00 + r11 * m10 + r12 * m20,
+        r10 * m01 + r11 * m11 + r12 * m21,
+        r10 * m02 + r11 * m12 + r12 * m22,
+        r20 * m00 + r21 * m10 + r22 * m20,
+        r20 * m01 + r21 * m11 + r22 * m21,
+        r20 * m02 + r21 * m12 + r22 * m22,
+    )
+
+
+@nb.njit(cache=True, inline="always")
 def _compose(model, b, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz):  # type: ignore[no-untyped-def]
     """pose @ T(model[b:b+12]): rotation (9, row-major) and translation (3) at b; the
     identity flag at b + flag_offset is read by the caller."""
@@ -95,23 +111,13 @@ def _compose(model, b, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz):
         py + r10 * tx + r11 * ty + r12 * tz,
         pz + r20 * tx + r21 * ty + r22 * tz,
     )
-    o00, o01, o02 = model[b], model[b + 1], model[b + 2]
-    o10, o11, o12 = model[b + 3], model[b + 4], model[b + 5]
-    o20, o21, o22 = model[b + 6], model[b + 7], model[b + 8]
-    return (
-        r00 * o00 + r01 * o10 + r02 * o20,
-        r00 * o01 + r01 * o11 + r02 * o21,
-        r00 * o02 + r01 * o12 + r02 * o22,
-        r10 * o00 + r11 * o10 + r12 * o20,
-        r10 * o01 + r11 * o11 + r12 * o21,
-        r10 * o02 + r11 * o12 + r12 * o22,
-        r20 * o00 + r21 * o10 + r22 * o20,
-        r20 * o01 + r21 * o11 + r22 * o21,
-        r20 * o02 + r21 * o12 + r22 * o22,
-        px,
-        py,
-        pz,
-    )
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _mat3_mul(
+        r00, r01, r02, r10, r11, r12, r20, r21, r22,
+        model[b], model[b + 1], model[b + 2],
+        model[b + 3], model[b + 4], model[b + 5],
+        model[b + 6], model[b + 7], model[b + 8],
+    )  # fmt: skip
+    return r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz
 
 
 @nb.njit(cache=True, inline="always")
@@ -194,16 +200,8 @@ def _chain(q, model, jac6):  # type: ignore[no-untyped-def]
             m20 = az * ax * v - ay * s
             m21 = az * ay * v + ax * s
             m22 = c + az * az * v
-            r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
-                r00 * m00 + r01 * m10 + r02 * m20,
-                r00 * m01 + r01 * m11 + r02 * m21,
-                r00 * m02 + r01 * m12 + r02 * m22,
-                r10 * m00 + r11 * m10 + r12 * m20,
-                r10 * m01 + r11 * m11 + r12 * m21,
-                r10 * m02 + r11 * m12 + r12 * m22,
-                r20 * m00 + r21 * m10 + r22 * m20,
-                r20 * m01 + r21 * m11 + r22 * m21,
-                r20 * m02 + r21 * m12 + r22 * m22,
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = _mat3_mul(
+                r00, r01, r02, r10, r11, r12, r20, r21, r22, m00, m01, m02, m10, m11, m12, m20, m21, m22
             )
     b = 1 + JOINT_STRIDE * n
     if model[b + 12] == 1.0:
