@@ -32,7 +32,14 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.resolve import solve_constrained
-from sprayarm.sim.trajectory import PathTable, _ramp_distance, _samples, _table, _timed, ramp_time
+from sprayarm.sim.trajectory import (
+    PathTable,
+    ramp_distance,
+    sample_count,
+    path_table_from,
+    resample_with_ramps,
+    ramp_time,
+)
 from sprayarm.spray.model import SprayModel, raster_ripple
 from sprayarm.tunnel.wall_model import WallModel
 
@@ -165,8 +172,8 @@ def _line(a: FloatArray, b: FloatArray, speed: float) -> FloatArray:
     length = float(np.linalg.norm(delta[:3]))
     if length < 1e-9:
         return a[None, :]
-    dense = a + np.linspace(0.0, 1.0, _samples(length / speed))[:, None] * delta
-    return _timed(dense, speed)[0]
+    dense = a + np.linspace(0.0, 1.0, sample_count(length / speed))[:, None] * delta
+    return resample_with_ramps(dense, speed)[0]
 
 
 def _retract(pose: FloatArray, distance: float) -> FloatArray:
@@ -182,8 +189,8 @@ def _timed_segment(model: WallModel, segment: _Segment, speed: float, stand_off:
     length = float(arc[-1])
     ramp = min(ramp_time(speed), length / speed)
     total = length / speed + ramp
-    t = np.linspace(0.0, total, _samples(total))
-    distance = _ramp_distance(t, ramp, speed, length)
+    t = np.linspace(0.0, total, sample_count(total))
+    distance = ramp_distance(t, ramp, speed, length)
     stations = np.interp(distance, arc, segment.stations)
     # interpolated poses: the fallback where the wall is unknown between two known samples
     poses = np.column_stack([np.interp(distance, arc, segment.poses[:, r]) for r in range(5)])
@@ -413,4 +420,4 @@ def plan_area(
         f"area {stations_range[0]:g}..{stations_range[1]:g} m x {angles[0]:.3g}..{angles[1]:.3g} rad,"
         f" {layers} x {layer * 1e3:.0f} mm, {count} passes, spacing {spacing:.3g} m"
     )
-    return result(_table(points, (len(points) - 1) * 1e-3, description), pump_on)
+    return result(path_table_from(points, (len(points) - 1) * 1e-3, description), pump_on)

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from sprayarm.control import CartesianConfig, CartesianMode, CommandWatchdog, Frame
 from sprayarm.errors import InputError
-from sprayarm.sim.trajectory import MAX_ACCELERATION_M_S2, PathTable, _table
+from sprayarm.sim.trajectory import MAX_ACCELERATION_M_S2, PathTable, path_table_from
 
 FloatArray = NDArray[np.float64]
 COLUMNS = ("time_s", "vx", "vy", "vz", "wx", "wy", "wz")
@@ -127,4 +127,4 @@ def stream_path(
         f"space-mouse stream {Path(stream.source).name}: {counts['rejected']} ticks rejected,"
         f" {counts['stale']} stale"
     )
-    return _table(points, (ticks - 1) * dt, description), counts
+    return path_table_from(points, (ticks - 1) * dt, description), counts

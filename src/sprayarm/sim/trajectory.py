@@ -61,7 +61,7 @@ class PathTable:
         return float(np.linalg.norm(np.diff(self.x[:, :3], axis=0), axis=1).sum())
 
 
-def _table(points: FloatArray, duration_s: float, description: str) -> PathTable:
+def path_table_from(points: FloatArray, duration_s: float, description: str) -> PathTable:
     """A table from poses sampled uniformly in s over [0, duration_s]."""
     count = len(points)
     s = np.linspace(0.0, duration_s, count)
@@ -74,11 +74,11 @@ def _table(points: FloatArray, duration_s: float, description: str) -> PathTable
     return PathTable(s=s, x=unwrapped, dxds=dxds, description=description)
 
 
-def _samples(duration_s: float) -> int:
+def sample_count(duration_s: float) -> int:
     return max(3, round(duration_s / SAMPLE_S) + 1)
 
 
-def _ramp_distance(t: FloatArray, ramp_s: float, speed: float, length: float) -> FloatArray:
+def ramp_distance(t: FloatArray, ramp_s: float, speed: float, length: float) -> FloatArray:
     """Distance along a path of `length` at time t with raised-cosine ramps of ramp_s at
     both ends and `speed` in between. Total time length / speed + ramp_s."""
     total = length / speed + ramp_s
@@ -92,15 +92,15 @@ def _ramp_distance(t: FloatArray, ramp_s: float, speed: float, length: float) ->
     return np.asarray(np.clip(distance, 0.0, length))
 
 
-def _timed(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
+def resample_with_ramps(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
     """Resample poses (N, 5), dense along the path, uniformly in time with ramps."""
     steps = np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     length = float(arc[-1])
     ramp = min(ramp_time(speed), length / speed)
     total = length / speed + ramp
-    t = np.linspace(0.0, total, _samples(total))
-    distance = _ramp_distance(t, ramp, speed, length)
+    t = np.linspace(0.0, total, sample_count(total))
+    distance = ramp_distance(t, ramp, speed, length)
     resampled = np.column_stack([np.interp(distance, arc, points[:, r]) for r in range(5)])
     return resampled, total
 
@@ -122,9 +122,9 @@ def line(start: FloatArray, end: FloatArray, speed_m_s: float) -> PathTable:
     length = float(np.linalg.norm(delta[:3]))
     if length == 0.0:
         raise InputError("line: start and end positions are the same; a line needs a length")
-    u = np.linspace(0.0, 1.0, _samples(length / speed))[:, None]
-    points, duration = _timed(start + u * delta, speed)
-    return _table(points, duration, f"line {length:.2f} m at {speed:.3g} m/s")
+    u = np.linspace(0.0, 1.0, sample_count(length / speed))[:, None]
+    points, duration = resample_with_ramps(start + u * delta, speed)
+    return path_table_from(points, duration, f"line {length:.2f} m at {speed:.3g} m/s")
 
 
 @dataclass(frozen=True)
@@ -165,9 +165,9 @@ def arc(
     length = radius * abs(to_rad - from_rad)
     if length == 0.0:
         raise InputError("arc: from and to angles are the same; an arc needs a length")
-    thetas = np.linspace(from_rad, to_rad, _samples(length / speed))
-    points, duration = _timed(wall.poses(station_m, thetas, stand_off_m), speed)
-    return _table(
+    thetas = np.linspace(from_rad, to_rad, sample_count(length / speed))
+    points, duration = resample_with_ramps(wall.poses(station_m, thetas, stand_off_m), speed)
+    return path_table_from(
         points,
         duration,
         f"arc {math.degrees(from_rad):.0f}..{math.degrees(to_rad):.0f} deg at {station_m:g} m,"
@@ -207,10 +207,10 @@ def raster(
     for a, b in itertools.pairwise(corners):  # each leg from rest to rest
         length = float(np.linalg.norm(b[:3] - a[:3]))
         dense = a + np.linspace(0.0, 1.0, max(3, round(length / speed / SAMPLE_S) + 1))[:, None] * (b - a)
-        timed, duration = _timed(dense, speed)
+        timed, duration = resample_with_ramps(dense, speed)
         pieces.append(timed[1:])
         total += duration
-    return _table(
+    return path_table_from(
         np.vstack(pieces),
         total,
         f"raster {passes} passes x {abs(station_to_m - station_from_m):g} m, spacing {spacing:g} m,"
