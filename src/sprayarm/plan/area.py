@@ -34,11 +34,11 @@ from sprayarm.errors import InputError
 from sprayarm.resolve import solve_constrained
 from sprayarm.sim.trajectory import (
     PathTable,
-    ramp_distance,
-    sample_count,
     path_table_from,
-    resample_with_ramps,
+    ramp_distance,
     ramp_time,
+    resample_with_ramps,
+    sample_count,
 )
 from sprayarm.spray.model import SprayModel, raster_ripple
 from sprayarm.tunnel.wall_model import WallModel
