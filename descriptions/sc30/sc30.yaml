@@ -128,3 +128,17 @@ hydraulics:
       displacement_cm3_per_rad: 275
       valve: {rated_flow_lpm: 10, deadband: 0.10, saturation: 1.0, time_constant_s: 0.05}
       encoder: {counts_per_rev: 16384, noise_sigma_counts: 0.5}
+
+# Laser scanner near the jet (paper 5; process.md): a SICK LMS200-class 2D scanner. Read by
+# sprayarm.tunnel.scanner_from_mapping. The mount and the noise are assumptions (README).
+scanner:
+  model: LMS200-class
+  mount:                      # T_tcp_scanner: the scanner frame in tip_link (nozzle_tip)
+    xyz_m: [0.0, 0.0, -0.30]  # 0.3 m behind the tip, on the jet axis
+    rpy_deg: [0.0, 0.0, 0.0]  # beams in the tip's y-z plane: the fan contains the jet
+  fan_deg: 180
+  beams: 361                  # 181 or 361
+  scan_rate_hz: 75            # 5-75
+  range_max_m: 80
+  range_resolution_m: 0.01    # 1 mm to 8 m, 10 mm to 80 m
+  range_noise_sigma_m: 0.005  # 1 sigma, assumption

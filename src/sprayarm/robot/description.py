@@ -73,6 +73,7 @@ class ParameterFile:
     circling: NozzleCircling | None
     raw_redundancy: Mapping[str, Any]
     raw_hydraulics: Mapping[str, Any] | None  # read by sprayarm.hydraulics
+    raw_scanner: Mapping[str, Any] | None  # read by sprayarm.tunnel.scanner_from_mapping
 
 
 def _check_keys(file: Path, element: str, node: Any, required: set[str], optional: set[str]) -> None:
@@ -134,7 +135,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
         "top level",
         doc,
         {"format", "urdf", "redundancy"},
-        {"name", "base_link", "tip_link", "nozzle_circling", "hydraulics"},
+        {"name", "base_link", "tip_link", "nozzle_circling", "hydraulics", "scanner"},
     )
     if doc["format"] != FORMAT:
         raise DescriptionError(path, "format", f"{doc['format']!r}; this version reads {FORMAT!r}")
@@ -165,6 +166,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
         circling=circling,
         raw_redundancy=doc["redundancy"],
         raw_hydraulics=doc.get("hydraulics"),
+        raw_scanner=doc.get("scanner"),
     )
 
 

@@ -1,0 +1,276 @@
+"""The simulated 2D laser scanner on the arm (SICK LMS200 class, process.md and paper 5).
+
+Scanner frame S: the beams lie in its y-z plane, beam angle phi from its z axis (the
+boresight) towards +y, direction (0, sin phi, cos phi), phi from -fan/2 to +fan/2. The
+scanner sits on the arm near the jet: its pose in the nozzle-tip frame is the mount
+T_tcp_scanner, so that T_O_scanner = T_O_tcp @ T_tcp_scanner. The default mount
+(ScannerMount()) puts S 0.3 m behind the nozzle tip on the jet axis, S parallel to the
+tip frame: the fan plane contains the jet axis, its middle beam runs along the jet (it
+measures the stand-off) and, with the jet normal to the wall, the fan is a cross-section
+of the tunnel whose beam angles add to the wall angle. (The nozzle body in front of the
+scanner is not modelled.)
+
+What a scan reports, beam by beam (`Scan.ranges_m`), and why (`Scan.causes`, the
+simulator's truth):
+    RETURN          the range to the rock: Gaussian noise of range_noise_sigma_m, then
+                    rounded to range_resolution_m
+    NO_TARGET       nothing within the reach (range_max_m, shortened by a dirty window):
+                    `missing_value` (+inf, or range_max_m as the raw sensor)
+    DUST            a dust dropout (probability dropout_probability): `invalid_value`
+    WINDOW_BLOCKED  a beam stopped by dirt on the window: `invalid_value`
+    WINDOW_ECHO     an echo from dirt on the window: a short range in
+                    [0, window_echo_range_m) that looks like a measurement
+A window contamination c in [0, 1] hits each beam with probability c (half of them
+blocked, half echoing) and shortens the reach to range_max_m sqrt(1 - c) (the echo power
+falls with the square of the range). invalid_value is NaN or 0 (as raw sensors do).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm import _validate
+from sprayarm.errors import InputError
+from sprayarm.tunnel import _ray_kernels
+from sprayarm.tunnel.raycast import MeshIndex
+
+FloatArray = NDArray[np.float64]
+
+RETURN = 0
+NO_TARGET = 1
+DUST = 2
+WINDOW_BLOCKED = 3
+WINDOW_ECHO = 4
+CAUSES = ("return", "no target", "dust", "window blocked", "window echo")
+
+
+def _in_range(name: str, value: float, low: float, high: float, unit: str) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and low <= value <= high):
+        raise InputError(f"scanner {name}: {value!r}; valid: {low:g} to {high:g} {unit}")
+    return value
+
+
+@dataclass(frozen=True)
+class ScannerSpec:
+    """The scanner's measuring properties (defaults: LMS200 in its 80 m mode at 0.5 deg).
+
+    fan_deg: fan width [deg]. beams: readings per scan (181 or 361 for the LMS200).
+    scan_rate_hz: scans per second (5-75). range_max_m: reach [m].
+    range_resolution_m: reported range step [m] (0: none; 1 mm to 8 m, 10 mm to 80 m).
+    range_noise_sigma_m: standard deviation of the range noise [m].
+    dropout_probability: dust dropouts per beam. window_contamination: dirt on the
+    window, 0 (clean) to 1 (blind). window_echo_range_m: reach of window echoes [m].
+    missing_value: reported for no return (inf or range_max_m). invalid_value: reported
+    for an invalid return (NaN or 0).
+    """
+
+    fan_deg: float = 180.0
+    beams: int = 361
+    scan_rate_hz: float = 75.0
+    range_max_m: float = 80.0
+    range_resolution_m: float = 0.01
+    range_noise_sigma_m: float = 0.005
+    dropout_probability: float = 0.0
+    window_contamination: float = 0.0
+    window_echo_range_m: float = 0.2
+    missing_value: float = math.inf
+    invalid_value: float = math.nan
+
+    def __post_init__(self) -> None:
+        _in_range("fan_deg", self.fan_deg, 1.0, 360.0, "deg")
+        if not (isinstance(self.beams, int) and 2 <= self.beams <= 100_000):
+            raise InputError(f"scanner beams: {self.beams!r}; valid: an integer from 2 to 100000")
+        _in_range("scan_rate_hz", self.scan_rate_hz, 0.1, 1000.0, "Hz")
+        _in_range("range_max_m", self.range_max_m, 0.1, 1000.0, "m")
+        _in_range("range_resolution_m", self.range_resolution_m, 0.0, 1.0, "m")
+        _in_range("range_noise_sigma_m", self.range_noise_sigma_m, 0.0, 1.0, "m")
+        _in_range("dropout_probability", self.dropout_probability, 0.0, 1.0, "")
+        _in_range("window_contamination", self.window_contamination, 0.0, 1.0, "")
+        _in_range("window_echo_range_m", self.window_echo_range_m, 0.0, self.range_max_m, "m")
+        if self.missing_value not in (math.inf, self.range_max_m):
+            raise InputError(f"scanner missing_value: {self.missing_value!r}; valid: inf or range_max_m")
+        if not (math.isnan(self.invalid_value) or self.invalid_value == 0.0):
+            raise InputError(f"scanner invalid_value: {self.invalid_value!r}; valid: NaN or 0")
+
+    def beam_angles_rad(self) -> FloatArray:
+        """Beam angles phi (beams,) [rad], from -fan/2 to +fan/2."""
+        half = math.radians(self.fan_deg) / 2.0
+        return np.linspace(-half, half, self.beams)
+
+    def beam_directions(self) -> FloatArray:
+        """Unit beam directions (beams, 3) in the scanner frame."""
+        phi = self.beam_angles_rad()
+        return np.column_stack([np.zeros_like(phi), np.sin(phi), np.cos(phi)])
+
+    @property
+    def reach_m(self) -> float:
+        """The reach [m] with the window's contamination."""
+        return self.range_max_m * math.sqrt(1.0 - self.window_contamination)
+
+
+def _rotation_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class ScannerMount:
+    """The scanner's pose in the nozzle-tip frame, T_tcp_scanner: translation xyz_m [m]
+    and rotation rpy_rad [rad] (URDF convention, R = Rz(yaw) Ry(pitch) Rx(roll))."""
+
+    xyz_m: tuple[float, float, float] = (0.0, 0.0, -0.3)
+    rpy_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        xyz = _validate.vector("mount xyz_m", list(self.xyz_m), 3)
+        rpy = _validate.vector("mount rpy_rad", list(self.rpy_rad), 3)
+        if np.abs(xyz).max() > 5.0:
+            raise InputError(
+                f"mount xyz_m: {xyz.tolist()}; the scanner must sit within 5 m of the nozzle tip"
+            )
+        object.__setattr__(self, "xyz_m", tuple(float(v) for v in xyz))
+        object.__setattr__(self, "rpy_rad", tuple(float(v) for v in rpy))
+
+    def matrix(self) -> FloatArray:
+        """T_tcp_scanner (4, 4)."""
+        pose = np.eye(4)
+        pose[:3, :3] = _rotation_rpy(*self.rpy_rad)
+        pose[:3, 3] = self.xyz_m
+        return pose
+
+    @classmethod
+    def from_mapping(cls, node: Mapping[str, Any], *, source: str = "scanner mount") -> ScannerMount:
+        """From a description's mapping {xyz_m: [x, y, z], rpy_deg: [r, p, y]}."""
+        if not isinstance(node, Mapping) or set(node) - {"xyz_m", "rpy_deg"}:
+            raise InputError(f"{source}: {node!r}; expected a mapping with xyz_m and rpy_deg")
+        try:
+            xyz = tuple(float(v) for v in node.get("xyz_m", (0.0, 0.0, -0.3)))
+            rpy = tuple(math.radians(float(v)) for v in node.get("rpy_deg", (0.0, 0.0, 0.0)))
+        except (TypeError, ValueError) as err:
+            raise InputError(
+                f"{source}: {node!r}; xyz_m and rpy_deg must be lists of 3 numbers ({err})"
+            ) from None
+        if len(xyz) != 3 or len(rpy) != 3:
+            raise InputError(f"{source}: {node!r}; xyz_m and rpy_deg must be lists of 3 numbers")
+        return cls((xyz[0], xyz[1], xyz[2]), (rpy[0], rpy[1], rpy[2]))
+
+
+def _spec_from_mapping(node: Mapping[str, Any], source: str) -> ScannerSpec:
+    names = {f for f in ScannerSpec.__dataclass_fields__ if f not in ("missing_value", "invalid_value")}
+    valid = names | {"mount", "model"}
+    unknown = set(node) - valid
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {sorted(map(str, unknown))}; valid: {sorted(valid)}")
+    values: dict[str, Any] = {}
+    for key in names & set(node):
+        value = node[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{source}: {key}: {value!r} is not a number")
+        values[key] = int(value) if key == "beams" and float(value).is_integer() else value
+    return ScannerSpec(**values)
+
+
+def scanner_from_mapping(node: Any, *, seed: int = 0, source: str = "scanner") -> LaserScanner:
+    """A LaserScanner from a description's `scanner` section: the ScannerSpec fields
+    (but missing_value and invalid_value, the simulator's choice), `mount` as in
+    ScannerMount.from_mapping, and an optional `model` name."""
+    if not isinstance(node, Mapping):
+        raise InputError(f"{source}: {node!r}; expected a mapping")
+    mount = ScannerMount.from_mapping(node.get("mount", {}), source=f"{source}: mount")
+    return LaserScanner(_spec_from_mapping(node, source), mount, seed=seed)
+
+
+class Scan(NamedTuple):
+    """One scan: what the scanner reports and, beside it, the simulator's truth."""
+
+    ranges_m: FloatArray  # (beams,) as reported (module docstring)
+    beam_angles_rad: FloatArray  # (beams,)
+    pose: FloatArray  # (4, 4) T_O_scanner
+    time_s: float
+    true_ranges_m: FloatArray  # (beams,) distance to the rock, inf beyond the reach
+    causes: NDArray[np.int8]  # (beams,) RETURN, NO_TARGET, DUST, WINDOW_BLOCKED, WINDOW_ECHO
+
+
+class LaserScanner:
+    """A scanner (spec) on its mount, with its own random stream (seed): successive
+    scans draw new noise, the same seed gives the same scans."""
+
+    def __init__(
+        self, spec: ScannerSpec | None = None, mount: ScannerMount | None = None, *, seed: int = 0
+    ) -> None:
+        self.spec = spec or ScannerSpec()
+        self.mount = mount or ScannerMount()
+        self.mount_matrix = self.mount.matrix()
+        self._directions = self.spec.beam_directions()
+        self._angles = self.spec.beam_angles_rad()
+        self._rng = np.random.default_rng(seed)
+
+    def true_ranges(self, target: MeshIndex, pose: FloatArray) -> FloatArray:
+        """Distances [m] along the beams from a scanner pose T_O_scanner (4, 4) to the
+        mesh, inf where nothing lies within the reach."""
+        beams = len(self._directions)
+        origins = np.ascontiguousarray(np.broadcast_to(pose[:3, 3], (beams, 3)))
+        directions = np.ascontiguousarray(self._directions @ pose[:3, :3].T)
+        t = np.empty(beams)
+        tri = np.empty(beams, dtype=np.int64)
+        _ray_kernels.cast_kernel(
+            origins,
+            directions,
+            self.spec.reach_m,
+            target.triangles,
+            target.grid,
+            target.cell_start,
+            target.cell_items,
+            t,
+            tri,
+        )
+        return t
+
+    def scan(self, target: MeshIndex, pose: Any, *, time_s: float = 0.0) -> Scan:
+        """One scan of the mesh from the scanner pose T_O_scanner (4, 4)."""
+        pose = np.asarray(pose, dtype=np.float64)
+        if pose.shape != (4, 4) or not np.isfinite(pose).all():
+            raise InputError(f"pose: shape {pose.shape}; expected a finite (4, 4) T_O_scanner")
+        spec = self.spec
+        truth = self.true_ranges(target, pose)
+        beams = len(truth)
+        rng = self._rng
+        causes = np.where(np.isfinite(truth), RETURN, NO_TARGET).astype(np.int8)
+        window = rng.random(beams) < spec.window_contamination
+        echo = rng.random(beams) < 0.5
+        causes[window & echo] = WINDOW_ECHO
+        causes[window & ~echo] = WINDOW_BLOCKED
+        causes[(causes == RETURN) & (rng.random(beams) < spec.dropout_probability)] = DUST
+        noisy = (
+            truth + rng.normal(0.0, spec.range_noise_sigma_m, beams)
+            if spec.range_noise_sigma_m
+            else truth.copy()
+        )
+        if spec.range_resolution_m:
+            noisy = np.round(noisy / spec.range_resolution_m) * spec.range_resolution_m
+        ranges = np.where(causes == RETURN, np.clip(noisy, 0.0, spec.range_max_m), spec.invalid_value)
+        ranges[causes == NO_TARGET] = spec.missing_value
+        echoes = causes == WINDOW_ECHO
+        ranges[echoes] = rng.uniform(0.0, spec.window_echo_range_m, int(echoes.sum()))
+        return Scan(ranges, self._angles.copy(), pose.copy(), float(time_s), truth, causes)
