@@ -24,5 +24,5 @@ def test_compare_writes_both_files(tmp_path: Path) -> None:
     for reach in data["section_reach"].values():
         assert 0.0 < reach["share"] <= 1.0
     text = (tmp_path / "comparison.md").read_text(encoding="utf-8")
-    assert "| crown-arc | nullspace |" in text and "share of the 10.5 m section" in text
+    assert "| crown-arc | nullspace |" in text and "share of the T10.5 section" in text
     assert results["criteria"]["max_error_m"] == 0.010

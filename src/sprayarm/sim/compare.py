@@ -8,8 +8,8 @@ tracked when the run completes its path with the nozzle within 10 mm and the jet
 1 deg of the reference and takes at most 5 % longer than at the nominal speed (the
 saturation slows the nozzle when an actuator or the pump runs out). Reported: the
 highest speed tracked, oil per metre of path and peak pump demand at the reference speed,
-and the share of a 10.5 m wide section each method reaches with the jet normal to the
-wall at 1.5 m.
+and the share of a T10.5 road-tunnel section each method reaches with the jet normal to
+the wall at 1.5 m.
 
 The paper says the null-space method gives a large workspace and higher dynamics at
 once; comparison.md reports what the simulation shows, whatever it is.
@@ -23,13 +23,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from sprayarm.resolve import NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import Method, Scenario, ScenarioError, StreamPath, load_scenario
-from sprayarm.sim.trajectory import Wall
+from sprayarm.tunnel import t_profile
 
 SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
 SPEEDS_M_S = (0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0)
@@ -37,6 +38,7 @@ REFERENCE_SPEED_M_S = 0.3
 MAX_ERROR_M = 0.010
 MAX_ANGLE_RAD = math.radians(1.0)
 MAX_SLOWDOWN = 1.05
+FloatArray = NDArray[np.float64]
 METHODS: tuple[Method, ...] = ("constrained", "nullspace")
 #: telescope 1 values tried for the static constraints (eq. 5: set by hand before the task);
 #: the comparison keeps the one that tracks the highest speed
@@ -74,21 +76,40 @@ def tracked(result: RunResult) -> bool:
     )
 
 
-def section_reach(robot: Robot, method: str, *, points: int = 73, station_m: float = 8.0) -> dict[str, Any]:
-    """Share of a 10.5 m wide circular section (centre 2.2 m up) that the method reaches
-    with the jet normal to the wall at 1.5 m, within the joint limits.
+def section_wall_poses(profile_name: str, station_m: float, stand_off_m: float, points: int) -> FloatArray:
+    """Nozzle poses (points, 5) along the wall of a profile (the road left out), the jet
+    normal to the wall at the stand-off, ordered from the right-hand road corner over the
+    crown to the left one."""
+    profile = t_profile(profile_name)
+    arc = np.linspace(0.0, profile.perimeter_m, 4 * points + 1)[:-1]
+    wall, tangent = profile.points_at(arc)
+    on_wall = wall[:, 1] > 0.05  # the road segment is not sprayed
+    wall, tangent = wall[on_wall], tangent[on_wall]
+    keep = np.linspace(0, len(wall) - 1, points).round().astype(int)
+    wall, tangent = wall[keep], tangent[keep]
+    inward = np.column_stack([tangent[:, 1], -tangent[:, 0]])  # the profile runs clockwise
+    nozzle = wall + stand_off_m * inward
+    jet = -inward  # (d_y, d_z) towards the wall
+    alpha = np.arctan2(-jet[:, 0], jet[:, 1])
+    return np.column_stack([np.full(points, station_m), nozzle[:, 0], nozzle[:, 1], alpha, np.zeros(points)])
+
+
+def section_reach(
+    robot: Robot, method: str, *, profile: str = "T10.5", points: int = 73, station_m: float = 8.0
+) -> dict[str, Any]:
+    """Share of a road-tunnel section (T10.5 by default, sprayarm.tunnel.t_profile) that
+    the method reaches with the jet normal to the wall at 1.5 m, within the joint limits,
+    8 m ahead of the base.
 
     "constrained": each wall point solved by Newton-Raphson with eqs. (3)-(5), q3 at one
     of 0, 0.6, 1.2, 1.85 m, seeded from the neighbouring solution. "nullspace": the
     nozzle follows the section from the crown to each side with the null-space method
     (task feedback on) until a joint leaves its limits.
     """
-    wall = Wall(radius_m=5.25, centre_height_m=2.2)
-    angles = np.linspace(-math.pi * 0.75, math.pi * 0.75, points)  # to 135 deg each side
-    on_wall = [wall.pose(station_m, a, 1.5) for a in angles]
-    above_road = np.array([p[2] > 0.3 for p in on_wall])  # the nozzle must stay above the road
+    on_wall = section_wall_poses(profile, station_m, 1.5, points)
+    above_road = on_wall[:, 2] > 0.3  # the nozzle must stay above the road
     reached = np.zeros(points, dtype=bool)
-    crown = points // 2
+    crown = int(np.argmax(on_wall[:, 2]))
     if method == "constrained":
         for q3 in (0.0, 0.6, 1.2, 1.85):
             for side in (range(crown, points), range(crown, -1, -1)):
@@ -116,8 +137,9 @@ def section_reach(robot: Robot, method: str, *, points: int = 73, station_m: flo
                 reached[k] = True
     share = float(reached[above_road].mean())
     return {
+        "profile": profile,
         "share": share,
-        "angles_deg": np.degrees(angles[above_road]).round(1).tolist(),
+        "nozzle_yz_m": on_wall[above_road][:, 1:3].round(3).tolist(),
         "reached": reached[above_road].tolist(),
     }
 
@@ -236,7 +258,7 @@ def format_markdown(results: dict[str, Any]) -> str:
                 f"| {name} | {method} | {m['q3_m']:.2f} | {_speed(m['highest_tracked_speed_m_s'])} |"
                 f" {'-' if oil is None else f'{oil:.2f}'} | {'-' if pump is None else f'{pump:.0f}'} |"
             )
-    lines += ["", "| method | share of the 10.5 m section reached |", "|---|---|"]
+    lines += ["", "| method | share of the T10.5 section reached |", "|---|---|"]
     for method, reach in results["section_reach"].items():
         lines.append(f"| {method} | {reach['share'] * 100:.0f} % |")
     lines += ["", "## What the simulation shows", ""]
