@@ -35,8 +35,7 @@ from sprayarm.resolve import solve_constrained
 from sprayarm.sim.trajectory import (
     PathTable,
     path_table_from,
-    ramp_distance,
-    ramp_time,
+    ramped_distances,
     resample_with_ramps,
     sample_count,
 )
@@ -184,13 +183,7 @@ def _retract(pose: FloatArray, distance: float) -> FloatArray:
 
 def _timed_segment(model: WallModel, segment: _Segment, speed: float, stand_off: float) -> FloatArray:
     """The segment at `speed` with ramps, re-evaluated on the wall at every 1 ms sample."""
-    steps = np.linalg.norm(np.diff(segment.poses[:, :3], axis=0), axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(steps)])
-    length = float(arc[-1])
-    ramp = min(ramp_time(speed), length / speed)
-    total = length / speed + ramp
-    t = np.linspace(0.0, total, sample_count(total))
-    distance = ramp_distance(t, ramp, speed, length)
+    arc, distance, _ = ramped_distances(segment.poses, speed)
     stations = np.interp(distance, arc, segment.stations)
     # interpolated poses: the fallback where the wall is unknown between two known samples
     poses = np.column_stack([np.interp(distance, arc, segment.poses[:, r]) for r in range(5)])

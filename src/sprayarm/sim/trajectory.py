@@ -92,15 +92,21 @@ def ramp_distance(t: FloatArray, ramp_s: float, speed: float, length: float) -> 
     return np.asarray(np.clip(distance, 0.0, length))
 
 
-def resample_with_ramps(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
-    """Resample poses (N, 5), dense along the path, uniformly in time with ramps."""
+def ramped_distances(points: FloatArray, speed: float) -> tuple[FloatArray, FloatArray, float]:
+    """For poses (N, 5) dense along a path: their arc length (N,), the distance along the
+    path at each 1 ms sample of the timed motion with ramps (T,), and its duration [s]."""
     steps = np.linalg.norm(np.diff(points[:, :3], axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(steps)])
     length = float(arc[-1])
     ramp = min(ramp_time(speed), length / speed)
     total = length / speed + ramp
     t = np.linspace(0.0, total, sample_count(total))
-    distance = ramp_distance(t, ramp, speed, length)
+    return arc, ramp_distance(t, ramp, speed, length), total
+
+
+def resample_with_ramps(points: FloatArray, speed: float) -> tuple[FloatArray, float]:
+    """Resample poses (N, 5), dense along the path, uniformly in time with ramps."""
+    arc, distance, total = ramped_distances(points, speed)
     resampled = np.column_stack([np.interp(distance, arc, points[:, r]) for r in range(5)])
     return resampled, total
 
