@@ -24,6 +24,7 @@ from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, solve_constra
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
 from sprayarm.sim.scenario import Event, Scenario, ScenarioError, scenario_to_mapping
+from sprayarm.sim.trajectory import PathTable
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
@@ -197,12 +198,17 @@ def _apply(unit: ControlUnit, event: Event, now: float) -> None:
 
 
 def run_scenario(
-    scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
+    scenario: Scenario,
+    *,
+    robot: Robot | None = None,
+    progress: bool | None = None,
+    path: PathTable | None = None,
 ) -> RunResult:
-    """Run the scenario; see the module docstring."""
+    """Run the scenario; see the module docstring. path: follow this path table instead
+    of the scenario's trajectory (e.g. the poses of the automatic mode)."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     hydraulics = load_hydraulics(robot)
-    table = scenario.path_table()
+    table = scenario.path_table() if path is None else path
     dt = 1.0 / scenario.control_rate_hz
     q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
     resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)

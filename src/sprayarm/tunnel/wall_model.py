@@ -125,10 +125,22 @@ def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
 
 @nb.njit(inline="always", cache=True)
 def _surface(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
-    """Wall point and inward unit normal at (x, theta); False when unknown."""
+    """Wall point and inward unit normal at (x, theta); False when unknown. The slopes
+    are central differences over one cell each way, so that the normal, like the point,
+    is continuous across cell edges (the bilinear slopes jump there); next to a cell
+    without data the bilinear slopes are used."""
     r, drdx, drdt = _radius(radii, grid, station, angle)
     if not math.isfinite(r):
         return False
+    hx, ht = grid[1], grid[4]
+    ahead, _, _ = _radius(radii, grid, station + hx, angle)
+    behind, _, _ = _radius(radii, grid, station - hx, angle)
+    if math.isfinite(ahead) and math.isfinite(behind):
+        drdx = (ahead - behind) / (2.0 * hx)
+    left, _, _ = _radius(radii, grid, station, angle + ht)
+    right, _, _ = _radius(radii, grid, station, angle - ht)
+    if math.isfinite(left) and math.isfinite(right):
+        drdt = (left - right) / (2.0 * ht)
     s, c = math.sin(angle), math.cos(angle)
     point[0], point[1], point[2] = station, grid[6] + r * s, grid[7] + r * c
     # dS/dx = (1, drdx s, drdx c), dS/dtheta = (0, drdt s + r c, drdt c - r s)
