@@ -32,6 +32,20 @@ MAX_CELLS = 16_000_000
 CELL_EDGES = 2.0
 
 
+def check_rays(origins: Any, directions: Any, max_distance_m: float) -> tuple[FloatArray, FloatArray]:
+    """Ray origins and directions (N, 3) as finite C-contiguous arrays of equal length, and
+    a positive maximum distance; raises InputError naming what is wrong."""
+    origins = _validate.matrix_rows("origins", origins, 3)
+    directions = _validate.matrix_rows("directions", directions, 3)
+    if len(origins) != len(directions):
+        raise InputError(
+            f"origins and directions: {len(origins)} and {len(directions)} rows; must be the same"
+        )
+    if not max_distance_m > 0.0:
+        raise InputError(f"max_distance_m: {max_distance_m!r}; must be > 0")
+    return np.ascontiguousarray(origins), np.ascontiguousarray(directions)
+
+
 class RayHits(NamedTuple):
     """Closest hits of rays; rows without a hit hold inf (distance), -1 and NaN."""
 
@@ -115,15 +129,8 @@ class MeshIndex:
 
     @staticmethod
     def _rays(origins: Any, directions: Any, max_distance_m: float) -> tuple[FloatArray, FloatArray]:
-        origins = _validate.matrix_rows("origins", origins, 3)
-        directions = _validate.matrix_rows("directions", directions, 3)
-        if len(origins) != len(directions):
-            raise InputError(
-                f"origins and directions: {len(origins)} and {len(directions)} rows; must be the same"
-            )
-        if not max_distance_m > 0.0:
-            raise InputError(f"max_distance_m: {max_distance_m!r}; must be > 0")
-        return np.ascontiguousarray(origins), _directions(directions)
+        origins, directions = check_rays(origins, directions, max_distance_m)
+        return origins, _directions(directions)
 
 
 def _points(origins: FloatArray, unit: FloatArray, t: FloatArray, tri: IntArray) -> FloatArray:

@@ -25,6 +25,7 @@ from sprayarm.errors import InputError
 from sprayarm.tunnel import _wall_kernels as kernels
 from sprayarm.tunnel._curve import Profile
 from sprayarm.tunnel._polar import SEG_STRIDE, polar_chain, segment_table
+from sprayarm.tunnel.raycast import check_rays
 from sprayarm.tunnel.roughness import Roughness, field_bounds
 
 if TYPE_CHECKING:
@@ -193,14 +194,7 @@ class RockWall:
     def cast(self, origins: Any, directions: Any, *, max_distance_m: float = math.inf) -> WallHits:
         """First hits of rays (origins, directions (N, 3), directions of any length) from
         inside the tunnel with the analytic wall, the face and (closed) the start."""
-        origins = _validate.matrix_rows("origins", origins, 3)
-        directions = _validate.matrix_rows("directions", directions, 3)
-        if len(origins) != len(directions):
-            raise InputError(
-                f"origins and directions: {len(origins)} and {len(directions)} rows; must be the same"
-            )
-        if not max_distance_m > 0.0:
-            raise InputError(f"max_distance_m: {max_distance_m!r}; must be > 0")
+        origins, directions = check_rays(origins, directions, max_distance_m)
         n = len(origins)
         distances, points, normals = np.empty(n), np.empty((n, 3)), np.empty((n, 3))
         surfaces = np.empty(n, dtype=np.int64)
