@@ -9,14 +9,14 @@ from sprayarm.sim.demo import WallPath, format_summary, run_demo
 
 
 def test_demo_follows_the_wall_path() -> None:
-    """A shortened demo path (nozzle at about 2 m/s) at 200 Hz: the nozzle stays within 1 mm
-    of the path (explicit Euler lag) and
-    the jet within 0.01 deg; the summary names every joint."""
-    path = WallPath(arc_duration_s=4.0, stroke_duration_s=2.0)
-    summary = run_demo(control_rate_hz=200.0, path=path)
-    assert summary.tracking_error_max_m < 1e-3
+    """A shortened, fast demo path (1 m/s) at 1 kHz: the nozzle stays within 0.5 mm of
+    the path (explicit Euler lag) and the jet within 0.01 deg; the summary names every
+    joint."""
+    path = WallPath(arc_from_rad=-0.5, arc_to_rad=0.5, stroke_m=0.5, speed_m_s=1.0)
+    summary = run_demo(path=path)
+    assert summary.tracking_error_max_m < 5e-4
     assert np.degrees(summary.angle_error_max_rad) < 0.01
-    assert summary.path_length_m > 3.0
+    assert summary.path_length_m > 4.0  # 3.75 m of arc and 0.5 m of stroke
     text = format_summary(summary)
     for name in summary.joint_names:
         assert name in text

@@ -16,8 +16,3 @@ def raise_input_error(status: int, arguments: tuple[tuple[str, Any, int, str], .
         name, value, length, what = arguments[index]
         _validate.vector(name, value, length, what=what)  # raises with the precise message
     raise InputError(f"rejected input (status {status})")  # pragma: no cover - defensive
-
-
-def is_input_error(status: int) -> bool:
-    """Bad length or non-finite value of some argument."""
-    return status % 10 in (status_codes.BAD_LENGTH, status_codes.NOT_FINITE)

@@ -6,8 +6,9 @@ axis (the check profile of the reference robot). The nozzle keeps a 1.5 m stand-
 the jet normal to the wall: first a crown arc from -60 to +60 deg at 8 m ahead of the
 base, then a 1.5 m stroke along the tunnel at +60 deg. The start pose is found with the
 static constraints and Newton-Raphson (paper 3.1); the path is then followed by
-integrating qdot = step(q, xdot, x_ref) at the control rate (explicit Euler, the way a
-controller integrates its joint setpoints). There is no hydraulic plant yet: the joint
+integrating qdot = step(q, xdot, x_ref) at 1 kHz (explicit Euler, the way a controller
+integrates its joint setpoints). The path tables are those of sim.trajectory (ramps at
+both ends). There is no hydraulic plant yet: the joint
 setpoints are taken as the joint positions.
 """
 
@@ -23,61 +24,39 @@ from numpy.typing import NDArray
 from sprayarm.resolve import NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.reference import task_error
+from sprayarm.sim import trajectory
+from sprayarm.sim.trajectory import PathTable, Wall
 
 FloatArray = NDArray[np.float64]
 
-PROFILE_RADIUS_M = 5.25
-PROFILE_CENTRE_HEIGHT_M = 2.2
 STAND_OFF_M = 1.5
 ARC_STATION_M = 8.0
+WALL = Wall(radius_m=5.25, centre_height_m=2.2)
 
 
 @dataclass(frozen=True)
 class WallPath:
-    """Task reference x(t) (5,) and xdot(t) (5,) of the demo path [m, rad, s]."""
+    """The demo path: a crown arc between two angles [rad] at ARC_STATION_M, then a stroke
+    along the tunnel [m] at the arc's end angle, both at speed [m/s] with the ramps of
+    sim.trajectory."""
 
     arc_from_rad: float = math.radians(-60.0)
     arc_to_rad: float = math.radians(60.0)
-    arc_duration_s: float = 20.0
     stroke_m: float = 1.5
-    stroke_duration_s: float = 6.0
+    speed_m_s: float = 0.3
 
-    @property
-    def duration_s(self) -> float:
-        return self.arc_duration_s + self.stroke_duration_s
-
-    def at(self, t: float) -> tuple[FloatArray, FloatArray]:
-        """(x, xdot) at time t [s]. The jet points radially out of the profile centre:
-        d = (0, sin theta, cos theta), so alpha = -theta and beta = 0."""
-        radius = PROFILE_RADIUS_M - STAND_OFF_M
-        rate = (self.arc_to_rad - self.arc_from_rad) / self.arc_duration_s
-        if t < self.arc_duration_s:
-            theta, theta_dot = self.arc_from_rad + rate * t, rate
-            station, station_dot = ARC_STATION_M, 0.0
-        else:
-            theta, theta_dot = self.arc_to_rad, 0.0
-            speed = self.stroke_m / self.stroke_duration_s
-            station = ARC_STATION_M + speed * min(t - self.arc_duration_s, self.stroke_duration_s)
-            station_dot = speed if t < self.duration_s else 0.0
-        x = np.array(
-            [
-                station,
-                radius * math.sin(theta),
-                PROFILE_CENTRE_HEIGHT_M + radius * math.cos(theta),
-                -theta,
-                0.0,
-            ]
+    def table(self) -> PathTable:
+        """The path as one table (the stroke appended after the arc)."""
+        arc = trajectory.arc(
+            WALL, ARC_STATION_M, self.arc_from_rad, self.arc_to_rad, STAND_OFF_M, self.speed_m_s
         )
-        xdot = np.array(
-            [
-                station_dot,
-                radius * math.cos(theta) * theta_dot,
-                -radius * math.sin(theta) * theta_dot,
-                -theta_dot,
-                0.0,
-            ]
-        )
-        return x, xdot
+        end = arc.x[-1]
+        stroke_end = end.copy()
+        stroke_end[0] += self.stroke_m
+        stroke = trajectory.line(end, stroke_end, self.speed_m_s)
+        step = float(arc.s[1] - arc.s[0])
+        x = np.vstack([arc.x, stroke.x[1:]])
+        return trajectory.path_table_from(x, step * (len(x) - 1), f"{arc.description}; {stroke.description}")
 
 
 @dataclass(frozen=True)
@@ -99,23 +78,20 @@ class DemoSummary:
     joint_names: tuple[str, ...]
 
 
-def run_demo(
-    robot: Robot | None = None, *, control_rate_hz: float = 1000.0, path: WallPath | None = None
-) -> DemoSummary:
-    """Run the demo path and measure it."""
+def run_demo(robot: Robot | None = None, *, path: WallPath | None = None) -> DemoSummary:
+    """Run the demo path at the 1 kHz of its table and measure it."""
     robot = load_robot() if robot is None else robot
-    path = WallPath() if path is None else path
+    table = (WallPath() if path is None else path).table()
     resolver = NullSpaceResolver(robot)
-    dt = 1.0 / control_rate_hz
-    x_start, _ = path.at(0.0)
+    dt = float(table.s[1] - table.s[0])
     # start pose: paper 3.1 from the home pose, telescope 1 at a third of its stroke
     seed = np.zeros(robot.n_joints)
     seed[3] = 1.0 / 6.0
-    start = solve_constrained(robot, x_start, seed, q3=0.6)
+    start = solve_constrained(robot, table.x[0], seed, q3=0.6)
     if not start.converged:
         raise RuntimeError(f"the demo's start pose was not found: {start.reason}")
     q = start.q.copy()
-    steps = round(path.duration_s / dt)
+    steps = len(table.s) - 1
     weights = robot.redundancy.weights
     peak = np.zeros(robot.n_joints)
     errors = np.empty(steps + 1)
@@ -124,7 +100,7 @@ def run_demo(
     left: set[str] = set()
     step_times = np.empty(steps)
     for k in range(steps + 1):
-        x_ref, xdot = path.at(k * dt)
+        x_ref, xdot = table.x[k], table.dxds[k]
         err = task_error(x_ref, robot.task(q))
         errors[k] = math.sqrt(err[0] ** 2 + err[1] ** 2 + err[2] ** 2)
         angle_errors[k] = max(abs(err[3]), abs(err[4]))
@@ -138,11 +114,10 @@ def run_demo(
         q = q + dt * qdot
         if k % 100 == 0:
             left.update(robot.violated_limits(q))
-    samples = np.array([path.at(t)[0][:3] for t in np.linspace(0.0, path.duration_s, 2001)])
     return DemoSummary(
-        duration_s=path.duration_s,
-        control_rate_hz=control_rate_hz,
-        path_length_m=float(np.linalg.norm(np.diff(samples, axis=0), axis=1).sum()),
+        duration_s=table.duration_s,
+        control_rate_hz=1.0 / dt,
+        path_length_m=table.length_m,
         start_solve_iterations=start.iterations,
         tracking_error_max_m=float(errors.max()),
         tracking_error_rms_m=float(np.sqrt(np.mean(errors**2))),
