@@ -10,15 +10,30 @@ The area is stations [station_from, station_to] [m] by angles [angle_from, angle
     R_k = rebound at the pass's wall orientation, normal incidence, the stand-off
 
 Passes run along the tunnel (station direction), alternating, stepped by s along the
-wall from the angle farther from the crown (lower) towards the crown. Every nozzle pose
-is at the stand-off along the measured normal from the measured wall point, the jet
-d = -n, as the task pose [x, y, z, alpha, beta] with R = Rx(alpha) Ry(beta), jet the
-third column: beta = asin(d_x), alpha = atan2(-d_y, d_z).
+wall from the angle farther from the crown (lower) towards the crown. The spacing s is
+arc length along the measured profile (the median radius over the stations), so that a
+profile that is not a circle about the axis (the road-tunnel profiles) gets equal
+spacing on the wall, not equal angles. Every nozzle pose is at the stand-off along the
+measured normal from the measured wall point, the jet d = -n, as the task pose
+[x, y, z, alpha, beta] with R = Rx(alpha) Ry(beta), jet the third column:
+beta = asin(d_x), alpha = atan2(-d_y, d_z). A pass is timed by its aim point on the wall
+(v_k is the footprint's speed over the wall): on a rough wall the nozzle, 1.5 m inside a
+hollow, moves slower than the aim point, and timing the nozzle instead would thicken the
+hollows and thin the bulges by about the ratio of the wall's radius of curvature to
+itself less the stand-off.
 
-Gaps: a pass sample whose wall, or the wall half a spacing to either side, is unknown is
-not sprayed. The pass is split there: the nozzle backs off by `retract_m` along the jet,
-crosses with the pump off and comes back. The selected area, planned area and gap area
-are the pass samples' bands (s wide, s/2 on the edge passes) over known and unknown wall.
+Edges: the footprint is a Gaussian, so a raster that stops at the area's edge leaves
+about half the layer there. The raster reaches `overlap_m` (default 1.5 sigma_eff)
+beyond the selected area on every side where the wall is measured, which brings the edge
+to about 93 % (Phi(1.5)) and a corner to 87 % of the layer.
+
+Gaps: concrete is never planned over unknown wall. The pump is off wherever a cell
+without data (a gap inside the scanned area) lies within `clearance_m` (default
+2 sigma_eff, where the footprint is down to exp(-2) of its peak) of the aim point; the
+pass is split there: the nozzle backs off by `retract_m` along the jet, crosses with the
+pump off and comes back. The scanned area's outer edge is not a gap: passes may aim up
+to it. The selected, planned and gap areas are integrated over the selected area
+(planned: the pump may be on there; gap: unknown wall or within the clearance of it).
 """
 
 from __future__ import annotations
@@ -66,7 +81,10 @@ class AreaPlan:
     predicted_mean_layer_m: n (1 - R_k) Q / (v_k s), the target by construction [m].
     ripple: relative ripple 2 exp(-2 pi^2 sigma_eff^2 / s^2).
     passes: passes in all layers (n P); segments: sprayed pieces (passes split by gaps).
-    selected_area_m2, planned_area_m2, gap_area_m2: per layer [m^2].
+    selected_area_m2, planned_area_m2, gap_area_m2: of the selected area, per layer
+        [m^2] (gap: where the pump stays off for unknown wall).
+    overlap_m: reach of the raster beyond the selected area [m]; clearance_m: pump off
+        within this distance of unknown wall [m].
     """
 
     status: Literal["planned", "refused"]
@@ -87,6 +105,8 @@ class AreaPlan:
     selected_area_m2: float
     planned_area_m2: float
     gap_area_m2: float
+    overlap_m: float
+    clearance_m: float
 
     @property
     def ok(self) -> bool:
@@ -119,11 +139,13 @@ def jets_of(poses: Any) -> FloatArray:
 
 @dataclass(frozen=True)
 class _Segment:
-    """A sprayed piece of a pass: stations (K,) and poses (K, 5) over known wall."""
+    """A sprayed piece of a pass: stations (K,), aim points on the wall (K, 3) and
+    nozzle poses (K, 5) over known wall."""
 
     pass_index: int
     angle_rad: float
     stations: FloatArray
+    points: FloatArray
     poses: FloatArray
 
 
@@ -132,6 +154,13 @@ def _number(name: str, value: Any, *, positive: bool = True) -> float:
     number = float(value) if ok else math.nan
     if not math.isfinite(number) or (positive and number <= 0.0):
         raise InputError(f"{name}: {value!r}; valid: a finite number{' > 0' if positive else ''}")
+    return number
+
+
+def _nonnegative(name: str, value: Any) -> float:
+    number = _number(name, value, positive=False)
+    if number < 0.0:
+        raise InputError(f"{name}: {value!r}; valid: a finite number >= 0")
     return number
 
 
@@ -181,44 +210,133 @@ def _retract(pose: FloatArray, distance: float) -> FloatArray:
     return out
 
 
+def task_poses(points: FloatArray, normals: FloatArray, stand_off: float) -> FloatArray:
+    """task_pose of nozzles `stand_off` along each inward normal (N, 3) from the wall
+    points (N, 3), the jet against the normal."""
+    jets = -normals
+    beta = np.arcsin(np.clip(jets[:, 0], -1.0, 1.0))
+    alpha = np.arctan2(-jets[:, 1], jets[:, 2])
+    return np.column_stack([points + stand_off * normals, alpha, beta])
+
+
 def _timed_segment(model: WallModel, segment: _Segment, speed: float, stand_off: float) -> FloatArray:
-    """The segment at `speed` with ramps, re-evaluated on the wall at every 1 ms sample."""
-    arc, distance, _ = ramped_distances(segment.poses, speed)
+    """The segment with its aim point moving over the wall at `speed` (ramps at both
+    ends), the pose re-evaluated on the wall at every 1 ms sample."""
+    aim = np.column_stack([segment.points, np.zeros((len(segment.points), 2))])
+    arc, distance, _ = ramped_distances(aim, speed)
     stations = np.interp(distance, arc, segment.stations)
     # interpolated poses: the fallback where the wall is unknown between two known samples
     poses = np.column_stack([np.interp(distance, arc, segment.poses[:, r]) for r in range(5)])
-    for k, station in enumerate(stations):
-        pose = _pose_at(model, float(station), segment.angle_rad, stand_off)
-        if pose is not None:
-            poses[k] = pose
+    points, normals, known = model.surfaces(stations, np.full(len(stations), segment.angle_rad))
+    poses[known] = task_poses(points[known], normals[known], stand_off)
     return poses
 
 
+class _Profile:
+    """Arc length along the measured profile (median radius over the stations) as a
+    function of the angle, and its inverse."""
+
+    def __init__(self, model: WallModel) -> None:
+        grid = model.grid
+        step = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+        centres = grid.angle_from_rad + step * (np.arange(grid.angle_cells) + 0.5)
+        known = np.isfinite(model.radius_m).any(axis=0)
+        if not known.any():
+            radius = np.ones(grid.angle_cells)
+        else:
+            median = np.full(grid.angle_cells, np.nan)
+            median[known] = np.nanmedian(model.radius_m[:, known], axis=0)
+            radius = np.interp(centres, centres[known], median[known])
+        angles = np.concatenate([[grid.angle_from_rad], centres, [grid.angle_to_rad]])
+        radii = np.concatenate([[radius[0]], radius, [radius[-1]]])
+        slope = np.gradient(radii, angles) if len(angles) > 2 else np.zeros_like(radii)
+        density = np.hypot(radii, slope)  # ds/dtheta [m/rad]
+        self.angles = angles
+        self.radius_m = float(np.median(radius))
+        self.arc = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(angles))])
+
+    def length(self, angle: Any) -> Any:
+        return np.interp(angle, self.angles, self.arc)
+
+    def angle(self, length: Any) -> Any:
+        return np.interp(length, self.arc, self.angles)
+
+
+def _near_gap(model: WallModel, clearance: float, radius: float) -> BoolArray:
+    """Cells (station_cells, angle_cells) within `clearance` [m] of a cell without data
+    (centre to centre, plus half a cell diagonal); outside the grid is not a gap."""
+    grid = model.grid
+    unknown = ~model.coverage
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    ht = radius * (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+    reach = clearance + 0.5 * math.hypot(hx, ht) if clearance > 0.0 else 0.0
+    ni, nj = math.floor(reach / hx), math.floor(reach / ht)
+    near = unknown.copy()
+    if not unknown.any():
+        return near
+    rows, cols = unknown.shape
+    for di in range(-ni, ni + 1):
+        for dj in range(-nj, nj + 1):
+            if (di * hx) ** 2 + (dj * ht) ** 2 > reach**2:
+                continue
+            src = unknown[max(0, -di) : rows - max(0, di), max(0, -dj) : cols - max(0, dj)]
+            near[max(0, di) : rows - max(0, -di), max(0, dj) : cols - max(0, -dj)] |= src
+    return near
+
+
+def _sprayable(model: WallModel, near: BoolArray, station: float, angle: float) -> bool:
+    """The aim point is on measured wall and clear of gaps."""
+    grid = model.grid
+    u = (station - grid.station_from_m) / (grid.station_to_m - grid.station_from_m)
+    v = (angle - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad)
+    i, j = math.floor(u * grid.station_cells), math.floor(v * grid.angle_cells)
+    i = min(max(i, 0), grid.station_cells - 1)
+    j = min(max(j, 0), grid.angle_cells - 1)
+    return not near[i, j] and model.surface(station, angle) is not None
+
+
 def _segments(
-    model: WallModel,
-    stations: FloatArray,
-    angle: float,
-    half_step: float,
-    angles: tuple[float, float],
-    stand_off: float,
-    pass_index: int,
-) -> tuple[list[_Segment], BoolArray]:
-    """Runs of known wall along one pass (station order as given) and the known mask."""
-    band = (angle, max(angles[0], angle - half_step), min(angles[1], angle + half_step))
+    model: WallModel, near: BoolArray, stations: FloatArray, angle: float, stand_off: float, pass_index: int
+) -> list[_Segment]:
+    """Runs of sprayable wall along one pass (station order as given)."""
     poses = np.full((len(stations), 5), np.nan)
+    points = np.full((len(stations), 3), np.nan)
     known = np.zeros(len(stations), dtype=bool)
     for k, station in enumerate(stations):
-        if all(model.surface(float(station), a) is not None for a in band[1:]):
-            pose = _pose_at(model, float(station), angle, stand_off)
-            if pose is not None:
-                poses[k], known[k] = pose, True
+        if _sprayable(model, near, float(station), angle):
+            surface = model.surface(float(station), angle)
+            if surface is not None:
+                point, normal = surface
+                points[k], poses[k], known[k] = point, task_pose(point + stand_off * normal, -normal), True
     edges = np.flatnonzero(np.diff(np.concatenate([[0], known.astype(np.int8), [0]])))
-    pieces = [
-        _Segment(pass_index, angle, stations[a:b], poses[a:b])
+    return [
+        _Segment(pass_index, angle, stations[a:b], points[a:b], poses[a:b])
         for a, b in zip(edges[::2], edges[1::2], strict=True)
         if b - a >= 2
     ]
-    return pieces, known
+
+
+def _areas(
+    model: WallModel,
+    near: BoolArray,
+    profile: _Profile,
+    stations: tuple[float, float],
+    angles: tuple[float, float],
+    sample_m: float,
+) -> tuple[float, float]:
+    """(selected, planned) area [m^2] of the selected area, by the trapezoid rule on
+    samples about `sample_m` apart along the tunnel and the profile."""
+    arc = profile.length(np.array(angles))
+    xs = np.linspace(*stations, max(2, math.ceil((stations[1] - stations[0]) / sample_m) + 1))
+    ss = np.linspace(arc[0], arc[1], max(2, math.ceil((arc[1] - arc[0]) / sample_m) + 1))
+    ts = profile.angle(ss)
+    wx = np.full(len(xs), xs[1] - xs[0])
+    wx[[0, -1]] *= 0.5
+    ws = np.full(len(ss), ss[1] - ss[0])
+    ws[[0, -1]] *= 0.5
+    ok = np.array([[_sprayable(model, near, float(x), float(t)) for t in ts] for x in xs])
+    weights = np.outer(wx, ws)
+    return float(weights.sum()), float(weights[ok].sum())
 
 
 def _unreachable(robot: Any, poses: list[FloatArray]) -> list[FloatArray]:
@@ -257,6 +375,8 @@ def plan_area(
     max_speed_m_s: float = 1.0,
     max_layer_m: float = 0.15,
     retract_m: float = 0.5,
+    overlap_m: float | None = None,
+    clearance_m: float | None = None,
 ) -> AreaPlan:
     """Plan the automatic spraying of a selected area of the measured wall (module doc).
 
@@ -267,6 +387,9 @@ def plan_area(
     spacing_m: line spacing [m] in (0, 2 sigma_eff]; None: 1.5 sigma_eff.
     max_speed_m_s: fastest allowed pass [m/s]. max_layer_m: thickest layer of one pass [m]
         (process.md: 75-150 mm). retract_m: back-off along the jet to cross a gap [m].
+    overlap_m: the raster reaches this far beyond the selected area [m] >= 0 (None:
+        1.5 sigma_eff). clearance_m: the pump is off within this distance of a gap [m]
+        >= 0 (None: 2 sigma_eff).
     Bad input raises InputError; expected outcomes (too fast, no known wall, out of
     reach) return a refused AreaPlan whose reasons say which part.
     """
@@ -295,43 +418,43 @@ def plan_area(
     wanted = 1.5 * sigma if spacing_m is None else _number("spacing_m", spacing_m)
     if wanted > 2.0 * sigma * (1 + 1e-12):
         raise InputError(f"spacing_m: {spacing_m!r}; valid: (0, 2 sigma_eff = {2 * sigma:.4g}] m")
+    overlap = 1.5 * sigma if overlap_m is None else _nonnegative("overlap_m", overlap_m)
+    clearance = 2.0 * sigma if clearance_m is None else _nonnegative("clearance_m", clearance_m)
+    grid = model.grid
 
-    # passes: angles from the lower edge (farther from the crown) to the upper one
-    radius = float(np.nanmedian(model.radius_m)) if model.coverage.any() else math.nan
-    reference_radius = radius if math.isfinite(radius) else 1.0
-    arc_m = reference_radius * (angles[1] - angles[0])
-    count = max(2, math.ceil(arc_m / wanted - 1e-9) + 1)
-    spacing = arc_m / (count - 1)
+    # passes: equal arc length along the measured profile, from the lower edge (farther
+    # from the crown) to the upper one, reaching the overlap beyond the selected area
+    profile = _Profile(model)
+    near = _near_gap(model, clearance, profile.radius_m)
+    edge_arc = profile.length(np.array([grid.angle_from_rad, grid.angle_to_rad]))
+    arc_lo = max(float(profile.length(angles[0])) - overlap, float(edge_arc[0]))
+    arc_hi = min(float(profile.length(angles[1])) + overlap, float(edge_arc[1]))
+    count = max(2, math.ceil((arc_hi - arc_lo) / wanted - 1e-9) + 1)
+    spacing = (arc_hi - arc_lo) / (count - 1)
     lower_first = abs(angles[1]) > abs(angles[0])
-    ordered = np.linspace(angles[1], angles[0], count) if lower_first else np.linspace(*angles, count)
-    half_step = 0.5 * spacing / reference_radius
-    sample_m = min(
-        0.02, 0.5 * (model.grid.station_to_m - model.grid.station_from_m) / model.grid.station_cells
+    arcs = np.linspace(arc_hi, arc_lo, count) if lower_first else np.linspace(arc_lo, arc_hi, count)
+    ordered = np.asarray(profile.angle(arcs), dtype=np.float64)
+    reach = (
+        max(stations_range[0] - overlap, grid.station_from_m),
+        min(stations_range[1] + overlap, grid.station_to_m),
     )
-    stations = np.linspace(
-        *stations_range, max(2, math.ceil((stations_range[1] - stations_range[0]) / sample_m) + 1)
-    )
-    ds = float(stations[1] - stations[0])
+    sample_m = min(0.02, 0.5 * (grid.station_to_m - grid.station_from_m) / grid.station_cells)
+    stations = np.linspace(*reach, max(2, math.ceil((reach[1] - reach[0]) / sample_m) + 1))
     layers = max(1, math.ceil(target / max_layer - 1e-9))
     layer = target / layers
 
     segments: list[list[_Segment]] = []
     rebound = np.full(count, math.nan)
-    planned = gap = selected = 0.0
     for k, angle in enumerate(ordered):
         along = stations if k % 2 == 0 else stations[::-1]
-        pieces, known = _segments(model, along, float(angle), half_step, angles, stand_off, k)
-        weights = np.full(len(along), ds)
-        weights[[0, -1]] = 0.5 * ds
-        band = spacing * (0.5 if k in (0, count - 1) else 1.0)
-        selected += band * float(weights.sum())
-        planned += band * float(weights[known].sum())
-        gap += band * float(weights[~known].sum())
+        pieces = _segments(model, near, along, float(angle), stand_off, k)
         segments.append(pieces)
         if pieces:
             jets = jets_of(np.vstack([p.poses for p in pieces]))
             normal_up = float(np.median(-jets @ np.asarray(spray.up)))
             rebound[k] = float(spray.rebound.fraction(1.0, stand_off, normal_up))
+    selected, planned = _areas(model, near, profile, stations_range, angles, sample_m)
+    gap = selected - planned
     fill = np.where(np.isfinite(rebound), rebound, np.nanmean(rebound) if np.isfinite(rebound).any() else 0.0)
     speeds = (1.0 - fill) * flow / (layer * spacing)
     reasons: list[str] = []
@@ -351,10 +474,29 @@ def plan_area(
         pick = np.unique(np.linspace(0, len(ends) - 1, min(REACH_SAMPLES, len(ends))).round().astype(int))
         for pose in _unreachable(robot, [ends[i] for i in pick]):
             reasons.append(f"out of reach: nozzle pose {np.round(pose, 3).tolist()} (x, y, z, alpha, beta)")
-    if gap > 0.0 and not reasons:
-        notes = [f"gaps in the scan skipped: {gap:.3g} m^2 of {selected:.3g} m^2 per layer"]
-    else:
-        notes = []
+    notes = []
+    if gap > 1e-9 and not reasons:
+        notes.append(
+            f"gaps in the scan skipped: {gap:.3g} m^2 of {selected:.3g} m^2 per layer"
+            f" (unknown wall and {clearance:.3g} m around it)"
+        )
+    short = [
+        name
+        for name, wanted_edge, got in (
+            ("station_from", stations_range[0] - overlap, reach[0]),
+            ("station_to", stations_range[1] + overlap, reach[1]),
+        )
+        if abs(wanted_edge - got) > 1e-9
+    ]
+    if arc_lo > float(profile.length(angles[0])) - overlap + 1e-9:
+        short.append("angle_from")
+    if arc_hi < float(profile.length(angles[1])) + overlap - 1e-9:
+        short.append("angle_to")
+    if short and not reasons:
+        notes.append(
+            f"the scan ends within the {overlap:.3g} m overlap beyond {', '.join(short)}:"
+            " the layer thins towards that edge"
+        )
 
     def result(path: PathTable | None, pump: BoolArray) -> AreaPlan:
         return AreaPlan(
@@ -376,6 +518,8 @@ def plan_area(
             selected_area_m2=selected,
             planned_area_m2=planned,
             gap_area_m2=gap,
+            overlap_m=overlap,
+            clearance_m=clearance,
         )
 
     if reasons:
@@ -411,6 +555,7 @@ def plan_area(
     pump_on.setflags(write=False)
     description = (
         f"area {stations_range[0]:g}..{stations_range[1]:g} m x {angles[0]:.3g}..{angles[1]:.3g} rad,"
-        f" {layers} x {layer * 1e3:.0f} mm, {count} passes, spacing {spacing:.3g} m"
+        f" {layers} x {layer * 1e3:.0f} mm, {count} passes, spacing {spacing:.3g} m,"
+        f" overlap {overlap:.3g} m"
     )
     return result(path_table_from(points, (len(points) - 1) * 1e-3, description), pump_on)

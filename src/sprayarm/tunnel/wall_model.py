@@ -160,6 +160,23 @@ def surface_kernel(radii, grid, station, angle, point, normal):  # type: ignore[
     return _surface(radii, grid, station, angle, point, normal)
 
 
+@nb.njit(nb.boolean[::1](IN2, IN1, IN1, IN1, nb.float64[:, ::1], nb.float64[:, ::1]), cache=True)
+def surfaces_kernel(radii, grid, stations, angles, points, normals):  # type: ignore[no-untyped-def]
+    """_surface at every (stations[k], angles[k]); rows left NaN where unknown."""
+    count = stations.shape[0]
+    known = np.zeros(count, dtype=np.bool_)
+    point, normal = np.empty(3), np.empty(3)
+    for k in range(count):
+        if _surface(radii, grid, stations[k], angles[k], point, normal):
+            known[k] = True
+            for r in range(3):
+                points[k, r], normals[k, r] = point[r], normal[r]
+        else:
+            for r in range(3):
+                points[k, r], normals[k, r] = math.nan, math.nan
+    return known
+
+
 @nb.njit(inline="always", cache=True)
 def _gap(radii, grid, origin, direction, t):  # type: ignore[no-untyped-def]
     """Radial distance of the jet point at t minus the wall radius there (NaN: unknown)."""
@@ -256,6 +273,15 @@ class WallModel:
             self.radius_m, self._packed_grid, float(station_m), float(angle_rad), point, normal
         )
         return (point, normal) if ok else None
+
+    def surfaces(self, stations_m: Any, angles_rad: Any) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        """`surface` at many places: (points (N, 3), normals (N, 3), known (N,)); the rows
+        of unknown places hold NaN."""
+        stations = _validate.vector("stations_m", stations_m, np.size(stations_m))
+        angles = _validate.vector("angles_rad", angles_rad, len(stations), what="one angle per station")
+        points, normals = np.empty((len(stations), 3)), np.empty((len(stations), 3))
+        known = surfaces_kernel(self.radius_m, self._packed_grid, stations, angles, points, normals)
+        return points, normals, known
 
     def closest_point(self, point: Any) -> tuple[FloatArray, FloatArray] | None:
         """The wall point radially outward of `point` (3,) and its normal (the closest
