@@ -5,7 +5,7 @@
     method: nullspace            # nullspace (paper 3.2) | constrained (paper 3.1)
     control_rate: 1000 Hz
     trajectory:
-      kind: arc                  # line | arc | raster | stream
+      kind: arc                  # line | arc | raster | stream | area
       station: 8 m
       from: -60 deg
       to: 60 deg
@@ -91,7 +91,70 @@ class StreamPath:
     kind: Literal["stream"] = "stream"
 
 
-PathSpec = LinePath | ArcPath | RasterPath | StreamPath
+@dataclass(frozen=True)
+class AreaPath:
+    """Automatic area spraying (sim.area_run): scan the area, plan the raster
+    (plan.plan_area), spray it in the closed loop, scan again and measure the layer.
+    Angles from the crown towards +y [rad]; None: the planner's default."""
+
+    station_from_m: float
+    station_to_m: float
+    from_rad: float
+    to_rad: float
+    thickness_m: float
+    flow_m3s: float
+    stand_off_m: float = 1.5
+    spacing_m: float | None = None
+    overlap_m: float | None = None
+    clearance_m: float | None = None
+    max_speed_m_s: float = 1.0
+    scan_station_step_m: float = 0.05
+    scan_angle_step_rad: float = math.radians(35.0)
+    scan_margin_m: float | None = None  # the scanned area beyond the selected one (None: overlap + 0.1 m)
+    dust_dropout: float = 0.0  # probability of a dust dropout per beam
+    cell_m: float = 0.1  # cells of the wall model (the thickness map)
+    kind: Literal["area"] = "area"
+
+    def __post_init__(self) -> None:
+        if not self.station_from_m < self.station_to_m:
+            raise ScenarioError(
+                f"trajectory.station_from {self.station_from_m!r} m must be less than"
+                f" trajectory.station_to {self.station_to_m!r} m"
+            )
+        if not self.from_rad < self.to_rad:
+            raise ScenarioError(f"trajectory.from {self.from_rad!r} rad must be less than to {self.to_rad!r}")
+        checks = (
+            ("thickness", self.thickness_m, 1e-3, 1.0, "m"),
+            ("flow", self.flow_m3s, 1e-5, 0.1, "m3/s"),
+            ("stand_off", self.stand_off_m, 0.3, 5.0, "m"),
+            ("max_speed", self.max_speed_m_s, 0.01, 5.0, "m/s"),
+            ("scan.station_step", self.scan_station_step_m, 0.005, 2.0, "m"),
+            ("scan.angle_step", self.scan_angle_step_rad, 0.01, math.pi, "rad"),
+            ("scan.dust_dropout", self.dust_dropout, 0.0, 0.9, ""),
+            ("cell", self.cell_m, 0.02, 1.0, "m"),
+        )
+        for name, value, low, high, unit in checks:
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ScenarioError(f"trajectory.{name}: {value!r} is outside [{low:g}, {high:g}] {unit}")
+
+
+@dataclass(frozen=True)
+class TunnelSpec:
+    """The simulated tunnel of an area run: profile (a T-profile name or a CSV file),
+    stations [m], rock roughness, mesh edge [m]."""
+
+    profile: str = "T10.5"
+    profile_file: Path | None = None
+    start_station_m: float = 0.0
+    face_station_m: float = 16.0
+    roughness_rms_m: float = 0.1
+    roughness_mean_m: float = 0.1
+    correlation_length_m: float = 1.0
+    roughness_seed: int = 0
+    mesh_spacing_m: float = 0.1
+
+
+PathSpec = LinePath | ArcPath | RasterPath | StreamPath | AreaPath
 
 ACTIONS = (
     "emergency_stop",
@@ -138,6 +201,7 @@ class Scenario:
     events: tuple[Event, ...] = ()  # operator actions on the control unit
     settle_s: float = 0.5  # time at the start pose before the path starts
     description: str = ""
+    tunnel: TunnelSpec = field(default_factory=TunnelSpec)  # the rock wall of an area run
 
     def __post_init__(self) -> None:
         if self.method not in ("nullspace", "constrained"):
@@ -157,6 +221,11 @@ class Scenario:
     def path_table(self) -> paths.PathTable:
         """The sampled path of this scenario."""
         spec = self.trajectory
+        if isinstance(spec, AreaPath):
+            raise ScenarioError(
+                "an area trajectory is planned from a scan of the wall: run it with"
+                " sprayarm.sim.area_run.run_area_spray (sprayarm run does)"
+            )
         if isinstance(spec, StreamPath):
             from sprayarm.control import CartesianConfig, Frame
             from sprayarm.sim.stream import read_stream, stream_path
@@ -276,8 +345,10 @@ def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
     kinds = {str(k.value): v for k, v in node.value}
     if "kind" not in kinds:
         raise reader.fail(node, "trajectory", "missing field(s): kind")
-    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream"))
+    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream", "area"))
     q = reader.quantity
+    if kind == "area":
+        return _area(reader, node)
     if kind == "stream":
         optional = {"frame", "max_linear_speed", "max_angular_speed", "max_tcp_speed", "deadband", "timeout"}
         f = reader.mapping(node, "trajectory", {"kind", "file", "start"}, optional)
@@ -328,6 +399,87 @@ def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
     )
 
 
+def _area(reader: _Reader, node: yaml.Node) -> AreaPath:
+    required = {"kind", "station_from", "station_to", "from", "to", "thickness", "flow"}
+    optional = {"stand_off", "spacing", "overlap", "clearance", "max_speed", "scan", "cell"}
+    f = reader.mapping(node, "trajectory", required, optional)
+    q = reader.quantity
+    values: dict[str, Any] = {
+        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
+        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
+        "from_rad": q(f["from"], "trajectory.from", "angle"),
+        "to_rad": q(f["to"], "trajectory.to", "angle"),
+        "thickness_m": q(f["thickness"], "trajectory.thickness", "thickness"),
+        "flow_m3s": q(f["flow"], "trajectory.flow", "flow"),
+    }
+    lengths = {"stand_off": "stand_off_m", "spacing": "spacing_m", "overlap": "overlap_m"}
+    lengths |= {"clearance": "clearance_m", "cell": "cell_m"}
+    for key, name in lengths.items():
+        if key in f:
+            values[name] = q(f[key], f"trajectory.{key}", "length")
+    if "max_speed" in f:
+        values["max_speed_m_s"] = q(f["max_speed"], "trajectory.max_speed", "speed")
+    if "scan" in f:
+        scan = reader.mapping(
+            f["scan"], "trajectory.scan", set(), {"station_step", "angle_step", "margin", "dust_dropout"}
+        )
+        if "station_step" in scan:
+            values["scan_station_step_m"] = q(scan["station_step"], "trajectory.scan.station_step", "length")
+        if "angle_step" in scan:
+            values["scan_angle_step_rad"] = q(scan["angle_step"], "trajectory.scan.angle_step", "angle")
+        if "margin" in scan:
+            values["scan_margin_m"] = q(scan["margin"], "trajectory.scan.margin", "length")
+        if "dust_dropout" in scan:
+            values["dust_dropout"] = reader.number(scan["dust_dropout"], "trajectory.scan.dust_dropout")
+    try:
+        return AreaPath(**values)
+    except ScenarioError as err:
+        raise reader.fail(node, "trajectory", str(err)) from None
+
+
+def _tunnel(reader: _Reader, node: yaml.Node) -> TunnelSpec:
+    f = reader.mapping(node, "tunnel", set(), {"profile", "stations", "roughness", "mesh_spacing"})
+    values: dict[str, Any] = {}
+    if "profile" in f:
+        profile = str(reader.scalar(f["profile"], "tunnel.profile"))
+        if profile.lower().endswith(".csv"):
+            values["profile"], values["profile_file"] = Path(profile).stem, reader.path.parent / profile
+        else:
+            from sprayarm.tunnel.profile import T_PROFILES
+
+            name = profile.strip().upper()
+            names = {n.upper(): n for n in T_PROFILES} | {"T14": "T14.0"}
+            if name not in names:
+                raise reader.fail(
+                    f["profile"],
+                    "tunnel.profile",
+                    f"{profile!r}; valid: {', '.join(T_PROFILES)} or a .csv file",
+                )
+            values["profile"] = names[name]
+    if "stations" in f:
+        stations = reader.mapping(f["stations"], "tunnel.stations", {"from", "to"}, set())
+        values["start_station_m"] = reader.quantity(stations["from"], "tunnel.stations.from", "length")
+        values["face_station_m"] = reader.quantity(stations["to"], "tunnel.stations.to", "length")
+    if "roughness" in f:
+        rough = reader.mapping(
+            f["roughness"], "tunnel.roughness", set(), {"rms", "mean", "correlation_length", "seed"}
+        )
+        for key, name in (("rms", "roughness_rms_m"), ("mean", "roughness_mean_m")):
+            if key in rough:
+                values[name] = reader.quantity(rough[key], f"tunnel.roughness.{key}", "length")
+        if "correlation_length" in rough:
+            values["correlation_length_m"] = reader.quantity(
+                rough["correlation_length"], "tunnel.roughness.correlation_length", "length"
+            )
+        if "seed" in rough:
+            values["roughness_seed"] = int(
+                reader.number(rough["seed"], "tunnel.roughness.seed", integer=True)
+            )
+    if "mesh_spacing" in f:
+        values["mesh_spacing_m"] = reader.quantity(f["mesh_spacing"], "tunnel.mesh_spacing", "length")
+    return TunnelSpec(**values)
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read a scenario file. Raises ScenarioError naming the file, line and field."""
     path = Path(path)
@@ -351,6 +503,7 @@ def load_scenario(path: str | Path) -> Scenario:
         "servo_gain",
         "settle",
         "events",
+        "tunnel",
     }
     f = reader.mapping(reader.root, "", {"format", "name", "trajectory"}, optional)
     if reader.scalar(f["format"], "format") != FORMAT:
@@ -392,6 +545,8 @@ def load_scenario(path: str | Path) -> Scenario:
                 )
             )
         values["events"] = tuple(events)
+    if "tunnel" in f:
+        values["tunnel"] = _tunnel(reader, f["tunnel"])
     if "start" in f:
         start = reader.mapping(f["start"], "start", set(), {"q3"})
         if "q3" in start:

@@ -1,0 +1,507 @@
+"""Automatic area spraying from end to end: scan, plan, spray, scan again, measure.
+
+`run_area_spray(scenario)` for a scenario whose trajectory is an AreaPath:
+
+1. the tunnel: the scenario's profile with a rough rock wall (tunnel.RockWall), as a
+   triangle mesh for the scanner;
+2. measuring (paper 5): the arm runs a scan program over the selected area plus a
+   margin, the scanner (the robot description's `scanner:`, with dust dropouts) scans at
+   every pose, and the points are fitted to a wall model (tunnel.fit_wall);
+3. planning: plan.plan_area over the wall model (a refused plan stops here and is
+   reported, with the scan kept);
+4. spraying: the plan in the closed loop (sim.run.run_scenario: resolver, hydraulics,
+   control unit); concrete flows where the plan's pump is on and the path advances (a
+   stalled path, e.g. after a stop, stops the concrete), and is deposited by the spray
+   model onto the mesh's triangles (spray.Deposition, every 10 ms);
+5. rescanning: the mesh with every vertex moved inward by the layer around it (the
+   area-weighted thickness of its triangles, along its normal) is scanned by the same
+   program, with new noise, and fitted on the same grid;
+6. measuring the layer: per cell of the wall model, the distance from the surface before
+   to the surface after along the normal before (WallModel.jet); cells without data in
+   either scan stay unknown. Zone statistics, volume per tunnel metre and the
+   comparison with the deposited layer (the simulation's truth, per cell) follow.
+
+Everything is deterministic per scenario seed and tunnel roughness seed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError
+from sprayarm.plan import AreaPlan, jets_of, plan_area
+from sprayarm.robot import Robot, load_robot
+from sprayarm.robot.description import read_parameter_file
+from sprayarm.sim.run import RunResult, run_scenario
+from sprayarm.sim.scenario import AreaPath, Scenario, ScenarioError, TunnelSpec
+from sprayarm.spray import (
+    Deposition,
+    SprayModel,
+    SprayResult,
+    WallCells,
+    ZoneStats,
+    triangle_cells,
+    volume_per_metre,
+    zone_statistics,
+)
+from sprayarm.tunnel import (
+    Alignment,
+    LaserScanner,
+    MeshIndex,
+    RockWall,
+    Roughness,
+    ScanCloud,
+    ScannerSpec,
+    measure,
+    scan_program,
+    scanner_from_mapping,
+    t_profile,
+)
+from sprayarm.tunnel.profile_file import load_profile_csv
+from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Concrete is deposited every this many control ticks (10 ms at 1 kHz).
+DEPOSIT_STRIDE = 10
+#: The wall's triangles receive concrete this many sigma_eff beyond the raster (the
+#: deposition's cut-off is 4 sigma_eff).
+CELL_MARGIN_SIGMAS = 4.5
+#: The measured surface after spraying is sought from this far inside the wall before [m].
+LAYER_PROBE_M = 1.0
+
+
+@dataclass(frozen=True, eq=False)
+class Layer:
+    """The layer per cell of the wall model (station_cells, angle_cells) [m]; NaN: no data."""
+
+    scanned_m: FloatArray  # before-to-after distance along the normal before
+    deposited_m: FloatArray  # area-weighted mean of the deposited thickness of the triangles in the cell
+    centres: FloatArray  # (cells, 3) the wall point before at each cell centre (NaN: unknown)
+    areas_m2: FloatArray  # (cells,) cell areas on the wall before
+    selected: BoolArray  # (cells,) the cell's centre lies in the selected area
+    grid_index: NDArray[np.int64]  # (cells, 2) station and angle index
+
+
+@dataclass(frozen=True, eq=False)
+class AreaRun:
+    """Everything an area run produced; `status` "sprayed" or "refused" (plan.reasons)."""
+
+    scenario: Scenario
+    status: str
+    wall: RockWall
+    grid: WallGrid
+    scanner: ScannerSpec
+    scan_before: ScanCloud
+    model_before: WallModel
+    plan: AreaPlan
+    run: RunResult | None = None
+    cells: WallCells | None = None
+    sprayed: SprayResult | None = None
+    sprayed_vertices: FloatArray | None = None
+    scan_after: ScanCloud | None = None
+    model_after: WallModel | None = None
+    layer: Layer | None = None
+    summary: dict[str, Any] | None = None
+
+
+def rock_wall(spec: TunnelSpec) -> RockWall:
+    """The scenario's rock wall; bad values raise ScenarioError naming the tunnel field."""
+    try:
+        profile = load_profile_csv(spec.profile_file) if spec.profile_file else t_profile(spec.profile)
+        roughness = Roughness(
+            rms_m=spec.roughness_rms_m,
+            mean_m=spec.roughness_mean_m,
+            correlation_length_m=spec.correlation_length_m,
+            seed=spec.roughness_seed,
+        )
+        return RockWall(
+            profile,
+            alignment=Alignment(spec.start_station_m, spec.face_station_m),
+            roughness=roughness,
+            mesh_spacing_m=spec.mesh_spacing_m,
+        )
+    except InputError as err:
+        raise ScenarioError(f"tunnel: {err}") from None
+
+
+def _scanner(robot: Robot, area: AreaPath, seed: int) -> LaserScanner:
+    node = read_parameter_file(robot.parameter_path).raw_scanner if robot.parameter_path else None
+    scanner = scanner_from_mapping(node, seed=seed) if node is not None else LaserScanner(seed=seed)
+    spec: ScannerSpec = replace(scanner.spec, dropout_probability=area.dust_dropout)
+    return LaserScanner(spec, scanner.mount, seed=seed)
+
+
+def scan_grid(wall: RockWall, area: AreaPath, margin_m: float) -> WallGrid:
+    """The wall model's grid: the selected area and `margin_m` around it, cells of about
+    area.cell_m, about the profile's pole."""
+    middle = 0.5 * (area.from_rad + area.to_rad)
+    radius = float(wall.design_radius(np.array([middle]))[0])
+    stations = (area.station_from_m - margin_m, area.station_to_m + margin_m)
+    start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
+    if stations[0] < start or stations[1] > face:
+        raise ScenarioError(
+            f"trajectory: stations {stations[0]:g}..{stations[1]:g} m (the area and its {margin_m:.3g} m"
+            f" scan margin) leave the tunnel, stations {start:g}..{face:g} m"
+        )
+    angles = (area.from_rad - margin_m / radius, area.to_rad + margin_m / radius)
+    station_cells = max(1, round((stations[1] - stations[0]) / area.cell_m))
+    angle_cells = max(1, round(radius * (angles[1] - angles[0]) / area.cell_m))
+    return WallGrid(
+        stations[0],
+        stations[1],
+        station_cells,
+        angles[0],
+        angles[1],
+        angle_cells,
+        centre_y_m=float(wall.pole[0]),
+        centre_z_m=float(wall.pole[1]),
+    )
+
+
+def _cell_faces(wall: RockWall, grid: WallGrid, margin_m: float) -> NDArray[np.int64]:
+    """Indices of the mesh triangles that can receive concrete: the grid and margin_m
+    around it."""
+    mesh = wall.mesh
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    angles = np.arctan2(centroids[:, 1] - grid.centre_y_m, centroids[:, 2] - grid.centre_z_m)
+    radius = float(np.median(wall.design_radius(np.array([grid.angle_from_rad, grid.angle_to_rad]))))
+    keep = (
+        (centroids[:, 0] > grid.station_from_m - margin_m)
+        & (centroids[:, 0] < grid.station_to_m + margin_m)
+        & (angles > grid.angle_from_rad - margin_m / radius)
+        & (angles < grid.angle_to_rad + margin_m / radius)
+        & (centroids[:, 0] < wall.alignment.face_station_m - 1e-6)  # not the face
+    )
+    return np.flatnonzero(keep)
+
+
+def sprayed_vertices(
+    vertices: FloatArray, faces: NDArray[np.int64], cell_faces: NDArray[np.int64], thickness_m: FloatArray
+) -> FloatArray:
+    """Mesh vertices moved inward by the layer: each vertex by the area-weighted mean
+    thickness of the triangles around it (0 for triangles without concrete), along its
+    area-weighted inward normal. The mesh is wound with its normals into the rock."""
+    a, b, c = (vertices[faces[:, k]] for k in range(3))
+    cross = np.cross(b - a, c - a)  # 2 area, pointing into the rock
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    thickness = np.zeros(len(faces))
+    thickness[cell_faces] = thickness_m
+    weight = np.zeros(len(vertices))
+    layer = np.zeros(len(vertices))
+    normal = np.zeros((len(vertices), 3))
+    for k in range(3):
+        np.add.at(weight, faces[:, k], area)
+        np.add.at(layer, faces[:, k], area * thickness)
+        np.add.at(normal, faces[:, k], -cross)
+    layer /= np.maximum(weight, 1e-300)
+    length = np.linalg.norm(normal, axis=1)
+    moved = layer > 0.0
+    out = vertices.copy()
+    out[moved] += (layer[moved] / length[moved])[:, None] * normal[moved]
+    return out
+
+
+def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """Wall point and inward normal at every cell centre (NaN: unknown), cell areas on the
+    fitted surface, and the (station, angle) index of each cell, row-major."""
+    grid = model.grid
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+    i, j = np.meshgrid(np.arange(grid.station_cells), np.arange(grid.angle_cells), indexing="ij")
+    stations = grid.station_from_m + hx * (i.ravel() + 0.5)
+    angles = grid.angle_from_rad + ht * (j.ravel() + 0.5)
+    points, normals, _ = model.surfaces(stations, angles)
+    radius = model.radius_m
+    dr_dx = np.gradient(radius, hx, axis=0) if grid.station_cells > 1 else np.zeros_like(radius)
+    dr_dt = np.gradient(radius, ht, axis=1) if grid.angle_cells > 1 else np.zeros_like(radius)
+    # |dS/dx x dS/dtheta| for S = (x, r sin t, r cos t): sqrt(r^2 (1 + r_x^2) + r_t^2)
+    density = np.sqrt(radius**2 * (1.0 + dr_dx**2) + dr_dt**2)
+    areas = (density * hx * ht).ravel()
+    return points, normals, areas, np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
+
+
+def measure_layer(
+    before: WallModel,
+    after: WallModel,
+    cells: WallCells,
+    deposited_m: FloatArray,
+    area: AreaPath,
+) -> Layer:
+    """The layer per cell of the wall model, scanned and deposited (module docstring)."""
+    grid = before.grid
+    points, normals, areas, index = _cell_geometry(before)
+    count = len(points)
+    scanned = np.full(count, np.nan)
+    for k in np.flatnonzero(np.isfinite(points[:, 0])):
+        hit = after.jet(points[k] + LAYER_PROBE_M * normals[k], -normals[k], max_range_m=2.0 * LAYER_PROBE_M)
+        if math.isfinite(hit.distance_m):
+            scanned[k] = LAYER_PROBE_M - hit.distance_m
+    # deposited: the triangles binned by their centroid's cell
+    c = cells.centres
+    u = (c[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
+    theta = np.arctan2(c[:, 1] - grid.centre_y_m, c[:, 2] - grid.centre_z_m)
+    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
+    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
+    flat = i[inside] * grid.angle_cells + j[inside]
+    weight = np.bincount(flat, weights=cells.areas[inside], minlength=count)
+    volume = np.bincount(flat, weights=(cells.areas * deposited_m)[inside], minlength=count)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        deposited = np.where(weight > 0.0, volume / weight, np.nan)
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+    centre_x = grid.station_from_m + hx * (index[:, 0] + 0.5)
+    centre_t = grid.angle_from_rad + ht * (index[:, 1] + 0.5)
+    selected = (
+        (centre_x > area.station_from_m)
+        & (centre_x < area.station_to_m)
+        & (centre_t > area.from_rad)
+        & (centre_t < area.to_rad)
+    )
+    return Layer(scanned, deposited, points, areas, selected, index)
+
+
+def _stats_dict(stats: ZoneStats) -> dict[str, Any]:
+    return {
+        "mean_mm": stats.mean_m * 1e3,
+        "min_mm": stats.min_m * 1e3,
+        "p10_mm": stats.p10_m * 1e3,
+        "within_15pct": stats.within_share,
+        "under_area_m2": stats.under_area_m2,
+        "over_area_m2": stats.over_area_m2,
+        "area_m2": stats.area_m2,
+        "no_data_area_m2": stats.no_data_area_m2,
+    }
+
+
+def zones(layer: Layer, area: AreaPath, grid: WallGrid) -> dict[str, BoolArray]:
+    """The selected area and one zone per started tunnel metre of it."""
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
+    out = {"selected area": layer.selected}
+    start = area.station_from_m
+    while start < area.station_to_m - 1e-9:
+        stop = min(math.floor(start + 1.0 + 1e-9), area.station_to_m)
+        out[f"stations {start:g}-{stop:g} m"] = layer.selected & (x >= start) & (x < stop)
+        start = stop
+    return out
+
+
+def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
+    """The area figures of summary.json (thickness from the scans unless named deposited)."""
+    area = area_run.scenario.trajectory
+    assert isinstance(area, AreaPath)
+    plan = area_run.plan
+    before = area_run.scan_before.counts()
+    summary: dict[str, Any] = {
+        "status": area_run.status,
+        "plan": {
+            "status": plan.status,
+            "reasons": list(plan.reasons),
+            "spacing_m": plan.spacing_m,
+            "sigma_effective_m": plan.sigma_effective_m,
+            "layers": plan.layers,
+            "passes": plan.passes,
+            "segments": plan.segments,
+            "pass_speeds_m_s": plan.pass_speeds_m_s.tolist(),
+            "overlap_m": plan.overlap_m,
+            "clearance_m": plan.clearance_m,
+            "selected_area_m2": plan.selected_area_m2,
+            "planned_area_m2": plan.planned_area_m2,
+            "gap_area_m2": plan.gap_area_m2,
+            "duration_s": plan.path.duration_s if plan.path is not None else None,
+        },
+        "scan_before": {
+            "readings": before,
+            "coverage": area_run.model_before.covered_fraction,
+        },
+        "target_thickness_mm": area.thickness_m * 1e3,
+        "area_wall_time_s": wall_s,
+    }
+    layer, sprayed, run = area_run.layer, area_run.sprayed, area_run.run
+    if layer is None or sprayed is None or run is None or area_run.model_after is None:
+        return summary
+    target = area.thickness_m
+    scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target, zone=layer.selected)
+    deposited = zone_statistics(layer.deposited_m, layer.areas_m2, target_m=target, zone=layer.selected)
+    both = layer.selected & np.isfinite(layer.scanned_m) & np.isfinite(layer.deposited_m)
+    difference = (layer.scanned_m - layer.deposited_m)[both]
+    weights = layer.areas_m2[both]
+    grid = area_run.grid
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    stations = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
+    in_area = np.where(layer.selected, layer.scanned_m, np.nan)
+    per_metre = volume_per_metre(
+        in_area[layer.selected],
+        layer.areas_m2[layer.selected],
+        stations[layer.selected],
+        start_m=area.station_from_m,
+        stop_m=area.station_to_m,
+    )
+    spec = area_run.scan_after.counts() if area_run.scan_after is not None else {}
+    noise = _scanner_noise(area_run)
+    summary.update(
+        {
+            "thickness_mean_mm": scanned.mean_m * 1e3,
+            "thickness_min_mm": scanned.min_m * 1e3,
+            "thickness_p10_mm": scanned.p10_m * 1e3,
+            "area_within_15pct": scanned.within_share,
+            "under_sprayed_area_m2": scanned.under_area_m2,
+            "over_sprayed_area_m2": scanned.over_area_m2,
+            "no_data_area_m2": scanned.no_data_area_m2,
+            "rebound_fraction": sprayed.rebound_share,
+            "concrete_sprayed_m3": sprayed.sprayed_m3,
+            "concrete_on_wall_m3": sprayed.on_wall_m3,
+            "concrete_rebound_m3": sprayed.rebound_m3,
+            "concrete_overspray_m3": sprayed.overspray_m3,
+            "mass_balance_m3": sprayed.balance_m3,
+            "volume_per_metre_m3": [
+                {"from_m": float(a), "to_m": float(b), "m3_per_m": float(v), "no_data_area_m2": float(g)}
+                for a, b, v, g in zip(
+                    per_metre.edges_m[:-1],
+                    per_metre.edges_m[1:],
+                    per_metre.volume_m3 / np.diff(per_metre.edges_m),
+                    per_metre.no_data_area_m2,
+                    strict=True,
+                )
+            ],
+            "zones": {
+                name: _stats_dict(
+                    zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target, zone=mask)
+                )
+                for name, mask in zones(layer, area, grid).items()
+            },
+            "deposited": _stats_dict(deposited),
+            "scan_vs_deposited": {
+                "cells": int(both.sum()),
+                "mean_difference_mm": float(difference @ weights / weights.sum()) * 1e3
+                if both.any()
+                else None,
+                "rms_difference_mm": (
+                    float(math.sqrt((difference**2) @ weights / weights.sum())) * 1e3 if both.any() else None
+                ),
+                "max_abs_difference_mm": float(np.abs(difference).max()) * 1e3 if both.any() else None,
+                "scanner_range_noise_mm": noise * 1e3,
+            },
+            "scan_after": {"readings": spec, "coverage": area_run.model_after.covered_fraction},
+        }
+    )
+    return summary
+
+
+def _scanner_noise(area_run: AreaRun) -> float:
+    """1 sigma of one range reading [m]: the noise and the resolution step (uniform)."""
+    spec = area_run.scanner
+    return math.sqrt(spec.range_noise_sigma_m**2 + spec.range_resolution_m**2 / 12.0)
+
+
+def run_area_spray(
+    scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
+) -> AreaRun:
+    """Scan, plan, spray, rescan and measure (module docstring). A refused plan returns
+    an AreaRun with status "refused" and the scan before; bad input raises
+    ScenarioError or InputError naming it."""
+    area = scenario.trajectory
+    if not isinstance(area, AreaPath):
+        raise ScenarioError(f"scenario {scenario.name!r}: trajectory kind {area.kind!r} is not 'area'")
+    started = time.perf_counter()
+    robot = robot if robot is not None else load_robot(scenario.robot)
+    wall = rock_wall(scenario.tunnel)
+    spray = SprayModel.from_robot(robot)
+    sigma = float(spray.sigma_effective_m(area.stand_off_m))
+    overlap = 1.5 * sigma if area.overlap_m is None else area.overlap_m
+    margin = overlap + 0.1 if area.scan_margin_m is None else area.scan_margin_m
+    grid = scan_grid(wall, area, margin)
+    mesh = wall.mesh
+    index = MeshIndex(mesh.vertices, mesh.faces)
+    scanner = _scanner(robot, area, scenario.seed)
+    program = scan_program(
+        robot,
+        wall,
+        stations_m=(grid.station_from_m, grid.station_to_m),
+        angles_rad=(grid.angle_from_rad, grid.angle_to_rad),
+        station_step_m=area.scan_station_step_m,
+        angle_step_rad=area.scan_angle_step_rad,
+        stand_off_m=area.stand_off_m,
+        q3=scenario.q3_start_m,
+    )
+    if not program.converged.any():
+        raise ScenarioError(
+            f"trajectory: the arm reaches none of the {len(program.targets)} scan poses over stations"
+            f" {grid.station_from_m:g}..{grid.station_to_m:g} m; the selected area is out of reach"
+        )
+    before, _ = measure(robot, index, program.reachable, scanner)
+    model_before = fit_wall(before.valid_points(), grid)
+    plan = plan_area(
+        model_before,
+        station_from_m=area.station_from_m,
+        station_to_m=area.station_to_m,
+        angle_from_rad=area.from_rad,
+        angle_to_rad=area.to_rad,
+        target_thickness_m=area.thickness_m,
+        flow_m3s=area.flow_m3s,
+        stand_off_m=area.stand_off_m,
+        spray=spray,
+        robot=robot,
+        spacing_m=area.spacing_m,
+        max_speed_m_s=area.max_speed_m_s,
+        overlap_m=area.overlap_m,
+        clearance_m=area.clearance_m,
+    )
+    if not plan.ok or plan.path is None:
+        refused = AreaRun(scenario, "refused", wall, grid, scanner.spec, before, model_before, plan)
+        summary = summarise_area(refused, time.perf_counter() - started)
+        return replace(refused, summary=summary)
+
+    run = run_scenario(scenario, robot=robot, path=plan.path, progress=progress)
+    dt = 1.0 / scenario.control_rate_hz
+    pump = concrete_on(run, plan)
+    faces = _cell_faces(wall, grid, overlap + CELL_MARGIN_SIGMAS * sigma)
+    cells = triangle_cells(mesh.vertices, mesh.faces[faces], flip_normals=True)
+    deposition = Deposition(cells, spray)
+    sprayed = deposition.spray(run.x[:, :3], jets_of(run.x), pump, area.flow_m3s, dt, stride=DEPOSIT_STRIDE)
+    moved = sprayed_vertices(mesh.vertices, mesh.faces, faces, np.asarray(sprayed.thickness_m))
+    after, _ = measure(robot, MeshIndex(moved, mesh.faces), program.reachable, scanner)
+    model_after = fit_wall(after.valid_points(), grid)
+    layer = measure_layer(model_before, model_after, cells, np.asarray(sprayed.thickness_m), area)
+    result = AreaRun(
+        scenario,
+        "sprayed",
+        wall,
+        grid,
+        scanner.spec,
+        before,
+        model_before,
+        plan,
+        run=run,
+        cells=cells,
+        sprayed=sprayed,
+        sprayed_vertices=moved,
+        scan_after=after,
+        model_after=model_after,
+        layer=layer,
+    )
+    wall_s = time.perf_counter() - started
+    summary = dict(run.summary)
+    summary.update(summarise_area(result, wall_s))
+    duration = float(run.time_s[-1]) if len(run.time_s) else 0.0
+    summary["realtime_factor_end_to_end"] = duration / wall_s if wall_s > 0 else None
+    return replace(result, summary=summary)
+
+
+def concrete_on(run: RunResult, plan: AreaPlan) -> BoolArray:
+    """Per control tick: the plan's pump is on at the path sample reached and the path
+    advanced since the previous tick."""
+    assert plan.path is not None
+    step = float(plan.path.s[1] - plan.path.s[0])
+    index = np.clip(np.rint(run.path_s / step).astype(np.int64), 0, len(plan.pump_on) - 1)
+    advancing = np.concatenate([[False], np.diff(run.path_s) > 0.0])
+    return np.asarray(np.asarray(plan.pump_on)[index] & advancing, dtype=np.bool_)
