@@ -36,8 +36,13 @@ def write(tmp_path: Path, text: str) -> Path:
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_shipped_scenarios_load(path: Path) -> None:
-    """Each file in scenarios/ loads and makes a path table with a length."""
+    """Each file in scenarios/ loads and makes a path table with a length; an area
+    scenario is planned from a scan instead (tests/test_area_run.py) and says so."""
     scenario = load_scenario(path)
+    if scenario.trajectory.kind == "area":
+        with pytest.raises(ScenarioError, match="planned from a scan"):
+            scenario.path_table()
+        return
     table = scenario.path_table()
     assert table.length_m > 0.5
     assert table.x.shape == table.dxds.shape == (len(table.s), 5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -59,16 +60,20 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(scenario_path: Path, out: Path, fmt: str) -> int:
     from sprayarm.errors import SprayarmError
-    from sprayarm.sim.output import write_run
-    from sprayarm.sim.run import run_scenario
-    from sprayarm.sim.scenario import load_scenario
+    from sprayarm.sim.scenario import AreaPath, load_scenario
 
     try:
         scenario = load_scenario(scenario_path)
+        if isinstance(scenario.trajectory, AreaPath):
+            return _run_area(scenario, out, fmt)
+        from sprayarm.sim.run import run_scenario
+
         result = run_scenario(scenario)
     except SprayarmError as err:
         print(f"sprayarm run: {err}", file=sys.stderr)
         return 2
+    from sprayarm.sim.output import write_run
+
     files = write_run(result, out, fmt=fmt)
     s = result.summary
     print(
@@ -80,6 +85,33 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> int:
     for kind, path in files.items():
         print(f"  {kind}: {path}")
     return 0
+
+
+def _run_area(scenario: Any, out: Path, fmt: str) -> int:
+    """Scan, plan, spray, rescan; a refused plan writes the scan and the summary and
+    returns 3."""
+    from sprayarm.sim.area_run import run_area_spray
+    from sprayarm.sim.output import write_area_run
+
+    area_run = run_area_spray(scenario)
+    files = write_area_run(area_run, out, fmt=fmt)
+    s = area_run.summary or {}
+    if area_run.status != "sprayed":
+        print(
+            f"sprayarm run: {scenario.name}: the plan was refused: {'; '.join(area_run.plan.reasons)}",
+            file=sys.stderr,
+        )
+    else:
+        print(
+            f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {s['thickness_mean_mm']:.1f} mm mean"
+            f" (p10 {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
+            f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
+            f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
+            f" {s['realtime_factor_end_to_end']:.0f}x real time end to end"
+        )
+    for kind, path in files.items():
+        print(f"  {kind}: {path}")
+    return 0 if area_run.status == "sprayed" else 3
 
 
 if __name__ == "__main__":

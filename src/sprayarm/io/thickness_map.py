@@ -181,6 +181,38 @@ def statistics_table(stats: Mapping[str, ZoneStats]) -> str:
     return '<table class="zone-statistics" border="1">' + head + "".join(rows) + "</table>"
 
 
+def thickness_section(
+    centres: Any,
+    thickness_m: Any,
+    areas_m2: Any,
+    *,
+    target_m: float,
+    grid_index: Any = None,
+    zones: Mapping[str, Any] | None = None,
+    tolerance: float = 0.15,
+    title: str = "Layer thickness",
+    prefix: str = "thickness",
+    include_plotlyjs: bool = True,
+) -> tuple[str, dict[str, ZoneStats]]:
+    """An HTML fragment: a heading, the zone statistics table, the unrolled map and the
+    3D view (div ids `<prefix>-unrolled` and `<prefix>-3d`), and the statistics per zone.
+    zones: name -> mask (M,) or cell indices (default: one zone "wall" of all cells).
+    include_plotlyjs: embed plotly.js (once per page)."""
+    stats = {
+        name: zone_statistics(thickness_m, areas_m2, target_m=target_m, zone=zone, tolerance=tolerance)
+        for name, zone in (zones or {"wall": None}).items()
+    }
+    unrolled = unrolled_figure(centres, thickness_m, target_m=target_m, grid_index=grid_index)
+    view = wall_figure_3d(centres, thickness_m, target_m=target_m)
+    body = (
+        f"<h2>{html.escape(title)} (target {target_m * 1000.0:.0f} mm)</h2>"
+        + statistics_table(stats)
+        + unrolled.to_html(full_html=False, include_plotlyjs=include_plotlyjs, div_id=f"{prefix}-unrolled")
+        + view.to_html(full_html=False, include_plotlyjs=False, div_id=f"{prefix}-3d")
+    )
+    return body, stats
+
+
 def write_thickness_html(
     path: str | os.PathLike[str],
     centres: Any,
@@ -195,18 +227,10 @@ def write_thickness_html(
     """Write one self-contained HTML page: the zone statistics table, the unrolled map and
     the 3D view. zones: name -> mask (M,) or cell indices (default: one zone "wall" of all
     cells). Returns the statistics per zone."""
-    stats = {
-        name: zone_statistics(thickness_m, areas_m2, target_m=target_m, zone=zone, tolerance=tolerance)
-        for name, zone in (zones or {"wall": None}).items()
-    }
-    unrolled = unrolled_figure(centres, thickness_m, target_m=target_m, grid_index=grid_index)
-    view = wall_figure_3d(centres, thickness_m, target_m=target_m)
-    body = (
-        f"<h1>Layer thickness (target {target_m * 1000.0:.0f} mm)</h1>"
-        + statistics_table(stats)
-        + unrolled.to_html(full_html=False, include_plotlyjs=True, div_id="thickness-unrolled")
-        + view.to_html(full_html=False, include_plotlyjs=False, div_id="thickness-3d")
-    )
+    body, stats = thickness_section(
+        centres, thickness_m, areas_m2, target_m=target_m, grid_index=grid_index, zones=zones,
+        tolerance=tolerance,
+    )  # fmt: skip
     page = (
         '<!DOCTYPE html><html><head><meta charset="utf-8"><title>Layer thickness</title></head>'
         f"<body>{body}</body></html>"

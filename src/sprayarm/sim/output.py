@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import html
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
+if TYPE_CHECKING:
+    from sprayarm.sim.area_run import AreaRun
+
 REPORT_POINTS = 4000  # samples per trace in report.html
+AREA_TIMESERIES_EVERY = 10  # an area run's time series is written at a tenth of the control rate
 
 
 def columns(result: RunResult) -> dict[str, NDArray[np.float64]]:
@@ -42,9 +48,10 @@ def columns(result: RunResult) -> dict[str, NDArray[np.float64]]:
     return out
 
 
-def write_timeseries(result: RunResult, path: Path, *, fmt: str = "csv") -> Path:
-    """Write the time series as CSV (always available) or Parquet (needs pyarrow)."""
-    data = columns(result)
+def write_timeseries(result: RunResult, path: Path, *, fmt: str = "csv", every: int = 1) -> Path:
+    """Write the time series as CSV (always available) or Parquet (needs pyarrow), every
+    `every`-th control tick."""
+    data = {name: values[::every] for name, values in columns(result).items()}
     if fmt == "parquet":
         try:
             import pyarrow as pa
@@ -83,8 +90,9 @@ def write_summary(summary: dict[str, Any], path: Path) -> Path:
     return path
 
 
-def write_report(result: RunResult, path: Path) -> Path:
-    """report.html: joints, flows against the pump limit, tracking error, oil."""
+def write_report(result: RunResult, path: Path, *, sections: tuple[str, ...] = ()) -> Path:
+    """report.html: joints, flows against the pump limit, tracking error, oil; then the
+    HTML `sections` (fragments that use the page's plotly.js)."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
@@ -137,7 +145,13 @@ def write_report(result: RunResult, path: Path) -> Path:
             f" oil {summary['oil_l']:.1f} L, peak pump demand {summary['peak_pump_demand_lpm']:.0f} L/min"
         ),
     )
-    figure.write_html(path, include_plotlyjs=True, full_html=True)
+    body = figure.to_html(full_html=False, include_plotlyjs=True, div_id="run") + "".join(sections)
+    title = html.escape(result.scenario.name)
+    path.write_text(
+        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{title}</title></head>'
+        f"<body>{body}</body></html>",
+        encoding="utf-8",
+    )
     return path
 
 
@@ -150,3 +164,106 @@ def write_run(result: RunResult, out_dir: Path, *, fmt: str = "csv") -> dict[str
         "report": write_report(result, out_dir / "report.html"),
     }
     return files
+
+
+def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dict[str, Path]:
+    """All files of an area run into out_dir (created): the scan before (LAS); for a
+    sprayed area also the time series, the scan after with the measured layer per point
+    (LAS, PLY and CSV), and report.html with the thickness maps (measured by the scans,
+    and deposited). summary.json in every case."""
+    from sprayarm.io import PointCloud, write_csv, write_las, write_ply
+    from sprayarm.io.thickness_map import thickness_section
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    before = area_run.scan_before
+    files = {
+        "scan_before_las": write_las(
+            out_dir / "scan_before.las",
+            PointCloud(before.points, scan_index=before.scan_index, beam_angle_rad=before.beam_angles_rad),
+        ).path
+    }
+    summary = area_run.summary or {}
+    layer, run, after = area_run.layer, area_run.run, area_run.scan_after
+    if layer is None or run is None or after is None:
+        files["summary"] = write_summary(summary, out_dir / "summary.json")
+        return files
+    target = area_run.scenario.trajectory.thickness_m  # type: ignore[union-attr]
+    per_point = layer_at_points(area_run, after.points)
+    cloud = PointCloud(after.points, thickness_m=per_point, scan_index=after.scan_index)
+    files["thickness_las"] = write_las(out_dir / "thickness.las", cloud).path
+    files["thickness_ply"] = write_ply(out_dir / "thickness.ply", cloud).path
+    files["thickness_csv"] = write_csv(out_dir / "thickness.csv", cloud).path
+    centres = report_centres(area_run)
+    zones = area_zones(area_run)
+    measured, _ = thickness_section(
+        centres, layer.scanned_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
+        zones=zones, title="Layer measured by scanning before and after", prefix="scanned",
+        include_plotlyjs=False,
+    )  # fmt: skip
+    deposited, _ = thickness_section(
+        centres, layer.deposited_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
+        zones=zones, title="Layer deposited (simulation)", prefix="deposited", include_plotlyjs=False,
+    )  # fmt: skip
+    files["timeseries"] = write_timeseries(run, out_dir / "timeseries", fmt=fmt, every=AREA_TIMESERIES_EVERY)
+    files["summary"] = write_summary(summary, out_dir / "summary.json")
+    files["report"] = write_report(
+        replace(run, summary=summary), out_dir / "report.html", sections=(measured, deposited)
+    )
+    return files
+
+
+def layer_at_points(area_run: AreaRun, points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The measured layer [m] of the wall-model cell each point (N, 3) lies in; NaN for
+    invalid points, points outside the grid and cells without data."""
+    layer = area_run.layer
+    assert layer is not None
+    grid = area_run.grid
+    out = np.full(len(points), np.nan)
+    good = np.isfinite(points).all(axis=1)
+    p = points[good]
+    u = (p[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
+    theta = np.arctan2(p[:, 1] - grid.centre_y_m, p[:, 2] - grid.centre_z_m)
+    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
+    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
+    values = np.full(len(p), np.nan)
+    values[inside] = layer.scanned_m[i[inside] * grid.angle_cells + j[inside]]
+    out[good] = values
+    return out
+
+
+def report_centres(area_run: AreaRun) -> NDArray[np.float64]:
+    """Cell centres for the maps: the measured wall point, or for a cell without data the
+    point at the median measured radius of its angle column (the design radius if none)."""
+    layer = area_run.layer
+    assert layer is not None
+    grid = area_run.grid
+    centres = layer.centres.copy()
+    missing = ~np.isfinite(centres).all(axis=1)
+    if missing.any():
+        radius = area_run.model_before.radius_m
+        known = np.isfinite(radius).any(axis=0)
+        column = np.full(grid.angle_cells, np.nan)
+        column[known] = np.nanmedian(radius[:, known], axis=0)
+        hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+        ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+        i, j = layer.grid_index[missing, 0], layer.grid_index[missing, 1]
+        theta = grid.angle_from_rad + ht * (j + 0.5)
+        r = column[j]
+        design = area_run.wall.design_radius(theta)
+        r = np.where(np.isfinite(r), r, design)
+        centres[missing] = np.column_stack(
+            [
+                grid.station_from_m + hx * (i + 0.5),
+                grid.centre_y_m + r * np.sin(theta),
+                grid.centre_z_m + r * np.cos(theta),
+            ]
+        )
+    return centres
+
+
+def area_zones(area_run: AreaRun) -> dict[str, NDArray[np.bool_]]:
+    from sprayarm.sim.area_run import zones
+
+    assert area_run.layer is not None
+    return zones(area_run.layer, area_run.scenario.trajectory, area_run.grid)  # type: ignore[arg-type]
