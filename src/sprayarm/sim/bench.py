@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sprayarm.sim import _machine
+from sprayarm.sim._area import bench_area, bench_wall_model
 from sprayarm.sim._batch import bench_batch
 from sprayarm.sim._common import Outcome, Row
 from sprayarm.sim._loop import bench_closed_loop
@@ -94,6 +95,8 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
         ),
         ("start-up", lambda: bench_startup(runs=settings.process_runs)),
         ("closed loop", lambda: bench_closed_loop(runs=settings.process_runs)),
+        ("wall model", lambda: bench_wall_model(robot, blocks=settings.step_blocks)),
+        ("area end to end", lambda: bench_area(runs=settings.process_runs)),
     )
     for name, stage in stages:
         if echo:

@@ -188,8 +188,8 @@ def _gap(radii, grid, origin, direction, t):  # type: ignore[no-untyped-def]
     return rho - r
 
 
-@nb.njit(nb.float64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
-def jet_kernel(radii, grid, origin, direction, max_range, point, normal):  # type: ignore[no-untyped-def]
+@nb.njit(inline="always", cache=True)
+def _jet(radii, grid, origin, direction, max_range, point, normal):  # type: ignore[no-untyped-def]
     """Distance along the jet `direction` (normalised here) from `origin` to the wall:
     the first t where the radial distance reaches r(x, theta); NaN when unknown (a cell
     without data on the way) or missed. Marches in steps of half the smaller cell size
@@ -245,7 +245,50 @@ def jet_kernel(radii, grid, origin, direction, max_range, point, normal):  # typ
     return t_hit
 
 
+@nb.njit(nb.float64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
+def jet_kernel(radii, grid, origin, direction, max_range, point, normal):  # type: ignore[no-untyped-def]
+    """Entry point of _jet."""
+    return _jet(radii, grid, origin, direction, max_range, point, normal)
+
+
+JET_BAD_ORIGIN = 1
+JET_BAD_DIRECTION = 2
+JET_ZERO_DIRECTION = 3
+
+
+@nb.njit(nb.int64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1]), cache=True)
+def jet_query_kernel(radii, grid, origin, direction, max_range, out):  # type: ignore[no-untyped-def]
+    """WallModel.jet in one call: checks the inputs (a JET_* status, 0 when good), then
+    out = [distance, point (3), normal (3), incidence], NaN when unknown or missed."""
+    for r in range(3):
+        if not abs(origin[r]) <= 1e9:
+            return JET_BAD_ORIGIN
+        if not abs(direction[r]) <= 1e9:
+            return JET_BAD_DIRECTION
+    norm = math.sqrt(direction[0] ** 2 + direction[1] ** 2 + direction[2] ** 2)
+    if norm < 1e-12:
+        return JET_ZERO_DIRECTION
+    point, normal = out[1:4], out[4:7]
+    t = _jet(radii, grid, origin, direction, max_range, point, normal)
+    if not math.isfinite(t):
+        for r in range(8):
+            out[r] = math.nan
+        return 0
+    cosine = -(direction[0] * normal[0] + direction[1] * normal[1] + direction[2] * normal[2]) / norm
+    out[0] = t
+    out[7] = math.acos(min(1.0, max(-1.0, cosine)))
+    return 0
+
+
 # -- the model --------------------------------------------------------------------------
+
+
+def _vector3(value: Any) -> FloatArray | None:
+    """value itself when it is a C-contiguous float64 array of shape (3,) (the kernel
+    checks its entries), else None (the slow path converts it or says what is wrong)."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.shape == (3,):
+        return value if value.flags.c_contiguous else None
+    return None
 
 
 @dataclass(frozen=True, eq=False)
@@ -292,18 +335,19 @@ class WallModel:
 
     def jet(self, origin: Any, direction: Any, *, max_range_m: float = 20.0) -> JetHit:
         """Where the jet from `origin` (3,) along `direction` (3,) meets the wall."""
-        o = _validate.vector("origin", origin, 3)
-        d = _validate.vector("direction", direction, 3)
-        norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        if norm < 1e-12:
+        o = _vector3(origin)
+        o = o if o is not None else _validate.vector("origin", origin, 3)
+        d = _vector3(direction)
+        d = d if d is not None else _validate.vector("direction", direction, 3)
+        out = np.empty(8)
+        status = jet_query_kernel(self.radius_m, self._packed_grid, o, d, float(max_range_m), out)
+        if status == JET_BAD_ORIGIN:
+            _validate.vector("origin", o, 3)  # raises, naming the entries
+        if status == JET_BAD_DIRECTION:
+            _validate.vector("direction", d, 3)
+        if status != 0:
             raise InputError("direction: the zero vector is not a jet direction")
-        point, normal = np.empty(3), np.empty(3)
-        t = jet_kernel(self.radius_m, self._packed_grid, o, d, float(max_range_m), point, normal)
-        if not math.isfinite(t):
-            nan3 = np.full(3, np.nan)
-            return JetHit(math.nan, nan3, nan3, math.nan)
-        cosine = -(d[0] * normal[0] + d[1] * normal[1] + d[2] * normal[2]) / norm
-        return JetHit(float(t), point, normal, math.acos(min(1.0, max(-1.0, cosine))))
+        return JetHit(float(out[0]), out[1:4], out[4:7], float(out[7]))
 
     @functools.cached_property
     def _packed_grid(self) -> FloatArray:
