@@ -252,3 +252,79 @@ def test_deposited_layer_matches_the_target(plan: AreaPlan) -> None:
     print(f"interior: mean {stats.mean_m * 1e3:.2f} mm, min {stats.min_m * 1e3:.2f} mm,", stats)
     assert stats.mean_m == pytest.approx(TARGET, rel=0.15)
     assert stats.within_share >= 0.90
+
+
+def test_concrete_stays_out_of_a_gap() -> None:
+    """The pump is off within 2 sigma_eff of the hole: what reaches into it is the
+    footprint's tail, under 6 % of the layer at its edge and 1.5 % in its core. With no
+    clearance (pump off only over the hole itself) the hole would get a third of it."""
+    holed = wall_model(hole=True)
+    (s0, s1), (a0, a1) = HOLE["stations"], HOLE["angles"]
+    cells = cylinder_patch(
+        radius_m=RADIUS,
+        length_m=2.0,
+        arc_from_rad=math.pi / 2 - 1.4,
+        arc_to_rad=math.pi / 2 - 0.6,
+        cell_m=0.02,
+        axis_z_m=CENTRE_Z,
+        start_x_m=7.0,
+    )
+    c = cells.centres
+    a = angles_of(c)
+    inside = (c[:, 0] > s0) & (c[:, 0] < s1) & (a > a0) & (a < a1)
+    core = (c[:, 0] > s0 + 0.1) & (c[:, 0] < s1 - 0.1) & (a > a0 + 0.1 / RADIUS) & (a < a1 - 0.1 / RADIUS)
+    layers = {}
+    for clearance in (None, 0.0):
+        plan = plan_area(holed, **AREA, target_thickness_m=TARGET, flow_m3s=FLOW, clearance_m=clearance)
+        x = plan.path.x if plan.path is not None else pytest.fail("no path")
+        result = Deposition(cells, SprayModel()).spray(
+            x[:, :3], jets_of(x), plan.pump_on, FLOW, 1e-3, stride=10
+        )
+        layers[clearance] = result.thickness_m
+    assert layers[None][inside].max() < 0.06 * TARGET
+    assert layers[None][core].max() < 0.015 * TARGET
+    assert layers[0.0][inside].mean() > 0.3 * TARGET
+
+
+def test_passes_equally_spaced_on_a_profile_that_is_not_a_circle() -> None:
+    """A wall whose radius about the axis grows from 4 m to 5.2 m across the area: the
+    passes are equally spaced along the wall (arc length, within 2 %), not in angle, and
+    the deposited layer is even across the passes."""
+    rng = np.random.default_rng(5)
+    count = 80_000
+    x = rng.uniform(7.0, 9.0, count)
+    a = rng.uniform(0.6, 1.4, count)
+    r = 4.0 + 1.5 * (a - 0.6) + rng.normal(0.0, 0.002, count)
+    points = np.column_stack([x, r * np.sin(a), CENTRE_Z + r * np.cos(a)])
+    model = fit_wall(points, WallGrid(7.0, 9.0, 20, 0.6, 1.4, 60, centre_y_m=0.0, centre_z_m=CENTRE_Z))
+    plan = plan_area(model, **AREA, target_thickness_m=TARGET, flow_m3s=FLOW)
+    assert plan.ok, plan.reasons
+    theta = np.sort(plan.pass_angles_rad)
+    radius = 4.0 + 1.5 * (theta - 0.6)
+    wall = np.column_stack([radius * np.sin(theta), radius * np.cos(theta)])
+    gaps = np.linalg.norm(np.diff(wall, axis=0), axis=1)
+    np.testing.assert_allclose(gaps, plan.spacing_m, rtol=0.02)
+    assert np.ptp(np.diff(theta)) / np.mean(np.diff(theta)) > 0.15  # equal angles would be wrong
+
+
+def test_pass_timed_by_its_aim_point_on_a_bumpy_wall() -> None:
+    """On a wall with 0.1 m bumps 2 m long, the aim point (1.5 m along the jet) moves at
+    the pass speed v_k while the nozzle, inside the hollows and over the bulges, does not."""
+    rng = np.random.default_rng(6)
+    count = 80_000
+    x = rng.uniform(7.0, 9.0, count)
+    a = rng.uniform(0.6, 1.4, count)
+    r = RADIUS + 0.1 * np.sin(math.pi * x) + rng.normal(0.0, 0.001, count)
+    points = np.column_stack([x, r * np.sin(a), CENTRE_Z + r * np.cos(a)])
+    model = fit_wall(points, WallGrid(7.0, 9.0, 40, 0.6, 1.4, 40, centre_y_m=0.0, centre_z_m=CENTRE_Z))
+    plan = plan_area(model, **AREA, target_thickness_m=TARGET, flow_m3s=FLOW)
+    assert plan.ok, plan.reasons
+    x_path = plan.path.x if plan.path is not None else pytest.fail("no path")
+    a, b = runs(np.asarray(plan.pump_on))[1]
+    middle = slice(a + 500, b - 500)  # away from the ramps
+    aim = wall_ahead(x_path)[middle]
+    aim_speed = np.linalg.norm(np.diff(aim, axis=0), axis=1) / 1e-3
+    nozzle_speed = np.linalg.norm(np.diff(x_path[middle, :3], axis=0), axis=1) / 1e-3
+    speed = plan.pass_speeds_m_s[1]
+    assert np.abs(aim_speed - speed).max() < 0.03 * speed
+    assert np.ptp(nozzle_speed) > 0.2 * speed
