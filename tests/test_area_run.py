@@ -21,6 +21,7 @@ from sprayarm.sim.output import write_area_run
 from sprayarm.sim.scenario import AreaPath, ScenarioError, load_scenario
 
 SCENARIO = scenarios_dir() / "auto-spray-t10.5.yaml"
+WET = scenarios_dir() / "auto-spray-t10.5-wet-patch.yaml"
 
 
 @pytest.fixture(scope="module")
@@ -197,3 +198,20 @@ def test_bad_scenario_values_are_named(tmp_path: Path, old: str, new: str, named
     scenario.write_text(text.replace(old, new), encoding="utf-8")
     with pytest.raises(ScenarioError, match=named):
         run_area_spray(load_scenario(scenario))
+
+
+def test_a_wet_patch_stays_unknown_and_gets_no_concrete() -> None:
+    """A 0.4 m x 6 deg patch the scanner sees nothing of: its cells have no layer (never
+    0, never the target), the concrete on it is the footprint's tail (< 5 % of the
+    layer, the simulation's truth), the plan reports the gap, and the ring the pump
+    leaves out around it shows as under-sprayed area."""
+    wet = run_area_spray(load_scenario(WET))
+    s, layer = wet.summary, wet.layer
+    assert s is not None and layer is not None and s["status"] == "sprayed"
+    patch = 0.4 * math.radians(6.0) * 4.7  # about 4.7 m from the pole there
+    assert s["no_data_area_m2"] == pytest.approx(patch, rel=0.3)
+    assert np.isnan(layer.scanned_m[~wet.model_before.coverage.ravel()]).all()
+    assert s["deposited_on_unknown_wall_max_mm"] < 5.0
+    assert wet.plan.gap_area_m2 > 1.0 and wet.plan.segments > wet.plan.passes
+    assert s["under_sprayed_area_m2"] > 1.0
+    assert s["area_within_15pct"] < 0.9  # reported as it is, not hidden

@@ -122,6 +122,25 @@ def test_dust_dropouts_are_reported_invalid_and_stay_unknown(ceiling, invalid_va
     assert cloud.valid_points()[:, 2] == pytest.approx(np.full((~dust).sum(), CEILING_Z), abs=0.05)
 
 
+def test_dark_triangles_return_nothing(ceiling):
+    """Beams that meet a triangle marked dark (a wet patch) report invalid_value and
+    become no point; the other triangle's beams are measured."""
+    spec = ScannerSpec(range_noise_sigma_m=0.0, range_resolution_m=0.0, fan_deg=120.0)
+    dark = np.array([True, False])
+    scan = LaserScanner(spec).scan(ceiling, _pose(), dark=dark)
+    truth, triangles = LaserScanner(spec)._cast(ceiling, _pose())
+    hit_dark = triangles == 0
+    assert 0 < hit_dark.sum() < len(truth)
+    assert (scan.causes[hit_dark] == causes.DARK).all()
+    assert np.isnan(scan.ranges_m[hit_dark]).all()
+    assert scan.ranges_m[~hit_dark] == pytest.approx(truth[~hit_dark])
+    cloud = scan_cloud([scan], spec)
+    assert np.isnan(cloud.points[hit_dark]).all()
+    assert (cloud.status[hit_dark] == INVALID).all()
+    with pytest.raises(InputError, match="dark"):
+        LaserScanner(spec).scan(ceiling, _pose(), dark=np.array([1, 0]))
+
+
 @pytest.mark.parametrize("missing_value", [math.inf, 80.0])
 def test_missing_returns(ceiling, missing_value):
     spec = ScannerSpec(missing_value=missing_value, range_noise_sigma_m=0.0)

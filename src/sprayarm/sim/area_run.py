@@ -16,9 +16,9 @@
 5. rescanning: the mesh with every vertex moved inward by the layer around it (the
    area-weighted thickness of its triangles, along its normal) is scanned by the same
    program, with new noise, and fitted on the same grid;
-6. measuring the layer: per cell of the wall model, the distance from the surface before
-   to the surface after along the normal before (WallModel.jet); cells without data in
-   either scan stay unknown. Zone statistics, volume per tunnel metre and the
+6. measuring the layer: per cell of the wall model, the fall of the fitted radius from
+   before to after, projected on the wall's normal (r / sqrt(r^2 (1 + r_x^2) + r_t^2) of
+   it); cells without data in either scan stay unknown. Zone statistics, volume per tunnel metre and the
    comparison with the deposited layer (the simulation's truth, per cell) follow.
 
 Everything is deterministic per scenario seed and tunnel roughness seed.
@@ -74,17 +74,15 @@ DEPOSIT_STRIDE = 10
 #: The wall's triangles receive concrete this many sigma_eff beyond the raster (the
 #: deposition's cut-off is 4 sigma_eff).
 CELL_MARGIN_SIGMAS = 4.5
-#: The measured surface after spraying is sought from this far inside the wall before [m].
-LAYER_PROBE_M = 1.0
 
 
 @dataclass(frozen=True, eq=False)
 class Layer:
     """The layer per cell of the wall model (station_cells, angle_cells) [m]; NaN: no data."""
 
-    scanned_m: FloatArray  # before-to-after distance along the normal before
+    scanned_m: FloatArray  # the fall of the fitted radius, projected on the normal
     deposited_m: FloatArray  # area-weighted mean of the deposited thickness of the triangles in the cell
-    centres: FloatArray  # (cells, 3) the wall point before at each cell centre (NaN: unknown)
+    centres: FloatArray  # (cells, 3) the wall before at each cell centre (filled radius where unknown)
     areas_m2: FloatArray  # (cells,) cell areas on the wall before
     selected: BoolArray  # (cells,) the cell's centre lies in the selected area
     grid_index: NDArray[np.int64]  # (cells, 2) station and angle index
@@ -166,6 +164,20 @@ def scan_grid(wall: RockWall, area: AreaPath, margin_m: float) -> WallGrid:
     )
 
 
+def wet_triangles(wall: RockWall, spec: TunnelSpec) -> BoolArray | None:
+    """The mesh triangles inside the tunnel's wet patches (their centroid's station and
+    wall angle about the pole), None without patches."""
+    if not spec.wet_patches:
+        return None
+    mesh = wall.mesh
+    centroids = mesh.vertices[mesh.faces].mean(axis=1)
+    angles = np.arctan2(centroids[:, 1] - wall.pole[0], centroids[:, 2] - wall.pole[1])
+    dark = np.zeros(len(mesh.faces), dtype=np.bool_)
+    for s0, s1, a0, a1 in spec.wet_patches:
+        dark |= (centroids[:, 0] >= s0) & (centroids[:, 0] <= s1) & (angles >= a0) & (angles <= a1)
+    return dark
+
+
 def _cell_faces(wall: RockWall, grid: WallGrid, margin_m: float) -> NDArray[np.int64]:
     """Indices of the mesh triangles that can receive concrete: the grid and margin_m
     around it."""
@@ -209,23 +221,46 @@ def sprayed_vertices(
     return out
 
 
+def filled_radius(model: WallModel) -> FloatArray:
+    """The model's radius with each cell without data given the median measured radius of
+    its angle column (of all cells if the column has none): for cell areas and map
+    positions only, never for a layer."""
+    radius = np.array(model.radius_m)
+    known = np.isfinite(radius)
+    if not known.any():
+        raise ScenarioError("the scan measured no wall in the selected area")
+    overall = float(np.median(radius[known]))
+    for j in range(radius.shape[1]):
+        column = radius[:, j]
+        have = np.isfinite(column)
+        column[~have] = float(np.median(column[have])) if have.any() else overall
+    return radius
+
+
 def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-    """Wall point and inward normal at every cell centre (NaN: unknown), cell areas on the
-    fitted surface, and the (station, angle) index of each cell, row-major."""
+    """Per cell, row-major: the wall point at the cell centre (cells without data at the
+    filled radius), the cosine between the wall's normal and the radial direction, the
+    cell's area on the wall, and the (station, angle) index."""
     grid = model.grid
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
     ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
     i, j = np.meshgrid(np.arange(grid.station_cells), np.arange(grid.angle_cells), indexing="ij")
-    stations = grid.station_from_m + hx * (i.ravel() + 0.5)
-    angles = grid.angle_from_rad + ht * (j.ravel() + 0.5)
-    points, normals, _ = model.surfaces(stations, angles)
-    radius = model.radius_m
+    radius = filled_radius(model)
     dr_dx = np.gradient(radius, hx, axis=0) if grid.station_cells > 1 else np.zeros_like(radius)
     dr_dt = np.gradient(radius, ht, axis=1) if grid.angle_cells > 1 else np.zeros_like(radius)
-    # |dS/dx x dS/dtheta| for S = (x, r sin t, r cos t): sqrt(r^2 (1 + r_x^2) + r_t^2)
+    # S = (x, c_y + r sin t, c_z + r cos t): |S_x x S_t| = sqrt(r^2 (1 + r_x^2) + r_t^2) and
+    # (S_x x S_t) . e_r = r, so the normal's cosine to the radial direction is r / that
     density = np.sqrt(radius**2 * (1.0 + dr_dx**2) + dr_dt**2)
-    areas = (density * hx * ht).ravel()
-    return points, normals, areas, np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
+    theta = grid.angle_from_rad + ht * (j + 0.5)
+    centres = np.column_stack(
+        [
+            (grid.station_from_m + hx * (i + 0.5)).ravel(),
+            (grid.centre_y_m + radius * np.sin(theta)).ravel(),
+            (grid.centre_z_m + radius * np.cos(theta)).ravel(),
+        ]
+    )
+    index = np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
+    return centres, (radius / density).ravel(), (density * hx * ht).ravel(), index
 
 
 def measure_layer(
@@ -235,15 +270,15 @@ def measure_layer(
     deposited_m: FloatArray,
     area: AreaPath,
 ) -> Layer:
-    """The layer per cell of the wall model, scanned and deposited (module docstring)."""
+    """The layer per cell of the wall model, scanned and deposited: the scanned layer is
+    the fall of the cell's fitted radius from before to after, projected on the wall's
+    normal; NaN where either scan has no data for the cell."""
     grid = before.grid
-    points, normals, areas, index = _cell_geometry(before)
-    count = len(points)
-    scanned = np.full(count, np.nan)
-    for k in np.flatnonzero(np.isfinite(points[:, 0])):
-        hit = after.jet(points[k] + LAYER_PROBE_M * normals[k], -normals[k], max_range_m=2.0 * LAYER_PROBE_M)
-        if math.isfinite(hit.distance_m):
-            scanned[k] = LAYER_PROBE_M - hit.distance_m
+    if after.grid != grid:
+        raise InputError(f"after: a wall model on {after.grid}; the layer needs the grid of before, {grid}")
+    centres, cosine, areas, index = _cell_geometry(before)
+    count = len(centres)
+    scanned = ((before.radius_m - after.radius_m).ravel()) * cosine
     # deposited: the triangles binned by their centroid's cell
     c = cells.centres
     u = (c[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
@@ -266,7 +301,7 @@ def measure_layer(
         & (centre_t > area.from_rad)
         & (centre_t < area.to_rad)
     )
-    return Layer(scanned, deposited, points, areas, selected, index)
+    return Layer(scanned, deposited, centres, areas, selected, index)
 
 
 def _stats_dict(stats: ZoneStats) -> dict[str, Any]:
@@ -346,6 +381,8 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
         start_m=area.station_from_m,
         stop_m=area.station_to_m,
     )
+    unknown = ~area_run.model_before.coverage.ravel()
+    on_unknown = layer.deposited_m[unknown & np.isfinite(layer.deposited_m)]
     spec = area_run.scan_after.counts() if area_run.scan_after is not None else {}
     noise = _scanner_noise(area_run)
     summary.update(
@@ -357,6 +394,8 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
             "under_sprayed_area_m2": scanned.under_area_m2,
             "over_sprayed_area_m2": scanned.over_area_m2,
             "no_data_area_m2": scanned.no_data_area_m2,
+            # the simulation's truth over the cells the scan before could not measure
+            "deposited_on_unknown_wall_max_mm": float(on_unknown.max()) * 1e3 if on_unknown.size else None,
             "rebound_fraction": sprayed.rebound_share,
             "concrete_sprayed_m3": sprayed.sprayed_m3,
             "concrete_on_wall_m3": sprayed.on_wall_m3,
@@ -438,7 +477,8 @@ def run_area_spray(
             f"trajectory: the arm reaches none of the {len(program.targets)} scan poses over stations"
             f" {grid.station_from_m:g}..{grid.station_to_m:g} m; the selected area is out of reach"
         )
-    before, _ = measure(robot, index, program.reachable, scanner)
+    dark = wet_triangles(wall, scenario.tunnel)
+    before, _ = measure(robot, index, program.reachable, scanner, dark=dark)
     model_before = fit_wall(before.valid_points(), grid)
     plan = plan_area(
         model_before,
@@ -469,7 +509,7 @@ def run_area_spray(
     deposition = Deposition(cells, spray)
     sprayed = deposition.spray(run.x[:, :3], jets_of(run.x), pump, area.flow_m3s, dt, stride=DEPOSIT_STRIDE)
     moved = sprayed_vertices(mesh.vertices, mesh.faces, faces, np.asarray(sprayed.thickness_m))
-    after, _ = measure(robot, MeshIndex(moved, mesh.faces), program.reachable, scanner)
+    after, _ = measure(robot, MeshIndex(moved, mesh.faces), program.reachable, scanner, dark=dark)
     model_after = fit_wall(after.valid_points(), grid)
     layer = measure_layer(model_before, model_after, cells, np.asarray(sprayed.thickness_m), area)
     result = AreaRun(

@@ -193,7 +193,7 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     files["thickness_las"] = write_las(out_dir / "thickness.las", cloud).path
     files["thickness_ply"] = write_ply(out_dir / "thickness.ply", cloud).path
     files["thickness_csv"] = write_csv(out_dir / "thickness.csv", cloud).path
-    centres = report_centres(area_run)
+    centres = layer.centres
     zones = area_zones(area_run)
     measured, _ = thickness_section(
         centres, layer.scanned_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
@@ -230,36 +230,6 @@ def layer_at_points(area_run: AreaRun, points: NDArray[np.float64]) -> NDArray[n
     values[inside] = layer.scanned_m[i[inside] * grid.angle_cells + j[inside]]
     out[good] = values
     return out
-
-
-def report_centres(area_run: AreaRun) -> NDArray[np.float64]:
-    """Cell centres for the maps: the measured wall point, or for a cell without data the
-    point at the median measured radius of its angle column (the design radius if none)."""
-    layer = area_run.layer
-    assert layer is not None
-    grid = area_run.grid
-    centres = layer.centres.copy()
-    missing = ~np.isfinite(centres).all(axis=1)
-    if missing.any():
-        radius = area_run.model_before.radius_m
-        known = np.isfinite(radius).any(axis=0)
-        column = np.full(grid.angle_cells, np.nan)
-        column[known] = np.nanmedian(radius[:, known], axis=0)
-        hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-        ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
-        i, j = layer.grid_index[missing, 0], layer.grid_index[missing, 1]
-        theta = grid.angle_from_rad + ht * (j + 0.5)
-        r = column[j]
-        design = area_run.wall.design_radius(theta)
-        r = np.where(np.isfinite(r), r, design)
-        centres[missing] = np.column_stack(
-            [
-                grid.station_from_m + hx * (i + 0.5),
-                grid.centre_y_m + r * np.sin(theta),
-                grid.centre_z_m + r * np.cos(theta),
-            ]
-        )
-    return centres
 
 
 def area_zones(area_run: AreaRun) -> dict[str, NDArray[np.bool_]]:

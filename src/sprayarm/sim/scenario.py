@@ -152,6 +152,9 @@ class TunnelSpec:
     correlation_length_m: float = 1.0
     roughness_seed: int = 0
     mesh_spacing_m: float = 0.1
+    # wet, dark patches the scanner gets no return from: (station_from, station_to,
+    # angle_from, angle_to) [m, rad], angles from the crown towards +y
+    wet_patches: tuple[tuple[float, float, float, float], ...] = ()
 
 
 PathSpec = LinePath | ArcPath | RasterPath | StreamPath | AreaPath
@@ -438,7 +441,9 @@ def _area(reader: _Reader, node: yaml.Node) -> AreaPath:
 
 
 def _tunnel(reader: _Reader, node: yaml.Node) -> TunnelSpec:
-    f = reader.mapping(node, "tunnel", set(), {"profile", "stations", "roughness", "mesh_spacing"})
+    f = reader.mapping(
+        node, "tunnel", set(), {"profile", "stations", "roughness", "mesh_spacing", "wet_patches"}
+    )
     values: dict[str, Any] = {}
     if "profile" in f:
         profile = str(reader.scalar(f["profile"], "tunnel.profile"))
@@ -477,6 +482,28 @@ def _tunnel(reader: _Reader, node: yaml.Node) -> TunnelSpec:
             )
     if "mesh_spacing" in f:
         values["mesh_spacing_m"] = reader.quantity(f["mesh_spacing"], "tunnel.mesh_spacing", "length")
+    if "wet_patches" in f:
+        node = f["wet_patches"]
+        if not isinstance(node, yaml.SequenceNode):
+            raise reader.fail(
+                node, "tunnel.wet_patches", "expected a list of {stations: {from, to}, angles: {from, to}}"
+            )
+        patches = []
+        for k, item in enumerate(node.value):
+            name = f"tunnel.wet_patches[{k}]"
+            patch = reader.mapping(item, name, {"stations", "angles"}, set())
+            stations = reader.mapping(patch["stations"], f"{name}.stations", {"from", "to"}, set())
+            angles = reader.mapping(patch["angles"], f"{name}.angles", {"from", "to"}, set())
+            box = (
+                reader.quantity(stations["from"], f"{name}.stations.from", "length"),
+                reader.quantity(stations["to"], f"{name}.stations.to", "length"),
+                reader.quantity(angles["from"], f"{name}.angles.from", "angle"),
+                reader.quantity(angles["to"], f"{name}.angles.to", "angle"),
+            )
+            if not (box[0] < box[1] and box[2] < box[3]):
+                raise reader.fail(item, name, f"{box!r}: each 'from' must be less than its 'to'")
+            patches.append(box)
+        values["wet_patches"] = tuple(patches)
     return TunnelSpec(**values)
 
 

@@ -103,14 +103,16 @@ def measure(
     scanner: LaserScanner,
     *,
     min_valid_range_m: float = MIN_VALID_RANGE_M,
+    dark: Any = None,
 ) -> tuple[ScanCloud, tuple[Scan, ...]]:
     """Scan at each arm configuration of qs (P, n), one scan per pose at the scanner's
-    scan rate: (the point cloud in frame O, the scans)."""
+    scan rate: (the point cloud in frame O, the scans). dark: triangles of the target that
+    return no light (LaserScanner.scan)."""
     qs = _validate.matrix_rows("qs", qs, robot.n_joints)
     scans = []
     for k, q in enumerate(qs):
         pose = robot.forward(q) @ scanner.mount_matrix  # T_O_scanner = T_O_tcp @ T_tcp_scanner
-        scans.append(scanner.scan(target, pose, time_s=k / scanner.spec.scan_rate_hz))
+        scans.append(scanner.scan(target, pose, time_s=k / scanner.spec.scan_rate_hz, dark=dark))
     return scan_cloud(scans, scanner.spec, min_valid_range_m=min_valid_range_m), tuple(scans)
 
 

@@ -20,6 +20,8 @@ simulator's truth):
     WINDOW_BLOCKED  a beam stopped by dirt on the window: `invalid_value`
     WINDOW_ECHO     an echo from dirt on the window: a short range in
                     [0, window_echo_range_m) that looks like a measurement
+    DARK            the beam met a triangle marked dark (a wet, dark patch of rock that
+                    returns too little light): `invalid_value`
 A window contamination c in [0, 1] hits each beam with probability c (half of them
 blocked, half echoing) and shortens the reach to range_max_m sqrt(1 - c) (the echo power
 falls with the square of the range). invalid_value is NaN or 0 (as raw sensors do).
@@ -47,7 +49,8 @@ NO_TARGET = 1
 DUST = 2
 WINDOW_BLOCKED = 3
 WINDOW_ECHO = 4
-CAUSES = ("return", "no target", "dust", "window blocked", "window echo")
+DARK = 5
+CAUSES = ("return", "no target", "dust", "window blocked", "window echo", "dark surface")
 
 
 def _in_range(name: str, value: float, low: float, high: float, unit: str) -> float:
@@ -229,6 +232,10 @@ class LaserScanner:
     def true_ranges(self, target: MeshIndex, pose: FloatArray) -> FloatArray:
         """Distances [m] along the beams from a scanner pose T_O_scanner (4, 4) to the
         mesh, inf where nothing lies within the reach."""
+        return self._cast(target, pose)[0]
+
+    def _cast(self, target: MeshIndex, pose: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+        """(distances as true_ranges, the triangle hit by each beam or -1)."""
         beams = len(self._directions)
         origins = np.ascontiguousarray(np.broadcast_to(pose[:3, 3], (beams, 3)))
         directions = np.ascontiguousarray(self._directions @ pose[:3, :3].T)
@@ -245,15 +252,16 @@ class LaserScanner:
             t,
             tri,
         )
-        return t
+        return t, tri
 
-    def scan(self, target: MeshIndex, pose: Any, *, time_s: float = 0.0) -> Scan:
-        """One scan of the mesh from the scanner pose T_O_scanner (4, 4)."""
+    def scan(self, target: MeshIndex, pose: Any, *, time_s: float = 0.0, dark: Any = None) -> Scan:
+        """One scan of the mesh from the scanner pose T_O_scanner (4, 4). dark: None or a
+        boolean mask over the mesh's triangles, True where the rock returns no light."""
         pose = np.asarray(pose, dtype=np.float64)
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise InputError(f"pose: shape {pose.shape}; expected a finite (4, 4) T_O_scanner")
         spec = self.spec
-        truth = self.true_ranges(target, pose)
+        truth, triangles = self._cast(target, pose)
         beams = len(truth)
         rng = self._rng
         causes = np.where(np.isfinite(truth), RETURN, NO_TARGET).astype(np.int8)
@@ -262,6 +270,14 @@ class LaserScanner:
         causes[window & echo] = WINDOW_ECHO
         causes[window & ~echo] = WINDOW_BLOCKED
         causes[(causes == RETURN) & (rng.random(beams) < spec.dropout_probability)] = DUST
+        if dark is not None:
+            mask = np.asarray(dark)
+            if mask.dtype != np.bool_ or mask.shape != (len(target.triangles),):
+                raise InputError(
+                    f"dark: {mask.dtype} of shape {mask.shape}; expected booleans ({len(target.triangles)},),"
+                    " one per triangle"
+                )
+            causes[(causes == RETURN) & (triangles >= 0) & mask[np.maximum(triangles, 0)]] = DARK
         noisy = (
             truth + rng.normal(0.0, spec.range_noise_sigma_m, beams)
             if spec.range_noise_sigma_m
