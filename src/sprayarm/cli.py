@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -60,11 +61,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(scenario_path: Path, out: Path, fmt: str) -> int:
     from sprayarm.errors import SprayarmError
-    from sprayarm.sim.scenario import AreaPath, load_scenario
+    from sprayarm.sim.scenario import AreaPath, AutomaticPath, load_scenario
 
     try:
         scenario = load_scenario(scenario_path)
-        if isinstance(scenario.trajectory, AreaPath):
+        if isinstance(scenario.trajectory, AreaPath | AutomaticPath):
             return _run_area(scenario, out, fmt)
         from sprayarm.sim.run import run_scenario
 
@@ -91,14 +92,25 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
     """Scan, plan, spray, rescan; a refused plan writes the scan and the summary and
     returns 3."""
     from sprayarm.sim.area_run import run_area_spray
+    from sprayarm.sim.automatic_run import run_automatic
     from sprayarm.sim.output import write_area_run
 
-    area_run = run_area_spray(scenario)
+    area_run = run_area_spray(scenario) if scenario.trajectory.kind == "area" else run_automatic(scenario)
     files = write_area_run(area_run, out, fmt=fmt)
     s = area_run.summary or {}
-    if area_run.status != "sprayed":
+    if area_run.automatic is not None:
+        a = area_run.automatic
+        rock = a["nozzle_vs_rock"]
         print(
-            f"sprayarm run: {scenario.name}: the plan was refused: {'; '.join(area_run.plan.reasons)}",
+            f"{scenario.name}: automatic mode, {s['duration_s']:.1f} s, {a['wall_travel_m']:.2f} m along the"
+            f" wall, held at the scan's edge {a['held_at_edge_ticks']} ticks, {a['stale_ticks']} stale;"
+            f" nozzle to the rock: distance error max {1e3 * rock['distance_error_max_m']:.0f} mm,"
+            f" angle max {math.degrees(rock['angle_error_max_rad']):.1f} deg"
+        )
+    elif area_run.status != "sprayed":
+        reasons = "; ".join(area_run.plan.reasons if area_run.plan else ())
+        print(
+            f"sprayarm run: {scenario.name}: the plan was refused: {reasons}",
             file=sys.stderr,
         )
     else:
@@ -111,7 +123,7 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
         )
     for kind, path in files.items():
         print(f"  {kind}: {path}")
-    return 0 if area_run.status == "sprayed" else 3
+    return 3 if area_run.status == "refused" else 0
 
 
 if __name__ == "__main__":

@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,7 +39,7 @@ from sprayarm.plan import AreaPlan, jets_of, plan_area
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import AreaPath, Scenario, ScenarioError, TunnelSpec
+from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, ScenarioError, TunnelSpec
 from sprayarm.spray import (
     Deposition,
     SprayModel,
@@ -76,6 +76,29 @@ DEPOSIT_STRIDE = 10
 CELL_MARGIN_SIGMAS = 4.5
 
 
+class SurveyArea(Protocol):
+    """What the measuring and the layer need of a trajectory (AreaPath, AutomaticPath)."""
+
+    @property
+    def station_from_m(self) -> float: ...
+    @property
+    def station_to_m(self) -> float: ...
+    @property
+    def from_rad(self) -> float: ...
+    @property
+    def to_rad(self) -> float: ...
+    @property
+    def stand_off_m(self) -> float: ...
+    @property
+    def scan_station_step_m(self) -> float: ...
+    @property
+    def scan_angle_step_rad(self) -> float: ...
+    @property
+    def dust_dropout(self) -> float: ...
+    @property
+    def cell_m(self) -> float: ...
+
+
 @dataclass(frozen=True, eq=False)
 class Layer:
     """The layer per cell of the wall model (station_cells, angle_cells) [m]; NaN: no data."""
@@ -99,7 +122,7 @@ class AreaRun:
     scanner: ScannerSpec
     scan_before: ScanCloud
     model_before: WallModel
-    plan: AreaPlan
+    plan: AreaPlan | None  # None for the automatic mode (the operator guides the nozzle)
     run: RunResult | None = None
     cells: WallCells | None = None
     sprayed: SprayResult | None = None
@@ -108,6 +131,7 @@ class AreaRun:
     model_after: WallModel | None = None
     layer: Layer | None = None
     summary: dict[str, Any] | None = None
+    automatic: dict[str, Any] | None = None  # the automatic mode's figures (sim.automatic_run)
 
 
 def rock_wall(spec: TunnelSpec) -> RockWall:
@@ -130,14 +154,14 @@ def rock_wall(spec: TunnelSpec) -> RockWall:
         raise ScenarioError(f"tunnel: {err}") from None
 
 
-def _scanner(robot: Robot, area: AreaPath, seed: int) -> LaserScanner:
+def _scanner(robot: Robot, area: SurveyArea, seed: int) -> LaserScanner:
     node = read_parameter_file(robot.parameter_path).raw_scanner if robot.parameter_path else None
     scanner = scanner_from_mapping(node, seed=seed) if node is not None else LaserScanner(seed=seed)
     spec: ScannerSpec = replace(scanner.spec, dropout_probability=area.dust_dropout)
     return LaserScanner(spec, scanner.mount, seed=seed)
 
 
-def scan_grid(wall: RockWall, area: AreaPath, margin_m: float) -> WallGrid:
+def scan_grid(wall: RockWall, area: SurveyArea, margin_m: float) -> WallGrid:
     """The wall model's grid: the selected area and `margin_m` around it, cells of about
     area.cell_m, about the profile's pole."""
     middle = 0.5 * (area.from_rad + area.to_rad)
@@ -268,7 +292,7 @@ def measure_layer(
     after: WallModel,
     cells: WallCells,
     deposited_m: FloatArray,
-    area: AreaPath,
+    area: SurveyArea,
 ) -> Layer:
     """The layer per cell of the wall model, scanned and deposited: the scanned layer is
     the fall of the cell's fitted radius from before to after, projected on the wall's
@@ -317,7 +341,7 @@ def _stats_dict(stats: ZoneStats) -> dict[str, Any]:
     }
 
 
-def zones(layer: Layer, area: AreaPath, grid: WallGrid) -> dict[str, BoolArray]:
+def zones(layer: Layer, area: SurveyArea, grid: WallGrid) -> dict[str, BoolArray]:
     """The selected area and one zone per started tunnel metre of it."""
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
     x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
@@ -330,15 +354,25 @@ def zones(layer: Layer, area: AreaPath, grid: WallGrid) -> dict[str, BoolArray]:
     return out
 
 
+def target_thickness(scenario: Scenario) -> float:
+    """The layer the statistics compare with [m]: the area's target, or the automatic
+    mode's reference layer."""
+    spec = scenario.trajectory
+    value = getattr(spec, "thickness_m", None)
+    if value is None:
+        raise ScenarioError(f"scenario {scenario.name!r}: a {spec.kind} trajectory has no layer thickness")
+    return float(value)
+
+
 def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
     """The area figures of summary.json (thickness from the scans unless named deposited)."""
     area = area_run.scenario.trajectory
-    assert isinstance(area, AreaPath)
+    assert isinstance(area, AreaPath | AutomaticPath)
     plan = area_run.plan
     before = area_run.scan_before.counts()
-    summary: dict[str, Any] = {
-        "status": area_run.status,
-        "plan": {
+    summary: dict[str, Any] = {"status": area_run.status}
+    if plan is not None:
+        summary["plan"] = {
             "status": plan.status,
             "reasons": list(plan.reasons),
             "spacing_m": plan.spacing_m,
@@ -353,18 +387,20 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
             "planned_area_m2": plan.planned_area_m2,
             "gap_area_m2": plan.gap_area_m2,
             "duration_s": plan.path.duration_s if plan.path is not None else None,
-        },
-        "scan_before": {
-            "readings": before,
-            "coverage": area_run.model_before.covered_fraction,
-        },
-        "target_thickness_mm": area.thickness_m * 1e3,
-        "area_wall_time_s": wall_s,
-    }
+        }
+    if area_run.automatic is not None:
+        summary["automatic"] = area_run.automatic
+    summary.update(
+        {
+            "scan_before": {"readings": before, "coverage": area_run.model_before.covered_fraction},
+            "target_thickness_mm": target_thickness(area_run.scenario) * 1e3,
+            "area_wall_time_s": wall_s,
+        }
+    )
     layer, sprayed, run = area_run.layer, area_run.sprayed, area_run.run
     if layer is None or sprayed is None or run is None or area_run.model_after is None:
         return summary
-    target = area.thickness_m
+    target = target_thickness(area_run.scenario)
     scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target, zone=layer.selected)
     deposited = zone_statistics(layer.deposited_m, layer.areas_m2, target_m=target, zone=layer.selected)
     both = layer.selected & np.isfinite(layer.scanned_m) & np.isfinite(layer.deposited_m)
@@ -442,23 +478,26 @@ def _scanner_noise(area_run: AreaRun) -> float:
     return math.sqrt(spec.range_noise_sigma_m**2 + spec.range_resolution_m**2 / 12.0)
 
 
-def run_area_spray(
-    scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
-) -> AreaRun:
-    """Scan, plan, spray, rescan and measure (module docstring). A refused plan returns
-    an AreaRun with status "refused" and the scan before; bad input raises
-    ScenarioError or InputError naming it."""
-    area = scenario.trajectory
-    if not isinstance(area, AreaPath):
-        raise ScenarioError(f"scenario {scenario.name!r}: trajectory kind {area.kind!r} is not 'area'")
-    started = time.perf_counter()
+@dataclass(frozen=True, eq=False)
+class Survey:
+    """The measuring run before spraying and what it needs again for the rescan."""
+
+    robot: Robot
+    wall: RockWall
+    grid: WallGrid
+    scanner: LaserScanner
+    qs: FloatArray  # the scan program's reached configurations
+    dark: BoolArray | None
+    cloud: ScanCloud
+    model: WallModel
+
+
+def survey(scenario: Scenario, area: SurveyArea, margin_m: float, robot: Robot | None = None) -> Survey:
+    """Build the tunnel, run the scan program over the area and `margin_m` around it, fit
+    the wall model (module docstring, steps 1-2)."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     wall = rock_wall(scenario.tunnel)
-    spray = SprayModel.from_robot(robot)
-    sigma = float(spray.sigma_effective_m(area.stand_off_m))
-    overlap = 1.5 * sigma if area.overlap_m is None else area.overlap_m
-    margin = overlap + 0.1 if area.scan_margin_m is None else area.scan_margin_m
-    grid = scan_grid(wall, area, margin)
+    grid = scan_grid(wall, area, margin_m)
     mesh = wall.mesh
     index = MeshIndex(mesh.vertices, mesh.faces)
     scanner = _scanner(robot, area, scenario.seed)
@@ -478,10 +517,55 @@ def run_area_spray(
             f" {grid.station_from_m:g}..{grid.station_to_m:g} m; the selected area is out of reach"
         )
     dark = wet_triangles(wall, scenario.tunnel)
-    before, _ = measure(robot, index, program.reachable, scanner, dark=dark)
-    model_before = fit_wall(before.valid_points(), grid)
+    cloud, _ = measure(robot, index, program.reachable, scanner, dark=dark)
+    model = fit_wall(cloud.valid_points(), grid)
+    return Survey(robot, wall, grid, scanner, program.reachable, dark, cloud, model)
+
+
+def spray_and_rescan(
+    found: Survey,
+    area: SurveyArea,
+    run: RunResult,
+    pump: BoolArray,
+    flow_m3s: float,
+    spray: SprayModel,
+    reach_m: float,
+) -> tuple[WallCells, SprayResult, FloatArray, ScanCloud, WallModel, Layer]:
+    """Deposit the run's concrete on the mesh's triangles within reach_m of the grid,
+    move the mesh by the layer, scan it again with the same program and measure the
+    layer (module docstring, steps 4-6)."""
+    mesh = found.wall.mesh
+    dt = float(run.time_s[1] - run.time_s[0]) if len(run.time_s) > 1 else 1e-3
+    faces = _cell_faces(found.wall, found.grid, reach_m)
+    cells = triangle_cells(mesh.vertices, mesh.faces[faces], flip_normals=True)
+    sprayed = Deposition(cells, spray).spray(
+        run.x[:, :3], jets_of(run.x), pump, flow_m3s, dt, stride=DEPOSIT_STRIDE
+    )
+    moved = sprayed_vertices(mesh.vertices, mesh.faces, faces, np.asarray(sprayed.thickness_m))
+    after, _ = measure(found.robot, MeshIndex(moved, mesh.faces), found.qs, found.scanner, dark=found.dark)
+    model_after = fit_wall(after.valid_points(), found.grid)
+    layer = measure_layer(found.model, model_after, cells, np.asarray(sprayed.thickness_m), area)
+    return cells, sprayed, moved, after, model_after, layer
+
+
+def run_area_spray(
+    scenario: Scenario, *, robot: Robot | None = None, progress: bool | None = None
+) -> AreaRun:
+    """Scan, plan, spray, rescan and measure (module docstring). A refused plan returns
+    an AreaRun with status "refused" and the scan before; bad input raises
+    ScenarioError or InputError naming it."""
+    area = scenario.trajectory
+    if not isinstance(area, AreaPath):
+        raise ScenarioError(f"scenario {scenario.name!r}: trajectory kind {area.kind!r} is not 'area'")
+    started = time.perf_counter()
+    robot = robot if robot is not None else load_robot(scenario.robot)
+    spray = SprayModel.from_robot(robot)
+    sigma = float(spray.sigma_effective_m(area.stand_off_m))
+    overlap = 1.5 * sigma if area.overlap_m is None else area.overlap_m
+    margin = overlap + 0.1 if area.scan_margin_m is None else area.scan_margin_m
+    found = survey(scenario, area, margin, robot)
     plan = plan_area(
-        model_before,
+        found.model,
         station_from_m=area.station_from_m,
         station_to_m=area.station_to_m,
         angle_from_rad=area.from_rad,
@@ -496,31 +580,20 @@ def run_area_spray(
         overlap_m=area.overlap_m,
         clearance_m=area.clearance_m,
     )
+    base = AreaRun(
+        scenario, "refused", found.wall, found.grid, found.scanner.spec, found.cloud, found.model, plan
+    )
     if not plan.ok or plan.path is None:
-        refused = AreaRun(scenario, "refused", wall, grid, scanner.spec, before, model_before, plan)
-        summary = summarise_area(refused, time.perf_counter() - started)
-        return replace(refused, summary=summary)
-
+        return replace(base, summary=summarise_area(base, time.perf_counter() - started))
     run = run_scenario(scenario, robot=robot, path=plan.path, progress=progress)
-    dt = 1.0 / scenario.control_rate_hz
     pump = concrete_on(run, plan)
-    faces = _cell_faces(wall, grid, overlap + CELL_MARGIN_SIGMAS * sigma)
-    cells = triangle_cells(mesh.vertices, mesh.faces[faces], flip_normals=True)
-    deposition = Deposition(cells, spray)
-    sprayed = deposition.spray(run.x[:, :3], jets_of(run.x), pump, area.flow_m3s, dt, stride=DEPOSIT_STRIDE)
-    moved = sprayed_vertices(mesh.vertices, mesh.faces, faces, np.asarray(sprayed.thickness_m))
-    after, _ = measure(robot, MeshIndex(moved, mesh.faces), program.reachable, scanner, dark=dark)
-    model_after = fit_wall(after.valid_points(), grid)
-    layer = measure_layer(model_before, model_after, cells, np.asarray(sprayed.thickness_m), area)
-    result = AreaRun(
-        scenario,
-        "sprayed",
-        wall,
-        grid,
-        scanner.spec,
-        before,
-        model_before,
-        plan,
+    reach = overlap + CELL_MARGIN_SIGMAS * sigma
+    cells, sprayed, moved, after, model_after, layer = spray_and_rescan(
+        found, area, run, pump, area.flow_m3s, spray, reach
+    )
+    result = replace(
+        base,
+        status="sprayed",
         run=run,
         cells=cells,
         sprayed=sprayed,
@@ -529,6 +602,11 @@ def run_area_spray(
         model_after=model_after,
         layer=layer,
     )
+    return finish(result, run, started)
+
+
+def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:
+    """The summary: the run's, the area's and the end-to-end real-time factor."""
     wall_s = time.perf_counter() - started
     summary = dict(run.summary)
     summary.update(summarise_area(result, wall_s))

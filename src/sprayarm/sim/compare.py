@@ -29,7 +29,15 @@ from sprayarm.resolve import NullSpaceResolver, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import AreaPath, Method, Scenario, ScenarioError, StreamPath, load_scenario
+from sprayarm.sim.scenario import (
+    AreaPath,
+    AutomaticPath,
+    Method,
+    Scenario,
+    ScenarioError,
+    StreamPath,
+    load_scenario,
+)
 from sprayarm.tunnel import t_profile
 
 SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
@@ -57,7 +65,7 @@ def scenarios_dir() -> Path:
 def with_speed(scenario: Scenario, method: Method, speed_m_s: float) -> Scenario:
     """The scenario with another method and nozzle speed."""
     spec = scenario.trajectory
-    if isinstance(spec, (StreamPath, AreaPath)):
+    if isinstance(spec, (StreamPath, AreaPath, AutomaticPath)):
         raise ScenarioError(f"{scenario.name}: a {spec.kind} trajectory has no nozzle speed to vary")
     trajectory = dataclasses.replace(spec, speed_m_s=speed_m_s)
     return dataclasses.replace(

@@ -173,6 +173,7 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     and deposited). summary.json in every case."""
     from sprayarm.io import PointCloud, write_csv, write_las, write_ply
     from sprayarm.io.thickness_map import thickness_section
+    from sprayarm.sim.area_run import target_thickness
 
     out_dir.mkdir(parents=True, exist_ok=True)
     before = area_run.scan_before
@@ -184,31 +185,34 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     }
     summary = area_run.summary or {}
     layer, run, after = area_run.layer, area_run.run, area_run.scan_after
-    if layer is None or run is None or after is None:
-        files["summary"] = write_summary(summary, out_dir / "summary.json")
-        return files
-    target = area_run.scenario.trajectory.thickness_m  # type: ignore[union-attr]
-    per_point = layer_at_points(area_run, after.points)
-    cloud = PointCloud(after.points, thickness_m=per_point, scan_index=after.scan_index)
-    files["thickness_las"] = write_las(out_dir / "thickness.las", cloud).path
-    files["thickness_ply"] = write_ply(out_dir / "thickness.ply", cloud).path
-    files["thickness_csv"] = write_csv(out_dir / "thickness.csv", cloud).path
-    centres = layer.centres
-    zones = area_zones(area_run)
-    measured, _ = thickness_section(
-        centres, layer.scanned_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
-        zones=zones, title="Layer measured by scanning before and after", prefix="scanned",
-        include_plotlyjs=False,
-    )  # fmt: skip
-    deposited, _ = thickness_section(
-        centres, layer.deposited_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
-        zones=zones, title="Layer deposited (simulation)", prefix="deposited", include_plotlyjs=False,
-    )  # fmt: skip
-    files["timeseries"] = write_timeseries(run, out_dir / "timeseries", fmt=fmt, every=AREA_TIMESERIES_EVERY)
+    sections: tuple[str, ...] = ()
+    if layer is not None and after is not None:
+        target = target_thickness(area_run.scenario)
+        per_point = layer_at_points(area_run, after.points)
+        cloud = PointCloud(after.points, thickness_m=per_point, scan_index=after.scan_index)
+        files["thickness_las"] = write_las(out_dir / "thickness.las", cloud).path
+        files["thickness_ply"] = write_ply(out_dir / "thickness.ply", cloud).path
+        files["thickness_csv"] = write_csv(out_dir / "thickness.csv", cloud).path
+        zones = area_zones(area_run)
+        measured, _ = thickness_section(
+            layer.centres, layer.scanned_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
+            zones=zones, title="Layer measured by scanning before and after", prefix="scanned",
+            include_plotlyjs=False,
+        )  # fmt: skip
+        deposited, _ = thickness_section(
+            layer.centres, layer.deposited_m, layer.areas_m2, target_m=target, grid_index=layer.grid_index,
+            zones=zones, title="Layer deposited (simulation)", prefix="deposited", include_plotlyjs=False,
+        )  # fmt: skip
+        sections = (measured, deposited)
+    if run is not None:
+        files["timeseries"] = write_timeseries(
+            run, out_dir / "timeseries", fmt=fmt, every=AREA_TIMESERIES_EVERY
+        )
     files["summary"] = write_summary(summary, out_dir / "summary.json")
-    files["report"] = write_report(
-        replace(run, summary=summary), out_dir / "report.html", sections=(measured, deposited)
-    )
+    if run is not None:
+        files["report"] = write_report(
+            replace(run, summary=summary), out_dir / "report.html", sections=sections
+        )
     return files
 
 

@@ -139,6 +139,58 @@ class AreaPath:
 
 
 @dataclass(frozen=True)
+class AutomaticPath:
+    """The automatic mode (paper 1 and 5; sim.automatic_run): the arm scans the area, then
+    a recorded space-mouse stream (the sim.stream CSV; vx along the tunnel, vy along the
+    profile towards +angle, the other axes unused) moves the nozzle along the measured
+    wall at the stand-off with the jet normal to it, from a start point on the wall. With
+    a concrete flow the pump runs while the operator drives, and the layer is measured by
+    a second scan against `thickness_m` (the reference layer of the statistics)."""
+
+    file: Path
+    start_station_m: float
+    start_angle_rad: float
+    station_from_m: float
+    station_to_m: float
+    from_rad: float
+    to_rad: float
+    stand_off_m: float = 1.5
+    max_speed_m_s: float = 0.3
+    deadband: float = 0.05
+    timeout_s: float = 0.1
+    flow_m3s: float | None = None
+    thickness_m: float = 0.1
+    scan_station_step_m: float = 0.05
+    scan_angle_step_rad: float = math.radians(35.0)
+    dust_dropout: float = 0.0
+    cell_m: float = 0.1
+    kind: Literal["automatic"] = "automatic"
+
+    def __post_init__(self) -> None:
+        if not (self.station_from_m < self.station_to_m and self.from_rad < self.to_rad):
+            raise ScenarioError(
+                f"trajectory: the scanned area {self.station_from_m!r}..{self.station_to_m!r} m,"
+                f" {self.from_rad!r}..{self.to_rad!r} rad: each 'from' must be less than its 'to'"
+            )
+        checks: list[tuple[str, float, float, float, str]] = [
+            ("stand_off", self.stand_off_m, 0.3, 5.0, "m"),
+            ("max_speed", self.max_speed_m_s, 0.01, 2.0, "m/s"),
+            ("deadband", self.deadband, 0.0, 0.9, ""),
+            ("timeout", self.timeout_s, 0.001, 10.0, "s"),
+            ("thickness", self.thickness_m, 1e-3, 1.0, "m"),
+            ("scan.station_step", self.scan_station_step_m, 0.005, 2.0, "m"),
+            ("scan.angle_step", self.scan_angle_step_rad, 0.01, math.pi, "rad"),
+            ("scan.dust_dropout", self.dust_dropout, 0.0, 0.9, ""),
+            ("cell", self.cell_m, 0.02, 1.0, "m"),
+        ]
+        if self.flow_m3s is not None:
+            checks.append(("flow", self.flow_m3s, 1e-5, 0.1, "m3/s"))
+        for name, value, low, high, unit in checks:
+            if not (math.isfinite(value) and low <= value <= high):
+                raise ScenarioError(f"trajectory.{name}: {value!r} is outside [{low:g}, {high:g}] {unit}")
+
+
+@dataclass(frozen=True)
 class TunnelSpec:
     """The simulated tunnel of an area run: profile (a T-profile name or a CSV file),
     stations [m], rock roughness, mesh edge [m]."""
@@ -157,7 +209,7 @@ class TunnelSpec:
     wet_patches: tuple[tuple[float, float, float, float], ...] = ()
 
 
-PathSpec = LinePath | ArcPath | RasterPath | StreamPath | AreaPath
+PathSpec = LinePath | ArcPath | RasterPath | StreamPath | AreaPath | AutomaticPath
 
 ACTIONS = (
     "emergency_stop",
@@ -224,10 +276,10 @@ class Scenario:
     def path_table(self) -> paths.PathTable:
         """The sampled path of this scenario."""
         spec = self.trajectory
-        if isinstance(spec, AreaPath):
+        if isinstance(spec, AreaPath | AutomaticPath):
             raise ScenarioError(
-                "an area trajectory is planned from a scan of the wall: run it with"
-                " sprayarm.sim.area_run.run_area_spray (sprayarm run does)"
+                f"an {spec.kind} trajectory is planned from a scan of the wall: run it with"
+                " sprayarm run (sim.area_run, sim.automatic_run)"
             )
         if isinstance(spec, StreamPath):
             from sprayarm.control import CartesianConfig, Frame
@@ -348,10 +400,14 @@ def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
     kinds = {str(k.value): v for k, v in node.value}
     if "kind" not in kinds:
         raise reader.fail(node, "trajectory", "missing field(s): kind")
-    kind = reader.choice(kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream", "area"))
+    kind = reader.choice(
+        kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream", "area", "automatic")
+    )
     q = reader.quantity
     if kind == "area":
         return _area(reader, node)
+    if kind == "automatic":
+        return _automatic(reader, node)
     if kind == "stream":
         optional = {"frame", "max_linear_speed", "max_angular_speed", "max_tcp_speed", "deadband", "timeout"}
         f = reader.mapping(node, "trajectory", {"kind", "file", "start"}, optional)
@@ -423,19 +479,58 @@ def _area(reader: _Reader, node: yaml.Node) -> AreaPath:
     if "max_speed" in f:
         values["max_speed_m_s"] = q(f["max_speed"], "trajectory.max_speed", "speed")
     if "scan" in f:
-        scan = reader.mapping(
-            f["scan"], "trajectory.scan", set(), {"station_step", "angle_step", "margin", "dust_dropout"}
-        )
-        if "station_step" in scan:
-            values["scan_station_step_m"] = q(scan["station_step"], "trajectory.scan.station_step", "length")
-        if "angle_step" in scan:
-            values["scan_angle_step_rad"] = q(scan["angle_step"], "trajectory.scan.angle_step", "angle")
-        if "margin" in scan:
-            values["scan_margin_m"] = q(scan["margin"], "trajectory.scan.margin", "length")
-        if "dust_dropout" in scan:
-            values["dust_dropout"] = reader.number(scan["dust_dropout"], "trajectory.scan.dust_dropout")
+        _scan_fields(reader, f["scan"], values, margin=True)
     try:
         return AreaPath(**values)
+    except ScenarioError as err:
+        raise reader.fail(node, "trajectory", str(err)) from None
+
+
+def _scan_fields(reader: _Reader, node: yaml.Node, values: dict[str, Any], *, margin: bool) -> None:
+    keys = {"station_step", "angle_step", "dust_dropout"} | ({"margin"} if margin else set())
+    scan = reader.mapping(node, "trajectory.scan", set(), keys)
+    q = reader.quantity
+    if "station_step" in scan:
+        values["scan_station_step_m"] = q(scan["station_step"], "trajectory.scan.station_step", "length")
+    if "angle_step" in scan:
+        values["scan_angle_step_rad"] = q(scan["angle_step"], "trajectory.scan.angle_step", "angle")
+    if "margin" in scan:
+        values["scan_margin_m"] = q(scan["margin"], "trajectory.scan.margin", "length")
+    if "dust_dropout" in scan:
+        values["dust_dropout"] = reader.number(scan["dust_dropout"], "trajectory.scan.dust_dropout")
+
+
+def _automatic(reader: _Reader, node: yaml.Node) -> AutomaticPath:
+    required = {"kind", "file", "start", "station_from", "station_to", "from", "to"}
+    optional = {"stand_off", "max_speed", "deadband", "timeout", "flow", "thickness", "scan", "cell"}
+    f = reader.mapping(node, "trajectory", required, optional)
+    q = reader.quantity
+    start = reader.mapping(f["start"], "trajectory.start", {"station", "angle"}, set())
+    values: dict[str, Any] = {
+        "file": reader.path.parent / str(reader.scalar(f["file"], "trajectory.file")),
+        "start_station_m": q(start["station"], "trajectory.start.station", "length"),
+        "start_angle_rad": q(start["angle"], "trajectory.start.angle", "angle"),
+        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
+        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
+        "from_rad": q(f["from"], "trajectory.from", "angle"),
+        "to_rad": q(f["to"], "trajectory.to", "angle"),
+    }
+    for key, name, dimension in (
+        ("stand_off", "stand_off_m", "length"),
+        ("max_speed", "max_speed_m_s", "speed"),
+        ("timeout", "timeout_s", "time"),
+        ("flow", "flow_m3s", "flow"),
+        ("thickness", "thickness_m", "thickness"),
+        ("cell", "cell_m", "length"),
+    ):
+        if key in f:
+            values[name] = q(f[key], f"trajectory.{key}", dimension)
+    if "deadband" in f:
+        values["deadband"] = reader.number(f["deadband"], "trajectory.deadband")
+    if "scan" in f:
+        _scan_fields(reader, f["scan"], values, margin=False)
+    try:
+        return AutomaticPath(**values)
     except ScenarioError as err:
         raise reader.fail(node, "trajectory", str(err)) from None
 
