@@ -36,10 +36,10 @@ def write(tmp_path: Path, text: str) -> Path:
 
 @pytest.mark.parametrize("path", sorted(SCENARIOS.glob("*.yaml")), ids=lambda p: p.stem)
 def test_shipped_scenarios_load(path: Path) -> None:
-    """Each file in scenarios/ loads and makes a path table with a length; an area
-    scenario is planned from a scan instead (tests/test_area_run.py) and says so."""
+    """Each file in scenarios/ loads and makes a path table with a length; an area or
+    automatic scenario is planned from a scan instead (tests/test_area_run.py) and says so."""
     scenario = load_scenario(path)
-    if scenario.trajectory.kind == "area":
+    if scenario.trajectory.kind in ("area", "automatic"):
         with pytest.raises(ScenarioError, match="planned from a scan"):
             scenario.path_table()
         return
