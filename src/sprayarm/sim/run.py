@@ -107,15 +107,40 @@ class _Noise:
 
     def __init__(self, rng: np.random.Generator, n: int) -> None:
         self.rng, self.n = rng, n
-        self.blocks: list[FloatArray] = []
+        self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
+        self.drawn = 0  # blocks drawn so far
 
     def rows(self, k: int, k_stop: int) -> FloatArray:
-        while len(self.blocks) * CHUNK_TICKS < k_stop + 1:
-            self.blocks.append(self.rng.standard_normal((CHUNK_TICKS, self.n)))
+        """The rows of ticks k .. k_stop - 1 (at least one); k never decreases."""
+        while self.drawn * CHUNK_TICKS < k_stop + 1:
+            self.blocks[self.drawn] = self.rng.standard_normal((CHUNK_TICKS, self.n))
+            self.drawn += 1
         first, last = k // CHUNK_TICKS, k_stop // CHUNK_TICKS
-        stacked = np.vstack(self.blocks[first : last + 1])
+        for old in [b for b in self.blocks if b < first]:
+            del self.blocks[old]
+        stacked = np.vstack([self.blocks[b] for b in range(first, last + 1)])
         offset = k - first * CHUNK_TICKS
         return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
+
+
+class _Logs:
+    """The loop's log arrays, grown by half when a chunk would run past their end (a run
+    may take up to five times its path's nominal time, but most take about that time)."""
+
+    def __init__(self, rows: int, n: int) -> None:
+        self.scalars = np.zeros((rows, loop.SCALAR_COLUMNS))
+        self.q, self.q_set, self.flow = (np.zeros((rows, n)) for _ in range(3))
+        self.x, self.x_ref = np.zeros((rows, 5)), np.zeros((rows, 5))
+
+    def ensure(self, rows: int) -> None:
+        if rows <= len(self.q):
+            return
+        size = max(rows, len(self.q) * 3 // 2)
+        for name in ("scalars", "q", "q_set", "flow", "x", "x_ref"):
+            old = getattr(self, name)
+            new = np.zeros((size, old.shape[1]))
+            new[: len(old)] = old
+            setattr(self, name, new)
 
 
 def _arm_speed(q_log: FloatArray, k: int, dt: float, limits: FloatArray) -> float:
@@ -216,13 +241,12 @@ def run_scenario(
     if scenario.method == "nullspace" and resolver.gains.size:
         q0 = _settled(resolver, q0, table.x[0])
     settle = round(scenario.settle_s / dt)
-    # room for the path at a fifth of its nominal speed, plus settling at both ends
+    # at most: the path at a fifth of its nominal speed, plus settling at both ends
     steps = round(table.duration_s / dt * 5) + 2 * settle + 10
     rng = np.random.default_rng(scenario.seed)
-    rows = steps + 1
-    scalars = np.zeros((rows, loop.SCALAR_COLUMNS))
-    q_log, q_set_log, flow_log = (np.zeros((rows, robot.n_joints)) for _ in range(3))
-    x_log, x_ref_log = np.zeros((rows, 5)), np.zeros((rows, 5))
+    logs = _Logs(
+        min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS) + 1, robot.n_joints
+    )
     state = loop.initial_state(q0)
     hyd_packed = pack_hydraulics(hydraulics)
     method = loop.NULLSPACE if scenario.method == "nullspace" else loop.CONSTRAINED
@@ -235,8 +259,9 @@ def run_scenario(
     started = time.perf_counter()
     end, k = 0, 0
     while end == 0:
-        output = operator.before(k, _arm_speed(q_log, k, dt, robot.velocity_limits))
+        output = operator.before(k, _arm_speed(logs.q, k, dt, robot.velocity_limits))
         k_stop = min(operator.chunk_end(k, output), steps)
+        logs.ensure(k_stop + 1)
         end = loop.run_loop(
             method,
             table.x,
@@ -260,12 +285,12 @@ def run_scenario(
             0 if output.estop_latched or output.fault is not None else 1,
             steps,
             noise.rows(k, k_stop),
-            scalars,
-            q_log,
-            q_set_log,
-            flow_log,
-            x_log,
-            x_ref_log,
+            logs.scalars,
+            logs.q,
+            logs.q_set,
+            logs.flow,
+            logs.x,
+            logs.x_ref,
         )
         if end == 0 and operator.idle_since is not None and k_stop - operator.idle_since > settle:
             end = k_stop + 1  # stopped for good (no motion allowed, nothing more planned)
@@ -276,6 +301,7 @@ def run_scenario(
     if show:
         print(file=sys.stderr)
     cut = slice(0, end)
+    scalars = logs.scalars
     result = RunResult(
         scenario=scenario,
         joint_names=robot.joint_names,
@@ -293,11 +319,13 @@ def run_scenario(
         path_description=table.description,
         unit_events=tuple(operator.events_log),
         unit_final=operator.final(),
-        q=q_log[cut].copy(),
-        q_set=q_set_log[cut].copy(),
-        flows_m3s=flow_log[cut].copy(),
-        x=x_log[cut].copy(),
-        x_ref=x_ref_log[cut].copy(),
+        # views of the logs (their rows are contiguous; the logs are at most 1.5 times the
+        # run): copying them doubled a long run's peak memory
+        q=logs.q[cut],
+        q_set=logs.q_set[cut],
+        flows_m3s=logs.flow[cut],
+        x=logs.x[cut],
+        x_ref=logs.x_ref[cut],
         pump_limit_m3s=hydraulics.pump.max_flow_m3s,
         summary={},
     )
