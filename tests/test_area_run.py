@@ -215,3 +215,85 @@ def test_a_wet_patch_stays_unknown_and_gets_no_concrete() -> None:
     assert wet.plan.gap_area_m2 > 1.0 and wet.plan.segments > wet.plan.passes
     assert s["under_sprayed_area_m2"] > 1.0
     assert s["area_within_15pct"] < 0.9  # reported as it is, not hidden
+
+
+def test_sprayarm_layer_measures_the_runs_own_scan_files(
+    area_run: AreaRun, files: dict[str, Path], tmp_path: Path
+) -> None:
+    """`sprayarm layer` on the run's scan_before.las and scan_after.las, on the run's grid:
+    the same summary figures, and 95 % of the cells within 0.2 mm (two LAS steps)."""
+    from sprayarm.cli import main
+    from sprayarm.sim.layer import Selection, layer_grid, measure_files
+
+    s = area_run.summary
+    assert s is not None
+    margin = s["plan"]["overlap_m"] + 0.1
+    out = tmp_path / "layer"
+    arguments = [str(files["scan_before_las"]), str(files["scan_after_las"])]
+    arguments += ["--stations", "7 m", "9 m", "--angles", "40 deg", "80 deg", "--target", "100 mm"]
+    arguments += ["--profile", "T10.5", "--margin", f"{margin!r} m", "--out", str(out)]
+    assert main(["layer", *arguments]) == 0
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["thickness_mean_mm"] == pytest.approx(s["thickness_mean_mm"], abs=0.05)
+    assert summary["area_within_15pct"] == pytest.approx(s["area_within_15pct"], abs=0.01)
+    assert (out / "thickness.html").read_text(encoding="utf-8").count("thickness-unrolled") >= 1
+    assert len(laspy.read(str(out / "thickness.las")).points) > 10_000
+    area = Selection(7.0, 9.0, math.radians(40.0), math.radians(80.0))
+    grid = area_run.grid
+    again = layer_grid(
+        area, cell_m=0.1, margin_m=margin, centre_y_m=grid.centre_y_m, centre_z_m=grid.centre_z_m,
+        radius_m=float(area_run.wall.design_radius(np.array([math.radians(60.0)]))[0]),
+    )  # fmt: skip
+    assert again == grid
+    measured = measure_files(files["scan_before_las"], files["scan_after_las"], area, again, target_m=0.1)
+    layer = area_run.layer
+    assert layer is not None
+    both = np.isfinite(layer.scanned_m) & np.isfinite(measured.layer.scanned_m)
+    assert both.sum() == np.isfinite(layer.scanned_m).sum()
+    difference = np.abs(measured.layer.scanned_m[both] - layer.scanned_m[both])
+    # the LAS step moves a few points across a cell edge or the outlier distance
+    assert np.quantile(difference, 0.95) < 2e-4
+    assert difference.max() < 3e-3
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        ("truncate", "truncated"),
+        ("garbage", "not a readable LAS header"),
+        ("suffix", "valid point cloud files"),
+        ("csv_mm", "coordinates in metres"),
+        ("elsewhere", "has no points"),
+    ],
+)
+def test_sprayarm_layer_refuses_bad_files_naming_them(
+    files: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str], damage: str, message: str
+) -> None:
+    """Truncated or corrupt LAS, an unknown suffix, a CSV in millimetres, and scans of
+    another part of the tunnel: exit 2, the message names the file and the problem."""
+    from sprayarm.cli import main
+
+    before = tmp_path / "before.las"
+    data = files["scan_before_las"].read_bytes()
+    stations = ["7 m", "9 m"]
+    if damage == "truncate":
+        before.write_bytes(data[: len(data) // 2])
+    elif damage == "garbage":
+        before.write_bytes(b"LASF" + bytes(range(256)) * 4)
+    elif damage == "suffix":
+        before = tmp_path / "before.e57"
+        before.write_bytes(data)
+    elif damage == "csv_mm":
+        before = tmp_path / "before.csv"
+        before.write_text("x_mm,y_mm,z_mm\n7000,3000,5000\n", encoding="ascii")
+    else:
+        before.write_bytes(data)
+        stations = ["12 m", "13 m"]
+    code = main(
+        ["layer", str(before), str(files["scan_after_las"]), "--stations", *stations, "--angles", "40 deg",
+         "80 deg", "--target", "100 mm", "--profile", "T10.5", "--out", str(tmp_path / "out")]
+    )  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert before.name in err or damage == "elsewhere"

@@ -217,3 +217,30 @@ def test_point_cloud_validates_fields() -> None:
         PointCloud(points=np.zeros((3, 3)), thickness_m=np.zeros(2))
     with pytest.raises(InputError, match="infinite"):
         PointCloud(points=np.zeros((1, 3)), thickness_m=np.array([np.inf]))
+
+
+@pytest.mark.parametrize(
+    ("offset", "fmt", "value", "message"),
+    [
+        (100, "<I", 2_000_000_000, "variable-length records"),  # number of VLRs
+        (96, "<I", 4_000_000_000, "offset to the point data"),
+        (105, "<H", 65_000, "point record length"),
+        (247, "<Q", 10**15, "truncated"),  # LAS 1.4 point count
+        (104, "<B", 0x86, "compressed"),  # the LAZ bit
+        (24, "<B", 2, "version"),
+    ],
+)
+def test_las_with_a_corrupt_header_field_is_refused_before_reading(
+    tmp_path: Path, offset: int, fmt: str, value: int, message: str
+) -> None:
+    """A header whose counts or sizes do not fit the file raises PointCloudError naming
+    the field; the reader never allocates for the announced numbers (a garbage VLR
+    count once made the LAS library take 24 GB)."""
+    import struct
+
+    write_las(tmp_path / "c.las", sample_cloud())
+    data = bytearray((tmp_path / "c.las").read_bytes())
+    struct.pack_into(fmt, data, offset, value)
+    (tmp_path / "bad.las").write_bytes(bytes(data))
+    with pytest.raises(PointCloudError, match=message):
+        read_las(tmp_path / "bad.las")

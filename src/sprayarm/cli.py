@@ -24,6 +24,30 @@ def _parser() -> argparse.ArgumentParser:
         "--out", type=Path, required=True, help="folder for timeseries, summary.json, report.html"
     )
     run.add_argument("--format", choices=("csv", "parquet"), default="csv", help="time-series format")
+    layer = sub.add_parser(
+        "layer", help="the layer between two scans of the wall (LAS, PLY or CSV), before and after spraying"
+    )
+    layer.add_argument("before", type=Path, help="the scan before spraying")
+    layer.add_argument("after", type=Path, help="the scan after spraying")
+    layer.add_argument("--stations", nargs=2, required=True, metavar=("FROM", "TO"), help="e.g. '7 m' '9 m'")
+    layer.add_argument(
+        "--angles",
+        nargs=2,
+        required=True,
+        metavar=("FROM", "TO"),
+        help="from the crown towards +y, e.g. '40 deg'",
+    )
+    layer.add_argument("--target", required=True, help="the nominal layer, e.g. '100 mm'")
+    where = layer.add_mutually_exclusive_group(required=True)
+    where.add_argument(
+        "--profile", help="the tunnel profile (T8.5 ... T14.0): its pole is the axis of the cells"
+    )
+    where.add_argument(
+        "--axis", nargs=2, metavar=("Y", "Z"), help="the axis of the cells, e.g. '0 m' '2.89 m'"
+    )
+    layer.add_argument("--cell", default="0.1 m", help="cell size along the wall (default 0.1 m)")
+    layer.add_argument("--margin", default="0 m", help="cells also this far around the area (default 0 m)")
+    layer.add_argument("--out", type=Path, required=True, help="folder for summary.json, thickness.*")
     compare = sub.add_parser("compare", help="the paper's comparison of both methods at rising speeds")
     compare.add_argument(
         "--out", type=Path, required=True, help="folder for comparison.md and comparison.json"
@@ -48,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
         return demo()
     if args.command == "run":
         return _run(args.scenario, args.out, args.format)
+    if args.command == "layer":
+        return _layer(args)
     if args.command == "compare":
         from sprayarm.sim.compare import SPEEDS_M_S, compare
 
@@ -82,6 +108,66 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> int:
         f" max error {s['tracking_error_max_m'] * 1e3:.2f} mm,"
         f" oil {s['oil_l']:.1f} L, peak pump {s['peak_pump_demand_lpm']:.0f} L/min,"
         f" {s['realtime_factor']:.0f}x real time"
+    )
+    for kind, path in files.items():
+        print(f"  {kind}: {path}")
+    return 0
+
+
+def _layer(args: argparse.Namespace) -> int:
+    """`sprayarm layer`: fit both scans, measure the layer, write the files."""
+    import numpy as np
+
+    from sprayarm.errors import SprayarmError
+    from sprayarm.sim.layer import Selection, layer_grid, measure_files, read_points
+    from sprayarm.sim.output import write_layer_files
+    from sprayarm.sim.units import UnitError, parse_quantity
+
+    try:
+        try:
+            quantity = parse_quantity
+            area = Selection(
+                quantity(args.stations[0], "length"),
+                quantity(args.stations[1], "length"),
+                quantity(args.angles[0], "angle"),
+                quantity(args.angles[1], "angle"),
+            )
+            target = quantity(args.target, "thickness")
+            cell, margin = quantity(args.cell, "length"), quantity(args.margin, "length")
+            axis = (
+                None
+                if args.axis is None
+                else (quantity(args.axis[0], "length"), quantity(args.axis[1], "length"))
+            )
+        except UnitError as err:
+            print(f"sprayarm layer: {err}", file=sys.stderr)
+            return 2
+        middle = 0.5 * (area.from_rad + area.to_rad)
+        if axis is None:
+            from sprayarm.tunnel import SMOOTH, RockWall, t_profile
+
+            wall = RockWall(t_profile(args.profile), roughness=SMOOTH)
+            axis = (float(wall.pole[0]), float(wall.pole[1]))
+            radius = float(wall.design_radius(np.array([middle]))[0])
+        else:
+            _, points = read_points(args.before)
+            near = (points[:, 0] >= area.station_from_m) & (points[:, 0] <= area.station_to_m)
+            radii = np.hypot(points[near, 1] - axis[0], points[near, 2] - axis[1])
+            radius = float(np.median(radii)) if len(radii) else math.nan
+        grid = layer_grid(
+            area, cell_m=cell, margin_m=margin, centre_y_m=axis[0], centre_z_m=axis[1], radius_m=radius
+        )
+        measured = measure_files(args.before, args.after, area, grid, target_m=target)
+    except SprayarmError as err:
+        print(f"sprayarm layer: {err}", file=sys.stderr)
+        return 2
+    files = write_layer_files(measured, args.out)
+    s = measured.summary
+    print(
+        f"layer {s['thickness_mean_mm']:.1f} mm mean (min {s['thickness_min_mm']:.1f} mm, p10"
+        f" {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
+        f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
+        f" no data {s['no_data_area_m2']:.2f} m2"
     )
     for kind, path in files.items():
         print(f"  {kind}: {path}")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -229,6 +230,50 @@ def write_las(path: str | os.PathLike[str], cloud: PointCloud) -> WriteResult:
     return WriteResult(path=target, written=len(points), dropped_invalid=dropped)
 
 
+#: The public header block's fields checked before laspy reads a file (LAS 1.0-1.4).
+_LAS_FIXED = struct.Struct("<4s20xBB64x4xHIIBHI")  # signature .. legacy point count, 111 bytes
+LAS_MAX_RECORD_BYTES = 1024
+
+
+def _check_las_header(file: Path, size: int) -> None:
+    """The header's sizes and counts against the file's size, before laspy sees it: a
+    corrupt header must give an error, not make the reader allocate for its numbers."""
+    with file.open("rb") as stream:
+        head = stream.read(375)
+    if len(head) < _LAS_FIXED.size or head[:4] != b"LASF":
+        raise PointCloudError(file, "not a readable LAS header (no LASF signature)")
+    _, major, minor, header_size, offset, vlrs, point_format, record, legacy = _LAS_FIXED.unpack_from(head)
+    problems = []
+    if major != 1 or minor > 4:
+        problems.append(f"version {major}.{minor} (1.0 to 1.4 are read)")
+    if point_format & 0xC0:
+        problems.append("compressed point data (LAZ); write it as plain LAS")
+    if not 227 <= header_size <= min(size, 375 + 65535):
+        problems.append(f"header size {header_size} bytes")
+    if not header_size <= offset <= size:
+        problems.append(f"offset to the point data {offset} (file of {size} bytes)")
+    if vlrs * 54 > max(offset - header_size, 0):
+        problems.append(f"{vlrs} variable-length records in {max(offset - header_size, 0)} bytes")
+    if not 20 <= record <= LAS_MAX_RECORD_BYTES:
+        problems.append(f"point record length {record} bytes")
+    if problems:
+        raise PointCloudError(file, "not a readable LAS header: " + "; ".join(problems))
+    count = legacy
+    if minor >= 4 and len(head) >= 255:
+        evlr_start, evlrs, count_64 = struct.unpack_from("<QIQ", head, 235)
+        count = count_64 or legacy
+        if evlrs and not (offset <= evlr_start <= size and evlrs * 60 <= size - evlr_start):
+            raise PointCloudError(
+                file, f"not a readable LAS header: {evlrs} extended records at byte {evlr_start}"
+            )
+    if offset + count * record > size:
+        raise PointCloudError(
+            file,
+            f"truncated: the header announces {count} points ({offset + count * record} bytes) but the file"
+            f" has {size} bytes",
+        )
+
+
 def read_las(path: str | os.PathLike[str]) -> PointCloud:
     """Read a LAS file written by `write_las` (or any uncompressed LAS in metres)."""
     import laspy  # type: ignore[import-untyped]
@@ -236,6 +281,7 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
     file = Path(path)
     _require_file(file)
     size = file.stat().st_size
+    _check_las_header(file, size)
     try:
         with laspy.open(str(file)) as reader:
             header = reader.header

@@ -38,6 +38,7 @@ from sprayarm.errors import InputError
 from sprayarm.plan import AreaPlan, jets_of, plan_area
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
+from sprayarm.sim.layer import Layer, layer_grid, layer_summary, measure_layer, stats_dict
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, ScenarioError, TunnelSpec
 from sprayarm.spray import (
@@ -45,9 +46,7 @@ from sprayarm.spray import (
     SprayModel,
     SprayResult,
     WallCells,
-    ZoneStats,
     triangle_cells,
-    volume_per_metre,
     zone_statistics,
 )
 from sprayarm.tunnel import (
@@ -97,18 +96,6 @@ class SurveyArea(Protocol):
     def dust_dropout(self) -> float: ...
     @property
     def cell_m(self) -> float: ...
-
-
-@dataclass(frozen=True, eq=False)
-class Layer:
-    """The layer per cell of the wall model (station_cells, angle_cells) [m]; NaN: no data."""
-
-    scanned_m: FloatArray  # the fall of the fitted radius, projected on the normal
-    deposited_m: FloatArray  # area-weighted mean of the deposited thickness of the triangles in the cell
-    centres: FloatArray  # (cells, 3) the wall before at each cell centre (filled radius where unknown)
-    areas_m2: FloatArray  # (cells,) cell areas on the wall before
-    selected: BoolArray  # (cells,) the cell's centre lies in the selected area
-    grid_index: NDArray[np.int64]  # (cells, 2) station and angle index
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,9 +150,7 @@ def _scanner(robot: Robot, area: SurveyArea, seed: int) -> LaserScanner:
 
 def scan_grid(wall: RockWall, area: SurveyArea, margin_m: float) -> WallGrid:
     """The wall model's grid: the selected area and `margin_m` around it, cells of about
-    area.cell_m, about the profile's pole."""
-    middle = 0.5 * (area.from_rad + area.to_rad)
-    radius = float(wall.design_radius(np.array([middle]))[0])
+    area.cell_m, about the profile's pole (sim.layer.layer_grid)."""
     stations = (area.station_from_m - margin_m, area.station_to_m + margin_m)
     start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
     if stations[0] < start or stations[1] > face:
@@ -173,18 +158,14 @@ def scan_grid(wall: RockWall, area: SurveyArea, margin_m: float) -> WallGrid:
             f"trajectory: stations {stations[0]:g}..{stations[1]:g} m (the area and its {margin_m:.3g} m"
             f" scan margin) leave the tunnel, stations {start:g}..{face:g} m"
         )
-    angles = (area.from_rad - margin_m / radius, area.to_rad + margin_m / radius)
-    station_cells = max(1, round((stations[1] - stations[0]) / area.cell_m))
-    angle_cells = max(1, round(radius * (angles[1] - angles[0]) / area.cell_m))
-    return WallGrid(
-        stations[0],
-        stations[1],
-        station_cells,
-        angles[0],
-        angles[1],
-        angle_cells,
+    middle = 0.5 * (area.from_rad + area.to_rad)
+    return layer_grid(
+        area,
+        cell_m=area.cell_m,
+        margin_m=margin_m,
         centre_y_m=float(wall.pole[0]),
         centre_z_m=float(wall.pole[1]),
+        radius_m=float(wall.design_radius(np.array([middle]))[0]),
     )
 
 
@@ -245,115 +226,6 @@ def sprayed_vertices(
     return out
 
 
-def filled_radius(model: WallModel) -> FloatArray:
-    """The model's radius with each cell without data given the median measured radius of
-    its angle column (of all cells if the column has none): for cell areas and map
-    positions only, never for a layer."""
-    radius = np.array(model.radius_m)
-    known = np.isfinite(radius)
-    if not known.any():
-        raise ScenarioError("the scan measured no wall in the selected area")
-    overall = float(np.median(radius[known]))
-    for j in range(radius.shape[1]):
-        column = radius[:, j]
-        have = np.isfinite(column)
-        column[~have] = float(np.median(column[have])) if have.any() else overall
-    return radius
-
-
-def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-    """Per cell, row-major: the wall point at the cell centre (cells without data at the
-    filled radius), the cosine between the wall's normal and the radial direction, the
-    cell's area on the wall, and the (station, angle) index."""
-    grid = model.grid
-    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
-    i, j = np.meshgrid(np.arange(grid.station_cells), np.arange(grid.angle_cells), indexing="ij")
-    radius = filled_radius(model)
-    dr_dx = np.gradient(radius, hx, axis=0) if grid.station_cells > 1 else np.zeros_like(radius)
-    dr_dt = np.gradient(radius, ht, axis=1) if grid.angle_cells > 1 else np.zeros_like(radius)
-    # S = (x, c_y + r sin t, c_z + r cos t): |S_x x S_t| = sqrt(r^2 (1 + r_x^2) + r_t^2) and
-    # (S_x x S_t) . e_r = r, so the normal's cosine to the radial direction is r / that
-    density = np.sqrt(radius**2 * (1.0 + dr_dx**2) + dr_dt**2)
-    theta = grid.angle_from_rad + ht * (j + 0.5)
-    centres = np.column_stack(
-        [
-            (grid.station_from_m + hx * (i + 0.5)).ravel(),
-            (grid.centre_y_m + radius * np.sin(theta)).ravel(),
-            (grid.centre_z_m + radius * np.cos(theta)).ravel(),
-        ]
-    )
-    index = np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
-    return centres, (radius / density).ravel(), (density * hx * ht).ravel(), index
-
-
-def measure_layer(
-    before: WallModel,
-    after: WallModel,
-    cells: WallCells,
-    deposited_m: FloatArray,
-    area: SurveyArea,
-) -> Layer:
-    """The layer per cell of the wall model, scanned and deposited: the scanned layer is
-    the fall of the cell's fitted radius from before to after, projected on the wall's
-    normal; NaN where either scan has no data for the cell."""
-    grid = before.grid
-    if after.grid != grid:
-        raise InputError(f"after: a wall model on {after.grid}; the layer needs the grid of before, {grid}")
-    centres, cosine, areas, index = _cell_geometry(before)
-    count = len(centres)
-    scanned = ((before.radius_m - after.radius_m).ravel()) * cosine
-    # deposited: the triangles binned by their centroid's cell
-    c = cells.centres
-    u = (c[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
-    theta = np.arctan2(c[:, 1] - grid.centre_y_m, c[:, 2] - grid.centre_z_m)
-    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
-    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
-    flat = i[inside] * grid.angle_cells + j[inside]
-    weight = np.bincount(flat, weights=cells.areas[inside], minlength=count)
-    volume = np.bincount(flat, weights=(cells.areas * deposited_m)[inside], minlength=count)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        deposited = np.where(weight > 0.0, volume / weight, np.nan)
-    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
-    centre_x = grid.station_from_m + hx * (index[:, 0] + 0.5)
-    centre_t = grid.angle_from_rad + ht * (index[:, 1] + 0.5)
-    selected = (
-        (centre_x > area.station_from_m)
-        & (centre_x < area.station_to_m)
-        & (centre_t > area.from_rad)
-        & (centre_t < area.to_rad)
-    )
-    return Layer(scanned, deposited, centres, areas, selected, index)
-
-
-def _stats_dict(stats: ZoneStats) -> dict[str, Any]:
-    return {
-        "mean_mm": stats.mean_m * 1e3,
-        "min_mm": stats.min_m * 1e3,
-        "p10_mm": stats.p10_m * 1e3,
-        "within_15pct": stats.within_share,
-        "under_area_m2": stats.under_area_m2,
-        "over_area_m2": stats.over_area_m2,
-        "area_m2": stats.area_m2,
-        "no_data_area_m2": stats.no_data_area_m2,
-    }
-
-
-def zones(layer: Layer, area: SurveyArea, grid: WallGrid) -> dict[str, BoolArray]:
-    """The selected area and one zone per started tunnel metre of it."""
-    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
-    out = {"selected area": layer.selected}
-    start = area.station_from_m
-    while start < area.station_to_m - 1e-9:
-        stop = min(math.floor(start + 1.0 + 1e-9), area.station_to_m)
-        out[f"stations {start:g}-{stop:g} m"] = layer.selected & (x >= start) & (x < stop)
-        start = stop
-    return out
-
-
 def target_thickness(scenario: Scenario) -> float:
     """The layer the statistics compare with [m]: the area's target, or the automatic
     mode's reference layer."""
@@ -401,35 +273,19 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
     if layer is None or sprayed is None or run is None or area_run.model_after is None:
         return summary
     target = target_thickness(area_run.scenario)
-    scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target, zone=layer.selected)
+    grid = area_run.grid
+    measured = layer_summary(layer, area, grid, target)
     deposited = zone_statistics(layer.deposited_m, layer.areas_m2, target_m=target, zone=layer.selected)
     both = layer.selected & np.isfinite(layer.scanned_m) & np.isfinite(layer.deposited_m)
     difference = (layer.scanned_m - layer.deposited_m)[both]
     weights = layer.areas_m2[both]
-    grid = area_run.grid
-    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    stations = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
-    in_area = np.where(layer.selected, layer.scanned_m, np.nan)
-    per_metre = volume_per_metre(
-        in_area[layer.selected],
-        layer.areas_m2[layer.selected],
-        stations[layer.selected],
-        start_m=area.station_from_m,
-        stop_m=area.station_to_m,
-    )
     unknown = ~area_run.model_before.coverage.ravel()
     on_unknown = layer.deposited_m[unknown & np.isfinite(layer.deposited_m)]
     spec = area_run.scan_after.counts() if area_run.scan_after is not None else {}
     noise = _scanner_noise(area_run)
+    summary.update(measured)
     summary.update(
         {
-            "thickness_mean_mm": scanned.mean_m * 1e3,
-            "thickness_min_mm": scanned.min_m * 1e3,
-            "thickness_p10_mm": scanned.p10_m * 1e3,
-            "area_within_15pct": scanned.within_share,
-            "under_sprayed_area_m2": scanned.under_area_m2,
-            "over_sprayed_area_m2": scanned.over_area_m2,
-            "no_data_area_m2": scanned.no_data_area_m2,
             # the simulation's truth over the cells the scan before could not measure
             "deposited_on_unknown_wall_max_mm": float(on_unknown.max()) * 1e3 if on_unknown.size else None,
             "rebound_fraction": sprayed.rebound_share,
@@ -438,23 +294,7 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
             "concrete_rebound_m3": sprayed.rebound_m3,
             "concrete_overspray_m3": sprayed.overspray_m3,
             "mass_balance_m3": sprayed.balance_m3,
-            "volume_per_metre_m3": [
-                {"from_m": float(a), "to_m": float(b), "m3_per_m": float(v), "no_data_area_m2": float(g)}
-                for a, b, v, g in zip(
-                    per_metre.edges_m[:-1],
-                    per_metre.edges_m[1:],
-                    per_metre.volume_m3 / np.diff(per_metre.edges_m),
-                    per_metre.no_data_area_m2,
-                    strict=True,
-                )
-            ],
-            "zones": {
-                name: _stats_dict(
-                    zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target, zone=mask)
-                )
-                for name, mask in zones(layer, area, grid).items()
-            },
-            "deposited": _stats_dict(deposited),
+            "deposited": stats_dict(deposited),
             "scan_vs_deposited": {
                 "cells": int(both.sum()),
                 "mean_difference_mm": float(difference @ weights / weights.sum()) * 1e3
@@ -544,7 +384,7 @@ def spray_and_rescan(
     moved = sprayed_vertices(mesh.vertices, mesh.faces, faces, np.asarray(sprayed.thickness_m))
     after, _ = measure(found.robot, MeshIndex(moved, mesh.faces), found.qs, found.scanner, dark=found.dark)
     model_after = fit_wall(after.valid_points(), found.grid)
-    layer = measure_layer(found.model, model_after, cells, np.asarray(sprayed.thickness_m), area)
+    layer = measure_layer(found.model, model_after, area, cells, np.asarray(sprayed.thickness_m))
     return cells, sprayed, moved, after, model_after, layer
 
 

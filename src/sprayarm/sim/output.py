@@ -16,6 +16,7 @@ from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
 if TYPE_CHECKING:
     from sprayarm.sim.area_run import AreaRun
+    from sprayarm.sim.layer import MeasuredLayer
 
 REPORT_POINTS = 4000  # samples per trace in report.html
 AREA_TIMESERIES_EVERY = 10  # an area run's time series is written at a tenth of the control rate
@@ -174,6 +175,7 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     from sprayarm.io import PointCloud, write_csv, write_las, write_ply
     from sprayarm.io.thickness_map import thickness_section
     from sprayarm.sim.area_run import target_thickness
+    from sprayarm.sim.layer import layer_at_points
 
     out_dir.mkdir(parents=True, exist_ok=True)
     before = area_run.scan_before
@@ -183,12 +185,18 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
             PointCloud(before.points, scan_index=before.scan_index, beam_angle_rad=before.beam_angles_rad),
         ).path
     }
+    if area_run.scan_after is not None:
+        raw = area_run.scan_after
+        files["scan_after_las"] = write_las(
+            out_dir / "scan_after.las",
+            PointCloud(raw.points, scan_index=raw.scan_index, beam_angle_rad=raw.beam_angles_rad),
+        ).path
     summary = area_run.summary or {}
     layer, run, after = area_run.layer, area_run.run, area_run.scan_after
     sections: tuple[str, ...] = ()
     if layer is not None and after is not None:
         target = target_thickness(area_run.scenario)
-        per_point = layer_at_points(area_run, after.points)
+        per_point = layer_at_points(layer, area_run.grid, after.points)
         cloud = PointCloud(after.points, thickness_m=per_point, scan_index=after.scan_index)
         files["thickness_las"] = write_las(out_dir / "thickness.las", cloud).path
         files["thickness_ply"] = write_ply(out_dir / "thickness.ply", cloud).path
@@ -216,28 +224,41 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     return files
 
 
-def layer_at_points(area_run: AreaRun, points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The measured layer [m] of the wall-model cell each point (N, 3) lies in; NaN for
-    invalid points, points outside the grid and cells without data."""
-    layer = area_run.layer
-    assert layer is not None
-    grid = area_run.grid
-    out = np.full(len(points), np.nan)
-    good = np.isfinite(points).all(axis=1)
-    p = points[good]
-    u = (p[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
-    theta = np.arctan2(p[:, 1] - grid.centre_y_m, p[:, 2] - grid.centre_z_m)
-    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
-    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
-    values = np.full(len(p), np.nan)
-    values[inside] = layer.scanned_m[i[inside] * grid.angle_cells + j[inside]]
-    out[good] = values
-    return out
-
-
 def area_zones(area_run: AreaRun) -> dict[str, NDArray[np.bool_]]:
-    from sprayarm.sim.area_run import zones
+    from sprayarm.sim.layer import zones
 
     assert area_run.layer is not None
     return zones(area_run.layer, area_run.scenario.trajectory, area_run.grid)  # type: ignore[arg-type]
+
+
+def write_layer_files(measured: MeasuredLayer, out_dir: Path) -> dict[str, Path]:
+    """The files of `sprayarm layer`: summary.json, the after scan with the layer per
+    point (thickness.las, .ply, .csv) and thickness.html (the zone table and the maps)."""
+    from sprayarm.io import PointCloud, write_csv, write_las, write_ply, write_thickness_html
+    from sprayarm.sim.layer import layer_at_points, zones
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    layer = measured.layer
+    points = np.asarray(measured.after_cloud.points)
+    cloud = PointCloud(points, thickness_m=layer_at_points(layer, measured.grid, points))
+    files = {
+        "summary": write_summary(measured.summary, out_dir / "summary.json"),
+        "thickness_las": write_las(out_dir / "thickness.las", cloud).path,
+        "thickness_ply": write_ply(out_dir / "thickness.ply", cloud).path,
+        "thickness_csv": write_csv(out_dir / "thickness.csv", cloud).path,
+    }
+    target = measured.summary["target_thickness_mm"] / 1e3
+    area = _area_of(measured)
+    write_thickness_html(
+        out_dir / "thickness.html", layer.centres, layer.scanned_m, layer.areas_m2, target_m=target,
+        grid_index=layer.grid_index, zones=zones(layer, area, measured.grid),
+    )  # fmt: skip
+    files["thickness_html"] = out_dir / "thickness.html"
+    return files
+
+
+def _area_of(measured: MeasuredLayer) -> Any:
+    from sprayarm.sim.layer import Selection
+
+    s = measured.summary["selected_area"]
+    return Selection(s["station_from_m"], s["station_to_m"], s["from_rad"], s["to_rad"])

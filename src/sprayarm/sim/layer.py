@@ -1,0 +1,346 @@
+"""The layer measured by scanning before and after spraying (process.md: thickness by
+scanning, per-zone average and minimum against the nominal, under- and over-sprayed
+area, concrete volume per tunnel metre).
+
+Both scans are fitted on the same grid (tunnel.fit_wall). Per cell the layer is the fall
+of the fitted radius from before to after, projected on the wall's normal: for the wall
+S(x, t) = (x, c_y + r sin t, c_z + r cos t) the normal's cosine to the radial direction
+is r / sqrt(r^2 (1 + r_x^2) + r_t^2). A cell without data in either scan has no layer:
+never 0, never the target. Used by the simulated area runs (sim.area_run) and for two
+real scans read from files (`sprayarm layer`, `measure_files`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError
+from sprayarm.spray import WallCells, ZoneStats, volume_per_metre, zone_statistics
+from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class Area(Protocol):
+    """The selected area: stations [m] and wall angles from the crown towards +y [rad]."""
+
+    @property
+    def station_from_m(self) -> float: ...
+    @property
+    def station_to_m(self) -> float: ...
+    @property
+    def from_rad(self) -> float: ...
+    @property
+    def to_rad(self) -> float: ...
+
+
+@dataclass(frozen=True, eq=False)
+class Layer:
+    """The layer per cell of the wall model (station_cells, angle_cells) [m]; NaN: no data."""
+
+    scanned_m: FloatArray  # the fall of the fitted radius, projected on the normal
+    deposited_m: FloatArray  # area-weighted mean of the deposited thickness of the triangles in the cell
+    centres: FloatArray  # (cells, 3) the wall before at each cell centre (filled radius where unknown)
+    areas_m2: FloatArray  # (cells,) cell areas on the wall before
+    selected: BoolArray  # (cells,) the cell's centre lies in the selected area
+    grid_index: NDArray[np.int64]  # (cells, 2) station and angle index
+
+
+def filled_radius(model: WallModel) -> FloatArray:
+    """The model's radius with each cell without data given the median measured radius of
+    its angle column (of all cells if the column has none): for cell areas and map
+    positions only, never for a layer."""
+    radius = np.array(model.radius_m)
+    known = np.isfinite(radius)
+    if not known.any():
+        raise InputError("the scan before measured no wall in the selected area: no layer can be measured")
+    overall = float(np.median(radius[known]))
+    for j in range(radius.shape[1]):
+        column = radius[:, j]
+        have = np.isfinite(column)
+        column[~have] = float(np.median(column[have])) if have.any() else overall
+    return radius
+
+
+def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """Per cell, row-major: the wall point at the cell centre (cells without data at the
+    filled radius), the cosine between the wall's normal and the radial direction, the
+    cell's area on the wall, and the (station, angle) index."""
+    grid = model.grid
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+    i, j = np.meshgrid(np.arange(grid.station_cells), np.arange(grid.angle_cells), indexing="ij")
+    radius = filled_radius(model)
+    dr_dx = np.gradient(radius, hx, axis=0) if grid.station_cells > 1 else np.zeros_like(radius)
+    dr_dt = np.gradient(radius, ht, axis=1) if grid.angle_cells > 1 else np.zeros_like(radius)
+    # S = (x, c_y + r sin t, c_z + r cos t): |S_x x S_t| = sqrt(r^2 (1 + r_x^2) + r_t^2) and
+    # (S_x x S_t) . e_r = r, so the normal's cosine to the radial direction is r / that
+    density = np.sqrt(radius**2 * (1.0 + dr_dx**2) + dr_dt**2)
+    theta = grid.angle_from_rad + ht * (j + 0.5)
+    centres = np.column_stack(
+        [
+            (grid.station_from_m + hx * (i + 0.5)).ravel(),
+            (grid.centre_y_m + radius * np.sin(theta)).ravel(),
+            (grid.centre_z_m + radius * np.cos(theta)).ravel(),
+        ]
+    )
+    index = np.column_stack([i.ravel(), j.ravel()]).astype(np.int64)
+    return centres, (radius / density).ravel(), (density * hx * ht).ravel(), index
+
+
+def measure_layer(
+    before: WallModel,
+    after: WallModel,
+    area: Area,
+    cells: WallCells | None = None,
+    deposited_m: FloatArray | None = None,
+) -> Layer:
+    """The layer per cell of the wall model, scanned and deposited: the scanned layer is
+    the fall of the cell's fitted radius from before to after, projected on the wall's
+    normal; NaN where either scan has no data for the cell."""
+    grid = before.grid
+    if after.grid != grid:
+        raise InputError(f"after: a wall model on {after.grid}; the layer needs the grid of before, {grid}")
+    centres, cosine, areas, index = _cell_geometry(before)
+    count = len(centres)
+    scanned = ((before.radius_m - after.radius_m).ravel()) * cosine
+    if cells is None or deposited_m is None:  # two real scans: no deposited layer to compare
+        deposited = np.full(count, np.nan)
+    else:
+        deposited = _binned(grid, cells, deposited_m, count)
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
+    centre_x = grid.station_from_m + hx * (index[:, 0] + 0.5)
+    centre_t = grid.angle_from_rad + ht * (index[:, 1] + 0.5)
+    selected = (
+        (centre_x > area.station_from_m)
+        & (centre_x < area.station_to_m)
+        & (centre_t > area.from_rad)
+        & (centre_t < area.to_rad)
+    )
+    return Layer(scanned, deposited, centres, areas, selected, index)
+
+
+def _binned(grid: WallGrid, cells: WallCells, deposited_m: FloatArray, count: int) -> FloatArray:
+    """The area-weighted mean of the deposited layer of the triangles (cells) whose
+    centroid lies in each grid cell; NaN for grid cells without triangles."""
+    c = cells.centres
+    u = (c[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
+    theta = np.arctan2(c[:, 1] - grid.centre_y_m, c[:, 2] - grid.centre_z_m)
+    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
+    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
+    flat = i[inside] * grid.angle_cells + j[inside]
+    weight = np.bincount(flat, weights=cells.areas[inside], minlength=count)
+    volume = np.bincount(flat, weights=(cells.areas * deposited_m)[inside], minlength=count)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.asarray(np.where(weight > 0.0, volume / weight, np.nan), dtype=np.float64)
+
+
+def stats_dict(stats: ZoneStats) -> dict[str, Any]:
+    return {
+        "mean_mm": stats.mean_m * 1e3,
+        "min_mm": stats.min_m * 1e3,
+        "p10_mm": stats.p10_m * 1e3,
+        "within_15pct": stats.within_share,
+        "under_area_m2": stats.under_area_m2,
+        "over_area_m2": stats.over_area_m2,
+        "area_m2": stats.area_m2,
+        "no_data_area_m2": stats.no_data_area_m2,
+    }
+
+
+def zones(layer: Layer, area: Area, grid: WallGrid) -> dict[str, BoolArray]:
+    """The selected area and one zone per started tunnel metre of it."""
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
+    out = {"selected area": layer.selected}
+    start = area.station_from_m
+    while start < area.station_to_m - 1e-9:
+        stop = min(math.floor(start + 1.0 + 1e-9), area.station_to_m)
+        out[f"stations {start:g}-{stop:g} m"] = layer.selected & (x >= start) & (x < stop)
+        start = stop
+    return out
+
+
+def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> dict[str, Any]:
+    """The measured layer's figures of summary.json over the selected area: thickness
+    statistics, under- and over-sprayed and no-data area, volume per tunnel metre, zones."""
+    scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=layer.selected)
+    hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
+    stations = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
+    per_metre = volume_per_metre(
+        layer.scanned_m[layer.selected],
+        layer.areas_m2[layer.selected],
+        stations[layer.selected],
+        start_m=area.station_from_m,
+        stop_m=area.station_to_m,
+    )
+    return {
+        "thickness_mean_mm": scanned.mean_m * 1e3,
+        "thickness_min_mm": scanned.min_m * 1e3,
+        "thickness_p10_mm": scanned.p10_m * 1e3,
+        "area_within_15pct": scanned.within_share,
+        "under_sprayed_area_m2": scanned.under_area_m2,
+        "over_sprayed_area_m2": scanned.over_area_m2,
+        "no_data_area_m2": scanned.no_data_area_m2,
+        "volume_per_metre_m3": [
+            {"from_m": float(a), "to_m": float(b), "m3_per_m": float(v), "no_data_area_m2": float(g)}
+            for a, b, v, g in zip(
+                per_metre.edges_m[:-1],
+                per_metre.edges_m[1:],
+                per_metre.volume_m3 / np.diff(per_metre.edges_m),
+                per_metre.no_data_area_m2,
+                strict=True,
+            )
+        ],
+        "zones": {
+            name: stats_dict(zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=mask))
+            for name, mask in zones(layer, area, grid).items()
+        },
+    }
+
+
+def layer_at_points(layer: Layer, grid: WallGrid, points: FloatArray) -> FloatArray:
+    """The measured layer [m] of the cell each point (N, 3) lies in; NaN for invalid
+    points, points outside the grid and cells without data."""
+    out = np.full(len(points), np.nan)
+    good = np.isfinite(points).all(axis=1)
+    p = points[good]
+    u = (p[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
+    theta = np.arctan2(p[:, 1] - grid.centre_y_m, p[:, 2] - grid.centre_z_m)
+    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
+    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
+    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
+    values = np.full(len(p), np.nan)
+    values[inside] = layer.scanned_m[i[inside] * grid.angle_cells + j[inside]]
+    out[good] = values
+    return out
+
+
+def layer_grid(
+    area: Area, *, cell_m: float, margin_m: float, centre_y_m: float, centre_z_m: float, radius_m: float
+) -> WallGrid:
+    """The grid of a layer measurement: the selected area and `margin_m` around it, cells
+    of about cell_m [m], about the axis (centre_y_m, centre_z_m); radius_m converts
+    lengths along the wall into angles."""
+    if not (math.isfinite(radius_m) and radius_m > 0.0):
+        raise InputError(f"radius_m: {radius_m!r}; expected the wall's distance from the axis [m] > 0")
+    if not (math.isfinite(cell_m) and cell_m > 0.0) or not (math.isfinite(margin_m) and margin_m >= 0.0):
+        raise InputError(f"cell_m {cell_m!r} must be > 0 and margin_m {margin_m!r} >= 0 [m]")
+    stations = (area.station_from_m - margin_m, area.station_to_m + margin_m)
+    angles = (area.from_rad - margin_m / radius_m, area.to_rad + margin_m / radius_m)
+    return WallGrid(
+        stations[0],
+        stations[1],
+        max(1, round((stations[1] - stations[0]) / cell_m)),
+        angles[0],
+        angles[1],
+        max(1, round(radius_m * (angles[1] - angles[0]) / cell_m)),
+        centre_y_m=float(centre_y_m),
+        centre_z_m=float(centre_z_m),
+    )
+
+
+@dataclass(frozen=True)
+class Selection:
+    """A selected area (Area) given by its numbers."""
+
+    station_from_m: float
+    station_to_m: float
+    from_rad: float
+    to_rad: float
+
+    def __post_init__(self) -> None:
+        values = (self.station_from_m, self.station_to_m, self.from_rad, self.to_rad)
+        if not all(math.isfinite(v) for v in values):
+            raise InputError(f"the selected area {values!r} holds a value that is not finite")
+        if not (self.station_from_m < self.station_to_m and self.from_rad < self.to_rad):
+            raise InputError(
+                f"the selected area: stations {self.station_from_m:g}..{self.station_to_m:g} m, angles"
+                f" {self.from_rad:g}..{self.to_rad:g} rad; each 'from' must be less than its 'to'"
+            )
+
+
+POINT_CLOUD_SUFFIXES = (".las", ".ply", ".csv")
+
+
+def read_points(path: str | Path) -> tuple[Any, FloatArray]:
+    """A point cloud file (LAS, PLY or CSV, by its suffix) and its measured points (M, 3):
+    the rows with finite coordinates that the scanner marked valid (when it did)."""
+    from sprayarm.io import read_csv, read_las, read_ply
+
+    file = Path(path)
+    readers = {".las": read_las, ".ply": read_ply, ".csv": read_csv}
+    reader = readers.get(file.suffix.lower())
+    if reader is None:
+        raise InputError(
+            f"{file}: suffix {file.suffix!r}; valid point cloud files: {', '.join(POINT_CLOUD_SUFFIXES)}"
+        )
+    cloud = reader(file)
+    keep = cloud.finite if cloud.valid is None else cloud.finite & cloud.valid
+    return cloud, np.asarray(cloud.points[keep])
+
+
+@dataclass(frozen=True, eq=False)
+class MeasuredLayer:
+    """The layer from two scan files: the fits, the layer, the after cloud, the figures."""
+
+    grid: WallGrid
+    before: WallModel
+    after: WallModel
+    layer: Layer
+    after_cloud: Any
+    summary: dict[str, Any]
+
+
+def measure_files(
+    before_path: str | Path,
+    after_path: str | Path,
+    area: Area,
+    grid: WallGrid,
+    *,
+    target_m: float,
+) -> MeasuredLayer:
+    """Fit both scans on `grid` and measure the layer over the selected area (module
+    docstring). Corrupt, truncated or wrong-unit files raise InputError naming the file;
+    a scan that measured none of the area raises InputError."""
+    if not (math.isfinite(target_m) and target_m > 0.0):
+        raise InputError(f"target_m: {target_m!r}; the nominal layer must be > 0 [m]")
+    _, points_before = read_points(before_path)
+    after_cloud, points_after = read_points(after_path)
+    before = fit_wall(points_before, grid)
+    after = fit_wall(points_after, grid)
+    for name, model, path in (("before", before, before_path), ("after", after, after_path)):
+        if not model.coverage.any():
+            raise InputError(
+                f"{path}: the scan {name} has no points in stations"
+                f" {grid.station_from_m:g}..{grid.station_to_m:g} m,"
+                f" angles {grid.angle_from_rad:.3g}..{grid.angle_to_rad:.3g} rad about the axis"
+                f" (y {grid.centre_y_m:g} m, z {grid.centre_z_m:g} m)"
+            )
+    layer = measure_layer(before, after, area)
+    summary = {
+        "selected_area": {
+            "station_from_m": area.station_from_m,
+            "station_to_m": area.station_to_m,
+            "from_rad": area.from_rad,
+            "to_rad": area.to_rad,
+        },
+        "target_thickness_mm": target_m * 1e3,
+        "before": {
+            "file": str(before_path),
+            "points": len(points_before),
+            "coverage": before.covered_fraction,
+        },
+        "after": {"file": str(after_path), "points": len(points_after), "coverage": after.covered_fraction},
+        **layer_summary(layer, area, grid, target_m),
+    }
+    return MeasuredLayer(grid, before, after, layer, after_cloud, summary)
