@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +38,7 @@ from sprayarm.errors import InputError
 from sprayarm.plan import AreaPlan, jets_of, plan_area
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
-from sprayarm.sim.layer import Layer, layer_grid, layer_summary, measure_layer, stats_dict
+from sprayarm.sim.layer import Area, Layer, layer_grid, layer_summary, measure_layer, stats_dict
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, ScenarioError, TunnelSpec
 from sprayarm.spray import (
@@ -75,17 +75,10 @@ DEPOSIT_STRIDE = 10
 CELL_MARGIN_SIGMAS = 4.5
 
 
-class SurveyArea(Protocol):
-    """What the measuring and the layer need of a trajectory (AreaPath, AutomaticPath)."""
+class SurveyArea(Area, Protocol):
+    """What the measuring and the layer need of a trajectory (AreaPath, AutomaticPath):
+    the area (sim.layer.Area) and how to scan it."""
 
-    @property
-    def station_from_m(self) -> float: ...
-    @property
-    def station_to_m(self) -> float: ...
-    @property
-    def from_rad(self) -> float: ...
-    @property
-    def to_rad(self) -> float: ...
     @property
     def stand_off_m(self) -> float: ...
     @property
@@ -362,6 +355,17 @@ def survey(scenario: Scenario, area: SurveyArea, margin_m: float, robot: Robot |
     return Survey(robot, wall, grid, scanner, program.reachable, dark, cloud, model)
 
 
+class Sprayed(NamedTuple):
+    """What spraying and the rescan add to an AreaRun (its fields of the same names)."""
+
+    cells: WallCells
+    sprayed: SprayResult
+    sprayed_vertices: FloatArray
+    scan_after: ScanCloud
+    model_after: WallModel
+    layer: Layer
+
+
 def spray_and_rescan(
     found: Survey,
     area: SurveyArea,
@@ -370,7 +374,7 @@ def spray_and_rescan(
     flow_m3s: float,
     spray: SprayModel,
     reach_m: float,
-) -> tuple[WallCells, SprayResult, FloatArray, ScanCloud, WallModel, Layer]:
+) -> Sprayed:
     """Deposit the run's concrete on the mesh's triangles within reach_m of the grid,
     move the mesh by the layer, scan it again with the same program and measure the
     layer (module docstring, steps 4-6)."""
@@ -385,7 +389,7 @@ def spray_and_rescan(
     after, _ = measure(found.robot, MeshIndex(moved, mesh.faces), found.qs, found.scanner, dark=found.dark)
     model_after = fit_wall(after.valid_points(), found.grid)
     layer = measure_layer(found.model, model_after, area, cells, np.asarray(sprayed.thickness_m))
-    return cells, sprayed, moved, after, model_after, layer
+    return Sprayed(cells, sprayed, moved, after, model_after, layer)
 
 
 def run_area_spray(
@@ -428,21 +432,8 @@ def run_area_spray(
     run = run_scenario(scenario, robot=robot, path=plan.path, progress=progress)
     pump = concrete_on(run, plan)
     reach = overlap + CELL_MARGIN_SIGMAS * sigma
-    cells, sprayed, moved, after, model_after, layer = spray_and_rescan(
-        found, area, run, pump, area.flow_m3s, spray, reach
-    )
-    result = replace(
-        base,
-        status="sprayed",
-        run=run,
-        cells=cells,
-        sprayed=sprayed,
-        sprayed_vertices=moved,
-        scan_after=after,
-        model_after=model_after,
-        layer=layer,
-    )
-    return finish(result, run, started)
+    done = spray_and_rescan(found, area, run, pump, area.flow_m3s, spray, reach)
+    return finish(replace(base, status="sprayed", run=run, **done._asdict()), run, started)
 
 
 def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:

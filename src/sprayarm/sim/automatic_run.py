@@ -141,20 +141,8 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
     spray = SprayModel.from_robot(robot)
     sigma = float(spray.sigma_effective_m(spec.stand_off_m))
     pump = concrete_during_path(run, table.duration_s)
-    cells, sprayed, moved, after, model_after, layer = spray_and_rescan(
-        found, spec, run, pump, spec.flow_m3s, spray, CELL_MARGIN_SIGMAS * sigma
-    )
-    result = replace(
-        base,
-        status="sprayed",
-        cells=cells,
-        sprayed=sprayed,
-        sprayed_vertices=moved,
-        scan_after=after,
-        model_after=model_after,
-        layer=layer,
-    )
-    return finish(result, run, started)
+    done = spray_and_rescan(found, spec, run, pump, spec.flow_m3s, spray, CELL_MARGIN_SIGMAS * sigma)
+    return finish(replace(base, status="sprayed", **done._asdict()), run, started)
 
 
 def concrete_during_path(run: RunResult, duration_s: float) -> NDArray[np.bool_]:

@@ -128,16 +128,22 @@ def measure_layer(
     return Layer(scanned, deposited, centres, areas, selected, index)
 
 
-def _binned(grid: WallGrid, cells: WallCells, deposited_m: FloatArray, count: int) -> FloatArray:
-    """The area-weighted mean of the deposited layer of the triangles (cells) whose
-    centroid lies in each grid cell; NaN for grid cells without triangles."""
-    c = cells.centres
-    u = (c[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
-    theta = np.arctan2(c[:, 1] - grid.centre_y_m, c[:, 2] - grid.centre_z_m)
+def cell_of(grid: WallGrid, points: FloatArray) -> tuple[NDArray[np.int64], BoolArray]:
+    """The row-major cell index of each point (N, 3) and whether it lies in the grid (the
+    index is only meaningful there)."""
+    u = (points[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
+    theta = np.arctan2(points[:, 1] - grid.centre_y_m, points[:, 2] - grid.centre_z_m)
     v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
     i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
     inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
-    flat = i[inside] * grid.angle_cells + j[inside]
+    return i * grid.angle_cells + j, np.asarray(inside, dtype=np.bool_)
+
+
+def _binned(grid: WallGrid, cells: WallCells, deposited_m: FloatArray, count: int) -> FloatArray:
+    """The area-weighted mean of the deposited layer of the triangles (cells) whose
+    centroid lies in each grid cell; NaN for grid cells without triangles."""
+    index, inside = cell_of(grid, cells.centres)
+    flat = index[inside]
     weight = np.bincount(flat, weights=cells.areas[inside], minlength=count)
     volume = np.bincount(flat, weights=(cells.areas * deposited_m)[inside], minlength=count)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -213,14 +219,9 @@ def layer_at_points(layer: Layer, grid: WallGrid, points: FloatArray) -> FloatAr
     points, points outside the grid and cells without data."""
     out = np.full(len(points), np.nan)
     good = np.isfinite(points).all(axis=1)
-    p = points[good]
-    u = (p[:, 0] - grid.station_from_m) / (grid.station_to_m - grid.station_from_m) * grid.station_cells
-    theta = np.arctan2(p[:, 1] - grid.centre_y_m, p[:, 2] - grid.centre_z_m)
-    v = (theta - grid.angle_from_rad) / (grid.angle_to_rad - grid.angle_from_rad) * grid.angle_cells
-    i, j = np.floor(u).astype(np.int64), np.floor(v).astype(np.int64)
-    inside = (i >= 0) & (i < grid.station_cells) & (j >= 0) & (j < grid.angle_cells)
-    values = np.full(len(p), np.nan)
-    values[inside] = layer.scanned_m[i[inside] * grid.angle_cells + j[inside]]
+    index, inside = cell_of(grid, points[good])
+    values = np.full(int(good.sum()), np.nan)
+    values[inside] = layer.scanned_m[index[inside]]
     out[good] = values
     return out
 

@@ -458,16 +458,24 @@ def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
     )
 
 
+def _bounds(reader: _Reader, f: dict[str, yaml.Node]) -> dict[str, float]:
+    """The area's stations and wall angles of an area or automatic trajectory."""
+    q = reader.quantity
+    return {
+        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
+        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
+        "from_rad": q(f["from"], "trajectory.from", "angle"),
+        "to_rad": q(f["to"], "trajectory.to", "angle"),
+    }
+
+
 def _area(reader: _Reader, node: yaml.Node) -> AreaPath:
     required = {"kind", "station_from", "station_to", "from", "to", "thickness", "flow"}
     optional = {"stand_off", "spacing", "overlap", "clearance", "max_speed", "scan", "cell"}
     f = reader.mapping(node, "trajectory", required, optional)
     q = reader.quantity
     values: dict[str, Any] = {
-        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
-        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
-        "from_rad": q(f["from"], "trajectory.from", "angle"),
-        "to_rad": q(f["to"], "trajectory.to", "angle"),
+        **_bounds(reader, f),
         "thickness_m": q(f["thickness"], "trajectory.thickness", "thickness"),
         "flow_m3s": q(f["flow"], "trajectory.flow", "flow"),
     }
@@ -510,10 +518,7 @@ def _automatic(reader: _Reader, node: yaml.Node) -> AutomaticPath:
         "file": reader.path.parent / str(reader.scalar(f["file"], "trajectory.file")),
         "start_station_m": q(start["station"], "trajectory.start.station", "length"),
         "start_angle_rad": q(start["angle"], "trajectory.start.angle", "angle"),
-        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
-        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
-        "from_rad": q(f["from"], "trajectory.from", "angle"),
-        "to_rad": q(f["to"], "trajectory.to", "angle"),
+        **_bounds(reader, f),
     }
     for key, name, dimension in (
         ("stand_off", "stand_off_m", "length"),
