@@ -199,15 +199,10 @@ def bench_wall_model(robot: Robot, *, blocks: int) -> Outcome:
 
 AREA_CODE = """
 import json, time
+from sprayarm.sim._machine import peak_mb
 from sprayarm.sim.area_run import run_area_spray
 from sprayarm.sim.compare import scenarios_dir
 from sprayarm.sim.scenario import load_scenario
-def peak_mb():
-    for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 scenario = load_scenario(scenarios_dir() / "auto-spray-t10.5.yaml")
 started = time.perf_counter()
 result = run_area_spray(scenario)

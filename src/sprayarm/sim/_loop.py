@@ -16,16 +16,9 @@ MEMORY_TARGET_MB = 500.0
 # the crown arc of scenarios/crown-arc.yaml at the speed that makes it last about 60 s
 LOOP_CODE = """
 import json, time
+from sprayarm.sim._machine import peak_mb
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import ArcPath, Scenario
-def peak_mb():
-    # VmHWM of this process image; getrusage's ru_maxrss would include the parent's size
-    # at the fork, which Linux keeps across exec
-    for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024
-    import resource
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 scenario = Scenario(name="bench-60s", seed=1, control_rate_hz=1000.0, plant_substeps=4,
     trajectory=ArcPath(station_m=8.0, from_rad=-1.0471975511965976, to_rad=1.0471975511965976,
                        stand_off_m=1.5, speed_m_s=0.1325))

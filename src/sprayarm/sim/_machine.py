@@ -75,3 +75,18 @@ def describe() -> dict[str, str]:
         "OPENBLAS_CORETYPE": os.environ.get("OPENBLAS_CORETYPE", "not set"),
         "load at start": load_average() + " (1, 5, 15 min)",
     }
+
+
+def peak_mb() -> float:
+    """This process image's peak resident memory [MB] (VmHWM). getrusage's ru_maxrss
+    would include the parent's size at the fork, which Linux keeps across exec."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
