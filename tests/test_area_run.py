@@ -297,3 +297,23 @@ def test_sprayarm_layer_refuses_bad_files_naming_them(
     assert code == 2
     assert message in err
     assert before.name in err or damage == "elsewhere"
+
+
+def test_a_run_the_loop_stops_is_reported_as_stopped(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The static-constraints method holds telescope 1 at 0.6 m and cannot reach the
+    whole raster: the supervisor stops the run (unreachable). The area run says
+    "stopped" with the fault, measures what was sprayed until then, and exits with 4."""
+    from sprayarm.cli import main
+
+    text = SCENARIO.read_text(encoding="utf-8").replace("method: nullspace", "method: constrained")
+    scenario = tmp_path / "constrained.yaml"
+    scenario.write_text(text, encoding="utf-8")
+    assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 4
+    assert "stopped after" in capsys.readouterr().err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["status"] == "stopped" and summary["fault"] == "unreachable"
+    assert not summary["completed"]
+    assert summary["area_within_15pct"] < 0.9
+    assert summary["concrete_sprayed_m3"] > 0.0

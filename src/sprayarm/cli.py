@@ -175,8 +175,9 @@ def _layer(args: argparse.Namespace) -> int:
 
 
 def _run_area(scenario: Any, out: Path, fmt: str) -> int:
-    """Scan, plan, spray, rescan; a refused plan writes the scan and the summary and
-    returns 3."""
+    """Scan, plan or guide, spray, rescan. Exit 0 when done, 3 when the plan was refused
+    (the scan and the summary are written), 4 when the loop stopped early (the layer of
+    what was sprayed is written)."""
     from sprayarm.sim.area_run import run_area_spray
     from sprayarm.sim.automatic_run import run_automatic
     from sprayarm.sim.output import write_area_run
@@ -184,22 +185,24 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
     area_run = run_area_spray(scenario) if scenario.trajectory.kind == "area" else run_automatic(scenario)
     files = write_area_run(area_run, out, fmt=fmt)
     s = area_run.summary or {}
+    if area_run.status == "refused":
+        reasons = "; ".join(area_run.plan.reasons if area_run.plan else ())
+        print(f"sprayarm run: {scenario.name}: the plan was refused: {reasons}", file=sys.stderr)
+    if area_run.status == "stopped":
+        print(
+            f"sprayarm run: {scenario.name}: stopped after {s['duration_s']:.1f} s ({s.get('fault')});"
+            " the layer reported is what was sprayed until then",
+            file=sys.stderr,
+        )
     if area_run.automatic is not None:
-        a = area_run.automatic
-        rock = a["nozzle_vs_rock"]
+        a, rock = area_run.automatic, area_run.automatic["nozzle_vs_rock"]
         print(
             f"{scenario.name}: automatic mode, {s['duration_s']:.1f} s, {a['wall_travel_m']:.2f} m along the"
             f" wall, held at the scan's edge {a['held_at_edge_ticks']} ticks, {a['stale_ticks']} stale;"
             f" nozzle to the rock: distance error max {1e3 * rock['distance_error_max_m']:.0f} mm,"
             f" angle max {math.degrees(rock['angle_error_max_rad']):.1f} deg"
         )
-    elif area_run.status != "sprayed":
-        reasons = "; ".join(area_run.plan.reasons if area_run.plan else ())
-        print(
-            f"sprayarm run: {scenario.name}: the plan was refused: {reasons}",
-            file=sys.stderr,
-        )
-    else:
+    if "thickness_mean_mm" in s:
         print(
             f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {s['thickness_mean_mm']:.1f} mm mean"
             f" (p10 {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
@@ -209,7 +212,7 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
         )
     for kind, path in files.items():
         print(f"  {kind}: {path}")
-    return 3 if area_run.status == "refused" else 0
+    return {"refused": 3, "stopped": 4}.get(area_run.status, 0)
 
 
 if __name__ == "__main__":

@@ -93,7 +93,9 @@ class SurveyArea(Area, Protocol):
 
 @dataclass(frozen=True, eq=False)
 class AreaRun:
-    """Everything an area run produced; `status` "sprayed" or "refused" (plan.reasons)."""
+    """Everything an area run produced. status: "sprayed" (the path completed), "stopped"
+    (the loop ended early: summary["fault"]; the layer is what was sprayed), "refused"
+    (plan.reasons), or for the automatic mode without concrete "guided"."""
 
     scenario: Scenario
     status: str
@@ -433,7 +435,13 @@ def run_area_spray(
     pump = concrete_on(run, plan)
     reach = overlap + CELL_MARGIN_SIGMAS * sigma
     done = spray_and_rescan(found, area, run, pump, area.flow_m3s, spray, reach)
-    return finish(replace(base, status="sprayed", run=run, **done._asdict()), run, started)
+    return finish(replace(base, status=run_status(run), run=run, **done._asdict()), run, started)
+
+
+def run_status(run: RunResult) -> str:
+    """ "sprayed" when the loop completed the path, else "stopped" (the supervisor's
+    fault, or the control unit, ended it early: the layer is what was sprayed until then)."""
+    return "sprayed" if run.summary.get("completed") else "stopped"
 
 
 def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:

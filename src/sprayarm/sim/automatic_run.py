@@ -33,7 +33,7 @@ from sprayarm.control.automatic import AutomaticConfig, automatic_poses, wall_de
 from sprayarm.errors import InputError
 from sprayarm.plan import jets_of
 from sprayarm.robot import Robot, load_robot
-from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS, AreaRun, finish, spray_and_rescan, survey
+from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS, AreaRun, finish, run_status, spray_and_rescan, survey
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import AutomaticPath, Scenario, ScenarioError
 from sprayarm.sim.stream import Stream, read_stream
@@ -132,8 +132,9 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         "nozzle_vs_rock": rock_deviations(found.wall, run.x[moving][every], spec.stand_off_m),
         "nozzle_vs_rock_on_measured_wall": rock_deviations(found.wall, inside, spec.stand_off_m),
     }
+    status = "guided" if run.summary.get("completed") else "stopped"
     base = AreaRun(
-        scenario, "guided", found.wall, found.grid, found.scanner.spec, found.cloud, found.model, None,
+        scenario, status, found.wall, found.grid, found.scanner.spec, found.cloud, found.model, None,
         run=run, automatic=figures,
     )  # fmt: skip
     if spec.flow_m3s is None:
@@ -142,7 +143,7 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
     sigma = float(spray.sigma_effective_m(spec.stand_off_m))
     pump = concrete_during_path(run, table.duration_s)
     done = spray_and_rescan(found, spec, run, pump, spec.flow_m3s, spray, CELL_MARGIN_SIGMAS * sigma)
-    return finish(replace(base, status="sprayed", **done._asdict()), run, started)
+    return finish(replace(base, status=run_status(run), **done._asdict()), run, started)
 
 
 def concrete_during_path(run: RunResult, duration_s: float) -> NDArray[np.bool_]:
