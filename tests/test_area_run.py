@@ -317,3 +317,59 @@ def test_a_run_the_loop_stops_is_reported_as_stopped(
     assert not summary["completed"]
     assert summary["area_within_15pct"] < 0.9
     assert summary["concrete_sprayed_m3"] > 0.0
+
+
+HORSESHOE = """format: sprayarm-scenario/1
+name: horseshoe
+seed: 4
+tunnel:
+  profile: {kind: horseshoe, width: 10 m, wall_height: 3 m}
+  stations: {from: 0 m, to: 16 m}
+  roughness: {rms: 100 mm, mean: 100 mm, correlation_length: 1 m, seed: 6}
+trajectory:
+  kind: area
+  station_from: 7 m
+  station_to: 9 m
+  from: 50 deg
+  to: 85 deg
+  thickness: 120 mm
+  flow: 25 m3/h
+  scan: {station_step: 50 mm, angle_step: 35 deg}
+"""
+
+
+@pytest.mark.parametrize("source", ["tbm", "horseshoe"])
+def test_other_profiles_meet_the_target(tmp_path: Path, source: str) -> None:
+    """The crown of a circular TBM tunnel (scenarios/auto-spray-tbm.yaml) and the
+    shoulder of a horseshoe profile (vertical wall into a half-circle crown, 120 mm at
+    25 m3/h): >= 90 % within +-15 %, the scans agreeing with the deposited layer."""
+    if source == "tbm":
+        path = scenarios_dir() / "auto-spray-tbm.yaml"
+    else:
+        path = tmp_path / "horseshoe.yaml"
+        path.write_text(HORSESHOE, encoding="utf-8")
+    result = run_area_spray(load_scenario(path))
+    s = result.summary
+    assert s is not None and s["status"] == "sprayed"
+    assert s["area_within_15pct"] >= 0.90
+    target = s["target_thickness_mm"]
+    assert s["thickness_mean_mm"] == pytest.approx(target, rel=0.05)
+    compare = s["scan_vs_deposited"]
+    assert abs(compare["mean_difference_mm"]) < compare["scanner_range_noise_mm"] / 3
+    assert compare["rms_difference_mm"] < compare["scanner_range_noise_mm"]
+
+
+def test_profile_shapes_in_scenario_files(tmp_path: Path) -> None:
+    from sprayarm.sim.area_run import rock_wall
+
+    path = tmp_path / "s.yaml"
+    path.write_text(HORSESHOE, encoding="utf-8")
+    tunnel = load_scenario(path).tunnel
+    assert (tunnel.profile, tunnel.profile_size_m) == ("horseshoe", (10.0, 3.0))
+    assert rock_wall(tunnel).profile.name == "horseshoe W10 H3"
+    path.write_text(HORSESHOE.replace("kind: horseshoe", "kind: oval"), encoding="utf-8")
+    with pytest.raises(ScenarioError, match=r"tunnel\.profile\.kind"):
+        load_scenario(path)
+    path.write_text(HORSESHOE.replace("width: 10 m", "width: 10"), encoding="utf-8")
+    with pytest.raises(ScenarioError, match=r"tunnel\.profile\.width"):
+        load_scenario(path)

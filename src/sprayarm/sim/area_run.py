@@ -57,6 +57,8 @@ from sprayarm.tunnel import (
     Roughness,
     ScanCloud,
     ScannerSpec,
+    circular_profile,
+    horseshoe_profile,
     measure,
     scan_program,
     scanner_from_mapping,
@@ -119,7 +121,14 @@ class AreaRun:
 def rock_wall(spec: TunnelSpec) -> RockWall:
     """The scenario's rock wall; bad values raise ScenarioError naming the tunnel field."""
     try:
-        profile = load_profile_csv(spec.profile_file) if spec.profile_file else t_profile(spec.profile)
+        if spec.profile_file is not None:
+            profile = load_profile_csv(spec.profile_file)
+        elif spec.profile == "circular" and spec.profile_size_m is not None:
+            profile = circular_profile(*spec.profile_size_m)
+        elif spec.profile == "horseshoe" and spec.profile_size_m is not None:
+            profile = horseshoe_profile(*spec.profile_size_m)
+        else:
+            profile = t_profile(spec.profile)
         roughness = Roughness(
             rms_m=spec.roughness_rms_m,
             mean_m=spec.roughness_mean_m,

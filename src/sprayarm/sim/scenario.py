@@ -195,8 +195,10 @@ class TunnelSpec:
     """The simulated tunnel of an area run: profile (a T-profile name or a CSV file),
     stations [m], rock roughness, mesh edge [m]."""
 
-    profile: str = "T10.5"
+    profile: str = "T10.5"  # a T-profile name, "circular", "horseshoe" or a CSV file's stem
     profile_file: Path | None = None
+    # circular: (diameter, centre height above the road) [m]; horseshoe: (width, wall height)
+    profile_size_m: tuple[float, float] | None = None
     start_station_m: float = 0.0
     face_station_m: float = 16.0
     roughness_rms_m: float = 0.1
@@ -540,12 +542,32 @@ def _automatic(reader: _Reader, node: yaml.Node) -> AutomaticPath:
         raise reader.fail(node, "trajectory", str(err)) from None
 
 
+_SHAPES = {"circular": ("diameter", "centre_height"), "horseshoe": ("width", "wall_height")}
+
+
+def _shaped_profile(reader: _Reader, node: yaml.Node) -> dict[str, Any]:
+    """{kind: circular, diameter, centre_height} or {kind: horseshoe, width, wall_height}."""
+    kinds = {str(k.value): v for k, v in node.value}
+    if "kind" not in kinds:
+        raise reader.fail(node, "tunnel.profile", "missing field(s): kind (circular or horseshoe)")
+    kind = reader.choice(kinds["kind"], "tunnel.profile.kind", tuple(_SHAPES))
+    first, second = _SHAPES[kind]
+    f = reader.mapping(node, "tunnel.profile", {"kind", first, second}, set())
+    size = (
+        reader.quantity(f[first], f"tunnel.profile.{first}", "length"),
+        reader.quantity(f[second], f"tunnel.profile.{second}", "length"),
+    )
+    return {"profile": kind, "profile_size_m": size}
+
+
 def _tunnel(reader: _Reader, node: yaml.Node) -> TunnelSpec:
     f = reader.mapping(
         node, "tunnel", set(), {"profile", "stations", "roughness", "mesh_spacing", "wet_patches"}
     )
     values: dict[str, Any] = {}
-    if "profile" in f:
+    if "profile" in f and isinstance(f["profile"], yaml.MappingNode):
+        values.update(_shaped_profile(reader, f["profile"]))
+    elif "profile" in f:
         profile = str(reader.scalar(f["profile"], "tunnel.profile"))
         if profile.lower().endswith(".csv"):
             values["profile"], values["profile_file"] = Path(profile).stem, reader.path.parent / profile
