@@ -373,3 +373,24 @@ def test_profile_shapes_in_scenario_files(tmp_path: Path) -> None:
     path.write_text(HORSESHOE.replace("width: 10 m", "width: 10"), encoding="utf-8")
     with pytest.raises(ScenarioError, match=r"tunnel\.profile\.width"):
         load_scenario(path)
+
+
+def test_an_area_partly_beyond_the_reach_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Stations 7-12 m from a vehicle that reaches to about 9.5 m: the scan poses beyond
+    cannot be reached, so the area is refused (not sprayed in part) with where and why;
+    the scan that was made is kept."""
+    from sprayarm.cli import main
+
+    scenario = tmp_path / "far.yaml"
+    scenario.write_text(
+        SCENARIO.read_text(encoding="utf-8").replace("station_to: 9 m", "station_to: 12 m"), encoding="utf-8"
+    )
+    assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 3
+    assert "out of reach" in capsys.readouterr().err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
+    assert summary["status"] == "refused"
+    assert summary["reasons"][0].startswith("out of reach: ")
+    assert "move the vehicle" in summary["reasons"][0]
+    assert (tmp_path / "out" / "scan_before.las").stat().st_size > 100_000

@@ -186,8 +186,7 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
     files = write_area_run(area_run, out, fmt=fmt)
     s = area_run.summary or {}
     if area_run.status == "refused":
-        reasons = "; ".join(area_run.plan.reasons if area_run.plan else ())
-        print(f"sprayarm run: {scenario.name}: the plan was refused: {reasons}", file=sys.stderr)
+        print(f"sprayarm run: {scenario.name}: refused: {'; '.join(area_run.reasons)}", file=sys.stderr)
     if area_run.status == "stopped":
         print(
             f"sprayarm run: {scenario.name}: stopped after {s['duration_s']:.1f} s ({s.get('fault')});"

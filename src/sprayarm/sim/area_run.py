@@ -116,6 +116,7 @@ class AreaRun:
     layer: Layer | None = None
     summary: dict[str, Any] | None = None
     automatic: dict[str, Any] | None = None  # the automatic mode's figures (sim.automatic_run)
+    reasons: tuple[str, ...] = ()  # why it was refused
 
 
 def rock_wall(spec: TunnelSpec) -> RockWall:
@@ -247,6 +248,8 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
     plan = area_run.plan
     before = area_run.scan_before.counts()
     summary: dict[str, Any] = {"status": area_run.status}
+    if area_run.reasons:
+        summary["reasons"] = list(area_run.reasons)
     if plan is not None:
         summary["plan"] = {
             "status": plan.status,
@@ -334,6 +337,7 @@ class Survey:
     dark: BoolArray | None
     cloud: ScanCloud
     model: WallModel
+    unreachable: FloatArray  # (U, 2) station [m] and wall angle [rad] of the scan aims not reached
 
 
 def survey(scenario: Scenario, area: SurveyArea, margin_m: float, robot: Robot | None = None) -> Survey:
@@ -363,7 +367,31 @@ def survey(scenario: Scenario, area: SurveyArea, margin_m: float, robot: Robot |
     dark = wet_triangles(wall, scenario.tunnel)
     cloud, _ = measure(robot, index, program.reachable, scanner, dark=dark)
     model = fit_wall(cloud.valid_points(), grid)
-    return Survey(robot, wall, grid, scanner, program.reachable, dark, cloud, model)
+    missed = np.column_stack([program.stations_m, program.angles_rad])[~program.converged]
+    return Survey(robot, wall, grid, scanner, program.reachable, dark, cloud, model, missed)
+
+
+def out_of_reach(found: Survey, area: Area) -> list[str]:
+    """Why the selected area cannot be sprayed from here: the scan aims inside it that
+    the arm could not reach (within its joint limits)."""
+    aims = found.unreachable
+    if not len(aims):
+        return []
+    inside = (
+        (aims[:, 0] >= area.station_from_m)
+        & (aims[:, 0] <= area.station_to_m)
+        & (aims[:, 1] >= area.from_rad)
+        & (aims[:, 1] <= area.to_rad)
+    )
+    if not inside.any():
+        return []
+    bad = aims[inside]
+    return [
+        f"out of reach: {int(inside.sum())} scan poses aimed into the selected area cannot be reached"
+        f" (stations {bad[:, 0].min():.2f}..{bad[:, 0].max():.2f} m, angles"
+        f" {np.degrees(bad[:, 1].min()):.0f}..{np.degrees(bad[:, 1].max()):.0f} deg); move the vehicle"
+        " or select an area within the arm's reach"
+    ]
 
 
 class Sprayed(NamedTuple):
@@ -419,6 +447,13 @@ def run_area_spray(
     overlap = 1.5 * sigma if area.overlap_m is None else area.overlap_m
     margin = overlap + 0.1 if area.scan_margin_m is None else area.scan_margin_m
     found = survey(scenario, area, margin, robot)
+    reach_reasons = out_of_reach(found, area)
+    if reach_reasons:
+        base = AreaRun(
+            scenario, "refused", found.wall, found.grid, found.scanner.spec, found.cloud, found.model, None,
+            reasons=tuple(reach_reasons),
+        )  # fmt: skip
+        return replace(base, summary=summarise_area(base, time.perf_counter() - started))
     plan = plan_area(
         found.model,
         station_from_m=area.station_from_m,
@@ -436,8 +471,9 @@ def run_area_spray(
         clearance_m=area.clearance_m,
     )
     base = AreaRun(
-        scenario, "refused", found.wall, found.grid, found.scanner.spec, found.cloud, found.model, plan
-    )
+        scenario, "refused", found.wall, found.grid, found.scanner.spec, found.cloud, found.model, plan,
+        reasons=() if plan.ok else plan.reasons,
+    )  # fmt: skip
     if not plan.ok or plan.path is None:
         return replace(base, summary=summarise_area(base, time.perf_counter() - started))
     run = run_scenario(scenario, robot=robot, path=plan.path, progress=progress)
