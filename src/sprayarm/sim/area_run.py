@@ -6,7 +6,9 @@
    triangle mesh for the scanner;
 2. measuring (paper 5): the arm runs a scan program over the selected area plus a
    margin, the scanner (the robot description's `scanner:`, with dust dropouts) scans at
-   every pose, and the points are fitted to a wall model (tunnel.fit_wall);
+   every pose, and the points are fitted to a wall model (tunnel.fit_wall). A scan
+   pose aimed into the selected area that the arm cannot reach refuses the area (the
+   vehicle must move);
 3. planning: plan.plan_area over the wall model (a refused plan stops here and is
    reported, with the scan kept);
 4. spraying: the plan in the closed loop (sim.run.run_scenario: resolver, hydraulics,
@@ -16,10 +18,10 @@
 5. rescanning: the mesh with every vertex moved inward by the layer around it (the
    area-weighted thickness of its triangles, along its normal) is scanned by the same
    program, with new noise, and fitted on the same grid;
-6. measuring the layer: per cell of the wall model, the fall of the fitted radius from
-   before to after, projected on the wall's normal (r / sqrt(r^2 (1 + r_x^2) + r_t^2) of
-   it); cells without data in either scan stay unknown. Zone statistics, volume per tunnel metre and the
-   comparison with the deposited layer (the simulation's truth, per cell) follow.
+6. measuring the layer (sim.layer): per cell of the wall model, the fall of the fitted
+   radius from before to after, projected on the wall's normal; cells without data in
+   either scan stay unknown. Zone statistics, volume per tunnel metre and the comparison
+   with the deposited layer (the simulation's truth, per cell) follow.
 
 Everything is deterministic per scenario seed and tunnel roughness seed.
 """
