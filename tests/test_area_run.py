@@ -230,7 +230,7 @@ def test_sprayarm_layer_measures_the_runs_own_scan_files(
     margin = s["plan"]["overlap_m"] + 0.1
     out = tmp_path / "layer"
     arguments = [str(files["scan_before_las"]), str(files["scan_after_las"])]
-    arguments += ["--stations", "7 m", "9 m", "--angles", "40 deg", "80 deg", "--target", "100 mm"]
+    arguments += ["--stations", "7 m..9 m", "--angles", "40 deg..80 deg", "--target", "100 mm"]
     arguments += ["--profile", "T10.5", "--margin", f"{margin!r} m", "--out", str(out)]
     assert main(["layer", *arguments]) == 0
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
@@ -275,7 +275,7 @@ def test_sprayarm_layer_refuses_bad_files_naming_them(
 
     before = tmp_path / "before.las"
     data = files["scan_before_las"].read_bytes()
-    stations = ["7 m", "9 m"]
+    stations = "7 m..9 m"
     if damage == "truncate":
         before.write_bytes(data[: len(data) // 2])
     elif damage == "garbage":
@@ -288,10 +288,10 @@ def test_sprayarm_layer_refuses_bad_files_naming_them(
         before.write_text("x_mm,y_mm,z_mm\n7000,3000,5000\n", encoding="ascii")
     else:
         before.write_bytes(data)
-        stations = ["12 m", "13 m"]
+        stations = "12 m..13 m"
     code = main(
-        ["layer", str(before), str(files["scan_after_las"]), "--stations", *stations, "--angles", "40 deg",
-         "80 deg", "--target", "100 mm", "--profile", "T10.5", "--out", str(tmp_path / "out")]
+        ["layer", str(before), str(files["scan_after_las"]), "--stations", stations, "--angles",
+         "40 deg..80 deg", "--target", "100 mm", "--profile", "T10.5", "--out", str(tmp_path / "out")]
     )  # fmt: skip
     err = capsys.readouterr().err
     assert code == 2

@@ -29,13 +29,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     layer.add_argument("before", type=Path, help="the scan before spraying")
     layer.add_argument("after", type=Path, help="the scan after spraying")
-    layer.add_argument("--stations", nargs=2, required=True, metavar=("FROM", "TO"), help="e.g. '7 m' '9 m'")
+    layer.add_argument("--stations", required=True, metavar="FROM..TO", help="e.g. '7 m..9 m'")
     layer.add_argument(
         "--angles",
-        nargs=2,
         required=True,
-        metavar=("FROM", "TO"),
-        help="from the crown towards +y, e.g. '40 deg'",
+        metavar="FROM..TO",
+        help="from the crown towards +y, e.g. '40 deg..80 deg' (negative: --angles='-30 deg..30 deg')",
     )
     layer.add_argument("--target", required=True, help="the nominal layer, e.g. '100 mm'")
     where = layer.add_mutually_exclusive_group(required=True)
@@ -114,6 +113,16 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> int:
     return 0
 
 
+def _span(text: str, option: str) -> tuple[str, str]:
+    """'FROM..TO' as its two quantities."""
+    parts = text.split("..")
+    if len(parts) != 2 or not all(part.strip() for part in parts):
+        from sprayarm.sim.units import UnitError
+
+        raise UnitError(f"{option} {text!r}: expected FROM..TO, e.g. '7 m..9 m'")
+    return parts[0].strip(), parts[1].strip()
+
+
 def _layer(args: argparse.Namespace) -> int:
     """`sprayarm layer`: fit both scans, measure the layer, write the files."""
     import numpy as np
@@ -126,14 +135,17 @@ def _layer(args: argparse.Namespace) -> int:
     try:
         try:
             quantity = parse_quantity
+            stations, angles = _span(args.stations, "--stations"), _span(args.angles, "--angles")
             area = Selection(
-                quantity(args.stations[0], "length"),
-                quantity(args.stations[1], "length"),
-                quantity(args.angles[0], "angle"),
-                quantity(args.angles[1], "angle"),
+                quantity(stations[0], "length"),
+                quantity(stations[1], "length"),
+                quantity(angles[0], "angle"),
+                quantity(angles[1], "angle"),
             )
             target = quantity(args.target, "thickness")
             cell, margin = quantity(args.cell, "length"), quantity(args.margin, "length")
+            if not (0.02 <= cell <= 1.0):
+                raise UnitError(f"--cell {args.cell!r}: valid 0.02 m to 1 m")
             axis = (
                 None
                 if args.axis is None

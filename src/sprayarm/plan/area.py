@@ -64,6 +64,9 @@ BoolArray = NDArray[np.bool_]
 REACH_Q3_M = (0.0, 0.6, 1.2, 1.85)
 #: Poses checked for reachability (spread over the sprayed segments' ends and middles).
 REACH_SAMPLES = 24
+#: The longest plan accepted [s]: a longer one is refused before its path is built (the
+#: path holds a pose a millisecond, and the closed loop logs every tick).
+MAX_PLAN_DURATION_S = 1800.0
 
 
 @dataclass(frozen=True)
@@ -270,11 +273,11 @@ def _near_gap(model: WallModel, clearance: float, radius: float) -> BoolArray:
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
     ht = radius * (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
     reach = clearance + 0.5 * math.hypot(hx, ht) if clearance > 0.0 else 0.0
-    ni, nj = math.floor(reach / hx), math.floor(reach / ht)
+    rows, cols = unknown.shape
+    ni, nj = min(math.floor(reach / hx), rows - 1), min(math.floor(reach / ht), cols - 1)
     near = unknown.copy()
     if not unknown.any():
         return near
-    rows, cols = unknown.shape
     for di in range(-ni, ni + 1):
         for dj in range(-nj, nj + 1):
             if (di * hx) ** 2 + (dj * ht) ** 2 > reach**2:
@@ -416,8 +419,11 @@ def plan_area(
         raise InputError(f"spray: {type(spray).__name__} is not a SprayModel")
     sigma = float(spray.sigma_effective_m(stand_off))
     wanted = 1.5 * sigma if spacing_m is None else _number("spacing_m", spacing_m)
-    if wanted > 2.0 * sigma * (1 + 1e-12):
-        raise InputError(f"spacing_m: {spacing_m!r}; valid: (0, 2 sigma_eff = {2 * sigma:.4g}] m")
+    if not 0.1 * sigma <= wanted <= 2.0 * sigma * (1 + 1e-12):
+        raise InputError(
+            f"spacing_m: {spacing_m!r}; valid: 0.1 sigma_eff to 2 sigma_eff = {0.1 * sigma:.4g}"
+            f" to {2 * sigma:.4g} m"
+        )
     overlap = 1.5 * sigma if overlap_m is None else _nonnegative("overlap_m", overlap_m)
     clearance = 2.0 * sigma if clearance_m is None else _nonnegative("clearance_m", clearance_m)
     grid = model.grid
@@ -434,6 +440,8 @@ def plan_area(
     lower_first = abs(angles[1]) > abs(angles[0])
     arcs = np.linspace(arc_hi, arc_lo, count) if lower_first else np.linspace(arc_lo, arc_hi, count)
     ordered = np.asarray(profile.angle(arcs), dtype=np.float64)
+    if ordered.min() < 0.0 < ordered.max():  # across the crown: both sides bottom-up, in turn
+        ordered = ordered[np.argsort(-np.abs(ordered), kind="stable")]
     reach = (
         max(stations_range[0] - overlap, grid.station_from_m),
         min(stations_range[1] + overlap, grid.station_to_m),
@@ -454,7 +462,9 @@ def plan_area(
             normal_up = float(np.median(-jets @ np.asarray(spray.up)))
             rebound[k] = float(spray.rebound.fraction(1.0, stand_off, normal_up))
     selected, planned = _areas(model, near, profile, stations_range, angles, sample_m)
-    gap = selected - planned
+    if not model.coverage.any():  # no profile to measure the area along
+        selected = planned = math.nan
+    gap = selected - planned if math.isfinite(selected) else math.nan
     fill = np.where(np.isfinite(rebound), rebound, np.nanmean(rebound) if np.isfinite(rebound).any() else 0.0)
     speeds = (1.0 - fill) * flow / (layer * spacing)
     reasons: list[str] = []
@@ -469,13 +479,20 @@ def plan_area(
             f"speed {speeds.max():.3g} m/s for a layer of {layer:.3g} m at spacing {spacing:.3g} m"
             f" exceeds max_speed_m_s {max_speed:g}; spray a thicker layer or a lower flow"
         )
+    estimate = layers * float(np.sum((reach[1] - reach[0]) / speeds)) if (speeds > 0).all() else math.inf
+    if estimate > MAX_PLAN_DURATION_S and not reasons:
+        reasons.append(
+            f"the passes alone would take {estimate:.0f} s, more than {MAX_PLAN_DURATION_S:.0f} s for one"
+            f" plan (speeds down to {speeds.min():.3g} m/s); select a smaller area, a higher flow or"
+            " a thinner layer"
+        )
     if robot is not None and sprayed and not reasons:
         ends = [pose for p in sprayed for pose in (p.poses[0], p.poses[len(p.poses) // 2], p.poses[-1])]
         pick = np.unique(np.linspace(0, len(ends) - 1, min(REACH_SAMPLES, len(ends))).round().astype(int))
         for pose in _unreachable(robot, [ends[i] for i in pick]):
             reasons.append(f"out of reach: nozzle pose {np.round(pose, 3).tolist()} (x, y, z, alpha, beta)")
     notes = []
-    if gap > 1e-9 and not reasons:
+    if math.isfinite(gap) and gap > 1e-9 and not reasons:
         notes.append(
             f"gaps in the scan skipped: {gap:.3g} m^2 of {selected:.3g} m^2 per layer"
             f" (unknown wall and {clearance:.3g} m around it)"

@@ -126,7 +126,10 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         "stale_ticks": stale,
         "rejected_ticks": guided.rejected,
         "held_at_edge_ticks": guided.held_at_edge,
-        "wall_travel_m": float(np.abs(np.diff(guided.wall_coordinates[:, 0])).sum()),
+        # the aim point's path over the wall (1.5 m along the jet), along and across the tunnel
+        "wall_travel_m": float(
+            np.linalg.norm(np.diff(aim_points(guided.poses, spec.stand_off_m), axis=0), axis=1).sum()
+        ),
         "commanded_vs_wall_model": wall_deviations(found.model, guided.poses[every], spec.stand_off_m),
         "nozzle_vs_wall_model": wall_deviations(found.model, run.x[moving][every], spec.stand_off_m),
         "nozzle_vs_rock": rock_deviations(found.wall, run.x[moving][every], spec.stand_off_m),
@@ -144,6 +147,11 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
     pump = concrete_during_path(run, table.duration_s)
     done = spray_and_rescan(found, spec, run, pump, spec.flow_m3s, spray, CELL_MARGIN_SIGMAS * sigma)
     return finish(replace(base, status=run_status(run), **done._asdict()), run, started)
+
+
+def aim_points(poses: FloatArray, stand_off_m: float) -> FloatArray:
+    """The points stand_off_m along the jet of task poses (T, 5): where the jet aims."""
+    return np.asarray(poses[:, :3] + stand_off_m * jets_of(poses), dtype=np.float64)
 
 
 def concrete_during_path(run: RunResult, duration_s: float) -> NDArray[np.bool_]:

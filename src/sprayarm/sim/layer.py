@@ -12,6 +12,7 @@ real scans read from files (`sprayarm layer`, `measure_files`).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.spray import WallCells, ZoneStats, volume_per_metre, zone_statistics
+from sprayarm.spray import WallCells, ZoneStats, zone_statistics
 from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
 
 FloatArray = NDArray[np.float64]
@@ -69,6 +70,24 @@ def filled_radius(model: WallModel) -> FloatArray:
     return radius
 
 
+def measured_slope(radius: FloatArray, step: float, axis: int) -> FloatArray:
+    """dr/d(axis) from measured cells only (NaN: no data): central differences where both
+    neighbours are measured, one-sided where one is, 0 where none is (never through a
+    filled-in value, which would make a slope where the rock has none)."""
+    r = np.moveaxis(np.asarray(radius, dtype=np.float64), axis, 0)
+    out = np.zeros_like(r)
+    if len(r) < 2:
+        return np.moveaxis(out, 0, axis)
+    forward = np.full_like(r, np.nan)
+    backward = np.full_like(r, np.nan)
+    forward[:-1] = (r[1:] - r[:-1]) / step
+    backward[1:] = (r[1:] - r[:-1]) / step
+    central = 0.5 * (forward + backward)
+    out = np.where(np.isfinite(central), central, np.where(np.isfinite(forward), forward, backward))
+    out = np.where(np.isfinite(out), out, 0.0)
+    return np.moveaxis(out, 0, axis)
+
+
 def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
     """Per cell, row-major: the wall point at the cell centre (cells without data at the
     filled radius), the cosine between the wall's normal and the radial direction, the
@@ -78,8 +97,8 @@ def _cell_geometry(model: WallModel) -> tuple[FloatArray, FloatArray, FloatArray
     ht = (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
     i, j = np.meshgrid(np.arange(grid.station_cells), np.arange(grid.angle_cells), indexing="ij")
     radius = filled_radius(model)
-    dr_dx = np.gradient(radius, hx, axis=0) if grid.station_cells > 1 else np.zeros_like(radius)
-    dr_dt = np.gradient(radius, ht, axis=1) if grid.angle_cells > 1 else np.zeros_like(radius)
+    dr_dx = measured_slope(model.radius_m, hx, 0)
+    dr_dt = measured_slope(model.radius_m, ht, 1)
     # S = (x, c_y + r sin t, c_z + r cos t): |S_x x S_t| = sqrt(r^2 (1 + r_x^2) + r_t^2) and
     # (S_x x S_t) . e_r = r, so the normal's cosine to the radial direction is r / that
     density = np.sqrt(radius**2 * (1.0 + dr_dx**2) + dr_dt**2)
@@ -163,16 +182,22 @@ def stats_dict(stats: ZoneStats) -> dict[str, Any]:
     }
 
 
+def _metre_edges(area: Area) -> list[float]:
+    """The area's stations cut at whole tunnel metres: [from, next whole metre, ..., to]."""
+    edges = [float(area.station_from_m)]
+    while edges[-1] < area.station_to_m - 1e-9:
+        edges.append(float(min(math.floor(edges[-1] + 1.0 + 1e-9), area.station_to_m)))
+    return edges
+
+
 def zones(layer: Layer, area: Area, grid: WallGrid) -> dict[str, BoolArray]:
     """The selected area and one zone per started tunnel metre of it."""
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
     x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
     out = {"selected area": layer.selected}
-    start = area.station_from_m
-    while start < area.station_to_m - 1e-9:
-        stop = min(math.floor(start + 1.0 + 1e-9), area.station_to_m)
+    edges = _metre_edges(area)
+    for start, stop in itertools.pairwise(edges):
         out[f"stations {start:g}-{stop:g} m"] = layer.selected & (x >= start) & (x < stop)
-        start = stop
     return out
 
 
@@ -180,15 +205,22 @@ def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> 
     """The measured layer's figures of summary.json over the selected area: thickness
     statistics, under- and over-sprayed and no-data area, volume per tunnel metre, zones."""
     scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=layer.selected)
+    metres = _metre_edges(area)
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    stations = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
-    per_metre = volume_per_metre(
-        layer.scanned_m[layer.selected],
-        layer.areas_m2[layer.selected],
-        stations[layer.selected],
-        start_m=area.station_from_m,
-        stop_m=area.station_to_m,
-    )
+    x = grid.station_from_m + hx * (layer.grid_index[:, 0] + 0.5)
+    have = np.isfinite(layer.scanned_m)
+    per_metre = []
+    for start, stop in itertools.pairwise(metres):
+        zone = layer.selected & (x >= start) & (x < stop)
+        volume = float((layer.scanned_m * layer.areas_m2)[zone & have].sum())
+        per_metre.append(
+            {
+                "from_m": start,
+                "to_m": stop,
+                "m3_per_m": volume / (stop - start),
+                "no_data_area_m2": float(layer.areas_m2[zone & ~have].sum()),
+            }
+        )
     return {
         "thickness_mean_mm": scanned.mean_m * 1e3,
         "thickness_min_mm": scanned.min_m * 1e3,
@@ -197,16 +229,7 @@ def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> 
         "under_sprayed_area_m2": scanned.under_area_m2,
         "over_sprayed_area_m2": scanned.over_area_m2,
         "no_data_area_m2": scanned.no_data_area_m2,
-        "volume_per_metre_m3": [
-            {"from_m": float(a), "to_m": float(b), "m3_per_m": float(v), "no_data_area_m2": float(g)}
-            for a, b, v, g in zip(
-                per_metre.edges_m[:-1],
-                per_metre.edges_m[1:],
-                per_metre.volume_m3 / np.diff(per_metre.edges_m),
-                per_metre.no_data_area_m2,
-                strict=True,
-            )
-        ],
+        "volume_per_metre_m3": per_metre,  # a lower bound where a bin has no-data area
         "zones": {
             name: stats_dict(zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=mask))
             for name, mask in zones(layer, area, grid).items()
@@ -319,15 +342,18 @@ def measure_files(
     after_cloud, points_after = read_points(after_path)
     before = fit_wall(points_before, grid)
     after = fit_wall(points_after, grid)
+    empty = np.zeros(grid.station_cells * grid.angle_cells, dtype=np.bool_)
+    layer = measure_layer(before, after, area) if before.coverage.any() else None
+    selected = layer.selected if layer is not None else empty
     for name, model, path in (("before", before, before_path), ("after", after, after_path)):
-        if not model.coverage.any():
+        if not model.coverage.ravel()[selected].any():
             raise InputError(
-                f"{path}: the scan {name} has no points in stations"
-                f" {grid.station_from_m:g}..{grid.station_to_m:g} m,"
-                f" angles {grid.angle_from_rad:.3g}..{grid.angle_to_rad:.3g} rad about the axis"
-                f" (y {grid.centre_y_m:g} m, z {grid.centre_z_m:g} m)"
+                f"{path}: the scan {name} has no points in the selected area, stations"
+                f" {area.station_from_m:g}..{area.station_to_m:g} m,"
+                f" angles {math.degrees(area.from_rad):.3g}..{math.degrees(area.to_rad):.3g} deg about the"
+                f" axis (y {grid.centre_y_m:g} m, z {grid.centre_z_m:g} m)"
             )
-    layer = measure_layer(before, after, area)
+    assert layer is not None
     summary = {
         "selected_area": {
             "station_from_m": area.station_from_m,

@@ -33,6 +33,8 @@ from sprayarm.errors import InputError
 from sprayarm.robot.kernels import IN1, IN2
 
 FloatArray = NDArray[np.float64]
+#: The most cells a wall model accepts (4,000 m^2 of wall at 0.1 m cells).
+MAX_CELLS = 400_000
 
 
 @dataclass(frozen=True)
@@ -67,6 +69,11 @@ class WallGrid:
         for name, count in (("station_cells", self.station_cells), ("angle_cells", self.angle_cells)):
             if not (isinstance(count, int) and 1 <= count <= 100_000):
                 raise InputError(f"{name}: {count!r}; valid: a whole number from 1 to 100000")
+        if self.station_cells * self.angle_cells > MAX_CELLS:
+            raise InputError(
+                f"{self.station_cells} x {self.angle_cells} cells; at most {MAX_CELLS} are accepted"
+                " (larger cells, or a smaller area)"
+            )
 
     def packed(self) -> FloatArray:
         return np.array(
@@ -300,6 +307,24 @@ class WallModel:
     counts: NDArray[np.int64]  # inliers per cell
     rms_m: FloatArray  # rms residual of the inliers per cell (NaN: no data)
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.grid, WallGrid):
+            raise InputError(f"grid: {type(self.grid).__name__} is not a WallGrid")
+        shape = (self.grid.station_cells, self.grid.angle_cells)
+        for name in ("radius_m", "counts", "rms_m"):
+            value = np.asarray(getattr(self, name))
+            if value.shape != shape:
+                raise InputError(f"{name}: shape {value.shape}; the grid has {shape} cells")
+        radius = np.asarray(self.radius_m)
+        if radius.dtype != np.float64 or not radius.flags.c_contiguous:
+            radius = np.ascontiguousarray(radius, dtype=np.float64)
+            object.__setattr__(self, "radius_m", radius)
+        known = radius[np.isfinite(radius)]
+        if known.size and not (known > 0.0).all():
+            raise InputError("radius_m: a cell with data has a radius <= 0; the wall lies around the axis")
+        if np.isinf(radius).any():
+            raise InputError("radius_m: infinite entries; a cell without data is NaN")
+
     @property
     def coverage(self) -> NDArray[np.bool_]:
         """True for the cells with data, shape (station_cells, angle_cells)."""
@@ -335,6 +360,8 @@ class WallModel:
 
     def jet(self, origin: Any, direction: Any, *, max_range_m: float = 20.0) -> JetHit:
         """Where the jet from `origin` (3,) along `direction` (3,) meets the wall."""
+        if not (isinstance(max_range_m, (int, float)) and 0.0 < max_range_m < math.inf):
+            raise InputError(f"max_range_m: {max_range_m!r}; valid: a finite distance > 0 [m]")
         o = _vector3(origin)
         o = o if o is not None else _validate.vector("origin", origin, 3)
         d = _vector3(direction)
