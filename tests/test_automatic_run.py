@@ -38,7 +38,7 @@ def test_keeps_stand_off_and_normal_to_the_rock() -> None:
     result = run_automatic(dry())  # type: ignore[arg-type]
     a = result.automatic
     assert a is not None and result.summary is not None and result.summary["completed"]
-    assert a["wall_travel_m"] > 2.0
+    assert a["wall_travel_m"] > 4.5  # the aim point: 2.4 m along the tunnel and 2.6 m across
     assert a["held_at_edge_ticks"] > 1000
     assert 200 <= a["stale_ticks"] <= 320  # 0.3 s without samples, less the 0.1 s timeout
     commanded = a["commanded_vs_wall_model"]

@@ -328,3 +328,54 @@ def test_pass_timed_by_its_aim_point_on_a_bumpy_wall() -> None:
     speed = plan.pass_speeds_m_s[1]
     assert np.abs(aim_speed - speed).max() < 0.03 * speed
     assert np.ptp(nozzle_speed) > 0.2 * speed
+
+
+def test_clearance_wider_than_the_grid_and_a_hole() -> None:
+    """A model of 3 x 40 cells with a hole and the default clearance (wider than the three
+    station cells): planned or refused, never a crash."""
+    rng = np.random.default_rng(8)
+    x = rng.uniform(7.0, 7.3, 20_000)
+    a = rng.uniform(0.6, 1.4, 20_000)
+    keep = ~((x > 7.1) & (x < 7.2) & (a > 0.9) & (a < 1.0))
+    r = np.full(keep.sum(), RADIUS)
+    points = np.column_stack([x[keep], r * np.sin(a[keep]), CENTRE_Z + r * np.cos(a[keep])])
+    model = fit_wall(points, WallGrid(7.0, 7.3, 3, 0.6, 1.4, 40, centre_y_m=0.0, centre_z_m=CENTRE_Z))
+    assert not model.coverage.all()
+    plan = plan_area(
+        model, station_from_m=7.0, station_to_m=7.3, angle_from_rad=0.6, angle_to_rad=1.4,
+        target_thickness_m=TARGET, flow_m3s=FLOW,
+    )  # fmt: skip
+    assert plan.status in ("planned", "refused")
+    assert plan.gap_area_m2 > 0.0
+
+
+def test_a_plan_too_long_is_refused_before_it_is_built(model: WallModel) -> None:
+    """A 100 mm layer at 0.036 m3/h would take hours (and gigabytes of 1 ms samples):
+    refused with the estimate, at once."""
+    plan = plan_area(model, **AREA, target_thickness_m=TARGET, flow_m3s=1e-5)
+    assert not plan.ok and plan.path is None
+    assert "more than 1800 s" in plan.reasons[0]
+    with pytest.raises(InputError, match="spacing_m"):
+        plan_area(model, **AREA, target_thickness_m=TARGET, flow_m3s=FLOW, spacing_m=1e-9)
+
+
+def test_across_the_crown_both_sides_go_bottom_up() -> None:
+    """Angles -0.4..0.4 rad: the passes go from both lower edges towards the crown in
+    turn (|angle| never grows), not from one side over the crown down the other."""
+    rng = np.random.default_rng(9)
+    x = rng.uniform(7.0, 9.0, 60_000)
+    a = rng.uniform(-0.4, 0.4, 60_000)
+    r = RADIUS + rng.normal(0.0, 0.002, 60_000)
+    points = np.column_stack([x, r * np.sin(a), CENTRE_Z + r * np.cos(a)])
+    crown = fit_wall(points, WallGrid(7.0, 9.0, 20, -0.4, 0.4, 40, centre_y_m=0.0, centre_z_m=CENTRE_Z))
+    plan = plan_area(
+        crown, station_from_m=7.0, station_to_m=9.0, angle_from_rad=-0.4, angle_to_rad=0.4,
+        target_thickness_m=TARGET, flow_m3s=FLOW,
+    )  # fmt: skip
+    assert plan.ok, plan.reasons
+    order = np.abs(plan.pass_angles_rad)
+    assert np.all(np.diff(order) <= 1e-9)
+    signs = np.sign(plan.pass_angles_rad[np.abs(plan.pass_angles_rad) > 1e-9])
+    pairs = signs[: len(signs) // 2 * 2].reshape(-1, 2)
+    assert len(pairs) >= 5
+    assert (pairs[:, 0] != pairs[:, 1]).all()  # the two sides in turn

@@ -110,3 +110,19 @@ def test_bad_input() -> None:
     model = fit_wall(cylinder_points(1000), GRID)
     with pytest.raises(InputError, match="direction"):
         model.jet([8.0, 0.0, 4.0], [0.0, 0.0, 0.0])
+
+
+def test_a_model_with_the_wrong_shape_or_a_bad_range_is_refused() -> None:
+    """WallModel checks its arrays against its grid (the kernels do not check bounds);
+    jet's max_range_m must be a finite distance > 0; too many cells are refused."""
+    from sprayarm.tunnel.wall_model import WallModel
+
+    small = np.full((4, 4), 5.0)
+    with pytest.raises(InputError, match="radius_m: shape"):
+        WallModel(GRID, small, np.zeros((4, 4), dtype=np.int64), small)
+    model = fit_wall(cylinder_points(20_000), GRID)
+    for bad in (math.nan, -1.0, None):
+        with pytest.raises(InputError, match="max_range_m"):
+            model.jet([8.0, 0.0, 2.2], [0.0, 0.0, 1.0], max_range_m=bad)  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="at most"):
+        WallGrid(0.0, 100.0, 100_000, -1.0, 1.0, 100)
