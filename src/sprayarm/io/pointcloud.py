@@ -259,7 +259,7 @@ def _check_las_header(file: Path, size: int) -> None:
     if problems:
         raise PointCloudError(file, "not a readable LAS header: " + "; ".join(problems))
     count = legacy
-    if minor >= 4 and len(head) >= 255:
+    if minor >= 4 and header_size >= 375 and len(head) >= 255:
         evlr_start, evlrs, count_64 = struct.unpack_from("<QIQ", head, 235)
         count = count_64 or legacy
         if evlrs and not (offset <= evlr_start <= size and evlrs * 60 <= size - evlr_start):
