@@ -188,14 +188,6 @@ def _check_area(model: WallModel, stations: tuple[float, float], angles: tuple[f
         raise InputError(f"the selected area is outside the scanned area: {', '.join(outside)}")
 
 
-def _pose_at(model: WallModel, station: float, angle: float, stand_off: float) -> FloatArray | None:
-    surface = model.surface(station, angle)
-    if surface is None:
-        return None
-    point, normal = surface
-    return task_pose(point + stand_off * normal, -normal)
-
-
 def _line(a: FloatArray, b: FloatArray, speed: float) -> FloatArray:
     """Timed straight move between poses (alpha the short way round), pump off."""
     delta = b - a
