@@ -3,10 +3,7 @@ and the end-to-end area run (scenarios/auto-spray-t10.5.yaml) against real time.
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 import time
 from typing import Any
 
@@ -14,7 +11,7 @@ import numpy as np
 
 from sprayarm.robot.model import Robot
 from sprayarm.sim._common import Outcome, Row, anchor_row, check_line, skipped, verdict
-from sprayarm.sim._timing import format_time, summarise, time_calls
+from sprayarm.sim._timing import format_time, fresh_process_figures, summarise, time_calls
 
 QUERY_TARGET_NS = 10_000.0
 FIT_TARGET_NS = 100e6
@@ -217,11 +214,7 @@ def bench_area(*, runs: int) -> Outcome:
     """Median over fresh processes (cache warm after one untimed run) of run_area_spray on
     scenarios/auto-spray-t10.5.yaml: tunnel mesh, scan, fit, plan, closed loop,
     deposition, rescan and measurement; the closed loop alone, from the same runs, beside it."""
-    subprocess.run([sys.executable, "-c", AREA_CODE], capture_output=True, text=True, check=True)
-    figures = []
-    for _ in range(runs):
-        done = subprocess.run([sys.executable, "-c", AREA_CODE], capture_output=True, text=True, check=True)
-        figures.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    figures = fresh_process_figures(AREA_CODE, runs=runs)
     factors = [f["simulated_s"] / f["wall_s"] for f in figures]
     loop_factors = [f["simulated_s"] / f["loop_wall_s"] for f in figures]
     factor = float(np.median(factors))

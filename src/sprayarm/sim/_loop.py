@@ -3,13 +3,10 @@ real time, with the process's peak memory."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import numpy as np
 
 from sprayarm.sim._common import Outcome, Row, verdict
+from sprayarm.sim._timing import fresh_process_figures
 
 REALTIME_TARGET = 200.0
 MEMORY_TARGET_MB = 500.0
@@ -37,12 +34,7 @@ def bench_closed_loop(*, runs: int) -> Outcome:
     """Median over fresh processes of the whole run_scenario call (start pose, setup,
     the compiled loop, the summary) for a 60 s scenario at 1 kHz with 4 plant sub-steps,
     after one untimed process that warms the compile cache."""
-    # one untimed process first: it compiles (and caches) the loop kernel if it must
-    subprocess.run([sys.executable, "-c", LOOP_CODE], capture_output=True, text=True, check=True)
-    figures = []
-    for _ in range(runs):
-        done = subprocess.run([sys.executable, "-c", LOOP_CODE], capture_output=True, text=True, check=True)
-        figures.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    figures = fresh_process_figures(LOOP_CODE, runs=runs)
     factors = [f["simulated_s"] / f["wall_s"] for f in figures]
     factor = float(np.median(factors))
     memory = max(f["max_rss_mb"] for f in figures)

@@ -94,6 +94,21 @@ def time_process(command: Sequence[str], *, runs: int) -> Timing:
     return summarise(samples)
 
 
+def fresh_process_figures(code: str, *, runs: int) -> list[dict[str, Any]]:
+    """Run `python -c code` once untimed (it warms the compile cache), then `runs` times;
+    the JSON object each timed run printed on its last line of output."""
+    import json
+    import sys
+
+    command = [sys.executable, "-c", code]
+    subprocess.run(command, capture_output=True, text=True, check=True)
+    figures = []
+    for _ in range(runs):
+        done = subprocess.run(command, capture_output=True, text=True, check=True)
+        figures.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    return figures
+
+
 def format_time(ns: float) -> str:
     """A duration with a readable unit: 1.52 us, 38.1 us, 412 ms."""
     for unit, scale in (("s", 1e9), ("ms", 1e6), ("us", 1e3)):
