@@ -317,6 +317,7 @@ def read_points(path: str | Path) -> tuple[Any, FloatArray]:
 class MeasuredLayer:
     """The layer from two scan files: the fits, the layer, the after cloud, the figures."""
 
+    area: Area
     grid: WallGrid
     before: WallModel
     after: WallModel
@@ -370,4 +371,4 @@ def measure_files(
         "after": {"file": str(after_path), "points": len(points_after), "coverage": after.covered_fraction},
         **layer_summary(layer, area, grid, target_m),
     }
-    return MeasuredLayer(grid, before, after, layer, after_cloud, summary)
+    return MeasuredLayer(area, grid, before, after, layer, after_cloud, summary)

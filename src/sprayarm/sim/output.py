@@ -248,17 +248,9 @@ def write_layer_files(measured: MeasuredLayer, out_dir: Path) -> dict[str, Path]
         "thickness_csv": write_csv(out_dir / "thickness.csv", cloud).path,
     }
     target = measured.summary["target_thickness_mm"] / 1e3
-    area = _area_of(measured)
     write_thickness_html(
         out_dir / "thickness.html", layer.centres, layer.scanned_m, layer.areas_m2, target_m=target,
-        grid_index=layer.grid_index, zones=zones(layer, area, measured.grid),
+        grid_index=layer.grid_index, zones=zones(layer, measured.area, measured.grid),
     )  # fmt: skip
     files["thickness_html"] = out_dir / "thickness.html"
     return files
-
-
-def _area_of(measured: MeasuredLayer) -> Any:
-    from sprayarm.sim.layer import Selection
-
-    s = measured.summary["selected_area"]
-    return Selection(s["station_from_m"], s["station_to_m"], s["from_rad"], s["to_rad"])
