@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
     if args.command == "bench":  # the suite parses its own options (--quick, --json)
-        from sprayarm.sim.bench import main as bench
+        from sprayarm.bench import main as bench
 
         return bench(extra)
     if extra:
@@ -117,7 +117,7 @@ def _span(text: str, option: str) -> tuple[str, str]:
     """'FROM..TO' as its two quantities."""
     parts = text.split("..")
     if len(parts) != 2 or not all(part.strip() for part in parts):
-        from sprayarm.sim.units import UnitError
+        from sprayarm.errors import UnitError
 
         raise UnitError(f"{option} {text!r}: expected FROM..TO, e.g. '7 m..9 m'")
     return parts[0].strip(), parts[1].strip()
@@ -127,10 +127,11 @@ def _layer(args: argparse.Namespace) -> int:
     """`sprayarm layer`: fit both scans, measure the layer, write the files."""
     import numpy as np
 
-    from sprayarm.errors import SprayarmError
-    from sprayarm.sim.layer import Selection, layer_grid, measure_files, read_points
+    from sprayarm.errors import SprayarmError, UnitError
+    from sprayarm.sim.layer_files import measure_files, read_points
     from sprayarm.sim.output import write_layer_files
-    from sprayarm.sim.units import UnitError, parse_quantity
+    from sprayarm.spray.layer import Selection, layer_grid
+    from sprayarm.units import parse_quantity
 
     try:
         try:

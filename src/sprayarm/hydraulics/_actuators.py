@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import DescriptionError
 from sprayarm.hydraulics.geometry import LEVER, ROTARY, TELESCOPE, lever_length, lever_length_rate
-from sprayarm.robot.description import _check_keys, number
+from sprayarm.robot.description import check_keys, number
 from sprayarm.robot.model import Robot
 
 FloatArray = NDArray[np.float64]
@@ -65,7 +65,7 @@ def parse_actuator(file: Path, element: str, node: Any, robot: Robot, index: int
     prismatic = bool(robot.prismatic[index])
     joint_type = "prismatic" if prismatic else "revolute"
     if kind == "rotary":
-        _check_keys(file, element, node, {"kind", "displacement_cm3_per_rad", "valve", "encoder"}, set())
+        check_keys(file, element, node, {"kind", "displacement_cm3_per_rad", "valve", "encoder"}, set())
         if prismatic:
             raise DescriptionError(file, f"{element}.kind", "'rotary' cannot drive a prismatic joint")
         displacement = positive(
@@ -82,7 +82,7 @@ def parse_actuator(file: Path, element: str, node: Any, robot: Robot, index: int
                 f"{element}.{other}",
                 f"a {joint_type} joint's cylinder needs '{shape}:', not '{other}:'",
             )
-        _check_keys(
+        check_keys(
             file, element, node, {"kind", "bore_mm", "rod_mm", "stroke_mm", shape, "valve", "encoder"}, set()
         )
         code = _cylinder(file, element, node, robot, index, columns, shape)
@@ -114,7 +114,7 @@ def _cylinder(
         )
     geo = f"{element}.{shape}"
     if shape == "telescope":
-        _check_keys(file, geo, node[shape], {"length_at_zero_m"}, set())
+        check_keys(file, geo, node[shape], {"length_at_zero_m"}, set())
         length0 = positive(file, f"{geo}.length_at_zero_m", node[shape]["length_at_zero_m"], high=100.0)
         columns.set("length_at_zero_m", index, length0)
         shortest, longest = length0 + lower, length0 + upper
@@ -144,7 +144,7 @@ def _lever(
     file: Path, element: str, node: Any, lower: float, upper: float, index: int, columns: Columns
 ) -> tuple[float, float]:
     """Parse a lever geometry; returns the shortest and longest cylinder length [m]."""
-    _check_keys(file, element, node, {"base_pivot_m", "rod_pivot_m", "angle_offset_deg"}, set())
+    check_keys(file, element, node, {"base_pivot_m", "rod_pivot_m", "angle_offset_deg"}, set())
     base = positive(file, f"{element}.base_pivot_m", node["base_pivot_m"], high=100.0)
     rod = positive(file, f"{element}.rod_pivot_m", node["rod_pivot_m"], high=100.0)
     offset_deg = number(file, f"{element}.angle_offset_deg", node["angle_offset_deg"], low=-360.0, high=360.0)
@@ -173,7 +173,7 @@ def _lever(
 
 
 def _valve(file: Path, element: str, node: Any, index: int, columns: Columns) -> None:
-    _check_keys(file, element, node, _VALVE_KEYS, set())
+    check_keys(file, element, node, _VALVE_KEYS, set())
     rated = positive(file, f"{element}.rated_flow_lpm", node["rated_flow_lpm"], high=1e4)
     deadband = number(file, f"{element}.deadband", node["deadband"], low=0.0, high=0.5)
     saturation = positive(file, f"{element}.saturation", node["saturation"], high=1.0)
@@ -198,7 +198,7 @@ def _encoder(file: Path, element: str, node: Any, prismatic: bool, index: int, c
             right = "counts_per_m" if prismatic else "counts_per_rev"
             kind = "prismatic" if prismatic else "revolute"
             raise DescriptionError(file, f"{element}.{wrong}", f"the joint is {kind}: give {right}")
-    _check_keys(file, element, node, keys, set())
+    check_keys(file, element, node, keys, set())
     if prismatic:
         counts = positive(file, f"{element}.counts_per_m", node["counts_per_m"], high=1e12)
         step = 1.0 / counts

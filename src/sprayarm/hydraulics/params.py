@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from sprayarm.errors import DescriptionError
 from sprayarm.hydraulics._actuators import BAR, LPM, MIN_PIVOT_ANGLE_DEG, Columns, parse_actuator, positive
 from sprayarm.hydraulics.geometry import LEVER, ROTARY, TELESCOPE
-from sprayarm.robot.description import _check_keys, read_parameter_file
+from sprayarm.robot.description import check_keys, read_parameter_file
 from sprayarm.robot.model import Robot
 
 FloatArray = NDArray[np.float64]
@@ -113,9 +113,9 @@ def load_hydraulics(robot: Robot) -> HydraulicParams:
 
 def parse_hydraulics(file: Path, node: Any, robot: Robot) -> HydraulicParams:
     """The `hydraulics:` section `node`, resolved against the robot's kinematic joints."""
-    _check_keys(file, "hydraulics", node, {"pump", "actuators"}, set())
+    check_keys(file, "hydraulics", node, {"pump", "actuators"}, set())
     pump_node = node["pump"]
-    _check_keys(file, "hydraulics.pump", pump_node, {"max_flow_lpm", "pressure_bar"}, set())
+    check_keys(file, "hydraulics.pump", pump_node, {"max_flow_lpm", "pressure_bar"}, set())
     pump = Pump(
         max_flow_m3s=positive(file, "hydraulics.pump.max_flow_lpm", pump_node["max_flow_lpm"], high=1e4)
         * LPM,

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.errors import InputError
+from sprayarm.errors import InputError, PointCloudError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -44,16 +44,6 @@ SCALE_RANGE_M = (1e-6, 1e-2)
 BOUND_M = 1000.0
 #: Column names of the CSV format.
 CSV_HEADER = ("x_m", "y_m", "z_m", "thickness_mm")
-
-
-class PointCloudError(InputError):
-    """A point-cloud file is missing, truncated, corrupt, in the wrong units or out of
-    bounds. The message names the file, the problem and the offending value or row."""
-
-    def __init__(self, file: object, problem: str) -> None:
-        self.file = str(file)
-        self.problem = problem
-        super().__init__(f"{self.file}: {problem}")
 
 
 def _optional(name: str, value: Any, count: int, dtype: type) -> NDArray[Any] | None:

@@ -6,6 +6,7 @@ plan = plan_area(model, station_from_m=7, station_to_m=9, angle_from_rad=0.6,
 plan.path.x, plan.pump_on                                # (N, 5) task poses at 1 ms
 """
 
-from sprayarm.plan.area import AreaPlan, jets_of, plan_area, task_pose
+from sprayarm.plan.area import AreaPlan, plan_area
+from sprayarm.plan.scan import ScanProgram, scan_program
 
-__all__ = ["AreaPlan", "jets_of", "plan_area", "task_pose"]
+__all__ = ["AreaPlan", "ScanProgram", "plan_area", "scan_program"]

@@ -46,14 +46,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.resolve import solve_constrained
-from sprayarm.sim.trajectory import (
+from sprayarm.plan.paths import (
     PathTable,
     path_table_from,
     ramped_distances,
     resample_with_ramps,
     sample_count,
 )
+from sprayarm.resolve import constrained_seed, solve_constrained
+from sprayarm.robot.jet import jets_of, task_pose, task_poses
 from sprayarm.spray.model import SprayModel, raster_ripple
 from sprayarm.tunnel.wall_model import WallModel
 
@@ -126,20 +127,6 @@ class AreaPlan:
         return float(self.pass_speeds_m_s.max()) if len(self.pass_speeds_m_s) else math.nan
 
 
-def task_pose(position: FloatArray, jet: FloatArray) -> FloatArray:
-    """[x, y, z, alpha, beta] of a nozzle at `position` (3,) with unit `jet` (3,)."""
-    beta = math.asin(min(1.0, max(-1.0, float(jet[0]))))
-    alpha = math.atan2(-float(jet[1]), float(jet[2]))
-    return np.array([position[0], position[1], position[2], alpha, beta])
-
-
-def jets_of(poses: Any) -> FloatArray:
-    """Unit jets (N, 3) of task poses (N, 5): the third column of Rx(alpha) Ry(beta)."""
-    x = np.asarray(poses, dtype=float)
-    alpha, beta = x[:, 3], x[:, 4]
-    return np.column_stack([np.sin(beta), -np.sin(alpha) * np.cos(beta), np.cos(alpha) * np.cos(beta)])
-
-
 @dataclass(frozen=True)
 class _Segment:
     """A sprayed piece of a pass: stations (K,), aim points on the wall (K, 3) and
@@ -205,13 +192,10 @@ def _retract(pose: FloatArray, distance: float) -> FloatArray:
     return out
 
 
-def task_poses(points: FloatArray, normals: FloatArray, stand_off: float) -> FloatArray:
-    """task_pose of nozzles `stand_off` along each inward normal (N, 3) from the wall
+def nozzle_poses(points: FloatArray, normals: FloatArray, stand_off: float) -> FloatArray:
+    """Task poses of nozzles `stand_off` along each inward normal (N, 3) from the wall
     points (N, 3), the jet against the normal."""
-    jets = -normals
-    beta = np.arcsin(np.clip(jets[:, 0], -1.0, 1.0))
-    alpha = np.arctan2(-jets[:, 1], jets[:, 2])
-    return np.column_stack([points + stand_off * normals, alpha, beta])
+    return task_poses(points + stand_off * normals, -normals)
 
 
 def _timed_segment(model: WallModel, segment: _Segment, speed: float, stand_off: float) -> FloatArray:
@@ -223,7 +207,7 @@ def _timed_segment(model: WallModel, segment: _Segment, speed: float, stand_off:
     # interpolated poses: the fallback where the wall is unknown between two known samples
     poses = np.column_stack([np.interp(distance, arc, segment.poses[:, r]) for r in range(5)])
     points, normals, known = model.surfaces(stations, np.full(len(stations), segment.angle_rad))
-    poses[known] = task_poses(points[known], normals[known], stand_off)
+    poses[known] = nozzle_poses(points[known], normals[known], stand_off)
     return poses
 
 
@@ -343,8 +327,7 @@ def _unreachable(robot: Any, poses: list[FloatArray]) -> list[FloatArray]:
         for q3 in REACH_Q3_M:
             seed = seeds.get(q3)
             if seed is None:
-                seed = np.zeros(robot.n_joints)
-                seed[2], seed[3] = q3, 1.0 / 6.0
+                seed = constrained_seed(robot, q3)
             result = solve_constrained(robot, pose, seed, q3=q3)
             if result.converged and not result.violated_limits:
                 seeds[q3], reached = result.q, True

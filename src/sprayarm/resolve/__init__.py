@@ -1,6 +1,13 @@
 """Redundancy resolution: task command -> joints (paper 3.1 and 3.2)."""
 
-from sprayarm.resolve.constrained import ConstrainedSolver, IkResult, solve_constrained
+from sprayarm.resolve.constrained import ConstrainedSolver, IkResult, constrained_seed, solve_constrained
 from sprayarm.resolve.nullspace import NullSpaceResolver, StepResult
 
-__all__ = ["ConstrainedSolver", "IkResult", "NullSpaceResolver", "StepResult", "solve_constrained"]
+__all__ = [
+    "ConstrainedSolver",
+    "IkResult",
+    "NullSpaceResolver",
+    "StepResult",
+    "constrained_seed",
+    "solve_constrained",
+]

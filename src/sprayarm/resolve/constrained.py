@@ -89,7 +89,7 @@ class ConstrainedSolver:
         )
         packed = np.concatenate([robot.packed, params])
         packed.setflags(write=False)
-        self._packed = packed
+        self.packed = packed  # read-only: the model, then the solver settings, for the kernels
         self._n = n
         self._names = robot.joint_names
 
@@ -103,7 +103,7 @@ class ConstrainedSolver:
         q = np.empty(self._n)
         try:
             status, iterations, residual, cos_beta, mask = _newton_kernel(
-                x_target, q_seed, hold_value, self._packed, q
+                x_target, q_seed, hold_value, self.packed, q
             )
         except TypeError:
             status, iterations, residual, cos_beta, mask = self._checked_call(x_target, q_seed, hold_value, q)
@@ -145,7 +145,7 @@ class ConstrainedSolver:
         if abs(x_target[4]) > np.pi / 2:
             raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
         result: tuple[float, float, float, float, float] = _newton_kernel(
-            x_target, q_seed, hold_value, self._packed, q_out
+            x_target, q_seed, hold_value, self.packed, q_out
         )
         if result[0] not in _OUTCOMES:  # pragma: no cover - the checks above cover the kernel's
             raise_input_error(int(result[0]), ())
@@ -172,6 +172,28 @@ def _reason(status: int, iterations: int, residual: float) -> str:
             " (target probably unreachable)"
         )
     return f"status {status}"
+
+
+def constrained_seed(robot: Robot, q3: float = 0.0) -> FloatArray:
+    """A seed (n,) for solve_constrained from the home pose: the held joint of the
+    description (eq. 5) at q3, and each other static constraint met by its joint of the
+    largest coefficient (the later one on a tie), the rest at 0. For the sc30: q3 on
+    telescope 1 and q4 = 1/6 (eq. 4 at q2 = 0)."""
+    seed = np.zeros(robot.n_joints)
+    constraints = robot.redundancy.static_constraints
+    for constraint in constraints:
+        if constraint.hold_joint >= 0:
+            seed[constraint.hold_joint] = q3
+    for constraint in constraints:
+        if constraint.hold_joint >= 0:
+            continue
+        weights = np.abs(constraint.coefficients)
+        if not weights.any():
+            continue
+        joint = int(len(weights) - 1 - np.argmax(weights[::-1]))
+        rest = float(constraint.coefficients @ seed) - constraint.coefficients[joint] * seed[joint]
+        seed[joint] = 0.0 - (constraint.constant + rest) / constraint.coefficients[joint]  # never -0.0
+    return seed
 
 
 def solve_constrained(robot: Robot, x_target: Any, q_seed: Any, q3: float | None = None) -> IkResult:

@@ -24,9 +24,9 @@ from sprayarm.robot.kernels import (
     OK,
     PRISMATIC_CODE,
     TIP_STRIDE,
-    _chain,
-    _task_rows,
+    chain_inline,
     check_vector,
+    task_rows_inline,
 )
 
 # statuses beyond OK / BAD_LENGTH / NOT_FINITE of the kinematics kernels; the argument
@@ -112,8 +112,8 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
     x = small[10]
     xc = small[11]
     jp = small[12]
-    pose = _chain(q, model, jac6)
-    cosb = _task_rows(pose, jac6, x, jac)
+    pose = chain_inline(q, model, jac6)
+    cosb = task_rows_inline(pose, jac6, x, jac)
     for i in range(n):
         qdot[i] = 0.0
     if not cosb > 1e-9:
@@ -299,8 +299,8 @@ def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  
     n = int(model[0])
     m = int(params[0])
     hold = int(params[1])
-    pose = _chain(q, model, jac6)
-    _task_rows(pose, jac6, x, jac)
+    pose = chain_inline(q, model, jac6)
+    task_rows_inline(pose, jac6, x, jac)
     for r in range(5):
         err = x[r] - x_target[r]
         if r == 3:

@@ -121,19 +121,19 @@ class NullSpaceResolver:
         )
         packed = np.concatenate([robot.packed, params])
         packed.setflags(write=False)
-        self._packed = packed
+        self.packed = packed  # read-only: the model, then the resolver settings, for the kernels
 
     def _call(self, q: Any, xdot: Any, x_ref: Any) -> tuple[FloatArray, int]:
         qdot = np.empty(self._n)
         ref = _NO_REFERENCE if x_ref is None else x_ref
         try:
-            status = _step_kernel(q, xdot, ref, self._packed, qdot)
+            status = _step_kernel(q, xdot, ref, self.packed, qdot)
         except TypeError:
             q = _validate.vector("q", q, self._n)
             xdot = _validate.vector("xdot", xdot, 5, what="task velocity [m/s, rad/s]")
             if x_ref is not None:
                 ref = _validate.vector("x_ref", ref, 5, what="[x, y, z, alpha, beta]")
-            status = _step_kernel(q, xdot, ref, self._packed, qdot)
+            status = _step_kernel(q, xdot, ref, self.packed, qdot)
         if status % 10 in _INPUT_ERRORS:
             raise_input_error(
                 status,
@@ -154,7 +154,7 @@ class NullSpaceResolver:
         """
         qdot = np.empty(self._n)
         try:  # the fast path: arrays of the right type; the kernel checks the values
-            status = _step_kernel(q, xdot, _NO_REFERENCE if x_ref is None else x_ref, self._packed, qdot)
+            status = _step_kernel(q, xdot, _NO_REFERENCE if x_ref is None else x_ref, self.packed, qdot)
         except TypeError:
             return self._call(q, xdot, x_ref)[0]
         if status and status % 10 in _INPUT_ERRORS:

@@ -76,7 +76,7 @@ class ParameterFile:
     raw_scanner: Mapping[str, Any] | None  # read by sprayarm.tunnel.scanner_from_mapping
 
 
-def _check_keys(file: Path, element: str, node: Any, required: set[str], optional: set[str]) -> None:
+def check_keys(file: Path, element: str, node: Any, required: set[str], optional: set[str]) -> None:
     if not isinstance(node, Mapping):
         raise DescriptionError(file, element, f"expected a mapping, got {node!r}")
     unknown = set(node) - required - optional
@@ -130,7 +130,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise DescriptionError(path, "YAML", str(err).replace("\n", " ")) from err
-    _check_keys(
+    check_keys(
         path,
         "top level",
         doc,
@@ -143,7 +143,7 @@ def read_parameter_file(path: Path) -> ParameterFile:
     circling = None
     if doc.get("nozzle_circling") is not None:
         node = doc["nozzle_circling"]
-        _check_keys(path, "nozzle_circling", node, {"joint"}, {"frequency_hz", "cone_half_angle_deg"})
+        check_keys(path, "nozzle_circling", node, {"joint"}, {"frequency_hz", "cone_half_angle_deg"})
         circling = NozzleCircling(
             joint=str(node["joint"]),
             frequency_hz=number(
@@ -183,7 +183,7 @@ def _constraint(
 ) -> LinearConstraint:
     n = len(joint_names)
     if not nullspace and isinstance(node, Mapping) and "hold" in node:
-        _check_keys(file, element, node, {"hold"}, {"name"})
+        check_keys(file, element, node, {"hold"}, {"name"})
         hold = _joint_index(file, f"{element}.hold", node["hold"], joint_names)
         coefficients = np.zeros(n)
         coefficients[hold] = 1.0
@@ -194,7 +194,7 @@ def _constraint(
             hold_joint=hold,
         )
     required = {"coefficients"} | ({"drive", "gain"} if nullspace else set())
-    _check_keys(file, element, node, required, {"name", "constant"})
+    check_keys(file, element, node, required, {"name", "constant"})
     coefficients = np.zeros(n)
     raw = node["coefficients"]
     if not isinstance(raw, Mapping) or not raw:
@@ -226,7 +226,7 @@ def _check_independent(file: Path, element: str, constraints: tuple[LinearConstr
 
 def parse_redundancy(file: Path, node: Any, joint_names: tuple[str, ...]) -> Redundancy:
     """The redundancy section, resolved against the kinematic joint names."""
-    _check_keys(
+    check_keys(
         file,
         "redundancy",
         node,

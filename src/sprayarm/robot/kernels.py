@@ -121,7 +121,7 @@ def _compose(model, b, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz):
 
 
 @nb.njit(cache=True, inline="always")
-def _chain(q, model, jac6):  # type: ignore[no-untyped-def]
+def chain_inline(q, model, jac6):  # type: ignore[no-untyped-def]
     """Walk the chain. Fills jac6 (6, n) (rows [v; omega] in O, v of the tip origin) and
     returns the tip pose as (r00, r01, ..., r22, px, py, pz)."""
     n = int(model[0])
@@ -223,7 +223,7 @@ def _chain(q, model, jac6):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, inline="always")
-def _task_rows(pose, jac6, x, jac5):  # type: ignore[no-untyped-def]
+def task_rows_inline(pose, jac6, x, jac5):  # type: ignore[no-untyped-def]
     """Task coordinates x (5,) and the analytic Jacobian jac5 (5, n) from the tip pose and
     jac6. Returns cos(beta) = hypot(d_y, d_z); the angle rows are undefined at 0."""
     n = jac6.shape[1]
@@ -276,7 +276,7 @@ def forward_kernel(q, model, pose_out):  # type: ignore[no-untyped-def]
     if status != OK:
         return status
     jac6 = np.empty((6, q.shape[0]))
-    pose = _chain(q, model, jac6)
+    pose = chain_inline(q, model, jac6)
     for r in range(3):
         for c in range(3):
             pose_out[r, c] = pose[3 * r + c]
@@ -292,7 +292,7 @@ def geometric_jacobian_kernel(q, model, jac6_out):  # type: ignore[no-untyped-de
     status = check_vector(q, int(model[0]))
     if status != OK:
         return status
-    _chain(q, model, jac6_out)
+    chain_inline(q, model, jac6_out)
     return OK
 
 
@@ -303,8 +303,8 @@ def task_kernel(q, model, x_out, jac5_out):  # type: ignore[no-untyped-def]
     if status != OK:
         return status
     jac6 = np.empty((6, q.shape[0]))
-    pose = _chain(q, model, jac6)
-    _task_rows(pose, jac6, x_out, jac5_out)
+    pose = chain_inline(q, model, jac6)
+    task_rows_inline(pose, jac6, x_out, jac5_out)
     return OK
 
 
@@ -322,5 +322,5 @@ def task_batch_kernel(qs, model, xs_out, jacs_out, blocks):  # type: ignore[no-u
     for block in nb.prange(blocks):
         jac6 = np.empty((6, n))
         for k in range(block * count // blocks, (block + 1) * count // blocks):
-            pose = _chain(qs[k], model, jac6)
-            _task_rows(pose, jac6, xs_out[k], jacs_out[k])
+            pose = chain_inline(qs[k], model, jac6)
+            task_rows_inline(pose, jac6, xs_out[k], jacs_out[k])

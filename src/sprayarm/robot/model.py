@@ -212,10 +212,9 @@ def _from_chain(
     exclude = (circling.joint,) if circling else ()
     chain = load_chain(chain_file, base_link=base_link, tip_link=tip_link, exclude=exclude)
     tip = chain.tip
-    if raw_redundancy is None:
+    if raw_redundancy is None or parameter_path is None:
         redundancy = default_redundancy(len(chain.joint_names))
     else:
-        assert parameter_path is not None
         redundancy = parse_redundancy(parameter_path, raw_redundancy, chain.joint_names)
     return Robot(
         name=name or chain.robot_name,

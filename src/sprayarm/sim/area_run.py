@@ -36,13 +36,13 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.errors import InputError
-from sprayarm.plan import AreaPlan, jets_of, plan_area
+from sprayarm.errors import InputError, ScenarioError
+from sprayarm.plan import AreaPlan, plan_area, scan_program
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
-from sprayarm.sim.layer import Area, Layer, layer_grid, layer_summary, measure_layer, stats_dict
+from sprayarm.robot.jet import jets_of
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, ScenarioError, TunnelSpec
+from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, TunnelSpec
 from sprayarm.spray import (
     Deposition,
     SprayModel,
@@ -51,6 +51,7 @@ from sprayarm.spray import (
     triangle_cells,
     zone_statistics,
 )
+from sprayarm.spray.layer import Area, Layer, layer_grid, layer_summary, measure_layer, stats_dict
 from sprayarm.tunnel import (
     Alignment,
     LaserScanner,
@@ -62,7 +63,6 @@ from sprayarm.tunnel import (
     circular_profile,
     horseshoe_profile,
     measure,
-    scan_program,
     scanner_from_mapping,
     t_profile,
 )
@@ -246,7 +246,10 @@ def target_thickness(scenario: Scenario) -> float:
 def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
     """The area figures of summary.json (thickness from the scans unless named deposited)."""
     area = area_run.scenario.trajectory
-    assert isinstance(area, AreaPath | AutomaticPath)
+    if not isinstance(area, AreaPath | AutomaticPath):
+        raise ScenarioError(
+            f"trajectory kind {area.kind!r}: an area figure needs an 'area' or 'automatic' trajectory"
+        )
     plan = area_run.plan
     before = area_run.scan_before.counts()
     summary: dict[str, Any] = {"status": area_run.status}
@@ -504,7 +507,8 @@ def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:
 def concrete_on(run: RunResult, plan: AreaPlan) -> BoolArray:
     """Per control tick: the plan's pump is on at the path sample reached and the path
     advanced since the previous tick."""
-    assert plan.path is not None
+    if plan.path is None:  # a refused plan has no path: no concrete
+        return np.zeros(len(run.path_s), dtype=np.bool_)
     step = float(plan.path.s[1] - plan.path.s[0])
     index = np.clip(np.rint(run.path_s / step).astype(np.int64), 0, len(plan.pump_on) - 1)
     advancing = np.concatenate([[False], np.diff(run.path_s) > 0.0])

@@ -30,14 +30,14 @@ from numpy.typing import NDArray
 
 from sprayarm.control import CommandWatchdog
 from sprayarm.control.automatic import AutomaticConfig, automatic_poses, wall_deviations
-from sprayarm.errors import InputError
-from sprayarm.plan import jets_of
+from sprayarm.errors import InputError, ScenarioError
+from sprayarm.io.streams import Stream, read_stream
+from sprayarm.plan.paths import path_table_from
 from sprayarm.robot import Robot, load_robot
+from sprayarm.robot.jet import jets_of
 from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS, AreaRun, finish, run_status, spray_and_rescan, survey
 from sprayarm.sim.run import RunResult, run_scenario
-from sprayarm.sim.scenario import AutomaticPath, Scenario, ScenarioError
-from sprayarm.sim.stream import Stream, read_stream
-from sprayarm.sim.trajectory import path_table_from
+from sprayarm.sim.scenario import AutomaticPath, Scenario
 from sprayarm.spray import SprayModel
 from sprayarm.tunnel import RockWall
 

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.resolve import NullSpaceResolver, solve_constrained
+from sprayarm.errors import ScenarioError
+from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
@@ -34,7 +35,6 @@ from sprayarm.sim.scenario import (
     AutomaticPath,
     Method,
     Scenario,
-    ScenarioError,
     StreamPath,
     load_scenario,
 )
@@ -121,8 +121,7 @@ def section_reach(
     if method == "constrained":
         for q3 in (0.0, 0.6, 1.2, 1.85):
             for side in (range(crown, points), range(crown, -1, -1)):
-                seed = np.zeros(robot.n_joints)
-                seed[3], seed[2] = 1.0 / 6.0, q3
+                seed = constrained_seed(robot, q3)
                 for k in side:
                     result = solve_constrained(robot, on_wall[k], seed, q3=q3)
                     if result.converged and not result.violated_limits and above_road[k]:
@@ -130,9 +129,7 @@ def section_reach(
                         seed = result.q
     else:
         resolver = NullSpaceResolver(robot)
-        seed = np.zeros(robot.n_joints)
-        seed[3], seed[2] = 1.0 / 6.0, 0.6
-        start = solve_constrained(robot, on_wall[crown], seed, q3=0.6)
+        start = solve_constrained(robot, on_wall[crown], constrained_seed(robot, 0.6), q3=0.6)
         for side in (range(crown, points), range(crown, -1, -1)):
             q = start.q.copy()
             for k in side:

@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.resolve import NullSpaceResolver, solve_constrained
+from sprayarm.plan import paths as trajectory
+from sprayarm.plan.paths import PathTable, Wall
+from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.reference import task_error
-from sprayarm.sim import trajectory
-from sprayarm.sim.trajectory import PathTable, Wall
 
 FloatArray = NDArray[np.float64]
 
@@ -85,9 +85,7 @@ def run_demo(robot: Robot | None = None, *, path: WallPath | None = None) -> Dem
     resolver = NullSpaceResolver(robot)
     dt = float(table.s[1] - table.s[0])
     # start pose: paper 3.1 from the home pose, telescope 1 at a third of its stroke
-    seed = np.zeros(robot.n_joints)
-    seed[3] = 1.0 / 6.0
-    start = solve_constrained(robot, table.x[0], seed, q3=0.6)
+    start = solve_constrained(robot, table.x[0], constrained_seed(robot, 0.0), q3=0.6)
     if not start.converged:
         raise RuntimeError(f"the demo's start pose was not found: {start.reason}")
     q = start.q.copy()

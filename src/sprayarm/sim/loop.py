@@ -39,7 +39,7 @@ from sprayarm.hydraulics.kernels import (
 )
 from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
 from sprayarm.resolve.saturation import task_scale
-from sprayarm.robot.kernels import _chain, _task_rows
+from sprayarm.robot.kernels import chain_inline, task_rows_inline
 
 # scalar log columns
 LOG_T = 0  # time [s]
@@ -190,8 +190,8 @@ def run_loop(  # type: ignore[no-untyped-def]
     for k in range(k_start, min(k_stop, steps) + 1):
         # log the state at the start of tick k
         at_end = _reference(path_x, path_dxds, ds, s, x_ref, dxds)
-        pose = _chain(q_true, resolver_packed, jac6)
-        _task_rows(pose, jac6, x_true, jac5)
+        pose = chain_inline(q_true, resolver_packed, jac6)
+        task_rows_inline(pose, jac6, x_true, jac5)
         err_p = 0.0
         for r in range(3):
             err_p += (x_true[r] - x_ref[r]) ** 2

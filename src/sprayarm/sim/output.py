@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import html
 import json
 import math
 from dataclasses import replace
@@ -12,13 +11,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.sim.report import write_report
 from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
 if TYPE_CHECKING:
     from sprayarm.sim.area_run import AreaRun
-    from sprayarm.sim.layer import MeasuredLayer
+    from sprayarm.sim.layer_files import MeasuredLayer
 
-REPORT_POINTS = 4000  # samples per trace in report.html
 AREA_TIMESERIES_EVERY = 10  # an area run's time series is written at a tenth of the control rate
 
 
@@ -91,71 +90,6 @@ def write_summary(summary: dict[str, Any], path: Path) -> Path:
     return path
 
 
-def write_report(result: RunResult, path: Path, *, sections: tuple[str, ...] = ()) -> Path:
-    """report.html: joints, flows against the pump limit, tracking error, oil; then the
-    HTML `sections` (fragments that use the page's plotly.js)."""
-    import plotly.graph_objects as go
-    from plotly.subplots import make_subplots
-
-    step = max(1, len(result.time_s) // REPORT_POINTS)
-    t = result.time_s[::step]
-    figure = make_subplots(
-        rows=4,
-        cols=1,
-        shared_xaxes=True,
-        vertical_spacing=0.05,
-        subplot_titles=(
-            "joint positions [rad, m]",
-            "oil flows against the pump limit [L/min]",
-            "tracking error [mm] and jet angle error [deg]",
-            "oil used [L] and path speed factor",
-        ),
-    )
-    for i, name in enumerate(result.joint_names):
-        figure.add_trace(go.Scatter(x=t, y=result.q[::step, i], name=name, legendgroup="q"), row=1, col=1)
-    flows = np.abs(result.flows_m3s[::step]) * M3S_TO_LPM
-    for i, name in enumerate(result.joint_names):
-        figure.add_trace(
-            go.Scatter(x=t, y=flows[:, i], name=f"flow {name}", stackgroup="flow", legendgroup="flow"),
-            row=2,
-            col=1,
-        )
-    limit = np.full(len(t), result.pump_limit_m3s * M3S_TO_LPM)
-    figure.add_trace(
-        go.Scatter(x=t, y=limit, name="pump limit", line={"dash": "dash", "color": "black"}), row=2, col=1
-    )
-    figure.add_trace(
-        go.Scatter(x=t, y=result.position_error_m[::step] * 1e3, name="position error [mm]"), row=3, col=1
-    )
-    figure.add_trace(
-        go.Scatter(x=t, y=np.degrees(result.angle_error_rad[::step]), name="angle error [deg]"), row=3, col=1
-    )
-    dt = float(result.time_s[1] - result.time_s[0]) if len(result.time_s) > 1 else 0.0
-    oil = np.cumsum(np.abs(result.flows_m3s).sum(axis=1)) * dt * 1000.0
-    figure.add_trace(go.Scatter(x=t, y=oil[::step], name="oil used [L]"), row=4, col=1)
-    figure.add_trace(
-        go.Scatter(x=t, y=(result.sigma * result.mu)[::step], name="path speed factor"), row=4, col=1
-    )
-    figure.update_xaxes(title_text="time [s]", row=4, col=1)
-    summary = result.summary
-    figure.update_layout(
-        height=1400,
-        title=(
-            f"{result.scenario.name}: {summary['method']},"
-            f" max error {summary['tracking_error_max_m'] * 1e3:.2f} mm,"
-            f" oil {summary['oil_l']:.1f} L, peak pump demand {summary['peak_pump_demand_lpm']:.0f} L/min"
-        ),
-    )
-    body = figure.to_html(full_html=False, include_plotlyjs=True, div_id="run") + "".join(sections)
-    title = html.escape(result.scenario.name)
-    path.write_text(
-        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{title}</title></head>'
-        f"<body>{body}</body></html>",
-        encoding="utf-8",
-    )
-    return path
-
-
 def write_run(result: RunResult, out_dir: Path, *, fmt: str = "csv") -> dict[str, Path]:
     """All files of a run into out_dir (created)."""
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -175,7 +109,7 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     from sprayarm.io import PointCloud, write_csv, write_las, write_ply
     from sprayarm.io.thickness_map import thickness_section
     from sprayarm.sim.area_run import target_thickness
-    from sprayarm.sim.layer import layer_at_points
+    from sprayarm.spray.layer import layer_at_points
 
     out_dir.mkdir(parents=True, exist_ok=True)
     before = area_run.scan_before
@@ -225,9 +159,10 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
 
 
 def area_zones(area_run: AreaRun) -> dict[str, NDArray[np.bool_]]:
-    from sprayarm.sim.layer import zones
+    from sprayarm.spray.layer import zones
 
-    assert area_run.layer is not None
+    if area_run.layer is None:
+        return {}
     return zones(area_run.layer, area_run.scenario.trajectory, area_run.grid)  # type: ignore[arg-type]
 
 
@@ -235,7 +170,7 @@ def write_layer_files(measured: MeasuredLayer, out_dir: Path) -> dict[str, Path]
     """The files of `sprayarm layer`: summary.json, the after scan with the layer per
     point (thickness.las, .ply, .csv) and thickness.html (the zone table and the maps)."""
     from sprayarm.io import PointCloud, write_csv, write_las, write_ply, write_thickness_html
-    from sprayarm.sim.layer import layer_at_points, zones
+    from sprayarm.spray.layer import layer_at_points, zones
 
     out_dir.mkdir(parents=True, exist_ok=True)
     layer = measured.layer

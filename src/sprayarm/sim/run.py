@@ -18,13 +18,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.control import ControlUnit, Mode, UnitOutput
+from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
-from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, solve_constrained
+from sprayarm.plan.paths import PathTable
+from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
-from sprayarm.sim.scenario import Event, Scenario, ScenarioError, scenario_to_mapping
-from sprayarm.sim.trajectory import PathTable
+from sprayarm.sim.scenario import Event, Scenario, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
@@ -85,10 +86,7 @@ def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> F
 
 
 def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
-    seed = np.zeros(robot.n_joints)
-    seed[3] = 1.0 / 6.0  # eq. (4) at q2 = 0
-    seed[2] = q3
-    result = solve_constrained(robot, x_start, seed, q3=q3)
+    result = solve_constrained(robot, x_start, constrained_seed(robot, q3), q3=q3)
     if not result.converged:
         raise ScenarioError(
             f"the start pose {np.round(x_start, 3).tolist()} is not reachable: {result.reason}"
@@ -273,8 +271,8 @@ def run_scenario(
             k_stop,
             dt,
             scenario.plant_substeps,
-            resolver._packed,
-            solver._packed,
+            resolver.packed,
+            solver.packed,
             scenario.q3_start_m,
             hyd_packed,
             caps,

@@ -28,16 +28,12 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from sprayarm.errors import InputError
-from sprayarm.sim import trajectory as paths
-from sprayarm.sim.units import UnitError, parse_quantity
+from sprayarm.errors import ScenarioError, UnitError
+from sprayarm.plan import paths
+from sprayarm.units import parse_quantity
 
 FORMAT = "sprayarm-scenario/1"
 Method = Literal["nullspace", "constrained"]
-
-
-class ScenarioError(InputError):
-    """A scenario file or value that is not valid; names the file, line and field."""
 
 
 @dataclass(frozen=True)
@@ -78,7 +74,7 @@ class RasterPath:
 
 @dataclass(frozen=True)
 class StreamPath:
-    """A recorded space-mouse stream (sim.stream) from a start pose [m, rad]."""
+    """A recorded space-mouse stream (io.streams) from a start pose [m, rad]."""
 
     file: Path
     start: tuple[float, float, float, float, float]
@@ -141,7 +137,7 @@ class AreaPath:
 @dataclass(frozen=True)
 class AutomaticPath:
     """The automatic mode (paper 1 and 5; sim.automatic_run): the arm scans the area, then
-    a recorded space-mouse stream (the sim.stream CSV; vx along the tunnel, vy along the
+    a recorded space-mouse stream (the io.streams CSV; vx along the tunnel, vy along the
     profile towards +angle, the other axes unused) moves the nozzle along the measured
     wall at the stand-off with the jet normal to it, from a start point on the wall. With
     a concrete flow the pump runs while the operator drives, and the layer is measured by
@@ -285,7 +281,8 @@ class Scenario:
             )
         if isinstance(spec, StreamPath):
             from sprayarm.control import CartesianConfig, Frame
-            from sprayarm.sim.stream import read_stream, stream_path
+            from sprayarm.io.streams import read_stream
+            from sprayarm.sim.stream import stream_path
 
             config = CartesianConfig(
                 max_linear_speed=spec.max_linear_speed_m_s,

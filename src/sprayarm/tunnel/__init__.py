@@ -14,11 +14,9 @@ if TYPE_CHECKING:
         TOO_CLOSE,
         VALID,
         ScanCloud,
-        ScanProgram,
         classify,
         measure,
         scan_cloud,
-        scan_program,
     )
     from sprayarm.tunnel.mesh import (
         WallMesh,
@@ -34,7 +32,6 @@ if TYPE_CHECKING:
         two_radius_profile,
     )
     from sprayarm.tunnel.profile_file import (
-        ProfileFileError,
         load_profile_csv,
     )
     from sprayarm.tunnel.raycast import (
@@ -68,13 +65,11 @@ _EXPORTS = {
     "MeshIndex": "sprayarm.tunnel.raycast",
     "ScanCloud": "sprayarm.tunnel.measuring",
     "Profile": "sprayarm.tunnel.profile",
-    "ProfileFileError": "sprayarm.tunnel.profile_file",
     "RayHits": "sprayarm.tunnel.raycast",
     "RockWall": "sprayarm.tunnel.wall",
     "Roughness": "sprayarm.tunnel.roughness",
     "SMOOTH": "sprayarm.tunnel.roughness",
     "Scan": "sprayarm.tunnel.scanner",
-    "ScanProgram": "sprayarm.tunnel.measuring",
     "ScannerMount": "sprayarm.tunnel.scanner",
     "ScannerSpec": "sprayarm.tunnel.scanner",
     "Segment": "sprayarm.tunnel.profile",
@@ -90,7 +85,6 @@ _EXPORTS = {
     "load_profile_csv": "sprayarm.tunnel.profile_file",
     "measure": "sprayarm.tunnel.measuring",
     "scan_cloud": "sprayarm.tunnel.measuring",
-    "scan_program": "sprayarm.tunnel.measuring",
     "scanner_from_mapping": "sprayarm.tunnel.scanner",
     "t_profile": "sprayarm.tunnel.profile",
     "two_radius_profile": "sprayarm.tunnel.profile",
@@ -107,13 +101,11 @@ __all__ = [
     "LaserScanner",
     "MeshIndex",
     "Profile",
-    "ProfileFileError",
     "RayHits",
     "RockWall",
     "Roughness",
     "Scan",
     "ScanCloud",
-    "ScanProgram",
     "ScannerMount",
     "ScannerSpec",
     "Segment",
@@ -126,7 +118,6 @@ __all__ = [
     "load_profile_csv",
     "measure",
     "scan_cloud",
-    "scan_program",
     "scanner_from_mapping",
     "t_profile",
     "two_radius_profile",

@@ -1,7 +1,7 @@
 """The curve of a tunnel cross-section: a closed chain of lines and circular arcs in the
 (y, z) plane of frame O (y left, z up, the road at z = 0, the tunnel axis at y = 0).
 
-A profile runs in the order of the wall angle theta of `sprayarm.sim.trajectory.Wall`
+A profile runs in the order of the wall angle theta of `sprayarm.plan.paths.Wall`
 (0 at the crown, positive towards +y): from the road up the right wall (-y), over the
 crown and down the left wall (+y). In a plot with y to the right and z up that is
 clockwise, so the signed area of the chain is negative.

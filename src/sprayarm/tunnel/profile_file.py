@@ -17,24 +17,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.errors import InputError
+from sprayarm.errors import ProfileFileError
 from sprayarm.tunnel._curve import Profile, line
 
 #: Column headers accepted and the factor to metres.
 UNITS = {("y_m", "z_m"): 1.0, ("y_mm", "z_mm"): 1e-3}
 #: Largest |y| or |z| accepted [m]: beyond any tunnel.
 MAX_COORDINATE_M = 100.0
-
-
-class ProfileFileError(InputError):
-    """A profile file that is not valid; names the file, the line and the value."""
-
-    def __init__(self, file: object, line_number: int, value: str, problem: str) -> None:
-        self.file = str(file)
-        self.line = line_number
-        self.value = value
-        self.problem = problem
-        super().__init__(f"{self.file}: line {line_number}: {problem} (value {value!r})")
 
 
 def _header(path: Path, number: int, text: str) -> float:

@@ -5,15 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from sprayarm.sim._common import Outcome, Row, verdict
-from sprayarm.sim._timing import fresh_process_figures
+from sprayarm.bench._common import Outcome, Row, verdict
+from sprayarm.bench._timing import fresh_process_figures
 
 REALTIME_TARGET = 200.0
 MEMORY_TARGET_MB = 500.0
 # the crown arc of scenarios/crown-arc.yaml at the speed that makes it last about 60 s
 LOOP_CODE = """
 import json, time
-from sprayarm.sim._machine import peak_mb
+from sprayarm.bench._machine import peak_mb
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import ArcPath, Scenario
 scenario = Scenario(name="bench-60s", seed=1, control_rate_hz=1000.0, plant_substeps=4,

@@ -8,8 +8,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.bench._timing import format_time
 from sprayarm.robot.model import Robot
-from sprayarm.sim._timing import format_time
 
 FloatArray = NDArray[np.float64]
 

@@ -2,7 +2,7 @@
 anchors (NumPy reference, Pinocchio, roboticstoolbox), measured in the same run and
 printed as one table. It never asserts a time; it says which targets are met.
 
-    python -m sprayarm.sim.bench [--quick] [--json PATH]
+    python -m sprayarm.bench [--quick] [--json PATH]
 
 Exit code 0 after a complete run (targets met or not), 1 when a cross-check failed
 (the kernel and an anchor disagree, so their times would compare different things).
@@ -22,15 +22,15 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sprayarm.sim import _machine
-from sprayarm.sim._area import bench_area, bench_wall_model
-from sprayarm.sim._batch import bench_batch
-from sprayarm.sim._common import Outcome, Row
-from sprayarm.sim._loop import bench_closed_loop
-from sprayarm.sim._newton import bench_newton
-from sprayarm.sim._startup import bench_startup
-from sprayarm.sim._step import bench_step
-from sprayarm.sim._timing import format_time, loop_overhead_ns
+from sprayarm.bench import _machine
+from sprayarm.bench._area import bench_area, bench_wall_model
+from sprayarm.bench._batch import bench_batch
+from sprayarm.bench._common import Outcome, Row
+from sprayarm.bench._loop import bench_closed_loop
+from sprayarm.bench._newton import bench_newton
+from sprayarm.bench._startup import bench_startup
+from sprayarm.bench._step import bench_step
+from sprayarm.bench._timing import format_time, loop_overhead_ns
 
 
 class Settings(NamedTuple):

@@ -10,7 +10,8 @@ import pytest
 
 import sprayarm
 from sprayarm.errors import InputError
-from sprayarm.plan import AreaPlan, jets_of, plan_area
+from sprayarm.plan import AreaPlan, plan_area
+from sprayarm.robot.jet import jets_of
 from sprayarm.spray import Deposition, ReboundCurve, SprayModel, cylinder_patch, zone_statistics
 from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from sprayarm.sim._common import Outcome, Row, anchor_row, verdict
-from sprayarm.sim._timing import format_time, time_process
+from sprayarm.bench._common import Outcome, Row, anchor_row, verdict
+from sprayarm.bench._timing import format_time, time_process
 
 STARTUP_TARGET_NS = 1e9
 STARTUP_CODE = (

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from sprayarm import InputError
+from sprayarm.plan import scan_program
 from sprayarm.tunnel import (
     INVALID,
     MISSING,
@@ -26,7 +27,6 @@ from sprayarm.tunnel import (
     classify,
     measure,
     scan_cloud,
-    scan_program,
     scanner_from_mapping,
     t_profile,
 )

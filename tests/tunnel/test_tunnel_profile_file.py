@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sprayarm import InputError
-from sprayarm.tunnel import ProfileFileError, RockWall, load_profile_csv, t_profile
+from sprayarm.errors import ProfileFileError
+from sprayarm.tunnel import RockWall, load_profile_csv, t_profile
 
 HORSESHOE = [(-4.0, 0.0), (-4.0, 3.0), (-2.0, 5.5), (0.0, 6.0), (2.0, 5.5), (4.0, 3.0), (4.0, 0.0)]
 

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sprayarm.sim.layer import Selection, layer_summary, measure_layer, measured_slope
+from sprayarm.spray.layer import Selection, layer_summary, measure_layer, measured_slope
 from sprayarm.tunnel.wall_model import WallGrid, WallModel
 
 GRID = WallGrid(7.0, 8.5, 15, 0.6, 1.4, 40, centre_y_m=0.0, centre_z_m=2.2)

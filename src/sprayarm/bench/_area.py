@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from sprayarm.bench._common import Outcome, Row, anchor_row, check_line, skipped, verdict
+from sprayarm.bench._timing import format_time, fresh_process_figures, summarise, time_calls
 from sprayarm.robot.model import Robot
-from sprayarm.sim._common import Outcome, Row, anchor_row, check_line, skipped, verdict
-from sprayarm.sim._timing import format_time, fresh_process_figures, summarise, time_calls
 
 QUERY_TARGET_NS = 10_000.0
 FIT_TARGET_NS = 100e6
@@ -22,6 +22,7 @@ SCANS = 100
 def _scanned_wall(robot: Robot) -> tuple[Any, Any, Any, Any]:
     """The rough T10.5 wall of the area scenario, 100 noisy scans of 361 beams across it
     (stations 7.0-8.98 m, the jet at 60 deg from the crown), their grid and mesh index."""
+    from sprayarm.plan import scan_program
     from sprayarm.tunnel import (
         Alignment,
         LaserScanner,
@@ -29,7 +30,6 @@ def _scanned_wall(robot: Robot) -> tuple[Any, Any, Any, Any]:
         RockWall,
         Roughness,
         measure,
-        scan_program,
         t_profile,
     )
     from sprayarm.tunnel.wall_model import WallGrid
@@ -196,7 +196,7 @@ def bench_wall_model(robot: Robot, *, blocks: int) -> Outcome:
 
 AREA_CODE = """
 import json, time
-from sprayarm.sim._machine import peak_mb
+from sprayarm.bench._machine import peak_mb
 from sprayarm.sim.area_run import run_area_spray
 from sprayarm.sim.compare import scenarios_dir
 from sprayarm.sim.scenario import load_scenario

@@ -6,10 +6,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sprayarm.resolve.constrained import ConstrainedSolver
-from sprayarm.robot.model import Robot
-from sprayarm.sim._anchors import toolbox_arm
-from sprayarm.sim._common import (
+from sprayarm.bench._anchors import toolbox_arm
+from sprayarm.bench._common import (
     FloatArray,
     Outcome,
     Row,
@@ -20,7 +18,9 @@ from sprayarm.sim._common import (
     verdict,
     well_conditioned_configurations,
 )
-from sprayarm.sim._timing import format_time, summarise, time_block
+from sprayarm.bench._timing import format_time, summarise, time_block
+from sprayarm.resolve.constrained import ConstrainedSolver
+from sprayarm.robot.model import Robot
 
 NEWTON_TARGET_NS = 5_000.0  # a 7-iteration solve
 REFERENCE_ITERATIONS = 7

@@ -7,11 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from sprayarm.resolve import reference
-from sprayarm.resolve.nullspace import NullSpaceResolver
-from sprayarm.robot.model import Robot
-from sprayarm.sim._anchors import pinocchio_arm
-from sprayarm.sim._common import (
+from sprayarm.bench._anchors import pinocchio_arm
+from sprayarm.bench._common import (
     FloatArray,
     Outcome,
     Row,
@@ -21,7 +18,10 @@ from sprayarm.sim._common import (
     verdict,
     well_conditioned_configurations,
 )
-from sprayarm.sim._timing import format_time, time_calls
+from sprayarm.bench._timing import format_time, time_calls
+from sprayarm.resolve import reference
+from sprayarm.resolve.nullspace import NullSpaceResolver
+from sprayarm.robot.model import Robot
 
 STEP_TARGET_NS = 1_500.0
 STEP_TARGET_RATIO = 20.0  # against Pinocchio + NumPy

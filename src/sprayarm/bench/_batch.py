@@ -7,10 +7,10 @@ from typing import Any
 
 import numpy as np
 
+from sprayarm.bench._anchors import pinocchio_arm
+from sprayarm.bench._common import Outcome, Row, check_line, skipped, verdict
+from sprayarm.bench._timing import format_rate, summarise
 from sprayarm.robot.model import Robot
-from sprayarm.sim._anchors import pinocchio_arm
-from sprayarm.sim._common import Outcome, Row, check_line, skipped, verdict
-from sprayarm.sim._timing import format_rate, summarise
 
 BATCH_TARGET_PER_S = 3e6
 ANCHOR_REPEATS = 3

@@ -15,7 +15,7 @@ from sprayarm.cli import main
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import ArcPath, LinePath, Scenario
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 ARC = Scenario(
     name="short-arc",
     trajectory=ArcPath(station_m=8.0, from_rad=-0.3, to_rad=0.3, stand_off_m=1.5, speed_m_s=0.3),

@@ -8,11 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sprayarm.sim import trajectory
-from sprayarm.sim.scenario import ArcPath, LinePath, RasterPath, Scenario, ScenarioError, load_scenario
-from sprayarm.sim.units import UnitError, parse_quantity
+from sprayarm.errors import ScenarioError, UnitError
+from sprayarm.plan import paths as trajectory
+from sprayarm.sim.scenario import ArcPath, LinePath, RasterPath, Scenario, load_scenario
+from sprayarm.units import parse_quantity
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
 GOOD = """format: sprayarm-scenario/1
 name: test

@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 import re
 
+from sprayarm.errors import UnitError
+
 #: unit -> factor to SI, per dimension
 UNITS: dict[str, dict[str, float]] = {
     "length": {"m": 1.0, "mm": 1e-3, "cm": 1e-2},
@@ -22,10 +24,6 @@ UNITS: dict[str, dict[str, float]] = {
 }
 
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/0-9]+)\s*$")
-
-
-class UnitError(ValueError):
-    """A value whose unit is missing, unknown or of the wrong dimension."""
 
 
 def parse_quantity(value: object, dimension: str) -> float:

@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 import trimesh
 
+from sprayarm.errors import ScenarioError
 from sprayarm.sim.area_run import AreaRun, concrete_on, run_area_spray, sprayed_vertices
 from sprayarm.sim.compare import scenarios_dir
 from sprayarm.sim.output import write_area_run
-from sprayarm.sim.scenario import AreaPath, ScenarioError, load_scenario
+from sprayarm.sim.scenario import AreaPath, load_scenario
 
 SCENARIO = scenarios_dir() / "auto-spray-t10.5.yaml"
 WET = scenarios_dir() / "auto-spray-t10.5-wet-patch.yaml"
@@ -223,7 +224,8 @@ def test_sprayarm_layer_measures_the_runs_own_scan_files(
     """`sprayarm layer` on the run's scan_before.las and scan_after.las, on the run's grid:
     the same summary figures, and 95 % of the cells within 0.2 mm (two LAS steps)."""
     from sprayarm.cli import main
-    from sprayarm.sim.layer import Selection, layer_grid, measure_files
+    from sprayarm.sim.layer_files import measure_files
+    from sprayarm.spray.layer import Selection, layer_grid
 
     s = area_run.summary
     assert s is not None

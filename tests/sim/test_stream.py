@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from sprayarm.control import CartesianConfig, Frame
+from sprayarm.errors import StreamError
+from sprayarm.io.streams import Stream, read_stream
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import load_scenario
-from sprayarm.sim.stream import Stream, StreamError, read_stream, stream_path
+from sprayarm.sim.stream import stream_path
 
-SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 START = np.array([7.5, 0.0, 5.8, 0.0, 0.0])
 HEADER = "time_s,vx,vy,vz,wx,wy,wz\n"
 

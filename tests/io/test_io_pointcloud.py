@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from sprayarm.errors import InputError
+from sprayarm.errors import InputError, PointCloudError
 from sprayarm.io import (
     LAS_SCALE_M,
     PointCloud,
-    PointCloudError,
     read_csv,
     read_las,
     read_ply,

@@ -11,9 +11,9 @@ import pytest
 from sprayarm.control import ControlUnit, Mode
 from sprayarm.control.automatic import AutomaticConfig, automatic_poses, wall_deviations
 from sprayarm.errors import InputError
+from sprayarm.plan.paths import path_table_from
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import ArcPath, Scenario
-from sprayarm.sim.trajectory import path_table_from
 from sprayarm.tunnel.wall_model import WallGrid, fit_wall
 
 RADIUS = 5.25

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from sprayarm.cli import main
+from sprayarm.errors import ScenarioError
+from sprayarm.io.streams import read_stream
 from sprayarm.sim.automatic_run import run_automatic, stream_deflections
 from sprayarm.sim.compare import scenarios_dir
-from sprayarm.sim.scenario import AutomaticPath, ScenarioError, load_scenario
-from sprayarm.sim.stream import read_stream
+from sprayarm.sim.scenario import AutomaticPath, load_scenario
 
 SCENARIO = scenarios_dir() / "automatic-t10.5.yaml"
 
