@@ -1,330 +1,231 @@
-"""The closed loop of one scenario as a compiled kernel: reference, redundancy resolution,
-saturation, joint servos, hydraulic plant and encoders, tick by tick.
+"""The fast loop of batch runs: the named parts of one control tick composed over many
+ticks in one compiled call (ARCHITECTURE.md, "One control tick").
 
-One control tick (period dt) with the null-space method (paper 3.2):
-1. encoders: q_meas = quantised true q + noise (pre-drawn, so a seed fixes the run);
-2. reference at the path parameter s: x_ref(s), and the nominal task velocity dx/ds;
-3. resolution at the joint setpoint q_set: a = step(q_set, 0, x_ref) (internal motion
-   and task feedback) and b = step(q_set, dx/ds, x_ref) - a (the motion along the path);
-4. saturation: the largest sigma, and mu, keeping mu (a + sigma b) within each joint's
-   velocity cap and the pump's supply (resolve.saturation); the path parameter advances
-   by sigma dt, so a slowed nozzle stays on the path;
-5. setpoint: q_set += qdot_cmd dt;
-6. joint servos: valve command for qdot_cmd + tau d(qdot_cmd)/dt + K (q_set - q_meas)
-   (feed-forward with a lead of the spool time constant tau, plus position feedback on
-   the encoders), through the valves' inverse model;
-7. plant: valves, pump with flow sharing and cylinders advance the true q by dt in
-   substeps.
-With the static constraints (paper 3.1) steps 3-5 are instead: solve Newton-Raphson for
-x_ref(s + dt) from q_set, qdot_cmd = (q_new - q_set) / dt, and when that is beyond a cap
-or the pump, the step along the path is shortened by the same kind of factor and solved
-again.
+Per tick k:
+1. the reference at the path parameter s (control.kernels.path_reference_inline) and
+   the nozzle's true pose (forward kinematics of the plant's joints), logged as row k;
+2. the supervisor (control.kernels.supervise_inline): a fault ends the call, and the
+   caller hands it to the control unit, which decides the safe state;
+3. the machine reads its encoders (machine.kernels.plant_read_inline);
+4. the controller step (control.kernels.controller_step_inline): the valve commands;
+5. the machine applies them for one period (machine.kernels.plant_write_inline);
+6. the reference advances by what the arm could follow.
 
-Everything is logged per tick into preallocated arrays (LOG_* columns below).
+The parts are compiled with inline="always", so composing them costs no call. The
+control unit (Python) is consulted between calls: at every operator event and, while it
+ramps a stop, every few ticks (sim.run).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+from numpy.typing import NDArray
 
-from sprayarm.hydraulics.kernels import (
-    encoder_read_inline,
-    flow_for_velocity_inline,
-    plant_advance_inline,
-    valve_command_for_velocity_inline,
-    velocity_capacity_inline,
+from sprayarm.control.kernels import (
+    FAULT_NONE,
+    controller_step_inline,
+    path_reference_inline,
+    supervise_inline,
 )
-from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
-from sprayarm.resolve.saturation import task_scale
+from sprayarm.machine.kernels import plant_read_inline, plant_write_inline
 from sprayarm.robot.kernels import chain_inline, task_rows_inline
 
-# scalar log columns
-LOG_T = 0  # time [s]
-LOG_S = 1  # path parameter [s of nominal time]
-LOG_SIGMA = 2  # path speed factor
-LOG_MU = 3  # overall speed factor
-LOG_LIMITED_BY = 4  # -1 none, joint index, n = pump
-LOG_PUMP_DEMAND = 5  # [m^3/s]
-LOG_SUPPLY = 6  # pump supply factor (1: enough oil)
-LOG_POS_ERROR = 7  # |p_true - p_ref| [m]
-LOG_ANGLE_ERROR = 8  # max(|alpha err|, |beta err|) [rad]
-LOG_SOLVER_FAIL = 9  # 1 when the Newton-Raphson solve of this tick failed (method 3.1)
-LOG_FAULT = 10  # 0 running; FAULT_* once the supervisor stopped the run
-LOG_SPEED_SCALE = 11  # the control unit's velocity scale (0: no motion allowed)
-LOG_VALVES = 12  # 1 valves enabled, 0 disabled (e-stop, fault: every valve closed)
-SCALAR_COLUMNS = 13
+FloatArray = NDArray[np.float64]
 
-# why the supervisor stops a run early
-FAULT_NONE = 0
-FAULT_FOLLOWING_ERROR = 1  # the nozzle left the path by more than FOLLOWING_ERROR_M
-FAULT_UNREACHABLE = 2  # Newton-Raphson found no in-limit solution for settle_steps ticks
-FOLLOWING_ERROR_M = 0.2
 
-NULLSPACE = 0
-CONSTRAINED = 1
+class PathReference(NamedTuple):
+    """A programmed path as the loop reads it: poses (N, 5) and dx/ds (N, 5) at spacing
+    ds [s of nominal time]."""
+
+    x: FloatArray
+    dxds: FloatArray
+    ds: float
+
+
+class UnitCommand(NamedTuple):
+    """The control unit's output for the ticks of one call."""
+
+    speed_scale: float  # 0: no motion allowed; ramps a controlled stop
+    valves_enabled: int  # 0 on e-stop or a fault: every valve closed
+
+
+class Carry(NamedTuple):
+    """The loop's scalars carried from one call to the next."""
+
+    s: float  # path parameter [s of nominal time]
+    done_ticks: int  # ticks held at the path's end
+    demand: float  # pump demand of the last tick [m^3/s]
+    supply: float  # pump supply factor of the last tick
+    sigma: float
+    mu: float
+    limited: int
+    failed: int
+    failed_ticks: int
+
+
+def initial_carry() -> Carry:
+    """At rest at the path's start."""
+    return Carry(0.0, 0, 0.0, 1.0, 1.0, 1.0, -1, 0, 0)
+
+
+class Logs(NamedTuple):
+    """One row per tick: the state at the start of that tick."""
+
+    time_s: FloatArray  # (T,)
+    path_s: FloatArray  # (T,) path parameter [s of nominal time]
+    sigma: FloatArray  # (T,) path speed factor
+    mu: FloatArray  # (T,) overall speed factor
+    limited_by: FloatArray  # (T,) -1 none, joint index, n = pump
+    pump_demand_m3s: FloatArray  # (T,)
+    supply_factor: FloatArray  # (T,) 1: enough oil
+    position_error_m: FloatArray  # (T,) |p_true - p_ref|
+    angle_error_rad: FloatArray  # (T,) max(|alpha err|, |beta err|)
+    solver_failed: FloatArray  # (T,) 1 when the Newton-Raphson solve failed (method 3.1)
+    fault: FloatArray  # (T,) 0 running, else the supervisor's FAULT_* code
+    speed_scale: FloatArray  # (T,) the control unit's velocity scale
+    valves_enabled: FloatArray  # (T,) 1 valves enabled, 0 every valve closed
+    q: FloatArray  # (T, n) true joint positions
+    q_set: FloatArray  # (T, n) joint setpoints
+    flows_m3s: FloatArray  # (T, n) signed oil flow per joint
+    x: FloatArray  # (T, 5) nozzle task pose
+    x_ref: FloatArray  # (T, 5) reference pose
+
+
+def empty_logs(rows: int, n: int) -> Logs:
+    """Logs of `rows` ticks for n joints, zeroed."""
+    series = {name: np.zeros(rows) for name in Logs._fields[:13]}
+    joints = {name: np.zeros((rows, n)) for name in ("q", "q_set", "flows_m3s")}
+    return Logs(**series, **joints, x=np.zeros((rows, 5)), x_ref=np.zeros((rows, 5)))
 
 
 @nb.njit(inline="always", cache=True)
-def _reference(path_x, path_dxds, ds, s, x_ref, dxds):  # type: ignore[no-untyped-def]
-    """Linear interpolation of the path table at s (clamped to its ends)."""
-    last = path_x.shape[0] - 1
-    position = s / ds
-    if position >= last:
-        for r in range(5):
-            x_ref[r] = path_x[last, r]
-            dxds[r] = 0.0
-        return True
-    index = int(position)
-    frac = position - index
+def _log_row(  # type: ignore[no-untyped-def]
+    logs,
+    k,
+    dt,
+    carry_s,
+    sigma,
+    mu,
+    limited,
+    demand,
+    supply,
+    err_p,
+    err_angle,
+    failed,
+    unit,
+    plant,
+    q_set,
+    x_true,
+    x_ref,
+):  # type: ignore[no-untyped-def]
+    logs.time_s[k] = k * dt
+    logs.path_s[k] = carry_s
+    logs.sigma[k] = sigma
+    logs.mu[k] = mu
+    logs.limited_by[k] = limited
+    logs.pump_demand_m3s[k] = demand
+    logs.supply_factor[k] = supply
+    logs.position_error_m[k] = err_p
+    logs.angle_error_rad[k] = err_angle
+    logs.solver_failed[k] = failed
+    logs.speed_scale[k] = unit.speed_scale
+    logs.valves_enabled[k] = unit.valves_enabled
+    for i in range(q_set.shape[0]):
+        logs.q[k, i] = plant.q[i]
+        logs.q_set[k, i] = q_set[i]
+        logs.flows_m3s[k, i] = plant.flows[i]
     for r in range(5):
-        x_ref[r] = path_x[index, r] + frac * (path_x[index + 1, r] - path_x[index, r])
-        dxds[r] = path_dxds[index, r] + frac * (path_dxds[index + 1, r] - path_dxds[index, r])
-    return False
-
-
-# loop state carried between chunks: scalars, then q_true, qdot_true, spool, q_set, flows,
-# the previous tick's qdot_cmd
-STATE_S = 0
-STATE_DONE_TICKS = 1
-STATE_DEMAND = 2
-STATE_SUPPLY = 3
-STATE_SIGMA = 4
-STATE_MU = 5
-STATE_LIMITED = 6
-STATE_FAILED = 7
-STATE_FAILED_TICKS = 8
-STATE_SCALARS = 9
-
-
-def initial_state(q0: np.ndarray) -> np.ndarray:
-    """The loop state at rest at q0 (true and setpoint)."""
-    n = len(q0)
-    state = np.zeros(STATE_SCALARS + 6 * n)
-    state[STATE_SUPPLY] = 1.0
-    state[STATE_SIGMA] = 1.0
-    state[STATE_MU] = 1.0
-    state[STATE_LIMITED] = -1.0
-    state[STATE_SCALARS : STATE_SCALARS + n] = q0
-    state[STATE_SCALARS + 3 * n : STATE_SCALARS + 4 * n] = q0
-    return state
+        logs.x[k, r] = x_true[r]
+        logs.x_ref[k, r] = x_ref[r]
 
 
 @nb.njit(cache=True)
 def run_loop(  # type: ignore[no-untyped-def]
-    method,
-    path_x,
-    path_dxds,
-    ds,
-    settle_steps,
+    controller,
     state,
+    work,
+    plant_params,
+    plant,
+    reference,
+    unit,
+    carry,
     k_start,
     k_stop,
-    dt,
-    substeps,
-    resolver_packed,
-    newton_packed,
-    hold_value,
-    hyd_packed,
-    joint_caps,
-    pump_limit,
-    servo_gain,
-    spool_lead,
-    speed_scale,
-    valves_enabled,
     steps,
+    settle_ticks,
     noise,
-    scalars,
-    q_true_log,
-    q_set_log,
-    flows_log,
-    x_log,
-    x_ref_log,
+    logs,
 ):
-    """Run ticks k_start .. k_stop - 1 from `state` (updated in place; see initial_state).
-    Log row k is the state at the start of tick k. Returns 0 when the run goes on (call
-    again from k_stop), else the number of log rows: the run ends after `steps` ticks,
-    when the path is done and the arm has then held its end pose for settle_steps ticks,
-    or when the supervisor stops it (LOG_FAULT: the nozzle more than FOLLOWING_ERROR_M off
-    the path, or no in-limit Newton-Raphson solution for settle_steps ticks)."""
-    n = q_set_log.shape[1]  # noise (>= k_stop - k_start, n): this chunk's standard normals
-    o = STATE_SCALARS
-    q_true = state[o : o + n]
-    qdot_true = state[o + n : o + 2 * n]
-    spool = state[o + 2 * n : o + 3 * n]
-    q_set = state[o + 3 * n : o + 4 * n]
-    flows = state[o + 4 * n : o + 5 * n]
-    qdot_prev = state[o + 5 * n : o + 6 * n]
+    """Ticks k_start .. k_stop - 1 (module docstring) from `carry`; the controller state,
+    the plant and the logs are updated in place. Log row k is the state at the start of
+    tick k. Returns (end, carry): end 0 when the run goes on (call again from k_stop),
+    else the number of log rows: the run ends after `steps` ticks, when the path is done
+    and the arm has then held its end pose for settle_ticks ticks, or at a fault of the
+    supervisor (logs.fault). noise (>= k_stop - k_start, n): this call's standard
+    normals of the encoders."""
+    n = state.q_set.shape[0]
     q_meas = np.empty(n)
-    a = np.empty(n)
-    b = np.empty(n)
-    qdot_cmd = np.empty(n)
-    servo = np.empty(n)
     command = np.empty(n)
-    cap = np.empty(n)
-    d_extend = np.empty(n)
-    d_retract = np.empty(n)
-    ones = np.ones(n)
-    minus = -np.ones(n)
-    q_new = np.empty(n)
     x_ref = np.empty(5)
-    x_next = np.empty(5)
     dxds = np.empty(5)
-    zero5 = np.zeros(5)
     x_true = np.empty(5)
     jac6 = np.empty((6, n))
     jac5 = np.empty((5, n))
-    s = state[STATE_S]
-    done_ticks = int(state[STATE_DONE_TICKS])
-    demand = state[STATE_DEMAND]
-    supply = state[STATE_SUPPLY]
-    sigma = state[STATE_SIGMA]
-    mu = state[STATE_MU]
-    limited = int(state[STATE_LIMITED])
-    failed = int(state[STATE_FAILED])
-    failed_ticks = int(state[STATE_FAILED_TICKS])
-    fault = FAULT_NONE
+    dt = controller.dt
+    s = carry.s
+    done_ticks = carry.done_ticks
+    demand = carry.demand
+    supply = carry.supply
+    sigma = carry.sigma
+    mu = carry.mu
+    limited = carry.limited
+    failed = carry.failed
+    failed_ticks = carry.failed_ticks
     end = 0
     for k in range(k_start, min(k_stop, steps) + 1):
-        # log the state at the start of tick k
-        at_end = _reference(path_x, path_dxds, ds, s, x_ref, dxds)
-        pose = chain_inline(q_true, resolver_packed, jac6)
+        # 1. reference and the true nozzle, logged
+        at_end = path_reference_inline(reference.x, reference.dxds, reference.ds, s, x_ref, dxds)
+        pose = chain_inline(plant.q, controller.resolver, jac6)
         task_rows_inline(pose, jac6, x_true, jac5)
         err_p = 0.0
         for r in range(3):
             err_p += (x_true[r] - x_ref[r]) ** 2
+        err_p = math.sqrt(err_p)
         err_a = abs((x_true[3] - x_ref[3] + math.pi) % (2.0 * math.pi) - math.pi)
         err_b = abs(x_true[4] - x_ref[4])
-        scalars[k, LOG_T] = k * dt
-        scalars[k, LOG_S] = s
-        scalars[k, LOG_SIGMA] = sigma
-        scalars[k, LOG_MU] = mu
-        scalars[k, LOG_LIMITED_BY] = limited
-        scalars[k, LOG_PUMP_DEMAND] = demand
-        scalars[k, LOG_SUPPLY] = supply
-        scalars[k, LOG_POS_ERROR] = math.sqrt(err_p)
-        scalars[k, LOG_ANGLE_ERROR] = max(err_a, err_b)
-        scalars[k, LOG_SOLVER_FAIL] = failed
-        if k != k_start or k == 0:  # the first row of a later chunk repeats the last one
-            failed_ticks = failed_ticks + 1 if failed == 1 else 0
-        if math.sqrt(err_p) > FOLLOWING_ERROR_M:
-            fault = FAULT_FOLLOWING_ERROR
-        elif failed_ticks > settle_steps:
-            fault = FAULT_UNREACHABLE
-        scalars[k, LOG_FAULT] = fault
-        scalars[k, LOG_SPEED_SCALE] = speed_scale
-        scalars[k, LOG_VALVES] = valves_enabled
-        for i in range(n):
-            q_true_log[k, i] = q_true[i]
-            q_set_log[k, i] = q_set[i]
-            flows_log[k, i] = flows[i]
-        for r in range(5):
-            x_log[k, r] = x_true[r]
-            x_ref_log[k, r] = x_ref[r]
-        if k == steps or fault != FAULT_NONE:
+        _log_row(logs, k, dt, s, sigma, mu, limited, demand, supply, err_p, max(err_a, err_b), failed, unit,
+                 plant, state.q_set, x_true, x_ref)  # fmt: skip
+        # 2. supervisor (the first row of a later call repeats the last one: judged already)
+        verdict = supervise_inline(err_p, failed, failed_ticks, settle_ticks, k != k_start or k == 0)
+        failed_ticks = verdict.failed_ticks
+        logs.fault[k] = verdict.fault
+        if k == steps or verdict.fault != FAULT_NONE:
             end = k + 1
             break
         if k == k_stop:
-            end = 0  # not finished: the next chunk starts at tick k_stop
+            end = 0  # not finished: the next call starts at tick k_stop
             break
         if at_end:
             done_ticks += 1
-            if done_ticks > settle_steps:
+            if done_ticks > settle_ticks:
                 end = k + 1
                 break
-        moving = k >= settle_steps and speed_scale > 0.0
-        # 1. encoders
-        encoder_read_inline(q_true, noise[k - k_start], hyd_packed, q_meas)
-        if valves_enabled == 0 or speed_scale <= 0.0:
-            # e-stop or fault (valve enable off), or no motion allowed (enable released,
-            # mode off): every valve closed, the boom holds on its valves; the setpoint
-            # follows the measurement so that nothing is inherited when motion resumes
-            for i in range(n):
-                command[i] = 0.0
-                q_set[i] = q_meas[i]
-                qdot_prev[i] = 0.0
-            sigma = 0.0
-            mu = 0.0
-            limited = -1
-            failed = 0
-            demand, supply = plant_advance_inline(
-                q_true, qdot_true, spool, command, dt, substeps, hyd_packed, flows
-            )
-            continue
-        # 2-4. resolution and saturation at the setpoint
-        velocity_capacity_inline(q_meas, hyd_packed, cap)
-        for i in range(n):
-            cap[i] = min(cap[i], joint_caps[i])
-        flow_for_velocity_inline(q_meas, ones, hyd_packed, d_extend)
-        flow_for_velocity_inline(q_meas, minus, hyd_packed, d_retract)
-        failed = 0
-        if method == NULLSPACE:
-            nullspace_step_kernel(q_set, zero5, x_ref, resolver_packed, a)
-            if moving:
-                nullspace_step_kernel(q_set, dxds, x_ref, resolver_packed, b)
-                for i in range(n):
-                    b[i] -= a[i]
-            else:
-                for i in range(n):
-                    b[i] = 0.0
-            sigma, mu, limited = task_scale(a, b, cap, d_extend, d_retract, pump_limit)
-            for i in range(n):  # the control unit's scale ramps a controlled stop
-                qdot_cmd[i] = speed_scale * mu * (a[i] + sigma * b[i])
-            if moving:
-                s += speed_scale * sigma * mu * dt
-        else:
-            sigma = speed_scale if moving else 0.0
-            mu = 1.0
-            limited = -1
-            for i in range(n):
-                a[i] = 0.0
-            for attempt in range(3):  # shorten the step along the path until it is feasible
-                _reference(path_x, path_dxds, ds, s + sigma * dt, x_next, dxds)
-                result = newton_kernel(x_next, q_set, hold_value, newton_packed, q_new)
-                if result[0] != 0.0 or result[4] != 0.0:  # no solution, or one beyond a limit
-                    failed = 1
-                    break
-                for i in range(n):
-                    qdot_cmd[i] = (q_new[i] - q_set[i]) / dt
-                scale, _, which = task_scale(a, qdot_cmd, cap, d_extend, d_retract, pump_limit)
-                if scale >= 0.999:
-                    break
-                limited = which
-                if attempt == 2:  # still too fast: slow the joints, leaving the path a little
-                    for i in range(n):
-                        qdot_cmd[i] *= scale
-                    mu = scale
-                    break
-                sigma *= scale
-            if failed == 1:  # unreachable or not converged: hold
-                for i in range(n):
-                    qdot_cmd[i] = 0.0
-                sigma = 0.0
-            elif moving:
-                s += sigma * dt
-        # 5. setpoint
-        for i in range(n):
-            q_set[i] += qdot_cmd[i] * dt
-        # 6. joint servos: feed-forward (with a lead of the spool time constant) plus
-        #    position feedback on the encoders
-        for i in range(n):
-            lead = spool_lead[i] * (qdot_cmd[i] - qdot_prev[i]) / dt
-            servo[i] = qdot_cmd[i] + lead + servo_gain * (q_set[i] - q_meas[i])
-            qdot_prev[i] = qdot_cmd[i]
-        valve_command_for_velocity_inline(q_meas, servo, hyd_packed, command)
-        # 7. plant
-        demand, supply = plant_advance_inline(
-            q_true, qdot_true, spool, command, dt, substeps, hyd_packed, flows
-        )
-    state[STATE_S] = s
-    state[STATE_DONE_TICKS] = done_ticks
-    state[STATE_DEMAND] = demand
-    state[STATE_SUPPLY] = supply
-    state[STATE_SIGMA] = sigma
-    state[STATE_MU] = mu
-    state[STATE_LIMITED] = limited
-    state[STATE_FAILED] = failed
-    state[STATE_FAILED_TICKS] = failed_ticks
-    return end
+        moving = k >= settle_ticks and unit.speed_scale > 0.0
+        # 3. encoders
+        plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
+        # 4. controller step
+        outcome = controller_step_inline(
+            controller, state, work, reference.x, reference.dxds, reference.ds, s, x_ref, dxds, moving,
+            unit.speed_scale, unit.valves_enabled, q_meas, command,
+        )  # fmt: skip
+        sigma, mu, limited, failed = outcome.sigma, outcome.mu, outcome.limited, outcome.failed
+        # 5. the machine applies the valve commands for one period
+        pumped = plant_write_inline(plant, plant_params, command)
+        demand, supply = pumped.demand, pumped.supply
+        # 6. the reference advances by what the arm could follow
+        s += outcome.advance
+    return end, Carry(s, done_ticks, demand, supply, sigma, mu, limited, failed, failed_ticks)

@@ -18,9 +18,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.control import ControlUnit, Mode, UnitOutput
+from sprayarm.control.kernels import (
+    CONSTRAINED,
+    FAULT_FOLLOWING_ERROR,
+    FAULT_UNREACHABLE,
+    NULLSPACE,
+    ControllerParams,
+    ControllerState,
+    controller_work,
+)
 from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
+from sprayarm.machine.kernels import PlantParams, plant_state
 from sprayarm.plan.paths import PathTable
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
@@ -64,7 +74,7 @@ class RunResult:
     summary: dict[str, Any]
 
 
-FAULTS = {loop.FAULT_FOLLOWING_ERROR: "following error", loop.FAULT_UNREACHABLE: "unreachable"}
+FAULTS = {FAULT_FOLLOWING_ERROR: "following error", FAULT_UNREACHABLE: "unreachable"}
 
 
 def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> FloatArray:
@@ -122,23 +132,22 @@ class _Noise:
 
 
 class _Logs:
-    """The loop's log arrays, grown by half when a chunk would run past their end (a run
-    may take up to five times its path's nominal time, but most take about that time)."""
+    """The loop's logs (sim.loop.Logs), grown by half when a call would run past their end
+    (a run may take up to five times its path's nominal time, but most take about that)."""
 
     def __init__(self, rows: int, n: int) -> None:
-        self.scalars = np.zeros((rows, loop.SCALAR_COLUMNS))
-        self.q, self.q_set, self.flow = (np.zeros((rows, n)) for _ in range(3))
-        self.x, self.x_ref = np.zeros((rows, 5)), np.zeros((rows, 5))
+        self.arrays = loop.empty_logs(rows, n)
 
     def ensure(self, rows: int) -> None:
-        if rows <= len(self.q):
+        if rows <= len(self.arrays.time_s):
             return
-        size = max(rows, len(self.q) * 3 // 2)
-        for name in ("scalars", "q", "q_set", "flow", "x", "x_ref"):
-            old = getattr(self, name)
-            new = np.zeros((size, old.shape[1]))
+        size = max(rows, len(self.arrays.time_s) * 3 // 2)
+        grown = []
+        for old in self.arrays:
+            new = np.zeros((size, *old.shape[1:]))
             new[: len(old)] = old
-            setattr(self, name, new)
+            grown.append(new)
+        self.arrays = loop.Logs(*grown)
 
 
 def _arm_speed(q_log: FloatArray, k: int, dt: float, limits: FloatArray) -> float:
@@ -245,51 +254,42 @@ def run_scenario(
     logs = _Logs(
         min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS) + 1, robot.n_joints
     )
-    state = loop.initial_state(q0)
-    hyd_packed = pack_hydraulics(hydraulics)
-    method = loop.NULLSPACE if scenario.method == "nullspace" else loop.CONSTRAINED
-    caps = np.ascontiguousarray(robot.velocity_limits * CAP_MARGIN)
-    pump = hydraulics.pump.max_flow_m3s * CAP_MARGIN
-    lead = np.ascontiguousarray(hydraulics.spool_time_constant_s)
+    n = robot.n_joints
+    controller = ControllerParams(
+        method=NULLSPACE if scenario.method == "nullspace" else CONSTRAINED,
+        resolver=resolver.packed,
+        newton=solver.packed,
+        hold_value=float(scenario.q3_start_m),
+        hydraulics=pack_hydraulics(hydraulics),
+        joint_caps=np.ascontiguousarray(robot.velocity_limits * CAP_MARGIN),
+        pump_limit=float(hydraulics.pump.max_flow_m3s * CAP_MARGIN),
+        servo_gain=float(scenario.servo_gain),
+        spool_lead=np.ascontiguousarray(hydraulics.spool_time_constant_s, dtype=np.float64),
+        dt=float(dt),
+    )
+    state = ControllerState(np.array(q0, dtype=np.float64), np.zeros(n))
+    work = controller_work(n)
+    plant_params = PlantParams(controller.hydraulics, float(dt), int(scenario.plant_substeps))
+    plant = plant_state(q0)
+    reference = loop.PathReference(table.x, table.dxds, float(table.s[1] - table.s[0]))
+    carry = loop.initial_carry()
     show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
-    noise = _Noise(rng, robot.n_joints)
+    noise = _Noise(rng, n)
     operator = _Operator(scenario, dt)
     started = time.perf_counter()
     end, k = 0, 0
     while end == 0:
-        output = operator.before(k, _arm_speed(logs.q, k, dt, robot.velocity_limits))
+        output = operator.before(k, _arm_speed(logs.arrays.q, k, dt, robot.velocity_limits))
         k_stop = min(operator.chunk_end(k, output), steps)
         logs.ensure(k_stop + 1)
-        end = loop.run_loop(
-            method,
-            table.x,
-            table.dxds,
-            table.s[1] - table.s[0],
-            settle,
-            state,
-            k,
-            k_stop,
-            dt,
-            scenario.plant_substeps,
-            resolver.packed,
-            solver.packed,
-            scenario.q3_start_m,
-            hyd_packed,
-            caps,
-            pump,
-            scenario.servo_gain,
-            lead,
-            output.velocity_scale if output.motion_allowed else 0.0,
+        unit = loop.UnitCommand(
+            float(output.velocity_scale) if output.motion_allowed else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
-            steps,
-            noise.rows(k, k_stop),
-            logs.scalars,
-            logs.q,
-            logs.q_set,
-            logs.flow,
-            logs.x,
-            logs.x_ref,
         )
+        end, carry = loop.run_loop(
+            controller, state, work, plant_params, plant, reference, unit, carry, k, k_stop, steps, settle,
+            noise.rows(k, k_stop), logs.arrays,
+        )  # fmt: skip
         if end == 0 and operator.idle_since is not None and k_stop - operator.idle_since > settle:
             end = k_stop + 1  # stopped for good (no motion allowed, nothing more planned)
         k = k_stop
@@ -299,31 +299,31 @@ def run_scenario(
     if show:
         print(file=sys.stderr)
     cut = slice(0, end)
-    scalars = logs.scalars
+    logged = logs.arrays
     result = RunResult(
         scenario=scenario,
         joint_names=robot.joint_names,
-        time_s=scalars[cut, loop.LOG_T].copy(),
-        path_s=scalars[cut, loop.LOG_S].copy(),
-        sigma=scalars[cut, loop.LOG_SIGMA].copy(),
-        mu=scalars[cut, loop.LOG_MU].copy(),
-        limited_by=scalars[cut, loop.LOG_LIMITED_BY].copy(),
-        pump_demand_m3s=scalars[cut, loop.LOG_PUMP_DEMAND].copy(),
-        supply_factor=scalars[cut, loop.LOG_SUPPLY].copy(),
-        position_error_m=scalars[cut, loop.LOG_POS_ERROR].copy(),
-        angle_error_rad=scalars[cut, loop.LOG_ANGLE_ERROR].copy(),
-        solver_failed=scalars[cut, loop.LOG_SOLVER_FAIL].copy(),
-        fault=FAULTS.get(int(scalars[end - 1, loop.LOG_FAULT])),
+        time_s=logged.time_s[cut].copy(),
+        path_s=logged.path_s[cut].copy(),
+        sigma=logged.sigma[cut].copy(),
+        mu=logged.mu[cut].copy(),
+        limited_by=logged.limited_by[cut].copy(),
+        pump_demand_m3s=logged.pump_demand_m3s[cut].copy(),
+        supply_factor=logged.supply_factor[cut].copy(),
+        position_error_m=logged.position_error_m[cut].copy(),
+        angle_error_rad=logged.angle_error_rad[cut].copy(),
+        solver_failed=logged.solver_failed[cut].copy(),
+        fault=FAULTS.get(int(logged.fault[end - 1])),
         path_description=table.description,
         unit_events=tuple(operator.events_log),
         unit_final=operator.final(),
         # views of the logs (their rows are contiguous; the logs are at most 1.5 times the
         # run): copying them doubled a long run's peak memory
-        q=logs.q[cut],
-        q_set=logs.q_set[cut],
-        flows_m3s=logs.flow[cut],
-        x=logs.x[cut],
-        x_ref=logs.x_ref[cut],
+        q=logged.q[cut],
+        q_set=logged.q_set[cut],
+        flows_m3s=logged.flows_m3s[cut],
+        x=logged.x[cut],
+        x_ref=logged.x_ref[cut],
         pump_limit_m3s=hydraulics.pump.max_flow_m3s,
         summary={},
     )

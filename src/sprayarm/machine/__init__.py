@@ -1,0 +1,45 @@
+"""The machine interface: what the controller reads from and writes to, one tick at a time.
+
+A backend reads the encoders (`read() -> q_meas (n,)`) before the controller step and
+writes the valve commands (`write(command (n,) in [-1, 1])`) after it; `shutdown()`
+closes every valve and is idempotent. Backends are named and imported on first use:
+
+- `sim`: the hydraulic plant in process (machine.simulated, machine.kernels), the default.
+
+The batch runs compose the compiled machine step of `sim` with the controller step in one
+loop (sim.loop); a backend on a bus plugs in behind the same two calls.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Protocol
+
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError
+
+#: backend name -> "module:class", imported on first use
+BACKENDS = {"sim": "sprayarm.machine.simulated:SimulatedMachine"}
+
+
+class Machine(Protocol):
+    """What the controller needs of a machine."""
+
+    name: str
+
+    def read(self) -> NDArray[Any]: ...
+    def write(self, command: Any) -> Any: ...
+    def shutdown(self) -> None: ...
+
+
+def backend(name: str) -> type[Any]:
+    """The class of the named backend. Raises InputError for an unknown name."""
+    if not isinstance(name, str) or name not in BACKENDS:
+        raise InputError(f"machine backend {name!r} is not known; valid: {', '.join(sorted(BACKENDS))}")
+    module, _, attribute = BACKENDS[name].partition(":")
+    cls: type[Any] = getattr(importlib.import_module(module), attribute)
+    return cls
+
+
+__all__ = ["BACKENDS", "Machine", "backend"]
