@@ -16,7 +16,7 @@ import pytest
 import trimesh
 
 from sprayarm.errors import ScenarioError
-from sprayarm.sim.area_run import AreaRun, concrete_on, run_area_spray, sprayed_vertices
+from sprayarm.sim.area_run import AreaRun, run_area_spray, sprayed_vertices
 from sprayarm.sim.compare import scenarios_dir
 from sprayarm.sim.output import write_area_run
 from sprayarm.sim.scenario import AreaPath, load_scenario
@@ -79,7 +79,9 @@ def test_concrete_bookkeeping(area_run: AreaRun) -> None:
     ]
     on[0] = False
     assert sprayed.sprayed_m3 == pytest.approx(sum(on) * area.flow_m3s * dt, rel=1e-9)
-    assert np.array_equal(concrete_on(run, plan), np.array(on))
+    assert run.pump_on is not None and np.array_equal(
+        run.pump_on.astype(bool), np.array(on)
+    )  # the tick's pump
     assert abs(sprayed.balance_m3) < 1e-9 * sprayed.sprayed_m3
     assert float(sprayed.thickness_m @ cells.areas) == pytest.approx(sprayed.on_wall_m3, rel=1e-12)
     assert sprayed.overspray_m3 < 0.01 * sprayed.sprayed_m3  # the cells reach past the footprint

@@ -15,7 +15,8 @@ import pytest
 from sprayarm.cli import main
 from sprayarm.errors import ScenarioError
 from sprayarm.io.streams import read_stream
-from sprayarm.sim.automatic_run import run_automatic, stream_deflections
+from sprayarm.sim.area_run import AreaRun
+from sprayarm.sim.automatic_run import run_automatic
 from sprayarm.sim.compare import scenarios_dir
 from sprayarm.sim.scenario import AutomaticPath, load_scenario
 
@@ -31,12 +32,17 @@ def dry(**changes: object) -> object:
     )
 
 
-def test_keeps_stand_off_and_normal_to_the_rock() -> None:
+@pytest.fixture(scope="module")
+def dry_run() -> AreaRun:
+    return run_automatic(dry())  # type: ignore[arg-type]
+
+
+def test_keeps_stand_off_and_normal_to_the_rock(dry_run: AreaRun) -> None:
     """The nozzle the loop moved: within 3 mm of the stand-off and 0.5 deg of the normal
     of the measured wall; against the true rock within 20 mm and 5 deg (the fit's cells
     smooth the rock, and at the scan's edge the model ends); the operator's pushes
     reach the edge, which holds the nozzle; the 0.3 s gap in the stream stops it."""
-    result = run_automatic(dry())  # type: ignore[arg-type]
+    result = dry_run
     a = result.automatic
     assert a is not None and result.summary is not None and result.summary["completed"]
     assert a["wall_travel_m"] > 4.5  # the aim point: 2.4 m along the tunnel and 2.6 m across
@@ -59,17 +65,20 @@ def test_keeps_stand_off_and_normal_to_the_rock() -> None:
     assert result.layer is None and result.status == "guided"
 
 
-def test_watchdog_turns_a_gap_in_the_stream_into_no_command() -> None:
+def test_watchdog_turns_a_gap_in_the_stream_into_no_command(dry_run: AreaRun) -> None:
+    """The recorded stream has one gap longer than the timeout: the mode counts the
+    silent ticks as stale (no command: the commanded pose holds) and the gap as a loss."""
     stream = read_stream(scenarios_dir() / "automatic.csv")
-    deflections, stale = stream_deflections(stream, 1e-3, 0.1)
     gap = np.flatnonzero(np.diff(stream.time_s) > 0.1)
     assert len(gap) == 1
-    start = stream.time_s[gap[0]]
-    ticks = np.arange(len(deflections)) * 1e-3 + stream.time_s[0]
-    silent = (ticks > start + 0.1 + 1e-9) & (ticks < stream.time_s[gap[0] + 1] - 1e-9)
-    assert silent.sum() == stale
-    assert (deflections[silent] == 0.0).all()
-    assert (deflections[(ticks > 2.0) & (ticks < 5.0), 0] == 0.8).all()
+    run = dry_run.run
+    assert run is not None and run.live_input is not None
+    silent_s = stream.time_s[gap[0] + 1] - stream.time_s[gap[0]] - 0.1
+    assert run.live_input["stale_ticks"] >= round(silent_s * 1000) - 1
+    assert run.live_input["losses"] == 1
+    t = run.time_s - 0.5 - stream.time_s[0]  # stream time: the operator starts after the settling
+    held = (t > stream.time_s[gap[0]] + 0.1 + 0.6) & (t < stream.time_s[gap[0] + 1] - 1e-3)
+    assert np.ptp(run.x_ref[held, :3], axis=0).max() < 1e-9  # no command during the gap: the ramp ended
 
 
 def test_start_outside_the_scan_is_refused() -> None:

@@ -1,4 +1,4 @@
-"""Recorded space-mouse streams: reading, watchdog, rejection, and the closed loop."""
+"""Recorded space-mouse streams: reading, and the Cartesian mode in the closed loop."""
 
 from __future__ import annotations
 
@@ -7,12 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sprayarm.control import CartesianConfig, Frame
 from sprayarm.errors import StreamError
 from sprayarm.io.streams import Stream, read_stream
 from sprayarm.sim.run import run_scenario
-from sprayarm.sim.scenario import load_scenario
-from sprayarm.sim.stream import stream_path
+from sprayarm.sim.scenario import Scenario, StreamPath, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 START = np.array([7.5, 0.0, 5.8, 0.0, 0.0])
@@ -21,61 +19,6 @@ HEADER = "time_s,vx,vy,vz,wx,wy,wz\n"
 
 def stream(times: np.ndarray, deflections: np.ndarray) -> Stream:
     return Stream(np.asarray(times, dtype=float), np.asarray(deflections, dtype=float), "test")
-
-
-def test_constant_push_moves_at_the_scaled_speed() -> None:
-    """Full x deflection for 2 s: the nozzle moves along x at max_linear_speed, after
-    the acceleration ramp, and nothing else changes."""
-    times = np.arange(0.0, 2.0, 0.02)
-    push = np.zeros((len(times), 6))
-    push[:, 0] = 1.0
-    table, counts = stream_path(stream(times, push), START, config=CartesianConfig(max_linear_speed=0.2))
-    assert counts["rejected"] == counts["stale"] == 0
-    speed = np.linalg.norm(table.dxds[:, :3], axis=1)
-    assert speed.max() == pytest.approx(0.2, rel=1e-6)
-    np.testing.assert_allclose(table.x[:, 1:], np.broadcast_to(START[1:], table.x[:, 1:].shape), atol=1e-12)
-
-
-def test_gap_in_the_stream_stops_the_nozzle() -> None:
-    """No sample for 1 s (mouse unplugged while deflected): the watchdog declares the
-    stream stale and the nozzle ramps to a stop (0.6 m/s^2 from 0.3 m/s: 0.5 s after
-    the 0.1 s timeout); the last command is never repeated."""
-    times = np.r_[np.arange(0.0, 1.0, 0.02), np.arange(2.0, 3.0, 0.02)]
-    push = np.zeros((len(times), 6))
-    push[:, 0] = 1.0
-    table, counts = stream_path(stream(times, push), START, timeout_s=0.1)
-    assert counts["stale"] > 800
-    during_gap = (table.s > 1.65) & (table.s < 1.95)
-    assert np.abs(table.dxds[during_gap, 0]).max() < 1e-9
-
-
-def test_rejected_sample_holds() -> None:
-    """A NaN sample is rejected whole while it is the newest: the velocity ramps towards
-    zero (0.6 m/s^2) and comes back once valid samples arrive."""
-    times = np.arange(0.0, 2.0, 0.02)
-    push = np.zeros((len(times), 6))
-    push[:, 0] = 0.5
-    push[50:60, 0] = np.nan  # 0.2 s of corrupt samples
-    table, counts = stream_path(stream(times, push), START)
-    assert counts["rejected"] == 200
-    speed = table.dxds[:, 0]
-    steady = 0.3 * (0.5 - 0.05) / (1 - 0.05)  # deadband 0.05, 0.3 m/s at full deflection
-    assert speed[np.searchsorted(table.s, 0.99)] == pytest.approx(steady, rel=1e-6)
-    assert speed[np.searchsorted(table.s, 1.19)] < steady - 0.1
-    assert speed[np.searchsorted(table.s, 1.7)] == pytest.approx(steady, rel=1e-6)
-
-
-def test_nozzle_frame_differs_from_vehicle_frame() -> None:
-    """With the jet tilted, a push along the nozzle's x is not the vehicle's x."""
-    times = np.arange(0.0, 1.0, 0.02)
-    push = np.zeros((len(times), 6))
-    push[:, 2] = 1.0  # along the jet in the nozzle frame, up in the vehicle frame
-    tilted = START.copy()
-    tilted[4] = 0.5
-    vehicle, _ = stream_path(stream(times, push), tilted, frame=Frame.VEHICLE)
-    nozzle, _ = stream_path(stream(times, push), tilted, frame=Frame.NOZZLE)
-    assert abs(vehicle.x[-1, 0] - tilted[0]) < 1e-12
-    assert nozzle.x[-1, 0] - tilted[0] > 0.05  # sin(0.5) of the motion goes along x
 
 
 @pytest.mark.parametrize(
@@ -103,5 +46,62 @@ def test_stream_scenario_runs_in_the_closed_loop() -> None:
     result = run_scenario(scenario)
     assert result.summary["completed"]
     assert result.summary["tracking_error_max_m"] < 5e-3
-    assert "rejected" in result.summary["path"]
+    assert result.summary["input"]["rejected_ticks"] == 20  # one NaN sample, newest for 20 ms
     assert result.summary["path_length_m"] > 0.5
+
+
+def write_stream(path: Path, times: np.ndarray, samples: np.ndarray) -> Path:
+    rows = [HEADER.strip()] + [
+        ",".join(f"{v:.6g}" for v in (t, *s)) for t, s in zip(times, samples, strict=True)
+    ]
+    path.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    return path
+
+
+def stream_scenario(file: Path, **options: float) -> Scenario:
+    spec = StreamPath(file=file, start=(7.5, 0.0, 5.8, 0.0, 0.0), **options)  # type: ignore[arg-type]
+    return Scenario(name="stream-test", trajectory=spec, seed=3)
+
+
+def test_a_released_stick_stops_the_arm_at_once_whatever_the_saturation(tmp_path: Path) -> None:
+    """Full deflection asking 0.8 m/s along the tunnel, more than the arm can follow:
+    the command advances only as far as the arm follows, so it never runs ahead; when the
+    stick is released the nozzle stops within the ramp of the command (0.6 m/s^2), not
+    after catching up with a path integrated ahead of it."""
+    times = np.arange(0.0, 6.0, 0.02)
+    samples = np.zeros((len(times), 6))
+    samples[(times > 0.1) & (times < 3.0), 0] = 1.0
+    file = write_stream(tmp_path / "push.csv", times, samples)
+    run = run_scenario(stream_scenario(file, max_linear_speed_m_s=0.8, max_tcp_speed_m_s=0.8))
+    assert run.summary["completed"] and run.fault is None
+    saturated = (run.sigma * run.mu < 0.999) & (run.time_s > 0.5) & (run.time_s < 3.5)
+    assert saturated.sum() > 500  # the arm could not follow the command
+    lag = np.linalg.norm(run.x_ref[:, :3] - run.x[:, :3], axis=1)
+    assert lag.max() < 0.02  # the command never ran ahead of the arm
+    every = 50  # speeds over 50 ms
+    speed = np.linalg.norm(np.diff(run.x[::every, :3], axis=0), axis=1) / (every * 1e-3)
+    t = run.time_s[::every][1:]
+    released = 0.5 + 3.0  # the operator starts after the 0.5 s settling
+    reached = speed[t < released].max()
+    assert reached > 0.45
+    stopped_after = released + 0.1 + reached / 0.6 + 0.1  # timeout, ramp, servo settling
+    assert speed[t > stopped_after].max() < 0.01
+    still = run.time_s > stopped_after
+    assert np.linalg.norm(run.x[still, :3][-1] - run.x[still, :3][0]) < 3e-3
+
+
+def test_a_stream_lost_while_deflected_does_not_move_the_arm_when_it_returns(tmp_path: Path) -> None:
+    """Deflected, 1 s silent (unplugged), back deflected: the arm stops within the
+    watchdog and its ramp, and does not move again until the input was neutral."""
+    times = np.r_[np.arange(0.0, 1.0, 0.02), np.arange(2.0, 4.0, 0.02)]
+    samples = np.zeros((len(times), 6))
+    samples[1:, 0] = 0.6
+    samples[(times >= 3.0) & (times < 3.1), 0] = 0.0  # neutral, then deflected again
+    file = write_stream(tmp_path / "gap.csv", times, samples)
+    run = run_scenario(stream_scenario(file))
+    t = run.time_s - 0.5  # stream time (the operator starts after the settling)
+    x = run.x[:, 0]
+    back = (t > 2.0) & (t < 3.0)  # deflected again, but after a loss
+    assert np.ptp(x[back]) < 1e-3
+    assert x[t > 3.9].max() - x[(t > 3.0) & (t < 3.1)].max() > 0.05  # moves after neutral
+    assert run.summary["input"]["losses"] >= 1

@@ -481,8 +481,8 @@ def run_area_spray(
     )  # fmt: skip
     if not plan.ok or plan.path is None:
         return replace(base, summary=summarise_area(base, time.perf_counter() - started))
-    run = run_scenario(scenario, robot=robot, path=plan.path, progress=progress)
-    pump = concrete_on(run, plan)
+    run = run_scenario(scenario, robot=robot, path=plan.path, pump=plan.pump_on, progress=progress)
+    pump = np.asarray(run.pump_on, dtype=np.bool_)  # the tick's pump state
     reach = overlap + CELL_MARGIN_SIGMAS * sigma
     done = spray_and_rescan(found, area, run, pump, area.flow_m3s, spray, reach)
     return finish(replace(base, status=run_status(run), run=run, **done._asdict()), run, started)
@@ -502,14 +502,3 @@ def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:
     duration = float(run.time_s[-1]) if len(run.time_s) else 0.0
     summary["realtime_factor_end_to_end"] = duration / wall_s if wall_s > 0 else None
     return replace(result, summary=summary)
-
-
-def concrete_on(run: RunResult, plan: AreaPlan) -> BoolArray:
-    """Per control tick: the plan's pump is on at the path sample reached and the path
-    advanced since the previous tick."""
-    if plan.path is None:  # a refused plan has no path: no concrete
-        return np.zeros(len(run.path_s), dtype=np.bool_)
-    step = float(plan.path.s[1] - plan.path.s[0])
-    index = np.clip(np.rint(run.path_s / step).astype(np.int64), 0, len(plan.pump_on) - 1)
-    advancing = np.concatenate([[False], np.diff(run.path_s) > 0.0])
-    return np.asarray(np.asarray(plan.pump_on)[index] & advancing, dtype=np.bool_)

@@ -4,18 +4,21 @@ recorded operator stream guide the nozzle along the measured wall, in the closed
 `run_automatic(scenario)` for a scenario whose trajectory is an AutomaticPath:
 
 1. the tunnel and the measuring run over the area (sim.area_run.survey);
-2. the recorded stream through the command watchdog, tick by tick (a sample older than
-   the timeout is no command: the nozzle ramps to a stop); its vx and vy deflections
-   drive control.automatic.automatic_poses (stand-off and jet normal from the wall model,
-   refusal to start off the scan, a hold at the edge of the scanned area);
-3. those poses in the closed loop (sim.run.run_scenario: resolver, hydraulics, unit);
+2. the closed loop (sim.run.run_scenario: resolver, hydraulics, control unit) in the
+   automatic mode: every tick the newest sample of the recorded stream, through the
+   command watchdog (a sample older than the timeout is no command: the nozzle ramps to
+   a stop; after a loss, motion resumes only after a neutral sample), moves the wall
+   point by its vx and vy deflections, the nozzle at the stand-off along the measured
+   normal (control.mode_kernels; refusal to start off the scan, a hold at the edge of
+   the scanned area); the wall point advances only as far as the arm follows;
 4. the deviations the paper asks for: the distance along the jet to the wall against the
    stand-off and the jet's angle to the wall normal, for the commanded poses against the
    wall model, and for the nozzle the loop really moved against both the wall model and
    the true rock wall (all of it, and where the jet meets the measured wall: at the
    scan's edge the model ends and the rock goes on);
-5. with a concrete flow: the pump runs while the path runs, the concrete is deposited,
-   the wall is scanned again and the layer measured (sim.area_run.spray_and_rescan).
+5. with a concrete flow: concrete flows while the operator's pump is on and the nozzle
+   moves (the tick's pump state), it is deposited from the nozzle's poses, the wall is
+   scanned again and the layer measured (sim.area_run.spray_and_rescan).
 """
 
 from __future__ import annotations
@@ -28,15 +31,22 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.control import CommandWatchdog
-from sprayarm.control.automatic import AutomaticConfig, automatic_poses, wall_deviations
-from sprayarm.errors import InputError, ScenarioError
-from sprayarm.io.streams import Stream, read_stream
-from sprayarm.plan.paths import path_table_from
+from sprayarm.control.automatic import wall_deviations
+from sprayarm.control.mode_kernels import (
+    AUTOMATIC,
+    InputStream,
+    LiveInput,
+    automatic_params,
+    cartesian_params,
+    mode_state,
+    wall_pose,
+)
+from sprayarm.errors import ScenarioError
+from sprayarm.io.streams import read_stream
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.jet import jets_of
 from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS, AreaRun, finish, run_status, spray_and_rescan, survey
-from sprayarm.sim.run import RunResult, run_scenario
+from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import AutomaticPath, Scenario
 from sprayarm.spray import SprayModel
 from sprayarm.tunnel import RockWall
@@ -44,27 +54,6 @@ from sprayarm.tunnel import RockWall
 FloatArray = NDArray[np.float64]
 #: Deviations are evaluated every this many control ticks.
 DEVIATION_EVERY = 10
-
-
-def stream_deflections(stream: Stream, dt: float, timeout_s: float) -> tuple[FloatArray, int]:
-    """(vx, vy) per control tick (T, 2) from a recorded stream through the command
-    watchdog, and the number of ticks without a fresh command (zeros then)."""
-    watchdog: CommandWatchdog[FloatArray] = CommandWatchdog(timeout_s)
-    start, end = float(stream.time_s[0]), float(stream.time_s[-1])
-    ticks = max(2, math.floor((end - start) / dt) + 1)
-    out = np.zeros((ticks, 2))
-    stale, sample = 0, 0
-    for k in range(ticks):
-        now = start + k * dt
-        while sample < len(stream.time_s) and stream.time_s[sample] <= now + 1e-12:
-            watchdog.feed(stream.deflections[sample], float(stream.time_s[sample]))
-            sample += 1
-        state = watchdog.check(now)
-        if state.fresh and state.command is not None:
-            out[k] = state.command[:2]
-        else:
-            stale += 1
-    return out, stale
 
 
 def rock_deviations(wall: RockWall, poses: FloatArray, stand_off_m: float) -> dict[str, Any]:
@@ -97,21 +86,24 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
     robot = robot if robot is not None else load_robot(scenario.robot)
     stream = read_stream(spec.file)
     found = survey(scenario, spec, 0.0, robot)
-    dt = 1.0 / scenario.control_rate_hz
-    deflections, stale = stream_deflections(stream, dt, spec.timeout_s)
-    config = AutomaticConfig(
-        stand_off_m=spec.stand_off_m, max_speed_m_s=spec.max_speed_m_s, deadband=spec.deadband
+    params = automatic_params(
+        found.model, stand_off_m=spec.stand_off_m, max_speed_m_s=spec.max_speed_m_s, deadband=spec.deadband
     )
-    try:
-        guided = automatic_poses(
-            found.model, deflections, spec.start_station_m, spec.start_angle_rad, dt=dt, config=config
+    start = np.empty(5)
+    if not wall_pose(params, float(spec.start_station_m), float(spec.start_angle_rad), start):
+        raise ScenarioError(
+            f"trajectory.start: no valid scan at station {spec.start_station_m:.3f} m, angle"
+            f" {spec.start_angle_rad:.3f} rad; the automatic mode does not start outside the scanned area"
         )
-    except InputError as err:
-        raise ScenarioError(f"trajectory.start: {err}") from None
-    table = path_table_from(
-        guided.poses, (len(guided.poses) - 1) * dt, f"automatic mode from {stream.source}"
+    live = LiveInput(
+        AUTOMATIC,
+        InputStream(stream.time_s, stream.deflections, float(spec.timeout_s), float(stream.time_s[0])),
+        cartesian_params(deadbands=np.full(6, spec.deadband)),
+        params,
+        mode_state(start, (float(spec.start_station_m), float(spec.start_angle_rad))),
     )
-    run = run_scenario(scenario, robot=robot, path=table, progress=progress)
+    run = run_scenario(scenario, robot=robot, live=live, progress=progress)
+    counts = run.live_input or {}
     every = slice(None, None, DEVIATION_EVERY)
     moving = run.path_s > 0.0
     sampled = run.x[moving][every]
@@ -121,16 +113,17 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
             for p, j in zip(sampled, jets_of(sampled), strict=True)
         ]
     ]
+    commanded = run.x_ref[moving]
     figures: dict[str, Any] = {
-        "ticks": len(guided.poses),
-        "stale_ticks": stale,
-        "rejected_ticks": guided.rejected,
-        "held_at_edge_ticks": guided.held_at_edge,
+        "ticks": len(run.time_s),
+        "stale_ticks": counts.get("stale_ticks", 0),
+        "rejected_ticks": counts.get("rejected_ticks", 0),
+        "held_at_edge_ticks": counts.get("held_at_edge_ticks", 0),
         # the aim point's path over the wall (1.5 m along the jet), along and across the tunnel
         "wall_travel_m": float(
-            np.linalg.norm(np.diff(aim_points(guided.poses, spec.stand_off_m), axis=0), axis=1).sum()
+            np.linalg.norm(np.diff(aim_points(run.x_ref, spec.stand_off_m), axis=0), axis=1).sum()
         ),
-        "commanded_vs_wall_model": wall_deviations(found.model, guided.poses[every], spec.stand_off_m),
+        "commanded_vs_wall_model": wall_deviations(found.model, commanded[every], spec.stand_off_m),
         "nozzle_vs_wall_model": wall_deviations(found.model, run.x[moving][every], spec.stand_off_m),
         "nozzle_vs_rock": rock_deviations(found.wall, run.x[moving][every], spec.stand_off_m),
         "nozzle_vs_rock_on_measured_wall": rock_deviations(found.wall, inside, spec.stand_off_m),
@@ -144,7 +137,7 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         return finish(base, run, started)
     spray = SprayModel.from_robot(robot)
     sigma = float(spray.sigma_effective_m(spec.stand_off_m))
-    pump = concrete_during_path(run, table.duration_s)
+    pump = np.asarray(run.pump_on, dtype=np.bool_)  # the tick's pump state
     done = spray_and_rescan(found, spec, run, pump, spec.flow_m3s, spray, CELL_MARGIN_SIGMAS * sigma)
     return finish(replace(base, status=run_status(run), **done._asdict()), run, started)
 
@@ -152,11 +145,3 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
 def aim_points(poses: FloatArray, stand_off_m: float) -> FloatArray:
     """The points stand_off_m along the jet of task poses (T, 5): where the jet aims."""
     return np.asarray(poses[:, :3] + stand_off_m * jets_of(poses), dtype=np.float64)
-
-
-def concrete_during_path(run: RunResult, duration_s: float) -> NDArray[np.bool_]:
-    """The operator's pump: on from the path's start to its end (also while the nozzle
-    holds still), off while the unit has stopped the path."""
-    running = (run.path_s > 0.0) & (run.path_s < duration_s)
-    advancing = np.concatenate([[False], np.diff(run.path_s) > 0.0])
-    return np.asarray(running & advancing, dtype=np.bool_)

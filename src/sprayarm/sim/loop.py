@@ -31,6 +31,15 @@ from sprayarm.control.kernels import (
     path_reference_inline,
     supervise_inline,
 )
+from sprayarm.control.mode_kernels import (
+    AUTOMATIC,
+    CARTESIAN,
+    PROGRAMMED,
+    advance_automatic_inline,
+    advance_cartesian_inline,
+    automatic_reference_inline,
+    cartesian_reference_inline,
+)
 from sprayarm.machine.kernels import plant_read_inline, plant_write_inline
 from sprayarm.robot.kernels import chain_inline, task_rows_inline
 
@@ -39,11 +48,12 @@ FloatArray = NDArray[np.float64]
 
 class PathReference(NamedTuple):
     """A programmed path as the loop reads it: poses (N, 5) and dx/ds (N, 5) at spacing
-    ds [s of nominal time]."""
+    ds [s of nominal time], and the path's concrete pump per row (N,) (1 on, 0 off)."""
 
     x: FloatArray
     dxds: FloatArray
     ds: float
+    pump: FloatArray
 
 
 class UnitCommand(NamedTuple):
@@ -51,6 +61,7 @@ class UnitCommand(NamedTuple):
 
     speed_scale: float  # 0: no motion allowed; ramps a controlled stop
     valves_enabled: int  # 0 on e-stop or a fault: every valve closed
+    pump_on: int  # 1 while the operator's concrete pump is on
 
 
 class Carry(NamedTuple):
@@ -65,11 +76,12 @@ class Carry(NamedTuple):
     limited: int
     failed: int
     failed_ticks: int
+    s_before: float  # the path parameter at the start of the previous tick
 
 
 def initial_carry() -> Carry:
     """At rest at the path's start."""
-    return Carry(0.0, 0, 0.0, 1.0, 1.0, 1.0, -1, 0, 0)
+    return Carry(0.0, 0, 0.0, 1.0, 1.0, 1.0, -1, 0, 0, 0.0)
 
 
 class Logs(NamedTuple):
@@ -88,6 +100,7 @@ class Logs(NamedTuple):
     fault: FloatArray  # (T,) 0 running, else the supervisor's FAULT_* code
     speed_scale: FloatArray  # (T,) the control unit's velocity scale
     valves_enabled: FloatArray  # (T,) 1 valves enabled, 0 every valve closed
+    pump_on: FloatArray  # (T,) 1 while concrete flows: the pump on, the path's pump on, the path advancing
     q: FloatArray  # (T, n) true joint positions
     q_set: FloatArray  # (T, n) joint setpoints
     flows_m3s: FloatArray  # (T, n) signed oil flow per joint
@@ -97,7 +110,7 @@ class Logs(NamedTuple):
 
 def empty_logs(rows: int, n: int) -> Logs:
     """Logs of `rows` ticks for n joints, zeroed."""
-    series = {name: np.zeros(rows) for name in Logs._fields[:13]}
+    series = {name: np.zeros(rows) for name in Logs._fields[:14]}
     joints = {name: np.zeros((rows, n)) for name in ("q", "q_set", "flows_m3s")}
     return Logs(**series, **joints, x=np.zeros((rows, 5)), x_ref=np.zeros((rows, 5)))
 
@@ -143,30 +156,32 @@ def _log_row(  # type: ignore[no-untyped-def]
         logs.x_ref[k, r] = x_ref[r]
 
 
+@nb.njit(inline="always", cache=True)
+def _concrete(reference, live_mode, unit, s, s_before):  # type: ignore[no-untyped-def]
+    """1.0 while concrete flows at this tick: the operator's pump on, the path's pump on
+    at s (a programmed path), and the reference advancing (a stalled path stops it)."""
+    if unit.pump_on == 0 or not s > s_before:
+        return 0.0
+    if live_mode != PROGRAMMED:
+        return 1.0
+    index = min(max(int(np.rint(s / reference.ds)), 0), reference.pump.shape[0] - 1)
+    return reference.pump[index]
+
+
 @nb.njit(cache=True)
 def run_loop(  # type: ignore[no-untyped-def]
-    controller,
-    state,
-    work,
-    plant_params,
-    plant,
-    reference,
-    unit,
-    carry,
-    k_start,
-    k_stop,
-    steps,
-    settle_ticks,
-    noise,
-    logs,
-):
+    controller, state, work, plant_params, plant, reference, live, unit, carry, k_start, k_stop, steps,
+    settle_ticks, noise, logs,
+):  # fmt: skip
     """Ticks k_start .. k_stop - 1 (module docstring) from `carry`; the controller state,
-    the plant and the logs are updated in place. Log row k is the state at the start of
-    tick k. Returns (end, carry): end 0 when the run goes on (call again from k_stop),
-    else the number of log rows: the run ends after `steps` ticks, when the path is done
-    and the arm has then held its end pose for settle_ticks ticks, or at a fault of the
-    supervisor (logs.fault). noise (>= k_stop - k_start, n): this call's standard
-    normals of the encoders."""
+    the live mode's state, the plant and the logs are updated in place. Log row k is the
+    state at the start of tick k. reference: the programmed path (mode PROGRAMMED of
+    live: control.mode_kernels.LiveInput), else the operator's stream drives the
+    Cartesian or automatic mode. Returns (end, carry): end 0 when the run goes on (call
+    again from k_stop), else the number of log rows: the run ends after `steps` ticks,
+    when the path (or the operator's stream) is done and the arm has then held still for
+    settle_ticks ticks, or at a fault of the supervisor (logs.fault). noise (>= k_stop -
+    k_start, n): this call's standard normals of the encoders."""
     n = state.q_set.shape[0]
     q_meas = np.empty(n)
     command = np.empty(n)
@@ -176,7 +191,11 @@ def run_loop(  # type: ignore[no-untyped-def]
     jac6 = np.empty((6, n))
     jac5 = np.empty((5, n))
     dt = controller.dt
+    mode = live.mode
+    modes = live.state
+    stream = live.stream
     s = carry.s
+    s_before = carry.s_before
     done_ticks = carry.done_ticks
     demand = carry.demand
     supply = carry.supply
@@ -187,8 +206,18 @@ def run_loop(  # type: ignore[no-untyped-def]
     failed_ticks = carry.failed_ticks
     end = 0
     for k in range(k_start, min(k_stop, steps) + 1):
-        # 1. reference and the true nozzle, logged
-        at_end = path_reference_inline(reference.x, reference.dxds, reference.ds, s, x_ref, dxds)
+        moving = k >= settle_ticks and unit.speed_scale > 0.0
+        # 1. the reference of the active mode, and the true nozzle, logged
+        if mode == PROGRAMMED:
+            table_x, table_dxds, table_ds, table_s = reference.x, reference.dxds, reference.ds, s
+            at_end = path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
+        else:
+            now = stream.start_s + (k - settle_ticks) * dt
+            if k != k_start or k == 0:  # the first row of a later call repeats the last one
+                _live_reference(live, now, dt, moving)
+            table_x, table_dxds, table_ds, table_s = modes.table_x, modes.table_dxds, dt, 0.0
+            path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
+            at_end = now > stream.time_s[stream.time_s.shape[0] - 1]
         pose = chain_inline(plant.q, controller.resolver, jac6)
         task_rows_inline(pose, jac6, x_true, jac5)
         err_p = 0.0
@@ -199,6 +228,7 @@ def run_loop(  # type: ignore[no-untyped-def]
         err_b = abs(x_true[4] - x_ref[4])
         _log_row(logs, k, dt, s, sigma, mu, limited, demand, supply, err_p, max(err_a, err_b), failed, unit,
                  plant, state.q_set, x_true, x_ref)  # fmt: skip
+        logs.pump_on[k] = _concrete(reference, mode, unit, s, s_before)
         # 2. supervisor (the first row of a later call repeats the last one: judged already)
         verdict = supervise_inline(err_p, failed, failed_ticks, settle_ticks, k != k_start or k == 0)
         failed_ticks = verdict.failed_ticks
@@ -214,12 +244,15 @@ def run_loop(  # type: ignore[no-untyped-def]
             if done_ticks > settle_ticks:
                 end = k + 1
                 break
-        moving = k >= settle_ticks and unit.speed_scale > 0.0
+        s_before = s
         # 3. encoders
         plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
+        if mode != PROGRAMMED:  # the measured nozzle pose for the live mode's next tick
+            measured = chain_inline(q_meas, controller.resolver, jac6)
+            task_rows_inline(measured, jac6, modes.pose_meas, jac5)
         # 4. controller step
         outcome = controller_step_inline(
-            controller, state, work, reference.x, reference.dxds, reference.ds, s, x_ref, dxds, moving,
+            controller, state, work, table_x, table_dxds, table_ds, table_s, x_ref, dxds, moving,
             unit.speed_scale, unit.valves_enabled, q_meas, command,
         )  # fmt: skip
         sigma, mu, limited, failed = outcome.sigma, outcome.mu, outcome.limited, outcome.failed
@@ -227,5 +260,34 @@ def run_loop(  # type: ignore[no-untyped-def]
         pumped = plant_write_inline(plant, plant_params, command)
         demand, supply = pumped.demand, pumped.supply
         # 6. the reference advances by what the arm could follow
+        if mode == CARTESIAN:
+            advance_cartesian_inline(modes, outcome.advance, dt)
+        elif mode == AUTOMATIC:
+            advance_automatic_inline(live.automatic, modes, outcome.advance, dt)
         s += outcome.advance
-    return end, Carry(s, done_ticks, demand, supply, sigma, mu, limited, failed, failed_ticks)
+    carried = Carry(s, done_ticks, demand, supply, sigma, mu, limited, failed, failed_ticks, s_before)
+    return end, carried
+
+
+@nb.njit(inline="always", cache=True)
+def _live_reference(live, now, dt, moving):  # type: ignore[no-untyped-def]
+    """The live mode's reference of this tick; while no motion is allowed the input is
+    still received, but the commanded motion is reset (nothing inherited on resume)."""
+    modes = live.state
+    if now < live.stream.start_s:  # before the operator starts
+        return
+    if live.mode == CARTESIAN:
+        cartesian_reference_inline(live.cartesian, live.stream, now, dt, modes)
+    else:
+        automatic_reference_inline(live.automatic, live.stream, now, dt, live.cartesian.deadbands, modes)
+    if not moving:
+        for r in range(5):
+            modes.xdot[r] = 0.0
+            modes.table_x[0, r] = modes.x_cmd[r]
+            modes.table_x[1, r] = modes.x_cmd[r]
+            modes.table_dxds[0, r] = 0.0
+            modes.table_dxds[1, r] = 0.0
+        modes.wall_velocity[0] = 0.0
+        modes.wall_velocity[1] = 0.0
+        modes.wall_next[0] = modes.wall[0]
+        modes.wall_next[1] = modes.wall[1]

@@ -27,15 +27,32 @@ from sprayarm.control.kernels import (
     ControllerState,
     controller_work,
 )
+from sprayarm.control.mode_kernels import (
+    CARTESIAN,
+    COUNT_HELD,
+    COUNT_LOST,
+    COUNT_REJECTED,
+    COUNT_STALE,
+    NOZZLE_FRAME,
+    PROGRAMMED,
+    VEHICLE_FRAME,
+    InputStream,
+    LiveInput,
+    cartesian_params,
+    mode_state,
+    no_wall,
+    programmed_input,
+)
 from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
+from sprayarm.io.streams import read_stream
 from sprayarm.machine.kernels import PlantParams, plant_state
-from sprayarm.plan.paths import PathTable
+from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
-from sprayarm.sim.scenario import Event, Scenario, scenario_to_mapping
+from sprayarm.sim.scenario import Event, Scenario, StreamPath, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
@@ -72,6 +89,8 @@ class RunResult:
     x_ref: FloatArray  # (T, 5) reference pose
     pump_limit_m3s: float
     summary: dict[str, Any]
+    pump_on: FloatArray | None = None  # (T,) 1 while concrete flows (the tick's pump state)
+    live_input: dict[str, int] | None = None  # counts of the operator input of a live mode
 
 
 FAULTS = {FAULT_FOLLOWING_ERROR: "following error", FAULT_UNREACHABLE: "unreachable"}
@@ -193,6 +212,11 @@ class _Operator:
         self.idle_since = (self.idle_since if self.idle_since is not None else k) if idle else None
         return output
 
+    def fault(self, now: float, reason: str) -> None:
+        """The supervisor stopped the run: the unit enters its fault state."""
+        self.unit.set_fault(now, reason)
+        self.events_log.extend((e.time, str(e.name), e.detail) for e in self.unit.snapshot().events)
+
     def final(self) -> dict[str, Any]:
         out = self.unit.snapshot()
         self.events_log.extend((e.time, str(e.name), e.detail) for e in out.events)
@@ -235,21 +259,36 @@ def run_scenario(
     robot: Robot | None = None,
     progress: bool | None = None,
     path: PathTable | None = None,
+    pump: NDArray[np.bool_] | None = None,
+    live: LiveInput | None = None,
 ) -> RunResult:
     """Run the scenario; see the module docstring. path: follow this path table instead
-    of the scenario's trajectory (e.g. the poses of the automatic mode)."""
+    of the scenario's trajectory; pump (N,): the path's concrete pump per row (e.g. of an
+    area plan); live: a Cartesian or automatic mode driven by the operator's stream
+    instead of a path (a space-mouse scenario builds its own). The run ends with a fault
+    of the supervisor, or when the path (the stream) is done and the arm has held still."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     hydraulics = load_hydraulics(robot)
-    table = scenario.path_table() if path is None else path
     dt = 1.0 / scenario.control_rate_hz
+    if live is None and path is None and isinstance(scenario.trajectory, StreamPath):
+        live = cartesian_input(scenario.trajectory, dt)
+    live_run = live is not None
+    if live is not None:
+        table = _live_table(live)
+    elif path is not None:
+        table = path
+    else:
+        table = scenario.path_table()
     q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
     resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
     solver = ConstrainedSolver(robot)
     if scenario.method == "nullspace" and resolver.gains.size:
         q0 = _settled(resolver, q0, table.x[0])
     settle = round(scenario.settle_s / dt)
-    # at most: the path at a fifth of its nominal speed, plus settling at both ends
-    steps = round(table.duration_s / dt * 5) + 2 * settle + 10
+    # at most: the path at a fifth of its nominal speed (a live stream runs on the
+    # clock), plus settling at both ends
+    slowest = 1 if live is not None else 5
+    steps = round(table.duration_s / dt * slowest) + 2 * settle + 10
     rng = np.random.default_rng(scenario.seed)
     logs = _Logs(
         min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS) + 1, robot.n_joints
@@ -271,7 +310,17 @@ def run_scenario(
     work = controller_work(n)
     plant_params = PlantParams(controller.hydraulics, float(dt), int(scenario.plant_substeps))
     plant = plant_state(q0)
-    reference = loop.PathReference(table.x, table.dxds, float(table.s[1] - table.s[0]))
+    concrete = np.zeros(len(table.x)) if pump is None else np.asarray(pump, dtype=np.float64)
+    if concrete.shape != (len(table.x),):
+        raise ScenarioError(
+            f"pump: shape {concrete.shape}; expected one value per path row ({len(table.x)},)"
+        )
+    # writable copies: the loop reads the path and a live mode's table through one type
+    reference = loop.PathReference(
+        np.array(table.x), np.array(table.dxds), float(table.s[1] - table.s[0]), concrete
+    )
+    if live is None:
+        live = programmed_input(table.x[0])
     carry = loop.initial_carry()
     show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
     noise = _Noise(rng, n)
@@ -285,10 +334,11 @@ def run_scenario(
         unit = loop.UnitCommand(
             float(output.velocity_scale) if output.motion_allowed else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
+            1 if output.pump_on else 0,
         )
         end, carry = loop.run_loop(
-            controller, state, work, plant_params, plant, reference, unit, carry, k, k_stop, steps, settle,
-            noise.rows(k, k_stop), logs.arrays,
+            controller, state, work, plant_params, plant, reference, live, unit, carry, k, k_stop, steps,
+            settle, noise.rows(k, k_stop), logs.arrays,
         )  # fmt: skip
         if end == 0 and operator.idle_since is not None and k_stop - operator.idle_since > settle:
             end = k_stop + 1  # stopped for good (no motion allowed, nothing more planned)
@@ -300,6 +350,9 @@ def run_scenario(
         print(file=sys.stderr)
     cut = slice(0, end)
     logged = logs.arrays
+    fault = FAULTS.get(int(logged.fault[end - 1]))
+    if fault is not None:  # the supervisor's fault goes to the control unit: valves closed
+        operator.fault((end - 1) * dt, fault)
     result = RunResult(
         scenario=scenario,
         joint_names=robot.joint_names,
@@ -313,7 +366,7 @@ def run_scenario(
         position_error_m=logged.position_error_m[cut].copy(),
         angle_error_rad=logged.angle_error_rad[cut].copy(),
         solver_failed=logged.solver_failed[cut].copy(),
-        fault=FAULTS.get(int(logged.fault[end - 1])),
+        fault=fault,
         path_description=table.description,
         unit_events=tuple(operator.events_log),
         unit_final=operator.final(),
@@ -326,10 +379,52 @@ def run_scenario(
         x_ref=logged.x_ref[cut],
         pump_limit_m3s=hydraulics.pump.max_flow_m3s,
         summary={},
+        pump_on=logged.pump_on[cut].copy(),
+        live_input=None if live.mode == PROGRAMMED else _input_counts(live),
     )
     weights = paper_coefficients(robot)
-    result.summary.update(summarise(result, table.duration_s, table.length_m, wall, dt, weights))
+    length = (
+        float(np.linalg.norm(np.diff(result.x_ref[:, :3], axis=0), axis=1).sum())
+        if live_run
+        else table.length_m
+    )
+    result.summary.update(summarise(result, table.duration_s, length, wall, dt, weights))
     return result
+
+
+def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
+    """The Cartesian mode driven by the space-mouse stream of a scenario, from its start
+    pose; the operator starts after the settling time of the run."""
+    stream = read_stream(spec.file)
+    params = cartesian_params(
+        max_linear_speed=spec.max_linear_speed_m_s,
+        max_angular_speed=spec.max_angular_speed_rad_s,
+        max_tcp_speed=spec.max_tcp_speed_m_s,
+        deadbands=np.full(6, spec.deadband),
+        frame=NOZZLE_FRAME if spec.frame == "nozzle" else VEHICLE_FRAME,
+        max_acceleration=MAX_ACCELERATION_M_S2,
+    )
+    timed = InputStream(stream.time_s, stream.deflections, float(spec.timeout_s), float(stream.time_s[0]))
+    return LiveInput(CARTESIAN, timed, params, no_wall(), mode_state(np.array(spec.start, dtype=np.float64)))
+
+
+def _live_table(live: LiveInput) -> PathTable:
+    """A stand-in path for a live run: its start pose, lasting as long as the stream."""
+    start = live.state.x_cmd
+    duration = float(live.stream.time_s[-1] - live.stream.time_s[0])
+    kind = "space-mouse" if live.mode == CARTESIAN else "automatic mode"
+    return path_table_from(np.vstack([start, start, start]), max(duration, 1e-3), f"{kind} stream")
+
+
+def _input_counts(live: LiveInput) -> dict[str, int]:
+    counts = live.state.counts
+    return {
+        "samples": len(live.stream.time_s),
+        "rejected_ticks": int(counts[COUNT_REJECTED]),
+        "stale_ticks": int(counts[COUNT_STALE]),
+        "held_at_edge_ticks": int(counts[COUNT_HELD]),
+        "losses": int(counts[COUNT_LOST]),
+    }
 
 
 def summarise(
@@ -338,7 +433,10 @@ def summarise(
     """The figures of summary.json (SI, with the unit in each name)."""
     duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
     on_path = result.path_s < nominal_s - 1e-9
-    completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None)
+    if result.live_input is not None:  # an operator's stream: done when it ended without a fault
+        completed = bool(len(result.path_s) and result.fault is None)
+    else:
+        completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None)
     started = result.path_s > 0
     slowed = (result.sigma * result.mu < 0.999) & on_path & started
     oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
@@ -372,7 +470,9 @@ def summarise(
         "saturation_time_s": float(slowed.sum() * dt),
         "solver_failures": int(result.solver_failed.sum()),
         "realtime_factor": duration / wall_s if wall_s > 0 else None,
+        "input": result.live_input,
         "wall_time_s": wall_s,
+        "concrete_time_s": float(result.pump_on.sum() * dt) if result.pump_on is not None else 0.0,
         "joint_oil_l": {
             name: float(np.abs(result.flows_m3s[:, i]).sum() * dt * 1000.0)
             for i, name in enumerate(result.joint_names)

@@ -131,7 +131,7 @@ def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(inline="always", cache=True)
-def _surface(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
+def surface_inline(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
     """Wall point and inward unit normal at (x, theta); False when unknown. The slopes
     are central differences over one cell each way, so that the normal, like the point,
     is continuous across cell edges (the bilinear slopes jump there); next to a cell
@@ -163,18 +163,18 @@ def _surface(radii, grid, station, angle, point, normal):  # type: ignore[no-unt
 
 @nb.njit(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
 def surface_kernel(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
-    """Entry point of _surface."""
-    return _surface(radii, grid, station, angle, point, normal)
+    """Entry point of surface_inline."""
+    return surface_inline(radii, grid, station, angle, point, normal)
 
 
 @nb.njit(nb.boolean[::1](IN2, IN1, IN1, IN1, nb.float64[:, ::1], nb.float64[:, ::1]), cache=True)
 def surfaces_kernel(radii, grid, stations, angles, points, normals):  # type: ignore[no-untyped-def]
-    """_surface at every (stations[k], angles[k]); rows left NaN where unknown."""
+    """surface_inline at every (stations[k], angles[k]); rows left NaN where unknown."""
     count = stations.shape[0]
     known = np.zeros(count, dtype=np.bool_)
     point, normal = np.empty(3), np.empty(3)
     for k in range(count):
-        if _surface(radii, grid, stations[k], angles[k], point, normal):
+        if surface_inline(radii, grid, stations[k], angles[k], point, normal):
             known[k] = True
             for r in range(3):
                 points[k, r], normals[k, r] = point[r], normal[r]
@@ -247,7 +247,7 @@ def _jet(radii, grid, origin, direction, max_range, point, normal):  # type: ign
     station, angle, _ = _cylindrical(
         grid, origin[0] + t_hit * d[0], origin[1] + t_hit * d[1], origin[2] + t_hit * d[2]
     )
-    if not _surface(radii, grid, station, angle, point, normal):
+    if not surface_inline(radii, grid, station, angle, point, normal):
         return math.nan
     return t_hit
 
@@ -338,7 +338,7 @@ class WallModel:
         """(wall point (3,), inward normal (3,)) at a station and angle, None if unknown."""
         point, normal = np.empty(3), np.empty(3)
         ok = surface_kernel(
-            self.radius_m, self._packed_grid, float(station_m), float(angle_rad), point, normal
+            self.radius_m, self.packed_grid, float(station_m), float(angle_rad), point, normal
         )
         return (point, normal) if ok else None
 
@@ -348,7 +348,7 @@ class WallModel:
         stations = _validate.vector("stations_m", stations_m, np.size(stations_m))
         angles = _validate.vector("angles_rad", angles_rad, len(stations), what="one angle per station")
         points, normals = np.empty((len(stations), 3)), np.empty((len(stations), 3))
-        known = surfaces_kernel(self.radius_m, self._packed_grid, stations, angles, points, normals)
+        known = surfaces_kernel(self.radius_m, self.packed_grid, stations, angles, points, normals)
         return points, normals, known
 
     def closest_point(self, point: Any) -> tuple[FloatArray, FloatArray] | None:
@@ -367,7 +367,7 @@ class WallModel:
         d = _vector3(direction)
         d = d if d is not None else _validate.vector("direction", direction, 3)
         out = np.empty(8)
-        status = jet_query_kernel(self.radius_m, self._packed_grid, o, d, float(max_range_m), out)
+        status = jet_query_kernel(self.radius_m, self.packed_grid, o, d, float(max_range_m), out)
         if status == JET_BAD_ORIGIN:
             _validate.vector("origin", o, 3)  # raises, naming the entries
         if status == JET_BAD_DIRECTION:
@@ -377,7 +377,7 @@ class WallModel:
         return JetHit(float(out[0]), out[1:4], out[4:7], float(out[7]))
 
     @functools.cached_property
-    def _packed_grid(self) -> FloatArray:
+    def packed_grid(self) -> FloatArray:
         return self.grid.packed()
 
 
