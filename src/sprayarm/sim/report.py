@@ -1,77 +1,137 @@
-"""report.html of a run: the closed-loop traces (joints, flows against the pump limit,
-tracking error, oil and path speed), then the sections an area run adds."""
+"""report.html of a run: the closed-loop traces, one quantity per row with its own axis
+and unit (joint angles, extensions, flows against the pump limit, position error, jet
+angle error, oil used, path speed factor, what limits the speed), then the sections an
+area run adds."""
 
 from __future__ import annotations
 
 import html
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
+from sprayarm.io.thickness_map import ZONE_TABLE_CSS
+from sprayarm.robot.model import load_robot
 from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
 REPORT_POINTS = 4000  # samples per trace in report.html
+SPEED_FACTOR_RANGE = (0.0, 1.05)  # the path speed factor lies in [0, 1]
 
 
-def write_report(result: RunResult, path: Path, *, sections: tuple[str, ...] = ()) -> Path:
-    """report.html: joints, flows against the pump limit, tracking error, oil; then the
-    HTML `sections` (fragments that use the page's plotly.js)."""
+class Row(NamedTuple):
+    """One subplot row of the report: its title (with the unit), the y axis title and
+    its relative height."""
+
+    title: str
+    axis: str
+    height: float
+
+
+def limit_changes(limited_by: NDArray[np.float64]) -> NDArray[np.int64]:
+    """The ticks where `limited_by` (T,) takes a new value, and the last tick: drawn as
+    steps they show every change however short (a stride would drop them)."""
+    if len(limited_by) == 0:
+        return np.zeros(0, dtype=np.int64)
+    changes = np.flatnonzero(np.diff(limited_by) != 0) + 1
+    return np.unique(np.concatenate([[0], changes, [len(limited_by) - 1]])).astype(np.int64)
+
+
+def _rows(revolute: bool, prismatic: bool) -> list[tuple[str, Row]]:
+    rows = [
+        ("revolute", Row("revolute joints [deg]", "angle [deg]", 1.2)),
+        ("prismatic", Row("prismatic joints [m]", "extension [m]", 0.8)),
+        ("flows", Row("oil flows against the pump limit [L/min]", "flow [L/min]", 1.2)),
+        ("position", Row("nozzle position error [mm]", "error [mm]", 0.8)),
+        ("angle", Row("jet angle error [deg]", "error [deg]", 0.8)),
+        ("oil", Row("oil used [L]", "oil [L]", 0.8)),
+        ("speed", Row("path speed factor (1: nominal speed) [-]", "factor [-]", 0.6)),
+        ("limit", Row("what limits the nozzle speed", "limited by", 0.7)),
+    ]
+    return [
+        (key, row)
+        for key, row in rows
+        if (key != "revolute" or revolute) and (key != "prismatic" or prismatic)
+    ]
+
+
+def run_figure(result: RunResult) -> Any:
+    """The plotly figure of the run's traces, one row per quantity (see the module)."""
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    step = max(1, len(result.time_s) // REPORT_POINTS)
-    t = result.time_s[::step]
+    robot = load_robot(result.scenario.robot)
+    prismatic = np.asarray(robot.prismatic, dtype=np.bool_)
+    if robot.joint_names != result.joint_names:
+        prismatic = np.zeros(len(result.joint_names), dtype=np.bool_)  # unknown kinds: all drawn as angles
+    rows = _rows(bool((~prismatic).any()), bool(prismatic.any()))
+    row_of = {key: number for number, (key, _) in enumerate(rows, start=1)}
     figure = make_subplots(
-        rows=4,
+        rows=len(rows),
         cols=1,
         shared_xaxes=True,
-        vertical_spacing=0.05,
-        subplot_titles=(
-            "joint positions [rad, m]",
-            "oil flows against the pump limit [L/min]",
-            "tracking error [mm] and jet angle error [deg]",
-            "oil used [L] and path speed factor",
-        ),
+        vertical_spacing=0.03,
+        row_heights=[row.height for _, row in rows],
+        subplot_titles=[row.title for _, row in rows],
     )
+    step = max(1, len(result.time_s) // REPORT_POINTS)
+    t = result.time_s[::step]
+
+    def add(key: str, y: Any, name: str, **options: Any) -> None:
+        figure.add_trace(go.Scatter(x=options.pop("x", t), y=y, name=name, **options), row=row_of[key], col=1)
+
     for i, name in enumerate(result.joint_names):
-        figure.add_trace(go.Scatter(x=t, y=result.q[::step, i], name=name, legendgroup="q"), row=1, col=1)
+        if prismatic[i]:
+            add("prismatic", result.q[::step, i], f"{name} [m]", legendgroup="q")
+        else:
+            add("revolute", np.degrees(result.q[::step, i]), f"{name} [deg]", legendgroup="q")
     flows = np.abs(result.flows_m3s[::step]) * M3S_TO_LPM
     for i, name in enumerate(result.joint_names):
-        figure.add_trace(
-            go.Scatter(x=t, y=flows[:, i], name=f"flow {name}", stackgroup="flow", legendgroup="flow"),
-            row=2,
-            col=1,
-        )
+        add("flows", flows[:, i], f"flow {name}", stackgroup="flow", legendgroup="flow")
     limit = np.full(len(t), result.pump_limit_m3s * M3S_TO_LPM)
-    figure.add_trace(
-        go.Scatter(x=t, y=limit, name="pump limit", line={"dash": "dash", "color": "black"}), row=2, col=1
-    )
-    figure.add_trace(
-        go.Scatter(x=t, y=result.position_error_m[::step] * 1e3, name="position error [mm]"), row=3, col=1
-    )
-    figure.add_trace(
-        go.Scatter(x=t, y=np.degrees(result.angle_error_rad[::step]), name="angle error [deg]"), row=3, col=1
-    )
+    add("flows", limit, "pump limit", line={"dash": "dash", "color": "black"})
+    add("position", result.position_error_m[::step] * 1e3, "position error [mm]")
+    add("angle", np.degrees(result.angle_error_rad[::step]), "angle error [deg]")
     dt = float(result.time_s[1] - result.time_s[0]) if len(result.time_s) > 1 else 0.0
     oil = np.cumsum(np.abs(result.flows_m3s).sum(axis=1)) * dt * 1000.0
-    figure.add_trace(go.Scatter(x=t, y=oil[::step], name="oil used [L]"), row=4, col=1)
-    figure.add_trace(
-        go.Scatter(x=t, y=(result.sigma * result.mu)[::step], name="path speed factor"), row=4, col=1
+    add("oil", oil[::step], "oil used [L]")
+    add("speed", (result.sigma * result.mu)[::step], "path speed factor")
+    changes = limit_changes(result.limited_by)
+    add("limit", result.limited_by[changes], "limited by", x=result.time_s[changes], line={"shape": "hv"})
+
+    for key, row in rows:
+        figure.update_yaxes(title_text=row.axis, row=row_of[key], col=1)
+    figure.update_yaxes(range=list(SPEED_FACTOR_RANGE), row=row_of["speed"], col=1)
+    count = len(result.joint_names)
+    figure.update_yaxes(
+        tickvals=list(range(-1, count + 1)),
+        ticktext=["none", *result.joint_names, "pump"],
+        range=[-1.5, count + 0.5],
+        row=row_of["limit"],
+        col=1,
     )
-    figure.update_xaxes(title_text="time [s]", row=4, col=1)
+    figure.update_xaxes(title_text="time [s]", row=len(rows), col=1)
     summary = result.summary
     figure.update_layout(
-        height=1400,
+        height=int(260 * sum(row.height for _, row in rows)),
         title=(
             f"{result.scenario.name}: {summary['method']},"
             f" max error {summary['tracking_error_max_m'] * 1e3:.2f} mm,"
             f" oil {summary['oil_l']:.1f} L, peak pump demand {summary['peak_pump_demand_lpm']:.0f} L/min"
         ),
     )
+    return figure
+
+
+def write_report(result: RunResult, path: Path, *, sections: tuple[str, ...] = ()) -> Path:
+    """report.html: the run's traces (run_figure, div id "run"); then the HTML `sections`
+    (fragments that use the page's plotly.js, their zone tables styled by the page)."""
+    figure = run_figure(result)
     body = figure.to_html(full_html=False, include_plotlyjs=True, div_id="run") + "".join(sections)
     title = html.escape(result.scenario.name)
     path.write_text(
-        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{title}</title></head>'
+        f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{title}</title>{ZONE_TABLE_CSS}</head>'
         f"<body>{body}</body></html>",
         encoding="utf-8",
     )
