@@ -16,7 +16,7 @@ import pytest
 
 from sprayarm.io import write_thickness_html
 from sprayarm.io.thickness_map import MARGIN_LABEL, ZONE_TABLE_CSS, thickness_color_scale, thickness_section
-from sprayarm.sim.report import SPEED_FACTOR_RANGE, limit_changes, write_report
+from sprayarm.sim.report import LIMIT_POINTS, REPORT_POINTS, SPEED_FACTOR_RANGE, limit_changes, write_report
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import load_scenario
 from sprayarm.spray.cells import cylinder_patch
@@ -116,6 +116,22 @@ def test_the_limiting_joint_has_a_row_of_its_own(result: RunResult, tmp_path: Pa
     assert axis["tickvals"] == list(range(-1, count + 1))
     assert axis["ticktext"] == ["none", *result.joint_names, "pump"]
     assert [t["name"] for t in traces if axis_key(t) == axis_key(trace)] == ["limited by"]
+
+
+def test_a_chattering_limit_is_sampled_and_unknown_joint_kinds_keep_their_values(
+    result: RunResult, tmp_path: Path
+) -> None:
+    chatter = np.where(np.arange(len(result.time_s)) % 2 == 0, -1.0, 2.0)
+    assert len(limit_changes(chatter)) > LIMIT_POINTS
+    renamed = tuple(f"axis {i}" for i in range(len(result.joint_names)))  # not the robot's joints
+    page = write_report(replace(result, limited_by=chatter, joint_names=renamed), tmp_path / "r.html")
+    traces, layout = figures(page.read_text(encoding="utf-8"))["run"]
+    sampled = by_name(traces, "limited by (sampled)")
+    assert np.array_equal(sampled["x"], by_name(traces, "oil used [L]")["x"])  # sampled as the rest
+    assert len(sampled["x"]) < 2 * REPORT_POINTS
+    joint = by_name(traces, "axis 2")  # telescope 1, drawn as it is [m], not converted to degrees
+    assert np.allclose(joint["y"][0], result.q[0, 2])
+    assert layout[axis_key(joint)]["title"]["text"] == "q [rad, m]"
 
 
 def test_area_report_and_thickness_html_share_the_colour_scale(result: RunResult, tmp_path: Path) -> None:

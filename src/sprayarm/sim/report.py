@@ -17,6 +17,7 @@ from sprayarm.robot.model import load_robot
 from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
 REPORT_POINTS = 4000  # samples per trace in report.html
+LIMIT_POINTS = 2 * REPORT_POINTS  # at most this many steps of the limiting joint, else sampled as the rest
 SPEED_FACTOR_RANGE = (0.0, 1.05)  # the path speed factor lies in [0, 1]
 
 
@@ -38,22 +39,34 @@ def limit_changes(limited_by: NDArray[np.float64]) -> NDArray[np.int64]:
     return np.unique(np.concatenate([[0], changes, [len(limited_by) - 1]])).astype(np.int64)
 
 
-def _rows(revolute: bool, prismatic: bool) -> list[tuple[str, Row]]:
-    rows = [
-        ("revolute", Row("revolute joints [deg]", "angle [deg]", 1.2)),
-        ("prismatic", Row("prismatic joints [m]", "extension [m]", 0.8)),
+def _rows(prismatic: NDArray[np.bool_] | None) -> list[tuple[str, Row]]:
+    """The rows of the report, by key. prismatic: Shape (n,), the kind of each joint (a
+    row for the angles, one for the extensions, where the robot has them); None when the
+    kinds are unknown: one row of the joint values as they are."""
+    if prismatic is None:
+        rows = [("joints", Row("joint positions [rad; m for prismatic joints]", "q [rad, m]", 1.2))]
+    else:
+        rows = [("revolute", Row("revolute joints [deg]", "angle [deg]", 1.2))] if (~prismatic).any() else []
+        if prismatic.any():
+            rows.append(("prismatic", Row("prismatic joints [m]", "extension [m]", 0.8)))
+    return [
+        *rows,
         ("flows", Row("oil flows against the pump limit [L/min]", "flow [L/min]", 1.2)),
         ("position", Row("nozzle position error [mm]", "error [mm]", 0.8)),
         ("angle", Row("jet angle error [deg]", "error [deg]", 0.8)),
         ("oil", Row("oil used [L]", "oil [L]", 0.8)),
         ("speed", Row("path speed factor (1: nominal speed) [-]", "factor [-]", 0.6)),
-        ("limit", Row("what limits the nozzle speed", "limited by", 0.7)),
+        ("limit", Row("what limits the nozzle speed (joint, pump or none)", "limited by", 1.0)),
     ]
-    return [
-        (key, row)
-        for key, row in rows
-        if (key != "revolute" or revolute) and (key != "prismatic" or prismatic)
-    ]
+
+
+def _joint_kinds(result: RunResult) -> NDArray[np.bool_] | None:
+    """True for the prismatic joints of the scenario's robot; None when the run's joints
+    are not that robot's (a run given another robot)."""
+    robot = load_robot(result.scenario.robot)
+    if robot.joint_names != result.joint_names:
+        return None
+    return np.asarray(robot.prismatic, dtype=np.bool_)
 
 
 def run_figure(result: RunResult) -> Any:
@@ -61,11 +74,8 @@ def run_figure(result: RunResult) -> Any:
     import plotly.graph_objects as go
     from plotly.subplots import make_subplots
 
-    robot = load_robot(result.scenario.robot)
-    prismatic = np.asarray(robot.prismatic, dtype=np.bool_)
-    if robot.joint_names != result.joint_names:
-        prismatic = np.zeros(len(result.joint_names), dtype=np.bool_)  # unknown kinds: all drawn as angles
-    rows = _rows(bool((~prismatic).any()), bool(prismatic.any()))
+    prismatic = _joint_kinds(result)
+    rows = _rows(prismatic)
     row_of = {key: number for number, (key, _) in enumerate(rows, start=1)}
     figure = make_subplots(
         rows=len(rows),
@@ -82,7 +92,9 @@ def run_figure(result: RunResult) -> Any:
         figure.add_trace(go.Scatter(x=options.pop("x", t), y=y, name=name, **options), row=row_of[key], col=1)
 
     for i, name in enumerate(result.joint_names):
-        if prismatic[i]:
+        if prismatic is None:
+            add("joints", result.q[::step, i], name, legendgroup="q")
+        elif prismatic[i]:
             add("prismatic", result.q[::step, i], f"{name} [m]", legendgroup="q")
         else:
             add("revolute", np.degrees(result.q[::step, i]), f"{name} [deg]", legendgroup="q")
@@ -97,8 +109,10 @@ def run_figure(result: RunResult) -> Any:
     oil = np.cumsum(np.abs(result.flows_m3s).sum(axis=1)) * dt * 1000.0
     add("oil", oil[::step], "oil used [L]")
     add("speed", (result.sigma * result.mu)[::step], "path speed factor")
-    changes = limit_changes(result.limited_by)
-    add("limit", result.limited_by[changes], "limited by", x=result.time_s[changes], line={"shape": "hv"})
+    changes, name = limit_changes(result.limited_by), "limited by"
+    if len(changes) > LIMIT_POINTS:
+        changes, name = np.arange(0, len(result.time_s), step), "limited by (sampled)"
+    add("limit", result.limited_by[changes], name, x=result.time_s[changes], line={"shape": "hv"})
 
     for key, row in rows:
         figure.update_yaxes(title_text=row.axis, row=row_of[key], col=1)
