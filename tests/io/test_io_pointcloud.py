@@ -243,3 +243,48 @@ def test_las_with_a_corrupt_header_field_is_refused_before_reading(
     (tmp_path / "bad.las").write_bytes(bytes(data))
     with pytest.raises(PointCloudError, match=message):
         read_las(tmp_path / "bad.las")
+
+
+@pytest.mark.parametrize(("announced", "words"), [(100, "holds 197 points"), (0, "holds 197 points")])
+def test_las_header_announcing_fewer_points_than_the_file_holds_is_refused(
+    tmp_path: Path, announced: int, words: str
+) -> None:
+    """A header that claims fewer points than the point data holds was read in part (the
+    layer came out of 100 of 197 points, without a word): refused, naming both counts."""
+    import struct
+
+    write_las(tmp_path / "c.las", sample_cloud())
+    data = bytearray((tmp_path / "c.las").read_bytes())
+    struct.pack_into("<Q", data, 247, announced)  # the LAS 1.4 point count
+    (tmp_path / "bad.las").write_bytes(bytes(data))
+    with pytest.raises(PointCloudError, match=rf"bad\.las: the header announces {announced} points.*{words}"):
+        read_las(tmp_path / "bad.las")
+
+
+def test_las_point_data_that_is_not_whole_records_is_refused(tmp_path: Path) -> None:
+    write_las(tmp_path / "c.las", sample_cloud())
+    data = (tmp_path / "c.las").read_bytes()
+    (tmp_path / "bad.las").write_bytes(data + b"\0" * 7)  # 197 records and 7 bytes
+    with pytest.raises(PointCloudError, match=r"bad\.las: the header announces 197 points.*7 bytes"):
+        read_las(tmp_path / "bad.las")
+
+
+def test_las_legacy_count_that_disagrees_is_refused(tmp_path: Path) -> None:
+    import struct
+
+    write_las(tmp_path / "c.las", sample_cloud())
+    data = bytearray((tmp_path / "c.las").read_bytes())
+    struct.pack_into("<I", data, 107, 50)  # legacy point count, neither 0 nor the 197 of the 1.4 count
+    (tmp_path / "bad.las").write_bytes(bytes(data))
+    with pytest.raises(PointCloudError, match=r"bad\.las: .*legacy point count 50.*197"):
+        read_las(tmp_path / "bad.las")
+
+
+def test_las_without_a_crs_from_another_writer_is_read(tmp_path: Path) -> None:
+    las = laspy.create(point_format=6, file_version="1.4")
+    las.header.scales = [0.001] * 3
+    las.header.offsets = [0.0] * 3
+    las.x, las.y, las.z = np.array([1.0, 2.0]), np.array([1.0, 2.0]), np.array([1.0, 2.0])
+    las.write(str(tmp_path / "plain.las"))
+    back = read_las(tmp_path / "plain.las")
+    assert back.count == 2 and back.crs_wkt is None

@@ -7,11 +7,18 @@ thickness means "no data": it is never written as 0 or as a sentinel value. LAS 
 carry a `has_thickness` flag (uint8) next to `thickness_mm` (0 where the flag is 0); CSV
 leaves the field empty. The readers give NaN back for those points.
 
-Every reader checks the file before it trusts it: it exists, the point count of the
-header matches the data (truncation), every coordinate is finite, the units are metres
-(CSV header names end in `_m`, LAS scale within SCALE_RANGE_M) and the points lie within
-BOUND_M of O. A bad file raises `PointCloudError` naming the file, the problem and the
-offending value or row.
+LAS files follow LAS 1.4 R15 (ASPRS) for point format 6: the coordinate reference system
+is an OGC WKT record (user id LASF_Projection, record id 2112) with the WKT bit of the
+global encoding set; by default FRAME_O_WKT, the local engineering system of frame O, or
+a site system given as WKT. Every point is a single return (return number = number of
+returns = 1).
+
+Every reader checks the file before it trusts it: it is a file and not empty, the point
+count of the header matches the data (truncated, or more points than announced), every
+coordinate is finite, the units are metres (CSV header names end in `_m`, LAS scale
+within SCALE_RANGE_M) and the points lie within BOUND_M of O. A bad file raises
+`PointCloudError` naming the file, the problem and the offending value, row or line;
+never a bare Python exception.
 
 Precision: LAS stores coordinates as integers at LAS_SCALE_M (0.1 mm); PLY as written by
 trimesh stores float32 (within +-1 km of O about 0.03 mm); thickness is float32 in mm.
@@ -44,6 +51,24 @@ SCALE_RANGE_M = (1e-6, 1e-2)
 BOUND_M = 1000.0
 #: Column names of the CSV format.
 CSV_HEADER = ("x_m", "y_m", "z_m", "thickness_mm")
+#: The coordinate reference system of frame O as OGC WKT (OGC 01-009 section 7, the WKT
+#: that LAS 1.4 names): a local engineering system on the vehicle, x along the tunnel
+#: axis, y left, z up, in metres. Written into every LAS file unless a site CRS is given.
+FRAME_O_WKT = (
+    'LOCAL_CS["sprayarm frame O of the vehicle",'
+    'LOCAL_DATUM["frame O: x along the tunnel axis, y left, z up",32767],'
+    'UNIT["metre",1,AUTHORITY["EPSG","9001"]],'
+    'AXIS["x (along the tunnel axis)",OTHER],AXIS["y (left)",OTHER],AXIS["z (up)",UP]]'
+)
+#: The first keywords of a coordinate system in WKT: OGC 01-009 (WKT1, as LAS 1.4 names
+#: it) and ISO 19162 (WKT2, as PROJ and laspy write it).
+WKT_KEYWORDS = (
+    "PROJCS", "GEOGCS", "GEOCCS", "VERT_CS", "COMPD_CS", "LOCAL_CS", "FITTED_CS",
+    "PROJCRS", "PROJECTEDCRS", "GEOGCRS", "GEOGRAPHICCRS", "GEODCRS", "GEODETICCRS", "VERTCRS",
+    "VERTICALCRS", "COMPOUNDCRS", "ENGCRS", "ENGINEERINGCRS", "BOUNDCRS", "DERIVEDPROJCRS",
+)  # fmt: skip
+#: The LAS record of an OGC coordinate system WKT: (user id, record id).
+LAS_WKT_RECORD = ("LASF_Projection", 2112)
 
 
 def _optional(name: str, value: Any, count: int, dtype: type) -> NDArray[Any] | None:
@@ -77,6 +102,8 @@ class PointCloud:
     scan_index: Shape (N,) or None, index of the scan (profile) a point belongs to, >= 0.
     beam_angle_rad: Shape (N,) or None, beam angle within the scanner fan [rad].
     valid: Shape (N,) or None, the scanner's validity flag of each return.
+    crs_wkt: The coordinate reference system of the points as WKT, when a file said so
+        (read_las); None: frame O (FRAME_O_WKT) or unknown.
     """
 
     points: FloatArray
@@ -84,6 +111,7 @@ class PointCloud:
     scan_index: IntArray | None = field(default=None)
     beam_angle_rad: FloatArray | None = field(default=None)
     valid: BoolArray | None = field(default=None)
+    crs_wkt: str | None = field(default=None)
 
     def __post_init__(self) -> None:
         raw = np.asarray(self.points)
@@ -102,6 +130,8 @@ class PointCloud:
         beam = _optional("beam_angle_rad", self.beam_angle_rad, count, np.float64)
         object.__setattr__(self, "beam_angle_rad", beam)
         object.__setattr__(self, "valid", _optional("valid", self.valid, count, np.bool_))
+        if self.crs_wkt is not None:
+            check_wkt(self.crs_wkt, "crs_wkt")
 
     @property
     def count(self) -> int:
@@ -125,7 +155,43 @@ class PointCloud:
             scan_index=pick(self.scan_index),
             beam_angle_rad=pick(self.beam_angle_rad),
             valid=pick(self.valid),
+            crs_wkt=self.crs_wkt,
         )
+
+
+def check_wkt(text: object, name: str) -> str:
+    """`text` if it is a coordinate system in WKT (one of WKT_KEYWORDS, then balanced
+    brackets, no NUL, at most 65534 bytes of UTF-8 so that it fits a LAS record), else
+    InputError naming `name` and the value."""
+
+    def refuse(problem: str) -> InputError:
+        shown = repr(text) if len(repr(text)) <= 80 else repr(text)[:77] + "..."
+        return InputError(f"{name}: {shown} {problem}; expected a coordinate system as OGC WKT")
+
+    if not isinstance(text, str):
+        raise refuse(f"is a {type(text).__name__}, not a string")
+    keyword = text.strip().split("[", 1)[0].strip().upper()
+    if keyword not in WKT_KEYWORDS or not text.strip().endswith("]"):
+        raise refuse(f"does not start with one of {', '.join(WKT_KEYWORDS[:7])} ... and end with ']'")
+    if "\0" in text:
+        raise refuse("holds a NUL character")
+    depth, quoted = 0, False
+    for char in text:
+        if char == '"':
+            quoted = not quoted
+        elif not quoted and char in "[]":
+            depth += 1 if char == "[" else -1
+            if depth < 0:
+                break
+    if depth != 0 or quoted:
+        raise refuse("has unbalanced brackets or quotes")
+    try:
+        size = len(text.encode("utf-8"))
+    except UnicodeEncodeError:
+        raise refuse("is not encodable as UTF-8") from None
+    if size > 65534:
+        raise refuse(f"is {size} bytes long; a LAS record holds at most 65534")
+    return text
 
 
 @dataclass(frozen=True)
@@ -175,23 +241,40 @@ def _thickness_from(file: object, thickness_mm: NDArray[Any], flag: NDArray[Any]
     return np.where(have, thickness / 1000.0, np.nan)
 
 
-def _require_file(file: Path) -> None:
+def _require_file(file: Path, expected: str) -> None:
+    """PointCloudError unless `file` is a file that is not empty (`expected`: what it should hold)."""
+    if file.is_dir():
+        raise PointCloudError(file, f"is a directory; expected {expected}")
     if not file.is_file():
         raise PointCloudError(file, "no such file")
+    if file.stat().st_size == 0:
+        raise PointCloudError(file, f"empty file; expected {expected}")
 
 
 # ---------------------------------------------------------------------------------- LAS
 
 
-def write_las(path: str | os.PathLike[str], cloud: PointCloud) -> WriteResult:
+def write_las(path: str | os.PathLike[str], cloud: PointCloud, *, crs_wkt: str | None = None) -> WriteResult:
     """Write a LAS 1.4 file (point format 6), coordinates at LAS_SCALE_M with offsets at
-    the middle of the data rounded to 1 m. Extra dimensions: thickness_mm (float32) and
-    has_thickness (uint8), valid (uint8), scan_index (uint32), beam_angle_rad (float32),
-    each only when the cloud has the field (LAS allows 32-byte descriptions)."""
-    import laspy  # type: ignore[import-untyped]
+    the middle of the data rounded to 1 m, every point a single return. Extra dimensions:
+    thickness_mm (float32) and has_thickness (uint8), valid (uint8), scan_index (uint32),
+    beam_angle_rad (float32), each only when the cloud has the field (LAS allows 32-byte
+    descriptions).
 
+    crs_wkt: The coordinate reference system of the points as OGC WKT (a site system);
+        None: the cloud's own `crs_wkt`, else FRAME_O_WKT. Stored as the OGC coordinate
+        system WKT record with the WKT bit of the global encoding set (LAS 1.4 requires
+        both for point formats 6-10). A string that is not WKT raises InputError before
+        anything is written.
+    """
+    import laspy  # type: ignore[import-untyped]
+    from laspy.vlrs.known import WktCoordinateSystemVlr  # type: ignore[import-untyped]
+
+    wkt = check_wkt(crs_wkt if crs_wkt is not None else cloud.crs_wkt or FRAME_O_WKT, "crs_wkt")
     target, stored, dropped = _prepare(path, cloud)
     las = laspy.create(point_format=6, file_version="1.4")
+    las.header.vlrs.append(WktCoordinateSystemVlr(wkt))
+    las.header.global_encoding.wkt = True
     extras: list[tuple[str, NDArray[Any], str]] = []
     fields = _thickness_fields(stored)
     if fields is not None:
@@ -214,6 +297,8 @@ def write_las(path: str | os.PathLike[str], cloud: PointCloud) -> WriteResult:
     las.header.scales = np.full(3, LAS_SCALE_M)
     las.header.offsets = np.round(middle)
     las.x, las.y, las.z = points[:, 0], points[:, 1], points[:, 2]
+    las.return_number = np.ones(len(points), dtype=np.uint8)  # a scanner reading is one return
+    las.number_of_returns = np.ones(len(points), dtype=np.uint8)
     for name, values, _ in extras:
         las[name] = values
     las.write(str(target))
@@ -221,8 +306,9 @@ def write_las(path: str | os.PathLike[str], cloud: PointCloud) -> WriteResult:
 
 
 #: The public header block's fields checked before laspy reads a file (LAS 1.0-1.4).
-_LAS_FIXED = struct.Struct("<4s20xBB64x4xHIIBHI")  # signature .. legacy point count, 111 bytes
+_LAS_FIXED = struct.Struct("<4s2xH16xBB64x4xHIIBHI")  # signature .. legacy point count, 111 bytes
 LAS_MAX_RECORD_BYTES = 1024
+_WAVEFORM_INTERNAL = 0b10  # global encoding bit 1: waveform data packets in the file (LAS 1.3)
 
 
 def _check_las_header(file: Path, size: int) -> None:
@@ -232,7 +318,8 @@ def _check_las_header(file: Path, size: int) -> None:
         head = stream.read(375)
     if len(head) < _LAS_FIXED.size or head[:4] != b"LASF":
         raise PointCloudError(file, "not a readable LAS header (no LASF signature)")
-    _, major, minor, header_size, offset, vlrs, point_format, record, legacy = _LAS_FIXED.unpack_from(head)
+    fixed = _LAS_FIXED.unpack_from(head)
+    _, encoding, major, minor, header_size, offset, vlrs, point_format, record, legacy = fixed
     problems = []
     if major != 1 or minor > 4:
         problems.append(f"version {major}.{minor} (1.0 to 1.4 are read)")
@@ -248,19 +335,40 @@ def _check_las_header(file: Path, size: int) -> None:
         problems.append(f"point record length {record} bytes")
     if problems:
         raise PointCloudError(file, "not a readable LAS header: " + "; ".join(problems))
-    count = legacy
+    count, end = legacy, size  # the point data: from the offset to `end` (what follows, or the file's end)
+    if minor >= 3 and header_size >= 235 and len(head) >= 235 and encoding & _WAVEFORM_INTERNAL:
+        (waveform_start,) = struct.unpack_from("<Q", head, 227)
+        if not offset <= waveform_start <= size:
+            raise PointCloudError(file, f"not a readable LAS header: waveform data at byte {waveform_start}")
+        end = min(end, waveform_start)
     if minor >= 4 and header_size >= 375 and len(head) >= 255:
         evlr_start, evlrs, count_64 = struct.unpack_from("<QIQ", head, 235)
-        count = count_64 or legacy
         if evlrs and not (offset <= evlr_start <= size and evlrs * 60 <= size - evlr_start):
             raise PointCloudError(
                 file, f"not a readable LAS header: {evlrs} extended records at byte {evlr_start}"
             )
-    if offset + count * record > size:
+        if evlrs:
+            end = min(end, evlr_start)
+        if count_64 and legacy and legacy != count_64:
+            raise PointCloudError(
+                file,
+                f"the header's legacy point count {legacy} disagrees with its point count {count_64}"
+                " (LAS 1.4: the legacy count is 0 or the same number)",
+            )
+        count = count_64 or legacy
+    held, rest = divmod(end - offset, record)
+    if count > held:
         raise PointCloudError(
             file,
             f"truncated: the header announces {count} points ({offset + count * record} bytes) but the file"
-            f" has {size} bytes",
+            f" has {size} bytes; the point data holds {held} points of {record} bytes",
+        )
+    if count != held or rest:
+        more = f" and {rest} bytes more" if rest else ""
+        raise PointCloudError(
+            file,
+            f"the header announces {count} points but the point data holds {held} points of {record}"
+            f" bytes{more} (bytes {offset} to {end}); the header does not describe this file",
         )
 
 
@@ -269,7 +377,7 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
     import laspy  # type: ignore[import-untyped]
 
     file = Path(path)
-    _require_file(file)
+    _require_file(file, "a LAS file (signature LASF)")
     size = file.stat().st_size
     _check_las_header(file, size)
     try:
@@ -277,6 +385,7 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
             header = reader.header
     except Exception as err:
         raise PointCloudError(file, f"not a readable LAS header ({err})") from err
+    crs_wkt = _las_wkt(file, header)
     count = int(header.point_count)
     needed = int(header.offset_to_point_data) + count * int(header.point_format.size)
     if size < needed:
@@ -300,17 +409,46 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
         raise PointCloudError(file, f"the header announces {count} points, the data holds {len(points)}")
     _check_bounds(file, points)
     names = set(las.point_format.extra_dimension_names)
+    for name in {"thickness_mm", "has_thickness", "scan_index", "beam_angle_rad", "valid"} & names:
+        if np.asarray(las[name]).shape != (count,):
+            raise PointCloudError(file, f"extra dimension {name!r} is not one number per point")
     thickness = None
     if "thickness_mm" in names:
         flag = np.asarray(las["has_thickness"]) if "has_thickness" in names else np.ones(count, np.uint8)
         thickness = _thickness_from(file, np.asarray(las["thickness_mm"]), flag)
+    scan_index = None
+    if "scan_index" in names:
+        scan_index = np.asarray(las["scan_index"])
+        if scan_index.dtype.kind not in "iu" or (scan_index.size and scan_index.min() < 0):
+            raise PointCloudError(file, "extra dimension 'scan_index' is not a count >= 0 per point")
     return PointCloud(
         points=points,
         thickness_m=thickness,
-        scan_index=np.asarray(las["scan_index"], dtype=np.int64) if "scan_index" in names else None,
+        scan_index=None if scan_index is None else scan_index.astype(np.int64),
         beam_angle_rad=np.asarray(las["beam_angle_rad"], dtype=float) if "beam_angle_rad" in names else None,
         valid=np.asarray(las["valid"]) != 0 if "valid" in names else None,
+        crs_wkt=crs_wkt,
     )
+
+
+def _las_wkt(file: Path, header: Any) -> str | None:
+    """The OGC coordinate system WKT of a LAS header (LAS_WKT_RECORD, in a VLR or an
+    EVLR), None without one; PointCloudError when the record is not WKT."""
+    records = [*header.vlrs, *(header.evlrs or [])]
+    for record in records:
+        if (record.user_id, record.record_id) != LAS_WKT_RECORD:
+            continue
+        text = getattr(record, "string", None)
+        if text is None:
+            text = bytes(getattr(record, "record_data", b"")).decode("utf-8", errors="replace")
+        text = text.rstrip("\0")
+        if not text.strip():
+            return None  # an empty record: no coordinate system given
+        try:
+            return check_wkt(text, "the coordinate system record (LASF_Projection 2112)")
+        except InputError as err:
+            raise PointCloudError(file, str(err)) from None
+    return None
 
 
 # ---------------------------------------------------------------------------------- PLY
@@ -348,8 +486,12 @@ def write_ply(path: str | os.PathLike[str], cloud: PointCloud, *, faces: Any = N
     return WriteResult(path=target, written=stored.count, dropped_invalid=dropped)
 
 
-def _ply_header(file: Path, data: bytes) -> tuple[int, list[tuple[str, int, list[list[str]]]]]:
-    """(length of the header in bytes, elements as (name, count, property lines))."""
+#: A PLY element of the header: (name, count, its property lines as (line number, words)).
+_PlyElement = tuple[str, int, list[tuple[int, list[str]]]]
+
+
+def _ply_header(file: Path, data: bytes) -> tuple[int, list[_PlyElement]]:
+    """(length of the header in bytes, elements)."""
     end = data.find(b"end_header\n")
     if not data.startswith(b"ply\n") or end < 0:
         raise PointCloudError(file, "not a PLY file (no 'ply' magic or no 'end_header')")
@@ -358,7 +500,7 @@ def _ply_header(file: Path, data: bytes) -> tuple[int, list[tuple[str, int, list
         raise PointCloudError(
             file, f"format {lines[1:2]!r} is not supported; expected binary_little_endian 1.0"
         )
-    elements: list[tuple[str, int, list[list[str]]]] = []
+    elements: list[_PlyElement] = []
     for number, line in enumerate(lines, start=1):
         words = line.split()
         if words[:1] == ["element"]:
@@ -368,16 +510,27 @@ def _ply_header(file: Path, data: bytes) -> tuple[int, list[tuple[str, int, list
         elif words[:1] == ["property"]:
             if not elements:
                 raise PointCloudError(file, f"header line {number}: property before any element")
-            elements[-1][2].append(words[1:])
+            elements[-1][2].append((number, words[1:]))
     return end + len(b"end_header\n"), elements
 
 
-def _ply_dtype(file: Path, properties: list[list[str]]) -> np.dtype[Any]:
-    fields = []
-    for words in properties:
+def _ply_dtype(file: Path, properties: list[tuple[int, list[str]]]) -> np.dtype[Any]:
+    fields: list[tuple[str, str]] = []
+    first_line: dict[str, int] = {}
+    for number, words in properties:
         if len(words) != 2 or words[0] not in _PLY_TYPES:
-            raise PointCloudError(file, f"vertex property {' '.join(words)!r} is not a supported scalar")
-        fields.append((words[1], "<" + _PLY_TYPES[words[0]]))
+            raise PointCloudError(
+                file, f"header line {number}: vertex property {' '.join(words)!r} is not a supported scalar"
+            )
+        name = words[1]
+        if name in first_line:
+            raise PointCloudError(
+                file,
+                f"header line {number}: vertex property {name!r} appears twice (first on line"
+                f" {first_line[name]}); each property needs its own name",
+            )
+        first_line[name] = number
+        fields.append((name, "<" + _PLY_TYPES[words[0]]))
     return np.dtype(fields)
 
 
@@ -385,7 +538,7 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
     """Read a binary little-endian PLY (a point cloud or a triangle mesh as written by
     `write_ply`; faces are checked, not returned) with its thickness_mm / has_thickness."""
     file = Path(path)
-    _require_file(file)
+    _require_file(file, "a binary little-endian PLY file")
     data = file.read_bytes()
     start, elements = _ply_header(file, data)
     names = [element[0] for element in elements]
@@ -393,11 +546,15 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
         raise PointCloudError(file, f"elements {names} are not supported; expected vertex, then face")
     _, count, properties = elements[0]
     vertex_dtype = _ply_dtype(file, properties)
+    missing = {"x", "y", "z"} - set(vertex_dtype.names or ())
+    if missing:
+        raise PointCloudError(file, f"vertex properties {sorted(missing)} are missing")
     face_bytes = 0
     if len(elements) > 1:
         _, faces, face_properties = elements[1]
-        if faces and face_properties != [["list", "uchar", "int", "vertex_indices"]]:
-            raise PointCloudError(file, f"face properties {face_properties} are not supported")
+        if faces and [words for _, words in face_properties] != [["list", "uchar", "int", "vertex_indices"]]:
+            shown = [" ".join(words) for _, words in face_properties]
+            raise PointCloudError(file, f"face properties {shown} are not supported")
         face_bytes = faces * (1 + 3 * 4)  # triangles: a uchar count of 3 and three int32
     needed = start + count * vertex_dtype.itemsize + face_bytes
     if len(data) != needed:
@@ -407,13 +564,20 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
             f" {needed} bytes in all, but the file has {len(data)} bytes (truncated or wrong count)",
         )
     if face_bytes:
-        corners = np.frombuffer(data, dtype=np.uint8, count=face_bytes, offset=needed - face_bytes)[::13]
+        triangle = np.dtype([("corners", "u1"), ("vertices", "<i4", (3,))])
+        faces_read = np.frombuffer(data, dtype=triangle, offset=needed - face_bytes)
+        corners = faces_read["corners"]
         if (corners != 3).any():
             raise PointCloudError(file, f"face {int(np.flatnonzero(corners != 3)[0])} is not a triangle")
+        outside = (faces_read["vertices"] < 0) | (faces_read["vertices"] >= count)
+        if outside.any():
+            face, corner = (int(i) for i in np.argwhere(outside)[0])
+            raise PointCloudError(
+                file,
+                f"face {face} names vertex {int(faces_read['vertices'][face, corner])}; the file has"
+                f" {count} vertices",
+            )
     vertices = np.frombuffer(data, dtype=vertex_dtype, count=count, offset=start)
-    missing = {"x", "y", "z"} - set(vertex_dtype.names or ())
-    if missing:
-        raise PointCloudError(file, f"vertex properties {sorted(missing)} are missing")
     points = np.column_stack([vertices["x"], vertices["y"], vertices["z"]]).astype(np.float64)
     _check_bounds(file, points)
     thickness = None
@@ -444,9 +608,16 @@ def read_csv(path: str | os.PathLike[str]) -> PointCloud:
     """Read a CSV with the header `x_m,y_m,z_m[,thickness_mm]`; an empty thickness is no
     data (NaN). A header in other units (e.g. x_mm) is refused, not converted."""
     file = Path(path)
-    _require_file(file)
+    _require_file(file, "the header " + ",".join(CSV_HEADER))
+    rows: list[list[str]] = []
     with file.open(newline="", encoding="ascii", errors="replace") as stream:
-        rows = list(csv.reader(stream))
+        reader = csv.reader(stream)
+        try:
+            rows.extend(reader)
+        except csv.Error as err:
+            raise PointCloudError(
+                file, f"line {reader.line_num}: {err}; expected numbers separated by commas"
+            ) from None
     if not rows:
         raise PointCloudError(file, "empty file; expected the header " + ",".join(CSV_HEADER))
     header = [name.strip() for name in rows[0]]

@@ -35,11 +35,21 @@ class Stream:
 def read_stream(path: str | Path) -> Stream:
     """Read a stream CSV. Rows with non-finite or out-of-range deflections are kept (the
     Cartesian mode rejects them at run time, as it would on the machine); a bad header,
-    a bad time or a non-number raise StreamError naming the line."""
+    a bad time, a non-number or a line the CSV reader cannot parse raise StreamError
+    naming the line; a missing, unreadable or non-UTF-8 file raises StreamError too."""
     path = Path(path)
+    if path.is_dir():
+        raise StreamError(f"{path}: is a directory; expected a stream CSV file ({','.join(COLUMNS)})")
+    rows: list[list[str]] = []
     try:
         with path.open(newline="", encoding="utf-8") as handle:
-            rows = list(csv.reader(handle))
+            reader = csv.reader(handle)
+            try:
+                rows.extend(reader)
+            except csv.Error as err:
+                raise StreamError(
+                    f"{path}: line {reader.line_num}: {err}; expected numbers separated by commas"
+                ) from None
     except FileNotFoundError:
         raise StreamError(f"{path}: the stream file does not exist") from None
     except (OSError, UnicodeDecodeError) as err:

@@ -178,7 +178,9 @@ def write_layer_files(measured: MeasuredLayer, out_dir: Path) -> dict[str, Path]
     cloud = PointCloud(points, thickness_m=layer_at_points(layer, measured.grid, points))
     files = {
         "summary": write_summary(measured.summary, out_dir / "summary.json"),
-        "thickness_las": write_las(out_dir / "thickness.las", cloud).path,
+        "thickness_las": write_las(
+            out_dir / "thickness.las", cloud, crs_wkt=measured.after_cloud.crs_wkt
+        ).path,
         "thickness_ply": write_ply(out_dir / "thickness.ply", cloud).path,
         "thickness_csv": write_csv(out_dir / "thickness.csv", cloud).path,
     }
