@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sprayarm.spray.layer import Selection, layer_summary, measure_layer, measured_slope
+from sprayarm.spray.layer import Selection, layer_summary, layer_warnings, measure_layer, measured_slope
 from sprayarm.tunnel.wall_model import WallGrid, WallModel
 
 GRID = WallGrid(7.0, 8.5, 15, 0.6, 1.4, 40, centre_y_m=0.0, centre_z_m=2.2)
@@ -57,3 +57,46 @@ def test_measured_slope_never_uses_a_missing_cell() -> None:
     r = np.array([1.0, 2.0, np.nan, 4.0, 5.0])
     slope = measured_slope(r[None, :], 1.0, 1)[0]
     assert slope.tolist() == [1.0, 1.0, 0.0, 1.0, 1.0]
+
+
+def test_a_swapped_pair_of_scans_is_warned_about() -> None:
+    """Before and after swapped: the layer reads -100 mm over the whole area, a result no
+    spraying gives; the warning says so. The right order gives no warning."""
+    before = np.full((15, 40), 5.0)
+    right = measure_layer(model(before), model(before - 0.1), AREA)
+    swapped = measure_layer(model(before - 0.1), model(before), AREA)
+    assert layer_warnings(right) == []
+    (warning,) = layer_warnings(swapped)
+    assert warning.startswith("the layer is mostly negative: are the scans before and after swapped?")
+    assert "100 % of the measured area" in warning
+
+
+def test_a_layer_negative_on_less_than_half_of_the_area_is_not_warned_about() -> None:
+    """A fall of the wall (rock falling off between the scans) over 40 % of the columns:
+    negative there, but not mostly; no warning."""
+    before = np.full((15, 40), 5.0)
+    after = before - 0.1
+    after[:, :16] = before[:, :16] + 0.02  # 16 of 40 columns: 40 % of the area 20 mm below zero
+    assert layer_warnings(measure_layer(model(before), model(after), AREA)) == []
+    after[:, :24] = before[:, :24] + 0.02  # 60 %
+    assert len(layer_warnings(measure_layer(model(before), model(after), AREA))) == 1
+
+
+def test_scans_that_overlap_on_less_than_half_of_the_area_are_warned_about() -> None:
+    before = np.full((15, 40), 5.0)
+    after = before - 0.1
+    after[:, :22] = np.nan  # the scan after misses 55 % of the area
+    (warning,) = layer_warnings(measure_layer(model(before), model(after), AREA))
+    assert warning.startswith("the scans before and after overlap on 45 % of the selected area")
+    after[:, :18] = before[:, :18] - 0.1  # misses 10 %: overlap 90 %
+    after[:, 18:22] = np.nan
+    assert layer_warnings(measure_layer(model(before), model(after), AREA)) == []
+
+
+def test_the_warnings_count_the_selected_area_only() -> None:
+    """Outside the selected area the scans may disagree (the margin): no warning from there."""
+    before = np.full((15, 40), 5.0)
+    after = before - 0.1
+    area = Selection(7.0, 8.5, 0.6, 1.0)  # the first 20 columns
+    after[:, 20:] = before[:, 20:] + 0.1
+    assert layer_warnings(measure_layer(model(before), model(after), area)) == []

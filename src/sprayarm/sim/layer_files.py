@@ -1,5 +1,8 @@
 """The layer between two scan files (`sprayarm layer`): read the point clouds (LAS, PLY,
-CSV), fit both on one grid and measure the layer (spray.layer)."""
+CSV), fit both on one grid and measure the layer (spray.layer). The summary's "warnings"
+lists what makes the result doubtful (spray.layer.layer_warnings: a mostly negative layer,
+scans that hardly overlap; and two LAS files that declare different coordinate systems);
+printing them is the caller's part."""
 
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.spray.layer import Area, Layer, layer_summary, measure_layer
+from sprayarm.spray.layer import Area, Layer, layer_summary, layer_warnings, measure_layer
 from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
 
 FloatArray = NDArray[np.float64]
@@ -63,7 +66,7 @@ def measure_files(
     a scan that measured none of the area raises InputError."""
     if not (math.isfinite(target_m) and target_m > 0.0):
         raise InputError(f"target_m: {target_m!r}; the nominal layer must be > 0 [m]")
-    _, points_before = read_points(before_path)
+    before_cloud, points_before = read_points(before_path)
     after_cloud, points_after = read_points(after_path)
     before = fit_wall(points_before, grid)
     after = fit_wall(points_after, grid)
@@ -80,6 +83,13 @@ def measure_files(
             )
     if layer is None:  # pragma: no cover - the check above raised for an empty before scan
         raise InputError(f"{before_path}: the scan before has no points in the selected area")
+    warnings = layer_warnings(layer)
+    systems = (before_cloud.crs_wkt, after_cloud.crs_wkt)
+    if None not in systems and systems[0] != systems[1]:
+        warnings.append(
+            "the scans before and after declare different coordinate systems (their LAS WKT records"
+            " differ); the layer is only right if both hold the same coordinates"
+        )
     summary = {
         "selected_area": {
             "station_from_m": area.station_from_m,
@@ -95,5 +105,6 @@ def measure_files(
         },
         "after": {"file": str(after_path), "points": len(points_after), "coverage": after.covered_fraction},
         **layer_summary(layer, area, grid, target_m),
+        "warnings": warnings,
     }
     return MeasuredLayer(area, grid, before, after, layer, after_cloud, summary)

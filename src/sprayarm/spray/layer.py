@@ -236,6 +236,41 @@ def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> 
     }
 
 
+#: A cell's layer below this is negative [m]: spraying only adds, so a layer this far
+#: below zero is a wall that lost rock, or scans before and after swapped.
+NEGATIVE_LAYER_M = -0.005
+#: The share of the selected area where both scans measured, below which they hardly overlap.
+MIN_OVERLAP_SHARE = 0.5
+
+
+def layer_warnings(layer: Layer) -> list[str]:
+    """What makes a measured layer doubtful over the selected area, as sentences for the
+    summary's "warnings" (empty: nothing found): more than half of the measured area
+    below NEGATIVE_LAYER_M (are the scans swapped?), or both scans measured on less than
+    MIN_OVERLAP_SHARE of the selected area. Shares are of the cell areas on the wall."""
+    selected_m2 = float(layer.areas_m2[layer.selected].sum())
+    measured = layer.selected & np.isfinite(layer.scanned_m)
+    measured_m2 = float(layer.areas_m2[measured].sum())
+    warnings = []
+    if measured_m2 > 0.0:
+        negative = measured & (np.nan_to_num(layer.scanned_m, nan=0.0) < NEGATIVE_LAYER_M)
+        share = float(layer.areas_m2[negative].sum()) / measured_m2
+        if share > 0.5:
+            mean_mm = float(layer.scanned_m[measured] @ layer.areas_m2[measured]) / measured_m2 * 1e3
+            warnings.append(
+                "the layer is mostly negative: are the scans before and after swapped?"
+                f" {100 * share:.0f} % of the measured area is below {NEGATIVE_LAYER_M * 1e3:g} mm"
+                f" (mean {mean_mm:.1f} mm)"
+            )
+    overlap = measured_m2 / selected_m2 if selected_m2 > 0.0 else 0.0
+    if overlap < MIN_OVERLAP_SHARE:
+        warnings.append(
+            f"the scans before and after overlap on {100 * overlap:.0f} % of the selected area"
+            f" ({measured_m2:.2f} of {selected_m2:.2f} m2); the layer is measured there only"
+        )
+    return warnings
+
+
 def layer_at_points(layer: Layer, grid: WallGrid, points: FloatArray) -> FloatArray:
     """The measured layer [m] of the cell each point (N, 3) lies in; NaN for invalid
     points, points outside the grid and cells without data."""
