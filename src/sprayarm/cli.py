@@ -1,31 +1,93 @@
-"""The `sprayarm` command."""
+"""The `sprayarm` command.
+
+Every command that writes a folder (`run`, `layer`, `compare`) checks its options, the
+output folder and the packages its writers need before any work, and writes through
+`sim.outdir.output_folder`: the folder appears whole when the command completes, the
+previous one stays as it was until then. Exit codes: EXIT_CODES.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from sprayarm import __version__
+
+if TYPE_CHECKING:
+    from sprayarm.sim.outdir import OutputFolder
+    from sprayarm.sim.scenario import Scenario
+
+DONE, INTERNAL_ERROR, BAD_INPUT, REFUSED, STOPPED = 0, 1, 2, 3, 4
+_MEANING = {
+    DONE: "done",
+    INTERNAL_ERROR: "internal error (with a traceback), or the files could not be written",
+    BAD_INPUT: "bad input or options: a one-line message on stderr, nothing is written",
+    REFUSED: "refused: an area partly beyond the arm's reach, or its plan (the scan and summary.json"
+    " are written)",
+    STOPPED: "stopped by the supervisor before the end of the path (the files of the run so far are written)",
+}
+_OUT_KEPT = "--out is left as it was unless the exit code is 0, 3 or 4."
+
+
+def exit_codes(*codes: int) -> str:
+    """The epilog of a command's help: its exit codes."""
+    lines = ["exit codes:", *(f"  {code}  {_MEANING[code]}" for code in codes or tuple(_MEANING))]
+    return "\n".join(lines)
+
+
+EXIT_CODES = exit_codes()
 
 
 def _parser() -> argparse.ArgumentParser:
+    formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(
-        prog="sprayarm", description="control and simulation of shotcrete spraying arms"
+        prog="sprayarm",
+        description="control and simulation of shotcrete spraying arms",
+        epilog=f"{EXIT_CODES}\n{_OUT_KEPT}",
+        formatter_class=formatter,
     )
+    parser.add_argument("--version", action="version", version=f"sprayarm {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("demo", help="headless demo: follow a path along a tunnel wall (null-space method)")
-    sub.add_parser(
-        "bench", help="benchmark suite: kernels against the anchors, one table (--quick, --json PATH)"
+
+    def command(name: str, text: str, epilog: str, **options: Any) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name, help=text, description=text, epilog=epilog, formatter_class=formatter, **options
+        )
+
+    command(
+        "demo",
+        "headless demo: follow a path along a tunnel wall (null-space method)",
+        exit_codes(DONE, INTERNAL_ERROR),
     )
-    run = sub.add_parser("run", help="run a scenario file in the closed loop")
+    # the suite parses its own options and prints its own help (--quick, --json PATH)
+    bench = "benchmark suite: kernels against the anchors, one table (--quick, --json PATH)"
+    command("bench", bench, "", add_help=False)
+    run = command("run", "run a scenario file in the closed loop", f"{EXIT_CODES}\n{_OUT_KEPT}")
     run.add_argument("scenario", type=Path, help="a scenario YAML file (see scenarios/)")
     run.add_argument(
-        "--out", type=Path, required=True, help="folder for timeseries, summary.json, report.html"
+        "--out",
+        type=Path,
+        required=True,
+        help="folder for timeseries, summary.json, report.html (replaced whole when the run completes)",
     )
-    run.add_argument("--format", choices=("csv", "parquet"), default="csv", help="time-series format")
-    layer = sub.add_parser(
-        "layer", help="the layer between two scans of the wall (LAS, PLY or CSV), before and after spraying"
+    run.add_argument(
+        "--format",
+        choices=("csv", "parquet"),
+        default="csv",
+        help="time-series format (parquet needs pyarrow: pip install 'sprayarm[parquet]')",
+    )
+    written = (
+        exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT) + "\n--out is left as it was unless the exit code is 0."
+    )
+    layer = command(
+        "layer",
+        "the layer between two scans of the wall (LAS, PLY or CSV), before and after spraying",
+        written,
     )
     layer.add_argument("before", type=Path, help="the scan before spraying")
     layer.add_argument("after", type=Path, help="the scan after spraying")
@@ -46,20 +108,25 @@ def _parser() -> argparse.ArgumentParser:
     )
     layer.add_argument("--cell", default="0.1 m", help="cell size along the wall (default 0.1 m)")
     layer.add_argument("--margin", default="0 m", help="cells also this far around the area (default 0 m)")
-    layer.add_argument("--out", type=Path, required=True, help="folder for summary.json, thickness.*")
-    compare = sub.add_parser("compare", help="the paper's comparison of both methods at rising speeds")
+    layer.add_argument(
+        "--out", type=Path, required=True, help="folder for summary.json, thickness.* (replaced whole)"
+    )
+    compare = command("compare", "the paper's comparison of both methods at rising speeds", written)
     compare.add_argument(
-        "--out", type=Path, required=True, help="folder for comparison.md and comparison.json"
+        "--out",
+        type=Path,
+        required=True,
+        help="folder for comparison.md and comparison.json (replaced whole)",
     )
     compare.add_argument("--quick", action="store_true", help="three speeds instead of eight")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the `sprayarm` console command."""
+    """Entry point of the `sprayarm` console command; returns the exit code."""
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
-    if args.command == "bench":  # the suite parses its own options (--quick, --json)
+    if args.command == "bench":  # the suite parses its own options (--quick, --json, --help)
         from sprayarm.bench import main as bench
 
         return bench(extra)
@@ -70,47 +137,85 @@ def main(argv: list[str] | None = None) -> int:
 
         return demo()
     if args.command == "run":
-        return _run(args.scenario, args.out, args.format)
+        return _guarded("run", args.out, lambda: _run(args.scenario, args.out, args.format))
     if args.command == "layer":
-        return _layer(args)
+        return _guarded("layer", args.out, lambda: _layer(args))
     if args.command == "compare":
-        from sprayarm.sim.compare import SPEEDS_M_S, compare
-
-        results = compare(args.out, speeds=(0.1, 0.3, 1.0) if args.quick else SPEEDS_M_S)
-        print(
-            f"wrote {args.out / 'comparison.md'} and comparison.json ({len(results['scenarios'])} scenarios)"
-        )
-        return 0
-    return 2  # pragma: no cover
+        return _guarded("compare", args.out, lambda: _compare(args.out, quick=args.quick))
+    return BAD_INPUT  # pragma: no cover
 
 
-def _run(scenario_path: Path, out: Path, fmt: str) -> int:
+@dataclass
+class _Outcome:
+    """What a command prints once its folder is in place, and its exit code."""
+
+    code: int = DONE
+    out: list[str] = field(default_factory=list)  # lines for stdout
+    err: list[str] = field(default_factory=list)  # lines for stderr
+
+
+def _guarded(command: str, out: Path, body: Callable[[], _Outcome]) -> int:
+    """Run a command's body: bad input (SprayarmError) is one line on stderr and exit 2,
+    a file that cannot be written one line and exit 1; then its lines and its code."""
     from sprayarm.errors import SprayarmError
-    from sprayarm.sim.scenario import AreaPath, AutomaticPath, load_scenario
 
     try:
-        scenario = load_scenario(scenario_path)
-        if isinstance(scenario.trajectory, AreaPath | AutomaticPath):
-            return _run_area(scenario, out, fmt)
+        outcome = body()
+    except SprayarmError as err:
+        print(f"sprayarm {command}: {err}", file=sys.stderr)
+        return BAD_INPUT
+    except OSError as err:
+        print(f"sprayarm {command}: {err}; {out} is left as it was", file=sys.stderr)
+        return INTERNAL_ERROR
+    for line in outcome.out:
+        print(line)
+    for line in outcome.err:
+        print(line, file=sys.stderr)
+    return outcome.code
+
+
+def _files(folder: OutputFolder, files: dict[str, Path]) -> list[str]:
+    return [f"  {kind}: {path}" for kind, path in folder.final_paths(files).items()]
+
+
+def stopped_message(summary: dict[str, Any]) -> str:
+    """'stopped: <fault> at t = ... s (...)' for a run the loop ended before its path did."""
+    fault = summary.get("fault") or (summary.get("unit_final") or {}).get("fault") or "by the control unit"
+    return (
+        f"stopped: {fault} at t = {summary['duration_s']:.2f} s (the loop stopped after"
+        f" {summary['path_duration_s']:.1f} s of the {summary['nominal_path_duration_s']:.1f} s path)"
+    )
+
+
+def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
+    """`sprayarm run`: a programmed path, or an area or automatic run (_run_area)."""
+    from sprayarm.sim.outdir import output_folder
+    from sprayarm.sim.output import check_writers, write_run
+    from sprayarm.sim.scenario import AreaPath, AutomaticPath, load_scenario
+
+    scenario = load_scenario(scenario_path)
+    area = isinstance(scenario.trajectory, AreaPath | AutomaticPath)
+    check_writers(fmt=fmt, point_clouds=area)
+    with output_folder(out) as folder:
+        if area:
+            return _run_area(scenario, folder, fmt)
         from sprayarm.sim.run import run_scenario
 
         result = run_scenario(scenario)
-    except SprayarmError as err:
-        print(f"sprayarm run: {err}", file=sys.stderr)
-        return 2
-    from sprayarm.sim.output import write_run
-
-    files = write_run(result, out, fmt=fmt)
+        files = write_run(result, folder.staging, fmt=fmt)
     s = result.summary
-    print(
+    outcome = _Outcome()
+    outcome.out.append(
         f"{scenario.name}: {s['method']}, {s['duration_s']:.1f} s,"
         f" max error {s['tracking_error_max_m'] * 1e3:.2f} mm,"
         f" oil {s['oil_l']:.1f} L, peak pump {s['peak_pump_demand_lpm']:.0f} L/min,"
         f" {s['realtime_factor']:.0f}x real time"
     )
-    for kind, path in files.items():
-        print(f"  {kind}: {path}")
-    return 0
+    outcome.out += _files(folder, files)
+    if s["fault"] is not None:
+        outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(s)}")
+        outcome.code = STOPPED
+    return outcome
 
 
 def _span(text: str, option: str) -> tuple[str, str]:
@@ -123,38 +228,32 @@ def _span(text: str, option: str) -> tuple[str, str]:
     return parts[0].strip(), parts[1].strip()
 
 
-def _layer(args: argparse.Namespace) -> int:
+def _layer(args: argparse.Namespace) -> _Outcome:
     """`sprayarm layer`: fit both scans, measure the layer, write the files."""
     import numpy as np
 
-    from sprayarm.errors import SprayarmError, UnitError
+    from sprayarm.errors import UnitError
     from sprayarm.sim.layer_files import measure_files, read_points
-    from sprayarm.sim.output import write_layer_files
+    from sprayarm.sim.outdir import output_folder
+    from sprayarm.sim.output import check_writers, write_layer_files
     from sprayarm.spray.layer import Selection, layer_grid
     from sprayarm.units import parse_quantity
 
-    try:
-        try:
-            quantity = parse_quantity
-            stations, angles = _span(args.stations, "--stations"), _span(args.angles, "--angles")
-            area = Selection(
-                quantity(stations[0], "length"),
-                quantity(stations[1], "length"),
-                quantity(angles[0], "angle"),
-                quantity(angles[1], "angle"),
-            )
-            target = quantity(args.target, "thickness")
-            cell, margin = quantity(args.cell, "length"), quantity(args.margin, "length")
-            if not (0.02 <= cell <= 1.0):
-                raise UnitError(f"--cell {args.cell!r}: valid 0.02 m to 1 m")
-            axis = (
-                None
-                if args.axis is None
-                else (quantity(args.axis[0], "length"), quantity(args.axis[1], "length"))
-            )
-        except UnitError as err:
-            print(f"sprayarm layer: {err}", file=sys.stderr)
-            return 2
+    quantity = parse_quantity
+    stations, angles = _span(args.stations, "--stations"), _span(args.angles, "--angles")
+    area = Selection(
+        quantity(stations[0], "length"),
+        quantity(stations[1], "length"),
+        quantity(angles[0], "angle"),
+        quantity(angles[1], "angle"),
+    )
+    target = quantity(args.target, "thickness")
+    cell, margin = quantity(args.cell, "length"), quantity(args.margin, "length")
+    if not (0.02 <= cell <= 1.0):
+        raise UnitError(f"--cell {args.cell!r}: valid 0.02 m to 1 m")
+    axis = None if args.axis is None else (quantity(args.axis[0], "length"), quantity(args.axis[1], "length"))
+    check_writers(point_clouds=True)
+    with output_folder(args.out) as folder:
         middle = 0.5 * (area.from_rad + area.to_rad)
         if axis is None:
             from sprayarm.tunnel import SMOOTH, RockWall, t_profile
@@ -171,23 +270,29 @@ def _layer(args: argparse.Namespace) -> int:
             area, cell_m=cell, margin_m=margin, centre_y_m=axis[0], centre_z_m=axis[1], radius_m=radius
         )
         measured = measure_files(args.before, args.after, area, grid, target_m=target)
-    except SprayarmError as err:
-        print(f"sprayarm layer: {err}", file=sys.stderr)
-        return 2
-    files = write_layer_files(measured, args.out)
+        files = write_layer_files(measured, folder.staging)
     s = measured.summary
-    print(
+    line = (
         f"layer {s['thickness_mean_mm']:.1f} mm mean (min {s['thickness_min_mm']:.1f} mm, p10"
         f" {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
         f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
         f" no data {s['no_data_area_m2']:.2f} m2"
     )
-    for kind, path in files.items():
-        print(f"  {kind}: {path}")
-    return 0
+    return _Outcome(out=[line, *_files(folder, files)])
 
 
-def _run_area(scenario: Any, out: Path, fmt: str) -> int:
+def _compare(out: Path, *, quick: bool) -> _Outcome:
+    """`sprayarm compare`: both methods on the suite, comparison.md and .json."""
+    from sprayarm.sim.compare import SPEEDS_M_S, compare
+    from sprayarm.sim.outdir import output_folder
+
+    with output_folder(out) as folder:
+        results = compare(folder.staging, speeds=(0.1, 0.3, 1.0) if quick else SPEEDS_M_S)
+    count = len(results["scenarios"])
+    return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
+
+
+def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:
     """Scan, plan or guide, spray, rescan. Exit 0 when done, 3 when the plan was refused
     (the scan and the summary are written), 4 when the loop stopped early (the layer of
     what was sprayed is written)."""
@@ -195,36 +300,39 @@ def _run_area(scenario: Any, out: Path, fmt: str) -> int:
     from sprayarm.sim.automatic_run import run_automatic
     from sprayarm.sim.output import write_area_run
 
-    area_run = run_area_spray(scenario) if scenario.trajectory.kind == "area" else run_automatic(scenario)
-    files = write_area_run(area_run, out, fmt=fmt)
-    s = area_run.summary or {}
-    if area_run.status == "refused":
-        print(f"sprayarm run: {scenario.name}: refused: {'; '.join(area_run.reasons)}", file=sys.stderr)
-    if area_run.status == "stopped":
+    if sys.stderr.isatty():  # the spray itself shows sim.run's progress line when it is long
         print(
-            f"sprayarm run: {scenario.name}: stopped after {s['duration_s']:.1f} s ({s.get('fault')});"
-            " the layer reported is what was sprayed until then",
-            file=sys.stderr,
+            f"{scenario.name}: scanning, planning, spraying, scanning again ...", file=sys.stderr, flush=True
+        )
+    area_run = run_area_spray(scenario) if scenario.trajectory.kind == "area" else run_automatic(scenario)
+    files = write_area_run(area_run, folder.staging, fmt=fmt)
+    s = area_run.summary or {}
+    outcome = _Outcome(code={"refused": REFUSED, "stopped": STOPPED}.get(area_run.status, DONE))
+    if area_run.status == "refused":
+        outcome.err.append(f"sprayarm run: {scenario.name}: refused: {'; '.join(area_run.reasons)}")
+    if area_run.status == "stopped":
+        outcome.err.append(
+            f"sprayarm run: {scenario.name}: {stopped_message(s)}; the layer reported is what was sprayed"
+            " until then"
         )
     if area_run.automatic is not None:
         a, rock = area_run.automatic, area_run.automatic["nozzle_vs_rock"]
-        print(
+        outcome.out.append(
             f"{scenario.name}: automatic mode, {s['duration_s']:.1f} s, {a['wall_travel_m']:.2f} m along the"
             f" wall, held at the scan's edge {a['held_at_edge_ticks']} ticks, {a['stale_ticks']} stale;"
             f" nozzle to the rock: distance error max {1e3 * rock['distance_error_max_m']:.0f} mm,"
             f" angle max {math.degrees(rock['angle_error_max_rad']):.1f} deg"
         )
     if "thickness_mean_mm" in s:
-        print(
+        outcome.out.append(
             f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {s['thickness_mean_mm']:.1f} mm mean"
             f" (p10 {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
             f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
             f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
             f" {s['realtime_factor_end_to_end']:.0f}x real time end to end"
         )
-    for kind, path in files.items():
-        print(f"  {kind}: {path}")
-    return {"refused": 3, "stopped": 4}.get(area_run.status, 0)
+    outcome.out += _files(folder, files)
+    return outcome
 
 
 if __name__ == "__main__":

@@ -170,11 +170,21 @@ def main(argv: list[str] | None = None) -> int:
         if argv[:1] == ["bench"]:  # called through `sprayarm bench`
             argv = argv[1:]
     parser = argparse.ArgumentParser(
-        prog="sprayarm bench", description="benchmark suite: kernels against anchors"
+        prog="sprayarm bench",
+        description="benchmark suite: the compiled kernels against their anchors, measured in the\n"
+        "same run and printed as one table (docs/benchmarks.md)",
+        epilog="exit codes:\n  0  a complete run (targets met or not)\n  1  a cross-check failed (the kernel"
+        " and an anchor disagree), or an internal error\n  2  bad options",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--quick", action="store_true", help="fewer blocks, targets and repeats")
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer blocks, targets and repeats: a quicker, noisier table"
+    )
     parser.add_argument("--json", type=Path, metavar="PATH", help="also write the figures as JSON to PATH")
     args = parser.parse_args(argv)
+    if args.json is not None and (args.json.is_dir() or not args.json.parent.is_dir()):
+        problem = "a folder" if args.json.is_dir() else f"its folder {args.json.parent} does not exist"
+        parser.error(f"--json {args.json}: {problem}; give the path of a file")  # exit 2, before measuring
     report = run(QUICK if args.quick else FULL, quick=args.quick)
     print(render(report))
     if args.json is not None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -154,11 +155,16 @@ def compare(
     *,
     speeds: tuple[float, ...] = SPEEDS_M_S,
     suite: tuple[str, ...] = SUITE,
-    progress: bool = True,
+    progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Run the comparison and write comparison.json and comparison.md into out_dir."""
+    """Run the comparison and write comparison.json and comparison.md into out_dir
+    (created). progress: a progress bar on stderr (None: when stderr is a terminal)."""
     robot = load_robot()
     folder = scenarios_dir()
+    bar = _ProgressBar(
+        len(suite) * (len(Q3_CHOICES_M) + 1) * len(speeds) + len(METHODS),
+        sys.stderr.isatty() if progress is None else progress,
+    )
     results: dict[str, Any] = {"speeds_m_s": list(speeds), "scenarios": {}, "criteria": _criteria()}
     for name in suite:
         base = load_scenario(folder / f"{name}.yaml")
@@ -166,7 +172,7 @@ def compare(
         for method in METHODS:
             choices = Q3_CHOICES_M if method == "constrained" else (base.q3_start_m,)
             candidates = [
-                _method_entry(robot, dataclasses.replace(base, q3_start_m=q3), method, speeds, progress)
+                _method_entry(robot, dataclasses.replace(base, q3_start_m=q3), method, speeds, bar)
                 for q3 in choices
             ]
             entry["methods"][method] = max(
@@ -174,23 +180,53 @@ def compare(
                 key=lambda c: (c["highest_tracked_speed_m_s"] or 0.0, -(c["oil_per_metre_l"] or 0.0)),
             )
         results["scenarios"][name] = entry
-    results["section_reach"] = {method: section_reach(robot, method) for method in METHODS}
+    results["section_reach"] = {}
+    for method in METHODS:
+        results["section_reach"][method] = section_reach(robot, method)
+        bar.step(f"section reach, {method}")
+    bar.close()
     out_dir.mkdir(parents=True, exist_ok=True)
     write_summary(results, out_dir / "comparison.json")
     (out_dir / "comparison.md").write_text(format_markdown(results), encoding="utf-8")
     return results
 
 
+class _ProgressBar:
+    """A carriage-return bar on stderr, like the progress line of a long run
+    (sim.run): `compare: [#####...............]  37/130 runs, crown-arc nullspace q3 0.60 m 0.5 m/s`."""
+
+    WIDTH = 20
+
+    def __init__(self, total: int, show: bool) -> None:
+        self.total, self.show, self.done, self.shown = max(total, 1), show, 0, 0
+
+    def step(self, label: str) -> None:
+        self.done += 1
+        if not self.show:
+            return
+        filled = self.WIDTH * min(self.done, self.total) // self.total
+        bar = "#" * filled + "." * (self.WIDTH - filled)
+        line = f"compare: [{bar}] {self.done:3d}/{self.total} runs, {label}"
+        print(f"\r{line:<{self.shown}}", end="", file=sys.stderr, flush=True)
+        self.shown = len(line)
+
+    def close(self) -> None:
+        if self.show and self.done:
+            print(file=sys.stderr, flush=True)
+
+
 def _method_entry(
-    robot: Robot, base: Scenario, method: Method, speeds: tuple[float, ...], progress: bool
+    robot: Robot, base: Scenario, method: Method, speeds: tuple[float, ...], bar: _ProgressBar
 ) -> dict[str, Any]:
     """Runs of one method at every speed, and its figures."""
     runs: list[dict[str, Any]] = []
     for speed in speeds:
+        label = f"{base.name} {method} q3 {base.q3_start_m:.2f} m {speed:g} m/s"
         try:
             result = run_scenario(with_speed(base, method, speed), robot=robot, progress=False)
         except ScenarioError as err:  # e.g. this q3 puts the start pose out of reach
             runs.append({"speed_m_s": speed, "tracked": False, "error": str(err)})
+            bar.step(label)
             continue
         s = result.summary
         runs.append(
@@ -209,12 +245,7 @@ def _method_entry(
                 "solver_failures": s["solver_failures"],
             }
         )
-        if progress:
-            print(
-                f"  {base.name:<20} {method:<12} q3 {base.q3_start_m:.2f} m {speed:5.2f} m/s"
-                f"  tracked={runs[-1]['tracked']}",
-                flush=True,
-            )
+        bar.step(label)
     best = max((r["speed_m_s"] for r in runs if r["tracked"]), default=None)
     reference = next((r for r in runs if r["speed_m_s"] == REFERENCE_SPEED_M_S), runs[0])
     return {

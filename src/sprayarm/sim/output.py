@@ -1,7 +1,12 @@
-"""Files of a run: the time series (CSV or Parquet), summary.json and report.html."""
+"""Files of a run: the time series (CSV or Parquet), summary.json and report.html.
+
+The writers write into the folder they are given (created if needed). The commands
+write into a fresh folder from `sim.outdir.output_folder` and call `check_writers`
+first, so that a missing optional package is reported before any work."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from dataclasses import replace
@@ -11,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.errors import InputError
 from sprayarm.sim.report import write_report
 from sprayarm.sim.run import M3S_TO_LPM, RunResult
 
@@ -19,6 +25,41 @@ if TYPE_CHECKING:
     from sprayarm.sim.layer_files import MeasuredLayer
 
 AREA_TIMESERIES_EVERY = 10  # an area run's time series is written at a tenth of the control rate
+FORMATS = ("csv", "parquet")  # time-series formats
+#: the packages behind each kind of file, and what to install when one is missing
+_NEEDS = {
+    "parquet": (
+        ("pyarrow", "pyarrow.parquet"),
+        "Parquet time series (--format parquet) need pyarrow: pip install 'sprayarm[parquet]'",
+    ),
+    "report": (("plotly",), "report.html needs plotly: pip install plotly (part of the base install)"),
+    "point_clouds": (
+        ("laspy", "trimesh"),
+        "the scans and the layer (LAS, PLY) need laspy and trimesh: pip install laspy trimesh"
+        " (part of the base install)",
+    ),
+}
+
+
+def check_writers(*, fmt: str | None = None, point_clouds: bool = False, report: bool = True) -> None:
+    """Raise InputError when the files asked for cannot be written here: an unknown
+    time-series format, or a package a writer needs is not installed (pyarrow for
+    Parquet, laspy and trimesh for point clouds, plotly for the reports)."""
+    kinds = ["report"] if report else []
+    if fmt is not None:
+        if fmt not in FORMATS:
+            raise InputError(f"--format {fmt!r}: valid {', '.join(FORMATS)}")
+        if fmt == "parquet":
+            kinds.append("parquet")
+    if point_clouds:
+        kinds.append("point_clouds")
+    for kind in kinds:
+        modules, advice = _NEEDS[kind]
+        for module in modules:
+            try:
+                importlib.import_module(module)
+            except ImportError:
+                raise InputError(advice) from None
 
 
 def columns(result: RunResult) -> dict[str, NDArray[np.float64]]:
@@ -51,18 +92,15 @@ def columns(result: RunResult) -> dict[str, NDArray[np.float64]]:
 def write_timeseries(result: RunResult, path: Path, *, fmt: str = "csv", every: int = 1) -> Path:
     """Write the time series as CSV (always available) or Parquet (needs pyarrow), every
     `every`-th control tick."""
+    check_writers(fmt=fmt, report=False)
     data = {name: values[::every] for name, values in columns(result).items()}
     if fmt == "parquet":
-        try:
-            import pyarrow as pa
-            import pyarrow.parquet as pq
-        except ImportError as err:
-            raise RuntimeError("Parquet output needs pyarrow: pip install 'sprayarm[parquet]'") from err
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
         target = path.with_suffix(".parquet")
         pq.write_table(pa.table(data), target)
         return target
-    if fmt != "csv":
-        raise ValueError(f"format {fmt!r}; valid: 'csv', 'parquet'")
     target = path.with_suffix(".csv")
     table = np.column_stack(list(data.values()))
     np.savetxt(target, table, delimiter=",", header=",".join(data), comments="", fmt="%.9g")
@@ -92,6 +130,7 @@ def write_summary(summary: dict[str, Any], path: Path) -> Path:
 
 def write_run(result: RunResult, out_dir: Path, *, fmt: str = "csv") -> dict[str, Path]:
     """All files of a run into out_dir (created)."""
+    check_writers(fmt=fmt)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {
         "timeseries": write_timeseries(result, out_dir / "timeseries", fmt=fmt),
@@ -111,6 +150,7 @@ def write_area_run(area_run: AreaRun, out_dir: Path, *, fmt: str = "csv") -> dic
     from sprayarm.sim.area_run import target_thickness
     from sprayarm.spray.layer import layer_at_points
 
+    check_writers(fmt=fmt, point_clouds=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     before = area_run.scan_before
     files = {
@@ -172,6 +212,7 @@ def write_layer_files(measured: MeasuredLayer, out_dir: Path) -> dict[str, Path]
     from sprayarm.io import PointCloud, write_csv, write_las, write_ply, write_thickness_html
     from sprayarm.spray.layer import layer_at_points, zones
 
+    check_writers(point_clouds=True)
     out_dir.mkdir(parents=True, exist_ok=True)
     layer = measured.layer
     points = np.asarray(measured.after_cloud.points)
