@@ -21,7 +21,7 @@ SHORT = scenarios_dir() / "side-wall-stroke.yaml"  # about 10 s simulated
 AREA = scenarios_dir() / "auto-spray-t10.5.yaml"
 
 
-class _Called(Exception):
+class _WorkStartedError(Exception):
     """Raised by a stand-in for the work: the command started working."""
 
 
@@ -40,7 +40,7 @@ def no_work(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     def stand_in(name: str) -> Any:
         def work(*args: object, **kwargs: object) -> None:
             calls.append(name)
-            raise _Called(name)
+            raise _WorkStartedError(name)
 
         return work
 
@@ -88,7 +88,9 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         (["bench"], "012"),
     ],
 )
-def test_help_lists_the_exit_codes(command: list[str], codes: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_help_lists_the_exit_codes(
+    command: list[str], codes: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     with pytest.raises(SystemExit) as stop:
         main([*command, "--help"])
     assert stop.value.code == 0
@@ -190,7 +192,7 @@ def test_a_bad_json_path_for_bench_is_refused_before_measuring(
     import sprayarm.bench
 
     def measure(*args: object, **kwargs: object) -> None:
-        raise _Called("bench")
+        raise _WorkStartedError("bench")
 
     monkeypatch.setattr(sprayarm.bench, "run", measure)
     for path in (tmp_path, tmp_path / "missing" / "bench.json"):

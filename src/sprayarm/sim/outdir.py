@@ -209,10 +209,15 @@ def _check_replaceable(folder: Path, given: str, *, during: bool = False) -> Non
     if folder.is_symlink() or not folder.is_dir():
         raise InputError(f"--out {given}: became a link or a file during the run; nothing was written")
     known = OUTPUT_NAMES | _written_by_sprayarm(folder) | {MANIFEST}
-    with os.scandir(folder) as entries:
-        foreign = sorted(
-            entry.name for entry in entries if entry.name not in known or entry.is_dir(follow_symlinks=False)
-        )
+    try:
+        with os.scandir(folder) as entries:
+            foreign = sorted(
+                entry.name
+                for entry in entries
+                if entry.name not in known or entry.is_dir(follow_symlinks=False)
+            )
+    except OSError as err:
+        raise InputError(f"--out {given}: cannot be read: {err.strerror}") from None
     if not foreign:
         return
     listed = ", ".join(foreign[:_LISTED_MAX]) + (", ..." if len(foreign) > _LISTED_MAX else "")
