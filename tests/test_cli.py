@@ -261,6 +261,7 @@ def test_compare_shows_a_progress_bar_on_a_terminal_only(
     assert capsys.readouterr().err == ""  # stderr is not a terminal
     terminal = _Terminal()
     monkeypatch.setattr(sys, "stderr", terminal)
+    monkeypatch.setenv("COLUMNS", "200")  # the bar is cut to the terminal's width
     compare(tmp_path / "shown", speeds=(0.3,), suite=("crown-arc",))
     shown = terminal.getvalue()
     # 4 candidates (3 q3 values for the static constraints, 1 null space) and 2 section reaches

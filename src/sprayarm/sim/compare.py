@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -207,6 +208,7 @@ class _ProgressBar:
         filled = self.WIDTH * min(self.done, self.total) // self.total
         bar = "#" * filled + "." * (self.WIDTH - filled)
         line = f"compare: [{bar}] {self.done:3d}/{self.total} runs, {label}"
+        line = line[: shutil.get_terminal_size().columns - 1]  # a wrapped line defeats the \r
         print(f"\r{line:<{self.shown}}", end="", file=sys.stderr, flush=True)
         self.shown = len(line)
 
