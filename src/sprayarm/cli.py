@@ -278,7 +278,8 @@ def _layer(args: argparse.Namespace) -> _Outcome:
         f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
         f" no data {s['no_data_area_m2']:.2f} m2"
     )
-    return _Outcome(out=[line, *_files(folder, files)])
+    warnings = [f"sprayarm layer: warning: {w}" for w in s.get("warnings", [])]
+    return _Outcome(out=[line, *_files(folder, files)], err=warnings)
 
 
 def _compare(out: Path, *, quick: bool) -> _Outcome:

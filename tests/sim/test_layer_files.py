@@ -70,3 +70,17 @@ def test_a_scan_whose_header_claims_fewer_points_is_refused(scans: dict[str, Pat
     lying.write_bytes(bytes(data))
     with pytest.raises(PointCloudError, match=r"lying\.las: the header announces 1000 points"):
         measure_files(scans["before"], lying, AREA, GRID, target_m=0.1)
+
+
+def test_sprayarm_layer_prints_the_warnings_on_stderr(
+    scans: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sprayarm.cli import main
+
+    code = main([
+        "layer", str(scans["after"]), str(scans["before"]), "--stations", "7 m..9 m",
+        "--angles", "0.6 rad..1.4 rad", "--target", "100 mm", "--axis", "0 m", "2.2 m",
+        "--out", str(tmp_path / "layer"),
+    ])  # fmt: skip
+    assert code == 0
+    assert "warning: the layer is mostly negative" in capsys.readouterr().err
