@@ -105,3 +105,24 @@ def test_a_stream_lost_while_deflected_does_not_move_the_arm_when_it_returns(tmp
     assert np.ptp(x[back]) < 1e-3
     assert x[t > 3.9].max() - x[(t > 3.0) & (t < 3.1)].max() > 0.05  # moves after neutral
     assert run.summary["input"]["losses"] >= 1
+
+
+def test_a_sample_reaches_the_valves_in_the_tick_it_arrives(tmp_path: Path) -> None:
+    """Two streams that differ in one sample (received at 1.0 s): every valve command
+    before that tick is the same to the bit, and the tick that receives the sample
+    already commands the valves differently."""
+    times = np.arange(0.0, 2.0, 0.02)
+    samples = np.zeros((len(times), 6))
+    samples[(times > 0.5), 0] = 0.5
+    changed = samples.copy()
+    arrival = int(np.flatnonzero(np.isclose(times, 1.0))[0])
+    changed[arrival, 1] = 0.9  # one sample deflected sideways as well
+    runs = [
+        run_scenario(stream_scenario(write_stream(tmp_path / f"{k}.csv", times, s)))
+        for k, s in enumerate((samples, changed))
+    ]
+    first, second = (r.valve_command for r in runs)
+    assert first is not None and second is not None
+    tick = round((0.5 + 1.0) / 1e-3)  # the operator's stream starts after the 0.5 s settling
+    assert np.array_equal(first[:tick], second[:tick])
+    assert np.abs(first[tick] - second[tick]).max() > 1e-6

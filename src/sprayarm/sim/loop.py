@@ -104,6 +104,7 @@ class Logs(NamedTuple):
     q: FloatArray  # (T, n) true joint positions
     q_set: FloatArray  # (T, n) joint setpoints
     flows_m3s: FloatArray  # (T, n) signed oil flow per joint
+    valve_command: FloatArray  # (T, n) the valve commands of the tick in [-1, 1] (0 on the last row)
     x: FloatArray  # (T, 5) nozzle task pose
     x_ref: FloatArray  # (T, 5) reference pose
 
@@ -111,7 +112,7 @@ class Logs(NamedTuple):
 def empty_logs(rows: int, n: int) -> Logs:
     """Logs of `rows` ticks for n joints, zeroed."""
     series = {name: np.zeros(rows) for name in Logs._fields[:14]}
-    joints = {name: np.zeros((rows, n)) for name in ("q", "q_set", "flows_m3s")}
+    joints = {name: np.zeros((rows, n)) for name in ("q", "q_set", "flows_m3s", "valve_command")}
     return Logs(**series, **joints, x=np.zeros((rows, 5)), x_ref=np.zeros((rows, 5)))
 
 
@@ -256,6 +257,8 @@ def run_loop(  # type: ignore[no-untyped-def]
             unit.speed_scale, unit.valves_enabled, q_meas, command,
         )  # fmt: skip
         sigma, mu, limited, failed = outcome.sigma, outcome.mu, outcome.limited, outcome.failed
+        for i in range(n):
+            logs.valve_command[k, i] = command[i]
         # 5. the machine applies the valve commands for one period
         pumped = plant_write_inline(plant, plant_params, command)
         demand, supply = pumped.demand, pumped.supply

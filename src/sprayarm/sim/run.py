@@ -90,6 +90,7 @@ class RunResult:
     pump_limit_m3s: float
     summary: dict[str, Any]
     pump_on: FloatArray | None = None  # (T,) 1 while concrete flows (the tick's pump state)
+    valve_command: FloatArray | None = None  # (T, n) the valve commands of each tick in [-1, 1]
     live_input: dict[str, int] | None = None  # counts of the operator input of a live mode
 
 
@@ -380,6 +381,7 @@ def run_scenario(
         pump_limit_m3s=hydraulics.pump.max_flow_m3s,
         summary={},
         pump_on=logged.pump_on[cut].copy(),
+        valve_command=logged.valve_command[cut],
         live_input=None if live.mode == PROGRAMMED else _input_counts(live),
     )
     weights = paper_coefficients(robot)

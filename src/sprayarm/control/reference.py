@@ -1,0 +1,113 @@
+"""Plain NumPy references of the compiled tick parts in control.kernels: the controller
+step (null-space method) and the supervisor. Same equations, written for clarity; the
+path-keeping scale is found by bisection on the feasibility of each sigma instead of the
+kernel's closed form, so the two are independent where it matters."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.control.kernels import FAULT_FOLLOWING_ERROR, FAULT_NONE, FAULT_UNREACHABLE, FOLLOWING_ERROR_M
+from sprayarm.hydraulics import HydraulicParams
+from sprayarm.hydraulics import reference as hyd
+from sprayarm.resolve import NullSpaceResolver
+from sprayarm.resolve import reference as res
+
+FloatArray = NDArray[np.float64]
+
+
+class ReferenceStep(NamedTuple):
+    """What the reference step computed."""
+
+    command: FloatArray  # (n,) valve commands
+    q_set: FloatArray  # (n,) the new setpoint
+    qdot_cmd: FloatArray  # (n,) commanded joint velocity
+    sigma: float
+    mu: float
+    advance: float  # [s of nominal time]
+
+
+def _feasible(
+    qdot: FloatArray, cap: FloatArray, d_extend: FloatArray, d_retract: FloatArray, pump: float
+) -> bool:
+    flow = float(np.sum(np.where(qdot > 0.0, d_extend * qdot, -d_retract * qdot)))
+    return bool(np.all(np.abs(qdot) <= cap * (1.0 + 1e-12)) and flow <= pump * (1.0 + 1e-12))
+
+
+def path_scale(
+    a: FloatArray, b: FloatArray, cap: FloatArray, d_extend: FloatArray, d_retract: FloatArray, pump: float
+) -> tuple[float, float]:
+    """(sigma, mu): the largest sigma in [0, 1] with a + sigma b feasible (caps, pump), by
+    bisection; when sigma = 0 is not feasible, sigma = 0 and the largest mu with mu a
+    feasible."""
+    if not _feasible(a, cap, d_extend, d_retract, pump):
+        low, high = 0.0, 1.0
+        for _ in range(80):
+            mid = 0.5 * (low + high)
+            low, high = (mid, high) if _feasible(mid * a, cap, d_extend, d_retract, pump) else (low, mid)
+        return 0.0, low
+    if _feasible(a + b, cap, d_extend, d_retract, pump):
+        return 1.0, 1.0
+    low, high = 0.0, 1.0
+    for _ in range(80):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if _feasible(a + mid * b, cap, d_extend, d_retract, pump) else (low, mid)
+    return low, 1.0
+
+
+def nullspace_controller_step(
+    resolver: NullSpaceResolver,
+    hydraulics: HydraulicParams,
+    *,
+    q_set: Any,
+    qdot_prev: Any,
+    q_meas: Any,
+    x_ref: Any,
+    dxds: Any,
+    moving: bool,
+    speed_scale: float,
+    joint_caps: Any,
+    pump_limit_m3s: float,
+    servo_gain: float,
+    dt: float,
+) -> ReferenceStep:
+    """control.kernels.controller_step_inline with the null-space method (valves enabled,
+    speed_scale > 0): resolution at the setpoint, path-keeping scale, setpoint, servo with
+    feed-forward, lead and position feedback, and the valves' inverse model."""
+    robot = resolver.robot
+    q_set = np.asarray(q_set, dtype=float)
+    q_meas = np.asarray(q_meas, dtype=float)
+    options = {
+        "weights": resolver.weights,
+        "gains": resolver.gains,
+        "constraint_motion": resolver.constraint_motion,
+        "x_ref": x_ref,
+        "task_feedback_gain": resolver.task_feedback_gain,
+    }
+    a = res.nullspace_step(robot, q_set, np.zeros(5), **options)  # internal motion, task feedback
+    b = res.nullspace_step(robot, q_set, dxds, **options) - a if moving else np.zeros(robot.n_joints)
+    cap = np.minimum(hyd.velocity_capacity(hydraulics, q_meas), np.asarray(joint_caps, dtype=float))
+    d_extend = hyd.flow_for_velocity(hydraulics, q_meas, np.ones(robot.n_joints))[0]
+    d_retract = hyd.flow_for_velocity(hydraulics, q_meas, -np.ones(robot.n_joints))[0]
+    sigma, mu = path_scale(a, b, cap, d_extend, d_retract, pump_limit_m3s)
+    qdot_cmd = speed_scale * mu * (a + sigma * b)
+    new_set = q_set + qdot_cmd * dt
+    lead = hydraulics.spool_time_constant_s * (qdot_cmd - np.asarray(qdot_prev, dtype=float)) / dt
+    servo = qdot_cmd + lead + servo_gain * (new_set - q_meas)
+    command = hyd.valve_command_for_velocity(hydraulics, q_meas, servo)
+    advance = speed_scale * sigma * mu * dt if moving else 0.0
+    return ReferenceStep(command, new_set, qdot_cmd, sigma, mu, advance)
+
+
+def supervise(position_error_m: float, failed: int, failed_ticks: int, settle_ticks: int) -> tuple[int, int]:
+    """control.kernels.supervise_inline for a tick judged for the first time: (fault, the
+    new count of consecutive failed solves)."""
+    failed_ticks = failed_ticks + 1 if failed == 1 else 0
+    if position_error_m > FOLLOWING_ERROR_M:
+        return FAULT_FOLLOWING_ERROR, failed_ticks
+    if failed_ticks > settle_ticks:
+        return FAULT_UNREACHABLE, failed_ticks
+    return FAULT_NONE, failed_ticks

@@ -1,0 +1,112 @@
+"""The compiled controller step and supervisor (control.kernels) against their NumPy
+references (control.reference), and the properties of one tick: the path-keeping scale
+holds every cap and the pump, a closed valve enable holds the setpoint on the encoders."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sprayarm.control import reference
+from sprayarm.control.kernels import (
+    NULLSPACE,
+    ControllerParams,
+    ControllerState,
+    controller_step,
+    controller_work,
+    supervise_inline,
+)
+from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
+from sprayarm.hydraulics import reference as hyd
+from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
+from sprayarm.robot import load_robot
+
+ROBOT = load_robot()
+HYDRAULICS = load_hydraulics(ROBOT)
+RESOLVER = NullSpaceResolver(ROBOT)
+DT = 1e-3
+START = np.array([8.0, 0.5, 5.5, 0.1, 0.2])
+
+
+def params(pump_m3s: float) -> ControllerParams:
+    return ControllerParams(
+        method=NULLSPACE, resolver=RESOLVER.packed, newton=ConstrainedSolver(ROBOT).packed, hold_value=0.6,
+        hydraulics=pack_hydraulics(HYDRAULICS), joint_caps=np.ascontiguousarray(ROBOT.velocity_limits * 0.9),
+        pump_limit=pump_m3s, servo_gain=8.0,
+        spool_lead=np.ascontiguousarray(HYDRAULICS.spool_time_constant_s, dtype=np.float64), dt=DT,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("case", range(40))
+def test_the_compiled_step_matches_its_numpy_reference(case: int) -> None:
+    """Random setpoints near a wall pose, random path slopes (some beyond what the arm or
+    the pump gives), measured joints off the setpoint: the same valve commands, setpoint
+    and scale."""
+    rng = np.random.default_rng(case)
+    q0 = solve_constrained(ROBOT, START, constrained_seed(ROBOT, 0.6), q3=0.6).q
+    q_set = q0 + rng.normal(0.0, 0.01, ROBOT.n_joints)
+    q_meas = q_set + rng.normal(0.0, 0.002, ROBOT.n_joints)
+    x_ref = ROBOT.task(q_set) + rng.normal(0.0, 0.002, 5)
+    path = np.zeros((2, 5))
+    path[0] = x_ref
+    slope = rng.normal(0.0, 1.0, 5) * rng.choice([0.05, 0.3, 1.5])
+    path[1] = x_ref + DT * slope
+    dxds = np.vstack([slope, slope])
+    pump = float(rng.choice([HYDRAULICS.pump.max_flow_m3s * 0.9, 2e-4]))
+    qdot_prev = rng.normal(0.0, 0.02, ROBOT.n_joints)
+    state = ControllerState(q_set.copy(), qdot_prev.copy())
+    command = np.empty(ROBOT.n_joints)
+    outcome, at_end = controller_step(
+        params(pump),
+        state,
+        controller_work(ROBOT.n_joints),
+        path,
+        dxds,
+        DT,
+        0.0,
+        True,
+        1.0,
+        1,
+        q_meas,
+        command,
+    )
+    expected = reference.nullspace_controller_step(
+        RESOLVER, HYDRAULICS, q_set=q_set, qdot_prev=qdot_prev, q_meas=q_meas, x_ref=x_ref, dxds=slope,
+        moving=True, speed_scale=1.0, joint_caps=ROBOT.velocity_limits * 0.9, pump_limit_m3s=pump,
+        servo_gain=8.0, dt=DT,
+    )  # fmt: skip
+    assert not at_end
+    assert outcome.sigma == pytest.approx(expected.sigma, abs=1e-9)
+    assert outcome.mu == pytest.approx(expected.mu, abs=1e-9)
+    assert outcome.advance == pytest.approx(expected.advance, abs=1e-12)
+    np.testing.assert_allclose(state.q_set, expected.q_set, atol=1e-11)
+    np.testing.assert_allclose(command, expected.command, atol=1e-8)
+    # the scaled motion keeps every cap and the pump
+    qdot = (state.q_set - q_set) / DT
+    cap = np.minimum(hyd.velocity_capacity(HYDRAULICS, q_meas), ROBOT.velocity_limits * 0.9)
+    assert np.all(np.abs(qdot) <= cap * (1 + 1e-9))
+    assert hyd.flow_for_velocity(HYDRAULICS, q_meas, qdot)[1] <= pump * (1 + 1e-9)
+
+
+def test_valves_disabled_hold_the_setpoint_on_the_encoders() -> None:
+    q_meas = solve_constrained(ROBOT, START, constrained_seed(ROBOT, 0.6), q3=0.6).q
+    state = ControllerState(q_meas + 0.01, np.full(ROBOT.n_joints, 0.1))
+    command = np.full(ROBOT.n_joints, 0.5)
+    path = np.vstack([START, START])
+    for enabled, scale in ((0, 1.0), (1, 0.0)):
+        work = controller_work(ROBOT.n_joints)
+        slopes = np.zeros((2, 5))
+        outcome, _ = controller_step(
+            params(1e-3), state, work, path, slopes, DT, 0.0, True, scale, enabled, q_meas, command
+        )
+        assert not command.any() and outcome.advance == 0.0
+        np.testing.assert_array_equal(state.q_set, q_meas)
+        assert not state.qdot_prev.any()
+
+
+@pytest.mark.parametrize(
+    ("error", "failed", "ticks", "settle"), [(0.1, 0, 0, 5), (0.25, 0, 0, 5), (0.0, 1, 5, 5), (0.0, 1, 2, 5)]
+)
+def test_the_supervisor_matches_its_reference(error: float, failed: int, ticks: int, settle: int) -> None:
+    fault, count = supervise_inline.py_func(error, failed, ticks, settle, True)
+    assert (fault, count) == reference.supervise(error, failed, ticks, settle)
