@@ -1,0 +1,152 @@
+"""The layers of src/sprayarm (ARCHITECTURE.md): a package imports only the layers below
+it, so no arrow runs back up and there is no circle. Drawn from the imports of every
+module (also those inside functions)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1] / "src" / "sprayarm"
+
+#: package -> the packages it may import (the top-level modules errors, units, _validate
+#: and sprayarm's own public face count as packages here)
+ALLOWED: dict[str, set[str]] = {
+    "errors": set(),
+    "_validate": {"errors"},
+    "units": {"errors"},
+    "robot": {"errors", "_validate"},
+    "resolve": {"errors", "_validate", "robot"},
+    "hydraulics": {"errors", "_validate", "robot"},
+    "tunnel": {"errors", "_validate", "robot"},
+    "spray": {"errors", "_validate", "robot", "tunnel"},
+    "plan": {"errors", "_validate", "robot", "resolve", "tunnel", "spray"},
+    "control": {"errors", "_validate", "robot", "resolve", "hydraulics", "tunnel"},
+    "machine": {"errors", "_validate", "robot", "hydraulics"},
+    "io": {"errors", "_validate", "spray"},
+    "sim": {
+        "errors",
+        "_validate",
+        "units",
+        "robot",
+        "resolve",
+        "hydraulics",
+        "tunnel",
+        "spray",
+        "plan",
+        "control",
+        "machine",
+        "io",
+        "sprayarm",
+    },
+    "bench": {
+        "errors",
+        "_validate",
+        "units",
+        "robot",
+        "resolve",
+        "hydraulics",
+        "tunnel",
+        "spray",
+        "plan",
+        "control",
+        "machine",
+        "io",
+        "sim",
+        "sprayarm",
+    },
+    "cli": {
+        "errors",
+        "_validate",
+        "units",
+        "robot",
+        "resolve",
+        "hydraulics",
+        "tunnel",
+        "spray",
+        "plan",
+        "control",
+        "machine",
+        "io",
+        "sim",
+        "bench",
+        "sprayarm",
+    },
+    "sprayarm": {"errors", "robot", "resolve"},  # the public face: __init__.py
+}
+TOP_LEVEL = {"errors", "_validate", "units", "cli"}
+
+
+def layer_of(module: str) -> str | None:
+    parts = module.split(".")
+    if parts[0] != "sprayarm":
+        return None
+    return parts[1] if len(parts) > 1 else "sprayarm"
+
+
+def imports(path: Path) -> set[str]:
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module == "sprayarm":  # from sprayarm import _validate (a module), load_robot (the face)
+                for alias in node.names:
+                    found.add(f"sprayarm.{alias.name}" if alias.name in ALLOWED else "sprayarm")
+            else:
+                found.add(node.module)
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    edges: dict[str, set[str]] = {}
+    for path in ROOT.rglob("*.py"):
+        rel = path.relative_to(ROOT)
+        own = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+        own = "sprayarm" if own == "__init__" else own
+        for module in imports(path):
+            layer = layer_of(module)
+            if layer is not None and layer != own:
+                edges.setdefault(own, set()).add(layer)
+    return edges
+
+
+def test_every_package_imports_only_the_layers_below_it() -> None:
+    edges = graph()
+    assert set(edges) <= set(ALLOWED), f"packages without a layer: {set(edges) - set(ALLOWED)}"
+    wrong = {own: sorted(used - ALLOWED[own]) for own, used in edges.items() if used - ALLOWED[own]}
+    assert not wrong, f"imports that run back up or sideways: {wrong}"
+
+
+def test_the_layers_have_no_circle() -> None:
+    edges = graph()
+    state: dict[str, int] = {}
+
+    def visit(node: str, trail: list[str]) -> None:
+        state[node] = 1
+        for nxt in edges.get(node, ()):
+            assert state.get(nxt) != 1, f"circle: {' -> '.join([*trail, node, nxt])}"
+            if nxt not in state:
+                visit(nxt, [*trail, node])
+        state[node] = 2
+
+    for node in list(edges):
+        if node not in state:
+            visit(node, [])
+
+
+def test_no_private_name_crosses_a_package() -> None:
+    """`from sprayarm.x.y import _name` only within package x."""
+    crossing = []
+    for path in ROOT.rglob("*.py"):
+        rel = path.relative_to(ROOT)
+        own = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sprayarm."):
+                target = node.module.split(".")[1]
+                private = [
+                    a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")
+                ]
+                if private and target != own:
+                    crossing.append(f"{rel}: {node.module} {private}")
+    assert not crossing, crossing
