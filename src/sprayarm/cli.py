@@ -203,17 +203,19 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
 
         result = run_scenario(scenario)
         files = write_run(result, folder.staging, fmt=fmt)
-    s = result.summary
+    s = result.figures
+    if s is None:  # pragma: no cover - run_scenario always figures its run
+        raise RuntimeError("the run has no figures")
     outcome = _Outcome()
     outcome.out.append(
-        f"{scenario.name}: {s['method']}, {s['duration_s']:.1f} s,"
-        f" max error {s['tracking_error_max_m'] * 1e3:.2f} mm,"
-        f" oil {s['oil_l']:.1f} L, peak pump {s['peak_pump_demand_lpm']:.0f} L/min,"
-        f" {s['realtime_factor']:.0f}x real time"
+        f"{scenario.name}: {s.method}, {s.duration_s:.1f} s,"
+        f" max error {s.tracking_error_max_m * 1e3:.2f} mm,"
+        f" oil {s.oil_l:.1f} L, peak pump {s.peak_pump_demand_lpm:.0f} L/min,"
+        f" {s.realtime_factor or 0.0:.0f}x real time"
     )
     outcome.out += _files(folder, files)
-    if s["fault"] is not None:
-        outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(s)}")
+    if s.fault is not None:
+        outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(result.summary)}")
         outcome.code = STOPPED
     return outcome
 
@@ -271,12 +273,12 @@ def _layer(args: argparse.Namespace) -> _Outcome:
         )
         measured = measure_files(args.before, args.after, area, grid, target_m=target)
         files = write_layer_files(measured, folder.staging)
-    s = measured.summary
+    s, figures = measured.summary, measured.figures.layer
     line = (
-        f"layer {s['thickness_mean_mm']:.1f} mm mean (min {s['thickness_min_mm']:.1f} mm, p10"
-        f" {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
-        f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
-        f" no data {s['no_data_area_m2']:.2f} m2"
+        f"layer {figures.mean_mm:.1f} mm mean (min {figures.min_mm:.1f} mm, p10"
+        f" {figures.p10_mm:.1f} mm, target {target * 1e3:.0f} mm),"
+        f" {100 * figures.within_15pct:.1f} % of the area within +-15 %,"
+        f" no data {figures.no_data_area_m2:.2f} m2"
     )
     warnings = [f"sprayarm layer: warning: {w}" for w in s.get("warnings", [])]
     return _Outcome(out=[line, *_files(folder, files)], err=warnings)
@@ -324,11 +326,12 @@ def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:
             f" nozzle to the rock: distance error max {1e3 * rock['distance_error_max_m']:.0f} mm,"
             f" angle max {math.degrees(rock['angle_error_max_rad']):.1f} deg"
         )
-    if "thickness_mean_mm" in s:
+    if "layer" in s:
+        layer = s["layer"]
         outcome.out.append(
-            f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {s['thickness_mean_mm']:.1f} mm mean"
-            f" (p10 {s['thickness_p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
-            f" {100 * s['area_within_15pct']:.1f} % of the area within 15 %,"
+            f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {layer['mean_mm']:.1f} mm mean"
+            f" (p10 {layer['p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
+            f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %,"
             f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
             f" {s['realtime_factor_end_to_end']:.0f}x real time end to end"
         )

@@ -40,13 +40,14 @@ def test_layer_meets_the_target(area_run: AreaRun) -> None:
     mean within 5 %; the whole area measured."""
     s = area_run.summary
     assert s is not None and s["status"] == "sprayed" and s["completed"]
-    for key in ("thickness_mean_mm", "thickness_p10_mm", "area_within_15pct", "rebound_fraction"):
-        assert math.isfinite(s[key]), key
+    for key in ("mean_mm", "p10_mm", "within_15pct"):
+        assert math.isfinite(s["layer"][key]), key
+    assert math.isfinite(s["rebound_fraction"])
     assert s["concrete_sprayed_m3"] > 0.5
-    assert s["area_within_15pct"] >= 0.90
-    assert s["thickness_mean_mm"] == pytest.approx(100.0, rel=0.05)
-    assert s["thickness_p10_mm"] > 85.0
-    assert s["no_data_area_m2"] == 0.0
+    assert s["layer"]["within_15pct"] >= 0.90
+    assert s["layer"]["mean_mm"] == pytest.approx(100.0, rel=0.05)
+    assert s["layer"]["p10_mm"] > 85.0
+    assert s["layer"]["no_data_area_m2"] == 0.0
     assert s["deposited"]["within_15pct"] >= 0.90
     assert 0.15 < s["rebound_fraction"] < 0.5  # walls 15-30 %, overhead 25-50 % (process.md)
     assert len(s["zones"]) == 3  # the area and its two tunnel metres
@@ -129,7 +130,7 @@ def test_files_open_in_laspy_and_trimesh(area_run: AreaRun, files: dict[str, Pat
     before = laspy.read(str(files["scan_before_las"]))
     assert len(before.points) == int(area_run.scan_before.valid.sum())
     summary = json.loads(files["summary"].read_text(encoding="utf-8"))
-    assert summary["area_within_15pct"] == area_run.summary["area_within_15pct"]  # type: ignore[index]
+    assert summary["layer"]["within_15pct"] == area_run.summary["layer"]["within_15pct"]  # type: ignore[index]
     page = files["report"].read_text(encoding="utf-8")
     for div in ("run", "scanned-unrolled", "scanned-3d", "deposited-unrolled", "deposited-3d"):
         assert f'id="{div}"' in page
@@ -212,12 +213,12 @@ def test_a_wet_patch_stays_unknown_and_gets_no_concrete() -> None:
     s, layer = wet.summary, wet.layer
     assert s is not None and layer is not None and s["status"] == "sprayed"
     patch = 0.4 * math.radians(6.0) * 4.7  # about 4.7 m from the pole there
-    assert s["no_data_area_m2"] == pytest.approx(patch, rel=0.3)
+    assert s["layer"]["no_data_area_m2"] == pytest.approx(patch, rel=0.3)
     assert np.isnan(layer.scanned_m[~wet.model_before.coverage.ravel()]).all()
     assert s["deposited_on_unknown_wall_max_mm"] < 5.0
     assert wet.plan.gap_area_m2 > 1.0 and wet.plan.segments > wet.plan.passes
-    assert s["under_sprayed_area_m2"] > 1.0
-    assert s["area_within_15pct"] < 0.9  # reported as it is, not hidden
+    assert s["layer"]["under_area_m2"] > 1.0
+    assert s["layer"]["within_15pct"] < 0.9  # reported as it is, not hidden
 
 
 def test_sprayarm_layer_measures_the_runs_own_scan_files(
@@ -238,8 +239,8 @@ def test_sprayarm_layer_measures_the_runs_own_scan_files(
     arguments += ["--profile", "T10.5", "--margin", f"{margin!r} m", "--out", str(out)]
     assert main(["layer", *arguments]) == 0
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["thickness_mean_mm"] == pytest.approx(s["thickness_mean_mm"], abs=0.05)
-    assert summary["area_within_15pct"] == pytest.approx(s["area_within_15pct"], abs=0.01)
+    assert summary["layer"]["mean_mm"] == pytest.approx(s["layer"]["mean_mm"], abs=0.05)
+    assert summary["layer"]["within_15pct"] == pytest.approx(s["layer"]["within_15pct"], abs=0.01)
     assert (out / "thickness.html").read_text(encoding="utf-8").count("thickness-unrolled") >= 1
     assert len(laspy.read(str(out / "thickness.las")).points) > 10_000
     area = Selection(7.0, 9.0, math.radians(40.0), math.radians(80.0))
@@ -319,7 +320,7 @@ def test_a_run_the_loop_stops_is_reported_as_stopped(
     summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "stopped" and summary["fault"] == "unreachable"
     assert not summary["completed"]
-    assert summary["area_within_15pct"] < 0.9
+    assert summary["layer"]["within_15pct"] < 0.9
     assert summary["concrete_sprayed_m3"] > 0.0
 
 
@@ -355,9 +356,9 @@ def test_other_profiles_meet_the_target(tmp_path: Path, source: str) -> None:
     result = run_area_spray(load_scenario(path))
     s = result.summary
     assert s is not None and s["status"] == "sprayed"
-    assert s["area_within_15pct"] >= 0.90
+    assert s["layer"]["within_15pct"] >= 0.90
     target = s["target_thickness_mm"]
-    assert s["thickness_mean_mm"] == pytest.approx(target, rel=0.05)
+    assert s["layer"]["mean_mm"] == pytest.approx(target, rel=0.05)
     compare = s["scan_vs_deposited"]
     assert abs(compare["mean_difference_mm"]) < compare["scanner_range_noise_mm"] / 3
     assert compare["rms_difference_mm"] < compare["scanner_range_noise_mm"]

@@ -43,13 +43,13 @@ def scans(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 def test_scans_in_the_right_order_give_the_layer_and_no_warning(scans: dict[str, Path]) -> None:
     summary = measure_files(scans["before"], scans["after"], AREA, GRID, target_m=0.1).summary
-    assert summary["thickness_mean_mm"] == pytest.approx(100.0, abs=0.5)
+    assert summary["layer"]["mean_mm"] == pytest.approx(100.0, abs=0.5)
     assert summary["warnings"] == []
 
 
 def test_swapped_scans_are_warned_about_in_the_summary(scans: dict[str, Path]) -> None:
     summary = measure_files(scans["after"], scans["before"], AREA, GRID, target_m=0.1).summary
-    assert summary["thickness_mean_mm"] == pytest.approx(-100.0, abs=0.5)
+    assert summary["layer"]["mean_mm"] == pytest.approx(-100.0, abs=0.5)
     (warning,) = summary["warnings"]
     assert "are the scans before and after swapped?" in warning
 
@@ -58,7 +58,7 @@ def test_scans_that_hardly_overlap_are_warned_about(scans: dict[str, Path]) -> N
     summary = measure_files(scans["before"], scans["after_part"], AREA, GRID, target_m=0.1).summary
     (warning,) = summary["warnings"]
     assert warning.startswith("the scans before and after overlap on 4")  # 0.35 / 0.8 of the angles
-    assert summary["no_data_area_m2"] > 0.5 * summary["zones"]["selected area"]["area_m2"]
+    assert summary["layer"]["no_data_area_m2"] > 0.5 * summary["zones"]["selected area"]["area_m2"]
 
 
 def test_a_scan_whose_header_claims_fewer_points_is_refused(scans: dict[str, Path], tmp_path: Path) -> None:

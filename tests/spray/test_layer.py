@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sprayarm.spray.layer import Selection, layer_summary, layer_warnings, measure_layer, measured_slope
+from sprayarm.spray.layer import Selection, layer_figures, layer_warnings, measure_layer, measured_slope
 from sprayarm.tunnel.wall_model import WallGrid, WallModel
 
 GRID = WallGrid(7.0, 8.5, 15, 0.6, 1.4, 40, centre_y_m=0.0, centre_z_m=2.2)
@@ -26,13 +26,18 @@ def test_uniform_layer_on_a_cylinder_and_volume_per_metre() -> None:
     before = np.full((15, 40), 5.0)
     layer = measure_layer(model(before), model(before - 0.1), AREA)
     assert layer.scanned_m == pytest.approx(np.full(600, 0.1))
-    summary = layer_summary(layer, AREA, GRID, 0.1)
-    bins = summary["volume_per_metre_m3"]
-    assert [(b["from_m"], b["to_m"]) for b in bins] == [(7.0, 8.0), (8.0, 8.5)]
+    figures = layer_figures(layer, AREA, GRID, 0.1)
+    bins = figures.volume_per_metre
+    assert [(b.from_m, b.to_m) for b in bins] == [(7.0, 8.0), (8.0, 8.5)]
     # cells of the selected area: centres inside 0.6..1.4 rad (all 40) and 7..8.5 m
     for b in bins:
-        assert b["m3_per_m"] == pytest.approx(0.1 * 5.0 * 0.8, rel=0.03)
-    assert list(summary["zones"]) == ["selected area", "stations 7-8 m", "stations 8-8.5 m"]
+        assert b.m3_per_m == pytest.approx(0.1 * 5.0 * 0.8, rel=0.03)
+    assert list(figures.zones) == ["selected area", "stations 7-8 m", "stations 8-8.5 m"]
+    # one naming scheme: the whole area is figured like each zone, and serialised in one place
+    assert figures.layer == figures.zones["selected area"]
+    serialised = figures.as_dict()
+    assert set(serialised["layer"]) == set(serialised["zones"]["stations 7-8 m"])
+    assert serialised["layer"]["mean_mm"] == pytest.approx(100.0)
 
 
 def test_a_hole_leaves_its_neighbours_measured_right() -> None:

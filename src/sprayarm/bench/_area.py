@@ -206,7 +206,7 @@ result = run_area_spray(scenario)
 wall = time.perf_counter() - started
 s = result.summary
 print(json.dumps({"simulated_s": s["duration_s"], "wall_s": wall, "loop_wall_s": s["wall_time_s"],
-                  "within": s["area_within_15pct"], "status": s["status"], "max_rss_mb": peak_mb()}))
+                  "within": s["layer"]["within_15pct"], "status": s["status"], "max_rss_mb": peak_mb()}))
 """
 
 

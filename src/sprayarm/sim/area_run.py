@@ -51,7 +51,7 @@ from sprayarm.spray import (
     triangle_cells,
     zone_statistics,
 )
-from sprayarm.spray.layer import Area, Layer, layer_grid, layer_summary, measure_layer, stats_dict
+from sprayarm.spray.layer import Area, Layer, ZoneFigures, layer_figures, layer_grid, measure_layer
 from sprayarm.tunnel import (
     Alignment,
     LaserScanner,
@@ -286,7 +286,7 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
         return summary
     target = target_thickness(area_run.scenario)
     grid = area_run.grid
-    measured = layer_summary(layer, area, grid, target)
+    measured = layer_figures(layer, area, grid, target).as_dict()
     deposited = zone_statistics(layer.deposited_m, layer.areas_m2, target_m=target, zone=layer.selected)
     both = layer.selected & np.isfinite(layer.scanned_m) & np.isfinite(layer.deposited_m)
     difference = (layer.scanned_m - layer.deposited_m)[both]
@@ -306,7 +306,7 @@ def summarise_area(area_run: AreaRun, wall_s: float) -> dict[str, Any]:
             "concrete_rebound_m3": sprayed.rebound_m3,
             "concrete_overspray_m3": sprayed.overspray_m3,
             "mass_balance_m3": sprayed.balance_m3,
-            "deposited": stats_dict(deposited),
+            "deposited": ZoneFigures.of(deposited).as_dict(),
             "scan_vs_deposited": {
                 "cells": int(both.sum()),
                 "mean_difference_mm": float(difference @ weights / weights.sum()) * 1e3
@@ -491,7 +491,7 @@ def run_area_spray(
 def run_status(run: RunResult) -> str:
     """ "sprayed" when the loop completed the path, else "stopped" (the supervisor's
     fault, or the control unit, ended it early: the layer is what was sprayed until then)."""
-    return "sprayed" if run.summary.get("completed") else "stopped"
+    return "sprayed" if run.figures is not None and run.figures.completed else "stopped"
 
 
 def finish(result: AreaRun, run: RunResult, started: float) -> AreaRun:

@@ -128,7 +128,7 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         "nozzle_vs_rock": rock_deviations(found.wall, run.x[moving][every], spec.stand_off_m),
         "nozzle_vs_rock_on_measured_wall": rock_deviations(found.wall, inside, spec.stand_off_m),
     }
-    status = "guided" if run.summary.get("completed") else "stopped"
+    status = "guided" if run.figures is not None and run.figures.completed else "stopped"
     base = AreaRun(
         scenario, status, found.wall, found.grid, found.scanner.spec, found.cloud, found.model, None,
         run=run, automatic=figures,

@@ -77,12 +77,13 @@ def with_speed(scenario: Scenario, method: Method, speed_m_s: float) -> Scenario
 
 def tracked(result: RunResult) -> bool:
     """Completed within 10 mm, 1 deg and 5 % of the nominal duration."""
-    s = result.summary
+    s = result.figures
     return bool(
-        s["completed"]
-        and s["tracking_error_max_m"] <= MAX_ERROR_M
-        and s["angle_error_max_rad"] <= MAX_ANGLE_RAD
-        and s["path_duration_s"] <= MAX_SLOWDOWN * s["nominal_path_duration_s"] + 1e-9
+        s is not None
+        and s.completed
+        and s.tracking_error_max_m <= MAX_ERROR_M
+        and s.angle_error_max_rad <= MAX_ANGLE_RAD
+        and s.path_duration_s <= MAX_SLOWDOWN * s.nominal_path_duration_s + 1e-9
     )
 
 
@@ -230,7 +231,7 @@ def _method_entry(
             runs.append({"speed_m_s": speed, "tracked": False, "error": str(err)})
             bar.step(label)
             continue
-        s = result.summary
+        s = result.summary  # the serialised figures (result.figures)
         runs.append(
             {
                 "speed_m_s": speed,

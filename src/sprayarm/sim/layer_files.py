@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.spray.layer import Area, Layer, layer_summary, layer_warnings, measure_layer
+from sprayarm.spray.layer import Area, Layer, LayerFigures, layer_figures, layer_warnings, measure_layer
 from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
 
 FloatArray = NDArray[np.float64]
@@ -50,7 +50,8 @@ class MeasuredLayer:
     after: WallModel
     layer: Layer
     after_cloud: Any
-    summary: dict[str, Any]
+    figures: LayerFigures
+    summary: dict[str, Any]  # summary.json: the files, the warnings and figures.as_dict()
 
 
 def measure_files(
@@ -90,6 +91,7 @@ def measure_files(
             "the scans before and after declare different coordinate systems (their LAS WKT records"
             " differ); the layer is only right if both hold the same coordinates"
         )
+    figures = layer_figures(layer, area, grid, target_m)
     summary = {
         "selected_area": {
             "station_from_m": area.station_from_m,
@@ -104,7 +106,7 @@ def measure_files(
             "coverage": before.covered_fraction,
         },
         "after": {"file": str(after_path), "points": len(points_after), "coverage": after.covered_fraction},
-        **layer_summary(layer, area, grid, target_m),
+        **figures.as_dict(),
         "warnings": warnings,
     }
-    return MeasuredLayer(area, grid, before, after, layer, after_cloud, summary)
+    return MeasuredLayer(area, grid, before, after, layer, after_cloud, figures, summary)

@@ -126,15 +126,14 @@ def run_figure(result: RunResult) -> Any:
         col=1,
     )
     figure.update_xaxes(title_text="time [s]", row=len(rows), col=1)
-    summary = result.summary
-    figure.update_layout(
-        height=int(260 * sum(row.height for _, row in rows)),
-        title=(
-            f"{result.scenario.name}: {summary['method']},"
-            f" max error {summary['tracking_error_max_m'] * 1e3:.2f} mm,"
-            f" oil {summary['oil_l']:.1f} L, peak pump demand {summary['peak_pump_demand_lpm']:.0f} L/min"
-        ),
-    )
+    title = result.scenario.name
+    if result.figures is not None:
+        s = result.figures
+        title += (
+            f": {s.method}, max error {s.tracking_error_max_m * 1e3:.2f} mm,"
+            f" oil {s.oil_l:.1f} L, peak pump demand {s.peak_pump_demand_lpm:.0f} L/min"
+        )
+    figure.update_layout(height=int(260 * sum(row.height for _, row in rows)), title=title)
     return figure
 
 

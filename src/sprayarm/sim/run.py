@@ -8,6 +8,7 @@ with the time series and the summary. The same scenario and seed give the same r
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -92,6 +93,7 @@ class RunResult:
     pump_on: FloatArray | None = None  # (T,) 1 while concrete flows (the tick's pump state)
     valve_command: FloatArray | None = None  # (T, n) the valve commands of each tick in [-1, 1]
     live_input: dict[str, int] | None = None  # counts of the operator input of a live mode
+    figures: RunFigures | None = None  # the typed figures (summary is their serialised form)
 
 
 FAULTS = {FAULT_FOLLOWING_ERROR: "following error", FAULT_UNREACHABLE: "unreachable"}
@@ -390,8 +392,8 @@ def run_scenario(
         if live_run
         else table.length_m
     )
-    result.summary.update(summarise(result, table.duration_s, length, wall, dt, weights))
-    return result
+    figures = summarise(result, table.duration_s, length, wall, dt, weights)
+    return dataclasses.replace(result, figures=figures, summary=figures.as_dict())
 
 
 def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
@@ -429,10 +431,49 @@ def _input_counts(live: LiveInput) -> dict[str, int]:
     }
 
 
+@dataclass(frozen=True)
+class RunFigures:
+    """The figures of a closed-loop run (SI, the unit in each name), serialised into
+    summary.json by as_dict in one place."""
+
+    scenario: dict[str, Any]  # the scenario as its file would hold it
+    method: str
+    duration_s: float
+    nominal_path_duration_s: float
+    path_duration_s: float  # from the start of the path to its end
+    path_length_m: float
+    path: str
+    unit_final: dict[str, Any]
+    unit_events: tuple[dict[str, Any], ...]
+    completed: bool
+    fault: str | None
+    tracking_error_max_m: float
+    tracking_error_rms_m: float
+    angle_error_max_rad: float
+    oil_l: float  # through the valves
+    oil_per_metre_l: float | None
+    oil_paper_units: float  # paper eq. (11) summed over the run
+    peak_pump_demand_lpm: float
+    pump_limit_lpm: float
+    pump_starved_time_s: float
+    saturation_time_s: float
+    solver_failures: int
+    realtime_factor: float | None
+    input: dict[str, int] | None  # the operator stream's counts (a live mode)
+    wall_time_s: float
+    concrete_time_s: float
+    joint_oil_l: dict[str, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["unit_events"] = list(self.unit_events)
+        return out
+
+
 def summarise(
     result: RunResult, nominal_s: float, length_m: float, wall_s: float, dt: float, paper_weights: FloatArray
-) -> dict[str, Any]:
-    """The figures of summary.json (SI, with the unit in each name)."""
+) -> RunFigures:
+    """The figures of a run."""
     duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
     on_path = result.path_s < nominal_s - 1e-9
     if result.live_input is not None:  # an operator's stream: done when it ended without a fault
@@ -443,41 +484,40 @@ def summarise(
     slowed = (result.sigma * result.mu < 0.999) & on_path & started
     oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
     path_time = float((started & on_path).sum() * dt) + (dt if completed else 0.0)
-    summary: dict[str, Any] = {
-        "scenario": dict(scenario_to_mapping(result.scenario)),
-        "method": result.scenario.method,
-        "duration_s": duration,
-        "nominal_path_duration_s": nominal_s,
-        "path_duration_s": path_time,
-        "path_length_m": length_m,
-        "path": result.path_description,
-        "unit_final": result.unit_final,
-        "unit_events": [
+    return RunFigures(
+        scenario=dict(scenario_to_mapping(result.scenario)),
+        method=result.scenario.method,
+        duration_s=duration,
+        nominal_path_duration_s=nominal_s,
+        path_duration_s=path_time,
+        path_length_m=length_m,
+        path=result.path_description,
+        unit_final=result.unit_final,
+        unit_events=tuple(
             {"time_s": t, "event": name, "detail": detail} for t, name, detail in result.unit_events
-        ],
-        "completed": completed,
-        "fault": result.fault,
-        "tracking_error_max_m": float(result.position_error_m.max()),
-        "tracking_error_rms_m": float(math.sqrt(np.mean(result.position_error_m**2))),
-        "angle_error_max_rad": float(result.angle_error_rad.max()),
-        "oil_l": oil_m3 * 1000.0,
-        "oil_per_metre_l": oil_m3 * 1000.0 / length_m if length_m > 0 else None,
+        ),
+        completed=completed,
+        fault=result.fault,
+        tracking_error_max_m=float(result.position_error_m.max()),
+        tracking_error_rms_m=float(math.sqrt(np.mean(result.position_error_m**2))),
+        angle_error_max_rad=float(result.angle_error_rad.max()),
+        oil_l=oil_m3 * 1000.0,
+        oil_per_metre_l=oil_m3 * 1000.0 / length_m if length_m > 0 else None,
         # paper eq. (11) summed over time: sum_t sum_i w_i |qdot_i| dt, w_i = sqrt(W_ii)
-        "oil_paper_units": float(
+        oil_paper_units=float(
             (np.abs(np.diff(result.q, axis=0)) * paper_weights).sum() if len(result.q) > 1 else 0.0
         ),
-        "peak_pump_demand_lpm": float(result.pump_demand_m3s.max() * M3S_TO_LPM),
-        "pump_limit_lpm": result.pump_limit_m3s * M3S_TO_LPM,
-        "pump_starved_time_s": float((result.supply_factor < 0.999).sum() * dt),
-        "saturation_time_s": float(slowed.sum() * dt),
-        "solver_failures": int(result.solver_failed.sum()),
-        "realtime_factor": duration / wall_s if wall_s > 0 else None,
-        "input": result.live_input,
-        "wall_time_s": wall_s,
-        "concrete_time_s": float(result.pump_on.sum() * dt) if result.pump_on is not None else 0.0,
-        "joint_oil_l": {
+        peak_pump_demand_lpm=float(result.pump_demand_m3s.max() * M3S_TO_LPM),
+        pump_limit_lpm=result.pump_limit_m3s * M3S_TO_LPM,
+        pump_starved_time_s=float((result.supply_factor < 0.999).sum() * dt),
+        saturation_time_s=float(slowed.sum() * dt),
+        solver_failures=int(result.solver_failed.sum()),
+        realtime_factor=duration / wall_s if wall_s > 0 else None,
+        input=result.live_input,
+        wall_time_s=wall_s,
+        concrete_time_s=float(result.pump_on.sum() * dt) if result.pump_on is not None else 0.0,
+        joint_oil_l={
             name: float(np.abs(result.flows_m3s[:, i]).sum() * dt * 1000.0)
             for i, name in enumerate(result.joint_names)
         },
-    }
-    return summary
+    )

@@ -12,6 +12,7 @@ real scans read from files (`sprayarm layer`, sim.layer_files).
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from dataclasses import dataclass
@@ -168,17 +169,57 @@ def _binned(grid: WallGrid, cells: WallCells, deposited_m: FloatArray, count: in
         return np.asarray(np.where(weight > 0.0, volume / weight, np.nan), dtype=np.float64)
 
 
-def stats_dict(stats: ZoneStats) -> dict[str, Any]:
-    return {
-        "mean_mm": stats.mean_m * 1e3,
-        "min_mm": stats.min_m * 1e3,
-        "p10_mm": stats.p10_m * 1e3,
-        "within_15pct": stats.within_share,
-        "under_area_m2": stats.under_area_m2,
-        "over_area_m2": stats.over_area_m2,
-        "area_m2": stats.area_m2,
-        "no_data_area_m2": stats.no_data_area_m2,
-    }
+@dataclass(frozen=True)
+class ZoneFigures:
+    """The thickness figures of one zone against the target, in summary.json's one naming
+    scheme (the whole selected area, each zone, the deposited truth alike) [mm, m^2].
+    NaN statistics when no cell of the zone has data."""
+
+    mean_mm: float
+    min_mm: float
+    p10_mm: float  # 10 % of the area with data is thinner than this
+    within_15pct: float  # share of the area with data within the tolerance band
+    under_area_m2: float  # thinner than the band
+    over_area_m2: float  # thicker than the band
+    area_m2: float  # with data
+    no_data_area_m2: float
+
+    @classmethod
+    def of(cls, stats: ZoneStats) -> ZoneFigures:
+        return cls(
+            stats.mean_m * 1e3, stats.min_m * 1e3, stats.p10_m * 1e3, stats.within_share,
+            stats.under_area_m2, stats.over_area_m2, stats.area_m2, stats.no_data_area_m2,
+        )  # fmt: skip
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class MetreVolume:
+    """The concrete of one tunnel metre of the area (a lower bound where it has no-data area)."""
+
+    from_m: float
+    to_m: float
+    m3_per_m: float
+    no_data_area_m2: float
+
+
+@dataclass(frozen=True)
+class LayerFigures:
+    """The measured layer's figures over the selected area (layer_figures)."""
+
+    layer: ZoneFigures  # the whole selected area
+    volume_per_metre: tuple[MetreVolume, ...]
+    zones: dict[str, ZoneFigures]
+
+    def as_dict(self) -> dict[str, Any]:
+        """The summary.json keys: `layer`, `volume_per_metre_m3`, `zones`."""
+        return {
+            "layer": self.layer.as_dict(),
+            "volume_per_metre_m3": [dataclasses.asdict(v) for v in self.volume_per_metre],
+            "zones": {name: zone.as_dict() for name, zone in self.zones.items()},
+        }
 
 
 def _metre_edges(area: Area) -> list[float]:
@@ -200,9 +241,9 @@ def zones(layer: Layer, area: Area, grid: WallGrid) -> dict[str, BoolArray]:
     return out
 
 
-def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> dict[str, Any]:
-    """The measured layer's figures of summary.json over the selected area: thickness
-    statistics, under- and over-sprayed and no-data area, volume per tunnel metre, zones."""
+def layer_figures(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> LayerFigures:
+    """The measured layer's figures over the selected area: thickness statistics, under-
+    and over-sprayed and no-data area, volume per tunnel metre, zones."""
     scanned = zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=layer.selected)
     metres = _metre_edges(area)
     hx = (grid.station_to_m - grid.station_from_m) / grid.station_cells
@@ -213,27 +254,18 @@ def layer_summary(layer: Layer, area: Area, grid: WallGrid, target_m: float) -> 
         zone = layer.selected & (x >= start) & (x < stop)
         volume = float((layer.scanned_m * layer.areas_m2)[zone & have].sum())
         per_metre.append(
-            {
-                "from_m": start,
-                "to_m": stop,
-                "m3_per_m": volume / (stop - start),
-                "no_data_area_m2": float(layer.areas_m2[zone & ~have].sum()),
-            }
+            MetreVolume(start, stop, volume / (stop - start), float(layer.areas_m2[zone & ~have].sum()))
         )
-    return {
-        "thickness_mean_mm": scanned.mean_m * 1e3,
-        "thickness_min_mm": scanned.min_m * 1e3,
-        "thickness_p10_mm": scanned.p10_m * 1e3,
-        "area_within_15pct": scanned.within_share,
-        "under_sprayed_area_m2": scanned.under_area_m2,
-        "over_sprayed_area_m2": scanned.over_area_m2,
-        "no_data_area_m2": scanned.no_data_area_m2,
-        "volume_per_metre_m3": per_metre,  # a lower bound where a bin has no-data area
-        "zones": {
-            name: stats_dict(zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=mask))
+    return LayerFigures(
+        layer=ZoneFigures.of(scanned),
+        volume_per_metre=tuple(per_metre),
+        zones={
+            name: ZoneFigures.of(
+                zone_statistics(layer.scanned_m, layer.areas_m2, target_m=target_m, zone=mask)
+            )
             for name, mask in zones(layer, area, grid).items()
         },
-    }
+    )
 
 
 #: A cell's layer below this is negative [m]: spraying only adds, so a layer this far
