@@ -77,8 +77,11 @@ def test_watchdog_turns_a_gap_in_the_stream_into_no_command(dry_run: AreaRun) ->
     assert run.live_input["stale_ticks"] >= round(silent_s * 1000) - 1
     assert run.live_input["losses"] == 1
     t = run.time_s - 0.5 - stream.time_s[0]  # stream time: the operator starts after the settling
-    held = (t > stream.time_s[gap[0]] + 0.1 + 0.6) & (t < stream.time_s[gap[0] + 1] - 1e-3)
-    assert np.ptp(run.x_ref[held, :3], axis=0).max() < 1e-9  # no command during the gap: the ramp ended
+    silent = (t > stream.time_s[gap[0]] + 0.1 + 2e-3) & (t < stream.time_s[gap[0] + 1] - 1e-3)
+    speed = np.linalg.norm(np.diff(run.x_ref[:, :3], axis=0), axis=1)[silent[1:]] / 1e-3
+    assert silent.sum() > 200
+    assert np.all(np.diff(speed) <= 1e-9)  # no command: the commanded speed only ramps down
+    assert speed[0] - speed[-1] > 0.1  # at 0.6 m/s^2 over the 0.2 s without a command
 
 
 def test_start_outside_the_scan_is_refused() -> None:
