@@ -204,3 +204,74 @@ def test_result_is_consistent(seed: int) -> None:
     )
     assert residual == pytest.approx(result.residual, abs=1e-12)
     assert result.converged == (result.residual <= 1e-12)
+
+
+def tilt_limit_cases(robot: sprayarm.Robot, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """(truth, seeds) (count, n): in-limit constrained configurations with the nozzle
+    tilt q8 within 0.5 rad of one of its +-90 deg limits (one in ten exactly on it), and
+    in-limit seeds 0.1 rad / 0.1 m about them with q8 on that limit, most exactly (the
+    singular configuration: the jet along the head rotation's axis), the others 1e-12
+    to 1e-3 rad inside it."""
+    rng = np.random.default_rng(seed)
+    truth = constrained_configurations(robot, count, seed)
+    side = rng.choice([-1.0, 1.0], size=count)
+    limit = np.where(side > 0, robot.upper[7], robot.lower[7])
+    truth[:, 7] = limit - side * rng.uniform(1e-3, 0.5, count)
+    truth[::10, 7] = limit[::10]
+    seeds = truth + rng.uniform(-0.1, 0.1, size=truth.shape)
+    inside = rng.choice([0.0, 0.0, 0.0, 1e-12, 1e-9, 1e-6, 1e-3], size=count)
+    seeds[:, 7] = limit - side * inside
+    seeds = np.clip(seeds, robot.lower, robot.upper)
+    assert (seeds[inside == 0.0, 7] == limit[inside == 0.0]).all()
+    return truth, seeds
+
+
+def test_seeds_on_the_tilt_limit_converge(sc30: sprayarm.Robot) -> None:
+    """1,000 seeds at and near q8 = +-pi/2 (where the head rotation moves nothing and
+    the Newton system is singular) against reachable targets: no solve ends on a
+    singular system, at least 99.9 % converge (as from any seed 0.1 rad / 0.1 m away:
+    test_converges_on_reachable_targets), and every converged q meets the task and
+    eqs. (3)-(5) to 1e-9 and the joint limits to 1e-9, or names the joints outside them
+    (a few reach the mirrored solution, head rotated by pi and the tilt beyond its limit,
+    as seeds 1e-6 rad inside the limit do; with the true tilt on its limit any head
+    rotation is a solution, and the steps of a nearly singular system may carry it
+    beyond +-pi)."""
+    count = 1_000
+    truth, seeds = tilt_limit_cases(sc30, count, 90)
+    targets, _ = sc30.task_batch(truth)
+    determined = np.abs(truth[:, 7]) < sc30.upper[7]  # the true tilt off its limit: q7 is unique
+    solver = sprayarm.ConstrainedSolver(sc30)
+    converged = in_limits = 0
+    for target, seed, q_true, unique in zip(targets, seeds, truth, determined, strict=True):
+        result = solver.solve(target, seed, q3=q_true[2])
+        assert "singular system" not in result.reason, f"{result.reason} from seed {seed.tolist()}"
+        if not result.converged:
+            continue
+        converged += 1
+        q = result.q
+        assert np.abs(task_error(sc30.task(q), target)).max() <= 1e-9
+        assert abs(q[4] + q[0] / 3) <= 1e-9  # eq. (3)
+        assert abs(q[3] - (1 + q[1]) / 6) <= 1e-9  # eq. (4)
+        assert abs(q[2] - q_true[2]) <= 1e-9  # eq. (5)
+        outside = (q < sc30.lower - 1e-9) | (q > sc30.upper + 1e-9)
+        assert {sc30.joint_names[i] for i in np.flatnonzero(outside)} <= set(result.violated_limits)
+        in_limits += bool(unique and not outside.any())
+    assert converged >= 0.999 * count, f"{converged} of {count} converged"
+    assert in_limits >= 0.99 * determined.sum(), f"{in_limits} of {determined.sum()} within the limits"
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), upper=st.booleans())
+def test_a_seed_on_the_tilt_limit_is_never_singular(seed: int, upper: bool) -> None:
+    """For any reachable target and an in-limit seed with q8 exactly on a +-90 deg limit:
+    no 'singular system', and a converged q meets the task to 1e-9."""
+    robot = sprayarm.load_robot()
+    q_true = constrained_configurations(robot, 1, seed)[0]
+    rng = np.random.default_rng(seed)
+    seed_q = np.clip(q_true + rng.uniform(-0.1, 0.1, size=8), robot.lower, robot.upper)
+    seed_q[7] = robot.upper[7] if upper else robot.lower[7]
+    target = robot.task(q_true)
+    result = sprayarm.solve_constrained(robot, target, seed_q, q3=q_true[2])
+    assert "singular system" not in result.reason
+    if result.converged:
+        assert np.abs(task_error(robot.task(result.q), target)).max() <= 1e-9

@@ -41,6 +41,9 @@ PAPER = 0  # constraint motion phi_dot of eq. (16), projected by (I - J# J)
 EXACT = 1  # constraint motion that makes each constraint decay exactly at its rate k
 
 RANK_TOLERANCE = 1e-13
+#: Levenberg-Marquardt damping of a Newton-Raphson step where the system is singular, as a
+#: fraction of the largest diagonal entry of J^T J (see _damped_step).
+DAMPING = 1e-6
 NEWTON_RESULT = nb.types.UniTuple(nb.float64, 5)  # type: ignore[no-untyped-call]
 
 
@@ -322,6 +325,38 @@ def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  
     return math.sqrt(total)
 
 
+@nb.njit(inline="always", cache=True)
+def _damped_step(jac, f, rows, n, system, rhs, step):  # type: ignore[no-untyped-def]
+    """A Levenberg-Marquardt step where the Newton system is singular: step (n,) solves
+    (J^T J + lambda I) step = -J^T f for the stacked system jac (rows, n) = [J; C], with
+    lambda = DAMPING times the largest diagonal entry of J^T J. A joint that moves
+    nothing (a zero column, e.g. the head rotation with the jet along its axis at
+    q8 = +-90 deg) stays where it is, and the others take the Gauss-Newton step on the
+    rest, which moves the seed off the singular point. system (>= n, >= n) and rhs
+    (>= n) are scratch. False when J is zero."""
+    largest = 0.0
+    for i in range(n):
+        s = 0.0
+        for r in range(rows):
+            s -= jac[r, i] * f[r]
+        rhs[i] = s
+        for c in range(n):
+            s = 0.0
+            for r in range(rows):
+                s += jac[r, i] * jac[r, c]
+            system[i, c] = s
+        largest = max(largest, system[i, i])
+    if not largest > 0.0:
+        return False
+    for i in range(n):
+        system[i, i] += DAMPING * largest
+    if not cholesky_solve(system, rhs, n, RANK_TOLERANCE):
+        return False
+    for i in range(n):
+        step[i] = rhs[i]
+    return True
+
+
 @nb.njit(NEWTON_RESULT(IN1, IN1, nb.float64, MODEL, F1), cache=True)
 def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[no-untyped-def]
     """Newton-Raphson on the 5 task equations and the m static constraints (paper 3.1).
@@ -333,6 +368,9 @@ def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[
     max_step_rad and no prismatic joint more than max_step_m, then halved until the
     residual norm decreases (Armijo). A square system is solved with the constraints
     eliminated (pack_newton), a non-square one in the minimum-norm (or least-squares) sense.
+    Where that system is singular (a seed on a singular configuration, such as q8 at its
+    +-90 deg limit on the sc30), the step is a damped least-squares one instead
+    (_damped_step); SINGULAR only when the Jacobian is zero.
     """
     model = packed
     n = int(model[0])
@@ -405,26 +443,24 @@ def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[
                     for k in range(m):
                         v -= jac[r, int(dep[k])] * coupling[k * free + c]
                     system[r, c] = v
-            if not lu_solve(system, rhs, 5, 1e-14):
-                status = SINGULAR
-                break
-            for c in range(free):
-                step[int(ind[c])] = rhs[c]
-            for k in range(m):
-                s = -rhs[5 + k]
+            solved = lu_solve(system, rhs, 5, 1e-14)
+            if solved:
                 for c in range(free):
-                    s -= coupling[k * free + c] * rhs[c]
-                step[int(dep[k])] = s
+                    step[int(ind[c])] = rhs[c]
+                for k in range(m):
+                    s = -rhs[5 + k]
+                    for c in range(free):
+                        s -= coupling[k * free + c] * rhs[c]
+                    step[int(dep[k])] = s
         elif rows == n:
             for r in range(rows):
                 rhs[r] = -f[r]
                 for c in range(n):
                     system[r, c] = jac[r, c]
-            if not lu_solve(system, rhs, n, 1e-14):
-                status = SINGULAR
-                break
-            for i in range(n):
-                step[i] = rhs[i]
+            solved = lu_solve(system, rhs, n, 1e-14)
+            if solved:
+                for i in range(n):
+                    step[i] = rhs[i]
         elif rows < n:  # minimum norm: step = -J^T (J J^T)^-1 f
             for r in range(rows):
                 rhs[r] = -f[r]
@@ -433,14 +469,13 @@ def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[
                     for i in range(n):
                         s += jac[r, i] * jac[c, i]
                     system[r, c] = s
-            if not cholesky_solve(system, rhs, rows, RANK_TOLERANCE):
-                status = SINGULAR
-                break
-            for i in range(n):
-                s = 0.0
-                for r in range(rows):
-                    s += jac[r, i] * rhs[r]
-                step[i] = s
+            solved = cholesky_solve(system, rhs, rows, RANK_TOLERANCE)
+            if solved:
+                for i in range(n):
+                    s = 0.0
+                    for r in range(rows):
+                        s += jac[r, i] * rhs[r]
+                    step[i] = s
         else:  # least squares: step = -(J^T J)^-1 J^T f
             for i in range(n):
                 s = 0.0
@@ -452,11 +487,13 @@ def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[
                     for r in range(rows):
                         s += jac[r, i] * jac[r, c]
                     system[i, c] = s
-            if not cholesky_solve(system, rhs, n, RANK_TOLERANCE):
-                status = SINGULAR
-                break
-            for i in range(n):
-                step[i] = rhs[i]
+            solved = cholesky_solve(system, rhs, n, RANK_TOLERANCE)
+            if solved:
+                for i in range(n):
+                    step[i] = rhs[i]
+        if not solved and not _damped_step(jac, f, rows, n, system, rhs, step):
+            status = SINGULAR
+            break
         scale = 1.0
         for i in range(n):
             limit = max_step_m if model[1 + JOINT_STRIDE * i + 15] == PRISMATIC_CODE else max_step_rad
