@@ -1,6 +1,9 @@
 """The triangle mesh of a RockWall: a grid in (station, design arc length) on the wall,
 rings on the flat face (and on the start when closed), shared vertices throughout.
 
+A wall with `mesh_stations` (a run that needs a part of a long tunnel) is meshed only
+there: the rings of the whole tunnel's grid that cover those stations, the same vertices
+and triangles in the same order, and the face (the start) only when it lies inside.
 Vertices on the wall lie exactly on the analytic wall (the same kernel evaluates both).
 Triangles are wound with their normals out of the tunnel (into the rock), so a closed
 tunnel is a positive volume for trimesh. Segment joins with a kink of more than
@@ -9,6 +12,7 @@ CORNER_DEG (the road corners) get a ring sample of their own, so the mesh keeps 
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import TYPE_CHECKING, NamedTuple
 
@@ -129,18 +133,53 @@ def _cap(
     return np.concatenate(vertices), np.concatenate(triangles)
 
 
+class Rings(NamedTuple):
+    """The wall rings of a mesh: their stations and whether they reach the tunnel's ends."""
+
+    stations: FloatArray  # (Nx,) [m]
+    at_start: bool  # the first ring is the start station
+    at_face: bool  # the last ring is the face station
+
+
+def ring_stations(wall: RockWall) -> Rings:
+    """The stations of the wall rings: of the whole tunnel's rings (start to face, about
+    mesh_spacing_m apart, the values of np.linspace over the tunnel), those from the last
+    at or before wall.mesh_stations[0] to the first at or after wall.mesh_stations[1]."""
+    alignment = wall.alignment
+    start, face = alignment.start_station_m, alignment.face_station_m
+    count = max(2, math.ceil(alignment.length_m / wall.mesh_spacing_m) + 1)
+    step = (face - start) / (count - 1)  # as np.linspace: ring k at k * step + start
+
+    def at(k: int) -> float:
+        return face if k == count - 1 else k * step + start
+
+    low, high = wall.mesh_stations
+    first = min(max(math.floor((low - start) / step), 0), count - 2)
+    while first > 0 and at(first) > low:
+        first -= 1
+    while first < count - 2 and at(first + 1) <= low:
+        first += 1
+    last = max(min(math.ceil((high - start) / step), count - 1), first + 1)
+    while last < count - 1 and at(last) < high:
+        last += 1
+    while last > first + 1 and at(last - 1) >= high:
+        last -= 1
+    stations = np.arange(first, last + 1, dtype=np.float64) * step + start
+    if last == count - 1:
+        stations[-1] = face
+    return Rings(stations, first == 0, last == count - 1)
+
+
 def build_mesh(wall: RockWall) -> WallMesh:
-    """The mesh of a RockWall at its mesh spacing (module docstring)."""
+    """The mesh of a RockWall at its mesh spacing, over its mesh stations (module
+    docstring)."""
     spacing = wall.mesh_spacing_m
     alignment = wall.alignment
     count = max(8, math.ceil(wall.chain.perimeter_m / spacing))
     s = _ring_samples(wall, count)
     theta, _ = _polar_of(wall, s)
-    stations = np.linspace(
-        alignment.start_station_m,
-        alignment.face_station_m,
-        max(2, math.ceil(alignment.length_m / spacing) + 1),
-    )
+    rings = ring_stations(wall)
+    stations = rings.stations
     radius = _radii(wall, stations, theta)  # (Nx, Ns)
     grid = np.stack(
         [
@@ -160,12 +199,14 @@ def build_mesh(wall: RockWall) -> WallMesh:
     vertices = [grid.reshape(-1, 3)]
     faces = [wall_faces]
     surfaces = [np.full(len(wall_faces), kernels.WALL)]
-    face_vertices, face_faces = _cap(wall, alignment.face_station_m, index[-1], s, nx * count)
-    vertices.append(face_vertices)
-    faces.append(face_faces)
-    surfaces.append(np.full(len(face_faces), kernels.FACE))
-    if wall.close_start:
-        first = nx * count + len(face_vertices)
+    first = nx * count
+    if rings.at_face:
+        face_vertices, face_faces = _cap(wall, alignment.face_station_m, index[-1], s, first)
+        vertices.append(face_vertices)
+        faces.append(face_faces)
+        surfaces.append(np.full(len(face_faces), kernels.FACE))
+        first += len(face_vertices)
+    if wall.close_start and rings.at_start:
         start_vertices, start_faces = _cap(wall, alignment.start_station_m, index[0], s, first)
         vertices.append(start_vertices)
         faces.append(start_faces[:, ::-1])  # normals along -x
@@ -177,6 +218,34 @@ def build_mesh(wall: RockWall) -> WallMesh:
         stations,
         s,
     )
+
+
+class MeshSize(NamedTuple):
+    """How big build_mesh's mesh of a wall is."""
+
+    vertices: int
+    faces: int
+
+
+def mesh_size(wall: RockWall) -> MeshSize:
+    """The vertices and triangles build_mesh makes for the wall, counted without building
+    them (for a run's budget)."""
+    spacing = wall.mesh_spacing_m
+    count = max(8, math.ceil(wall.chain.perimeter_m / spacing))
+    rings = ring_stations(wall)
+    nx = len(rings.stations)
+    vertices, faces = nx * count, 2 * (nx - 1) * count
+    capped = [wall.alignment.face_station_m] if rings.at_face else []
+    if wall.close_start and rings.at_start:
+        capped.append(wall.alignment.start_station_m)
+    for station in capped:  # as _cap: rings of 1, ..., count vertices, stitched pairwise
+        outer_theta, _ = _polar_of(wall, _ring_samples(wall, count))
+        reach = float(_radii(wall, np.array([station]), outer_theta).max())
+        cap_rings = max(1, round(reach / spacing))
+        sizes = [1] + [max(6, round(count * k / cap_rings)) for k in range(1, cap_rings)] + [count]
+        vertices += sum(sizes[:-1])
+        faces += sizes[1] + sum(a + b for a, b in itertools.pairwise(sizes[1:]))
+    return MeshSize(vertices, faces)
 
 
 def chordal_error(wall: RockWall) -> float:

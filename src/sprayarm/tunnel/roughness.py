@@ -30,6 +30,10 @@ from sprayarm.errors import InputError
 #: Largest rms and |mean| offset accepted [m].
 MAX_OFFSET_M = 2.0
 MAX_MODES = 4096
+#: field_bounds samples at most this many stations (about 100 m of tunnel at its 0.05 m):
+#: a longer tunnel is bounded by the sums over the modes, which bound the field on any
+#: length of tunnel (and which the field comes close to over a long one).
+MAX_BOUND_STATIONS = 2048
 
 
 @dataclass(frozen=True)
@@ -105,14 +109,21 @@ def field_bounds(
     """Upper bounds of |delta - mean|, |d delta/dx| and |d delta/ds| over the stations
     [start_m, end_m] (all s): the largest value on a grid of `spacing_m` plus the most the
     function can grow between grid points (half the cell diagonal times the sum bound of
-    its gradient)."""
+    its gradient). Beyond MAX_BOUND_STATIONS grid stations: the sums of |amplitude|,
+    |amplitude kx| and |amplitude ks| over the modes, at no cost per metre."""
     if len(modes) == 0:
         return 0.0, 0.0, 0.0
     amplitude, kx, ks, phase = modes.T
+    count_x = max(2, math.ceil((end_m - start_m) / spacing_m) + 1)
+    if count_x > MAX_BOUND_STATIONS:
+        return (
+            float(np.abs(amplitude).sum()),
+            float(np.abs(amplitude * kx).sum()),
+            float(np.abs(amplitude * ks).sum()),
+        )
     k = np.hypot(kx, ks)
     count_s = max(4, math.ceil(perimeter_m / spacing_m))
     s = perimeter_m * np.arange(count_s) / count_s
-    count_x = max(2, math.ceil((end_m - start_m) / spacing_m) + 1)
     x = np.linspace(start_m, end_m, count_x)
     half_diagonal = 0.5 * math.hypot(perimeter_m / count_s, (end_m - start_m) / (count_x - 1))
     along_s = np.exp(1j * (np.outer(ks, s) + phase[:, None]))  # (M, Ns)

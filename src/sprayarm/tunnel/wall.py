@@ -92,7 +92,11 @@ class RockWall:
     roughness: the offset field (Roughness(); SMOOTH for the design line).
     pole: (y, z) [m] of the polar form; None: the area centroid. mesh_spacing_m: edge
     length of the mesh [m]. close_start: close the tunnel at the start station too (a
-    watertight mesh).
+    watertight mesh). mesh_stations: (from, to) [m], mesh only the wall between these
+    stations (clipped to the tunnel; the face, and a closed start, only where inside),
+    for a run that needs a part of a long tunnel: the mesh is then the whole tunnel's
+    mesh there, vertex for vertex, and costs what that part costs; None: the whole
+    tunnel. The analytic queries cover the whole tunnel either way.
     """
 
     def __init__(
@@ -104,6 +108,7 @@ class RockWall:
         pole: Any = None,
         mesh_spacing_m: float = 0.1,
         close_start: bool = False,
+        mesh_stations: tuple[float, float] | None = None,
     ) -> None:
         self.profile = profile
         self.alignment = alignment or Alignment()
@@ -115,6 +120,7 @@ class RockWall:
             raise InputError(f"mesh_spacing_m: {mesh_spacing_m!r}; must be between 0.01 and 2 m")
         self.mesh_spacing_m = float(mesh_spacing_m)
         self.close_start = bool(close_start)
+        self.mesh_stations = _mesh_stations(mesh_stations, self.alignment)
         self.chain = polar_chain(profile, self.pole)  # starts straight below the pole
         self.modes = self.roughness.mode_table(self.chain.perimeter_m)
         self.modes.setflags(write=False)
@@ -122,9 +128,12 @@ class RockWall:
         self.packed.setflags(write=False)
 
     def __repr__(self) -> str:
+        meshed = ""
+        if self.mesh_stations != (self.alignment.start_station_m, self.alignment.face_station_m):
+            meshed = f", meshed {self.mesh_stations[0]:g}..{self.mesh_stations[1]:g} m"
         return (
             f"RockWall({self.profile.name!r}, stations {self.alignment.start_station_m:g}"
-            f"..{self.alignment.face_station_m:g} m, {self.roughness})"
+            f"..{self.alignment.face_station_m:g} m{meshed}, {self.roughness})"
         )
 
     # -- analytic queries -----------------------------------------------------------------
@@ -225,6 +234,24 @@ class RockWall:
         from sprayarm.tunnel.mesh import chordal_error
 
         return chordal_error(self)
+
+
+def _mesh_stations(stations: Any, alignment: Alignment) -> tuple[float, float]:
+    """The stations to mesh, (from, to) [m] within the tunnel; None: the whole tunnel."""
+    start, face = alignment.start_station_m, alignment.face_station_m
+    if stations is None:
+        return start, face
+    try:
+        low, high = (float(v) for v in stations)
+    except (TypeError, ValueError):
+        raise InputError(f"mesh_stations: {stations!r}; expected (from, to) [m] or None") from None
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise InputError(f"mesh_stations: {stations!r}; expected finite (from, to) [m] with from < to")
+    if not (low < face and high > start):
+        raise InputError(
+            f"mesh_stations: {low:g}..{high:g} m lie outside the tunnel, stations {start:g}..{face:g} m"
+        )
+    return max(low, start), min(high, face)
 
 
 def _finite(name: str, values: FloatArray) -> FloatArray:
