@@ -41,6 +41,7 @@ from sprayarm.plan import AreaPlan, plan_area, scan_program
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
 from sprayarm.robot.jet import jets_of
+from sprayarm.sim.budget import check_budget
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, TunnelSpec
 from sprayarm.spray import (
@@ -121,8 +122,17 @@ class AreaRun:
     reasons: tuple[str, ...] = ()  # why it was refused
 
 
-def rock_wall(spec: TunnelSpec) -> RockWall:
-    """The scenario's rock wall; bad values raise ScenarioError naming the tunnel field."""
+def rock_wall(spec: TunnelSpec, *, stations_m: tuple[float, float] | None = None) -> RockWall:
+    """The scenario's rock wall; bad values raise ScenarioError naming the tunnel field.
+    stations_m: the stations the run scans and sprays [m] (sim.budget.mesh_stations):
+    the mesh covers only these, so that a long tunnel costs what that part of it costs
+    (RockWall mesh_stations); None: the whole tunnel is meshed."""
+    start, face = spec.start_station_m, spec.face_station_m
+    if stations_m is not None and not (stations_m[0] < face and stations_m[1] > start):
+        raise ScenarioError(
+            f"trajectory: stations {stations_m[0]:g}..{stations_m[1]:g} m lie outside the tunnel,"
+            f" tunnel.stations {start:g}..{face:g} m"
+        )
     try:
         if spec.profile_file is not None:
             profile = load_profile_csv(spec.profile_file)
@@ -140,9 +150,10 @@ def rock_wall(spec: TunnelSpec) -> RockWall:
         )
         return RockWall(
             profile,
-            alignment=Alignment(spec.start_station_m, spec.face_station_m),
+            alignment=Alignment(start, face),
             roughness=roughness,
             mesh_spacing_m=spec.mesh_spacing_m,
+            mesh_stations=stations_m,
         )
     except InputError as err:
         raise ScenarioError(f"tunnel: {err}") from None
@@ -442,6 +453,7 @@ def run_area_spray(
     """Scan, plan, spray, rescan and measure (module docstring). A refused plan returns
     an AreaRun with status "refused" and the scan before; bad input raises
     ScenarioError or InputError naming it."""
+    check_budget(scenario, robot=robot)
     area = scenario.trajectory
     if not isinstance(area, AreaPath):
         raise ScenarioError(f"scenario {scenario.name!r}: trajectory kind {area.kind!r} is not 'area'")
