@@ -250,14 +250,15 @@ def test_a_long_tunnel_costs_what_twenty_metres_cost() -> None:
 
 def test_the_mesh_covers_the_scanned_area_and_the_deposition() -> None:
     """The meshed stations hold the wall model's grid and SCAN_REACH_M beyond it, and the
-    deposition's cells (the overlap and 4.5 sigma_eff beyond the grid)."""
+    deposition's cells (the overlap and 4.5 sigma_eff beyond the grid), and one mesh edge
+    more."""
     scenario = load_scenario(scenarios_dir() / "auto-spray-t10.5.yaml")
     sigma = 0.19262395540002086
     margin = 1.5 * sigma + 0.1
     low, high = mesh_stations(scenario, margin, SC30)
     wall = rock_wall(scenario.tunnel, stations_m=(low, high))
     grid = scan_grid(wall, scenario.trajectory, margin)  # type: ignore[arg-type]
-    reach = max(1.5 * sigma + 4.5 * sigma, budget.SCAN_REACH_M)
+    reach = max(1.5 * sigma + 4.5 * sigma, budget.SCAN_REACH_M) + scenario.tunnel.mesh_spacing_m
     assert low == pytest.approx(grid.station_from_m - reach)
     assert high == pytest.approx(grid.station_to_m + reach)
     rings = wall.mesh.stations

@@ -368,21 +368,22 @@ def _beams(robot: Robot) -> int:
 
 def mesh_stations(scenario: Scenario, margin_m: float, robot: Robot) -> tuple[float, float]:
     """The stations [m] of the rock mesh an area or automatic run needs: the scanned area
-    (the area and margin_m around it, the wall model's grid) and beyond it the farther of
+    (the area and margin_m around it, the wall model's grid), beyond it the farther of
     the deposition's reach (its cells: the overlap and 4.5 sigma_eff for an area, 4.5
-    sigma_eff for the automatic mode, as sim.area_run) and SCAN_REACH_M. The measured
-    wall, the plan and the layer are the whole tunnel's: a beam meets the rock beyond
-    these stations only outside the grid, whose readings the wall model ignores, and
-    there reports no target instead (none does on the sc30, whose beams stay within
+    sigma_eff for the automatic mode, as sim.area_run) and SCAN_REACH_M, and one mesh
+    edge more (so that the sprayed mesh's vertices are the whole tunnel's too). The
+    measured wall, the plan and the layer are the whole tunnel's: a beam meets the rock
+    beyond these stations only outside the grid, whose readings the wall model ignores,
+    and there reports no target instead (none does on the sc30, whose beams stay within
     0.25 m of their cross-section)."""
+    from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS
+
     area = scenario.trajectory
     if not isinstance(area, AreaPath | AutomaticPath):
         raise ScenarioError(f"trajectory kind {area.kind!r}: only an area or automatic run meshes the tunnel")
-    from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS
-
     sigma = _sigma(robot, area.stand_off_m)
     reach = CELL_MARGIN_SIGMAS * sigma
     if isinstance(area, AreaPath):
         reach += 1.5 * sigma if area.overlap_m is None else area.overlap_m
-    extra = margin_m + max(reach, SCAN_REACH_M)
+    extra = margin_m + max(reach, SCAN_REACH_M) + scenario.tunnel.mesh_spacing_m
     return area.station_from_m - extra, area.station_to_m + extra
