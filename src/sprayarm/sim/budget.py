@@ -60,13 +60,15 @@ MAX_MEMORY_BYTES = 8 * 2**30
 #: a control tick): measured 248 B for lines and arcs, 283 B for rasters.
 PATH_BYTES_PER_SAMPLE = 300
 #: Peak bytes per reading of the scans (the scans, the point cloud and the wall fit,
-#: before and after spraying).
+#: before and after spraying): measured 203 B a reading for one scan program.
 SCAN_BYTES_PER_READING = 400
 #: Peak bytes per vertex of the rock mesh (the mesh, its ray-casting index, the sprayed
-#: mesh and its index, the wet patches and the deposition's cells).
+#: mesh and its index, the wet patches and the deposition's cells): measured 1.5 kB a
+#: vertex for the mesh and its index before the scan.
 MESH_BYTES_PER_VERTEX = 2000
-#: Peak bytes per byte of a recorded stream file while it is read (the CSV's rows).
-STREAM_BYTES_PER_FILE_BYTE = 20
+#: Peak bytes per byte of a recorded stream file while it is read (the CSV's rows as
+#: Python strings): measured 19 to 30.
+STREAM_BYTES_PER_FILE_BYTE = 30
 #: The scans' beams meet the rock within this distance along the tunnel of the scanned
 #: area [m] (the sc30's fan leaves the cross-section by at most 1.2 deg: 0.25 m at 12 m).
 SCAN_REACH_M = 2.0
