@@ -189,11 +189,13 @@ def stopped_message(summary: dict[str, Any]) -> str:
 
 def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
     """`sprayarm run`: a programmed path, or an area or automatic run (_run_area)."""
+    from sprayarm.sim.budget import check_budget
     from sprayarm.sim.outdir import output_folder
     from sprayarm.sim.output import check_writers, write_run
     from sprayarm.sim.scenario import AreaPath, AutomaticPath, load_scenario
 
     scenario = load_scenario(scenario_path)
+    check_budget(scenario)  # refused before any work when too large
     area = isinstance(scenario.trajectory, AreaPath | AutomaticPath)
     check_writers(fmt=fmt, point_clouds=area)
     with output_folder(out) as folder:

@@ -41,7 +41,7 @@ from sprayarm.plan import AreaPlan, plan_area, scan_program
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.description import read_parameter_file
 from sprayarm.robot.jet import jets_of
-from sprayarm.sim.budget import check_budget
+from sprayarm.sim.budget import check_budget, mesh_stations
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import AreaPath, AutomaticPath, Scenario, TunnelSpec
 from sprayarm.spray import (
@@ -360,7 +360,7 @@ def survey(scenario: Scenario, area: SurveyArea, margin_m: float, robot: Robot |
     """Build the tunnel, run the scan program over the area and `margin_m` around it, fit
     the wall model (module docstring, steps 1-2)."""
     robot = robot if robot is not None else load_robot(scenario.robot)
-    wall = rock_wall(scenario.tunnel)
+    wall = rock_wall(scenario.tunnel, stations_m=mesh_stations(scenario, margin_m, robot))
     grid = scan_grid(wall, area, margin_m)
     mesh = wall.mesh
     index = MeshIndex(mesh.vertices, mesh.faces)

@@ -46,6 +46,7 @@ from sprayarm.io.streams import read_stream
 from sprayarm.robot import Robot, load_robot
 from sprayarm.robot.jet import jets_of
 from sprayarm.sim.area_run import CELL_MARGIN_SIGMAS, AreaRun, finish, run_status, spray_and_rescan, survey
+from sprayarm.sim.budget import check_budget
 from sprayarm.sim.run import run_scenario
 from sprayarm.sim.scenario import AutomaticPath, Scenario
 from sprayarm.spray import SprayModel
@@ -84,6 +85,7 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         raise ScenarioError(f"scenario {scenario.name!r}: trajectory kind {spec.kind!r} is not 'automatic'")
     started = time.perf_counter()
     robot = robot if robot is not None else load_robot(scenario.robot)
+    check_budget(scenario, robot=robot)
     stream = read_stream(spec.file)
     found = survey(scenario, spec, 0.0, robot)
     params = automatic_params(

@@ -53,6 +53,7 @@ from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_fro
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.sim import loop
+from sprayarm.sim.budget import check_budget
 from sprayarm.sim.scenario import Event, Scenario, StreamPath, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
@@ -271,6 +272,8 @@ def run_scenario(
     instead of a path (a space-mouse scenario builds its own). The run ends with a fault
     of the supervisor, or when the path (the stream) is done and the arm has held still."""
     robot = robot if robot is not None else load_robot(scenario.robot)
+    if path is None and live is None:
+        check_budget(scenario, robot=robot)
     hydraulics = load_hydraulics(robot)
     dt = 1.0 / scenario.control_rate_hz
     if live is None and path is None and isinstance(scenario.trajectory, StreamPath):
