@@ -207,8 +207,8 @@ TRANSLATION_CONSTRAINED = (scenarios_dir() / "tunnel-translation.yaml").read_tex
 
 def test_a_run_the_supervisor_stops_exits_4(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The static constraints cannot follow the translation (telescope 1 held): the
-    supervisor stops the run ("unreachable"); the summary and the files are written, stderr
-    says where it stopped, and the exit code is 4."""
+    supervisor stops the run ("blocked" at telescope 2's end of stroke); the summary and
+    the files are written, stderr says where it stopped, and the exit code is 4."""
     scenario = tmp_path / "translation.yaml"
     text = TRANSLATION_CONSTRAINED.replace("method: nullspace", "method: constrained")
     assert text != TRANSLATION_CONSTRAINED
@@ -217,8 +217,8 @@ def test_a_run_the_supervisor_stops_exits_4(tmp_path: Path, capsys: pytest.Captu
     assert main(["run", str(scenario), "--out", str(out)]) == 4
     captured = capsys.readouterr()
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    assert summary["fault"] == "unreachable" and not summary["completed"]
-    assert f"stopped: unreachable at t = {summary['duration_s']:.2f} s" in captured.err
+    assert summary["fault"] == "blocked" and not summary["completed"]
+    assert f"stopped: blocked at t = {summary['duration_s']:.2f} s" in captured.err
     assert captured.err.count("\n") == 1
     assert "tunnel-translation: constrained" in captured.out  # the summary as for any run
     assert (out / "timeseries.csv").stat().st_size > 1000 and (out / "report.html").exists()

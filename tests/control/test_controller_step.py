@@ -20,12 +20,14 @@ from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.hydraulics import reference as hyd
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import load_robot
+from sprayarm.sim.run import setpoint_limits
 
 ROBOT = load_robot()
 HYDRAULICS = load_hydraulics(ROBOT)
 RESOLVER = NullSpaceResolver(ROBOT)
 DT = 1e-3
 START = np.array([8.0, 0.5, 5.5, 0.1, 0.2])
+LIMITS = setpoint_limits(ROBOT, 0.9)
 
 
 def params(pump_m3s: float) -> ControllerParams:
@@ -34,6 +36,7 @@ def params(pump_m3s: float) -> ControllerParams:
         hydraulics=pack_hydraulics(HYDRAULICS), joint_caps=np.ascontiguousarray(ROBOT.velocity_limits * 0.9),
         pump_limit=pump_m3s, servo_gain=8.0,
         spool_lead=np.ascontiguousarray(HYDRAULICS.spool_time_constant_s, dtype=np.float64), dt=DT,
+        **LIMITS,
     )  # fmt: skip
 
 
@@ -73,7 +76,7 @@ def test_the_compiled_step_matches_its_numpy_reference(case: int) -> None:
     expected = reference.nullspace_controller_step(
         RESOLVER, HYDRAULICS, q_set=q_set, qdot_prev=qdot_prev, q_meas=q_meas, x_ref=x_ref, dxds=slope,
         moving=True, speed_scale=1.0, joint_caps=ROBOT.velocity_limits * 0.9, pump_limit_m3s=pump,
-        servo_gain=8.0, dt=DT,
+        servo_gain=8.0, dt=DT, **LIMITS,
     )  # fmt: skip
     assert not at_end
     assert outcome.sigma == pytest.approx(expected.sigma, abs=1e-9)
@@ -105,8 +108,57 @@ def test_valves_disabled_hold_the_setpoint_on_the_encoders() -> None:
 
 
 @pytest.mark.parametrize(
-    ("error", "failed", "ticks", "settle"), [(0.1, 0, 0, 5), (0.25, 0, 0, 5), (0.0, 1, 5, 5), (0.0, 1, 2, 5)]
+    ("error", "failed", "ticks", "blocked", "blocked_ticks"),
+    [
+        (0.1, 0, 0, 0, 0),
+        (0.25, 0, 0, 0, 0),
+        (0.0, 1, 5, 0, 0),
+        (0.0, 1, 2, 1, 9),
+        (0.0, 0, 0, 1, 5),
+        (0.0, 0, 0, 0, 9),
+    ],
 )
-def test_the_supervisor_matches_its_reference(error: float, failed: int, ticks: int, settle: int) -> None:
-    fault, count = supervise_inline.py_func(error, failed, ticks, settle, True)
-    assert (fault, count) == reference.supervise(error, failed, ticks, settle)
+def test_the_supervisor_matches_its_reference(
+    error: float, failed: int, ticks: int, blocked: int, blocked_ticks: int
+) -> None:
+    verdict = supervise_inline.py_func(error, failed, ticks, blocked, blocked_ticks, 5, True)
+    assert tuple(verdict) == reference.supervise(error, failed, ticks, blocked, blocked_ticks, 5)
+
+
+@pytest.mark.parametrize("case", range(60))
+def test_setpoints_never_pass_a_joint_limit(case: int) -> None:
+    """Setpoints at and near the limits (inside the margin too), slopes that push every
+    way: the new setpoint stays within the limits less the margin (or, inside the margin,
+    does not move further out), and the motion towards a limit can stop before it."""
+    rng = np.random.default_rng(100 + case)
+    lower, upper = LIMITS["lower"], LIMITS["upper"]
+    q_set = rng.uniform(ROBOT.lower, ROBOT.upper)
+    at = rng.random(ROBOT.n_joints) < 0.5  # half the joints right at or near a limit
+    near = np.where(rng.random(ROBOT.n_joints) < 0.5, lower, upper) + rng.normal(0.0, 0.004, ROBOT.n_joints)
+    q_set = np.clip(np.where(at, near, q_set), ROBOT.lower, ROBOT.upper)
+    x_ref = ROBOT.task(q_set)
+    slope = rng.normal(0.0, 1.0, 5) * 2.0
+    path = np.vstack([x_ref, x_ref + DT * slope])
+    state = ControllerState(q_set.copy(), np.zeros(ROBOT.n_joints))
+    command = np.empty(ROBOT.n_joints)
+    for _ in range(50):  # keep pushing for 50 ticks
+        before = state.q_set.copy()
+        work = controller_work(ROBOT.n_joints)
+        controller_step(
+            params(1e-2), state, work, path, np.vstack([slope, slope]), DT, 0.0, True, 1.0, 1, before, command
+        )
+        outside_up = state.q_set > upper + 1e-12
+        outside_down = state.q_set < lower - 1e-12
+        assert np.all(state.q_set[outside_up] <= before[outside_up] + 1e-12)  # inside the margin: not further
+        assert np.all(state.q_set[outside_down] >= before[outside_down] - 1e-12)
+        assert np.all(state.q_set <= np.maximum(upper, before) + 1e-12)
+        assert np.all(state.q_set >= np.minimum(lower, before) - 1e-12)
+        # towards a limit: the speed can brake to rest before it
+        speed = (state.q_set - before) / DT
+        room = np.where(speed > 0, upper - state.q_set, state.q_set - lower)
+        assert np.all(
+            speed**2
+            <= 2.0 * LIMITS["braking"] * np.maximum(room, 0.0)
+            + (np.abs(speed) * DT) * 2 * LIMITS["braking"]
+            + 1e-9
+        )

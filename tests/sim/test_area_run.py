@@ -318,7 +318,7 @@ def test_a_run_the_loop_stops_is_reported_as_stopped(
     assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 4
     assert "stopped after" in capsys.readouterr().err
     summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
-    assert summary["status"] == "stopped" and summary["fault"] == "unreachable"
+    assert summary["status"] == "stopped" and summary["fault"] in ("unreachable", "blocked")
     assert not summary["completed"]
     assert summary["layer"]["within_15pct"] < 0.9
     assert summary["concrete_sprayed_m3"] > 0.0

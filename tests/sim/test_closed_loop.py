@@ -82,7 +82,9 @@ def test_saturation_keeps_the_path(fast_run: RunResult) -> None:
 
 def test_constrained_method_runs_and_stops_when_unreachable() -> None:
     """Paper 3.1 in the loop: the short arc completes; a translation beyond what q3 =
-    0.6 m allows stops with the fault 'unreachable' instead of leaving the path."""
+    0.6 m allows stops with a fault instead of leaving the path: its setpoints brake at
+    telescope 2's end of stroke (less the margin), the path cannot advance ('blocked')
+    before the solver runs out of solutions."""
     arc = run_scenario(dataclasses.replace(ARC, method="constrained"))
     assert arc.summary["completed"] and arc.summary["tracking_error_max_m"] < 5e-3
     far = dataclasses.replace(
@@ -92,8 +94,9 @@ def test_constrained_method_runs_and_stops_when_unreachable() -> None:
     )
     result = run_scenario(far)
     assert not result.summary["completed"]
-    assert result.summary["fault"] == "unreachable"
+    assert result.summary["fault"] == "blocked"
     assert result.summary["tracking_error_max_m"] < 10e-3
+    assert result.q_set[:, 5].max() <= 3.0 - 0.005 + 1e-9  # telescope 2, stroke 3 m
 
 
 def test_cli_run_writes_the_files(tmp_path: Path) -> None:

@@ -81,3 +81,18 @@ def test_unknown_action_is_rejected() -> None:
     """An event with an action the unit does not know is refused when built."""
     with pytest.raises(ValueError, match="valid"):
         Event(1.0, "launch")
+
+
+def test_every_event_of_the_unit_is_recorded_once() -> None:
+    """The operator's start (mode, enable, pump) and a scripted e-stop and reset: each
+    event of the control unit appears once in the run's events, in time order."""
+    result = run_scenario(
+        dataclasses.replace(ARC, events=(Event(3.0, "emergency_stop"), Event(4.0, "reset")))
+    )
+    events = result.summary["unit_events"]
+    keys = [(e["time_s"], e["event"], e["detail"]) for e in events]
+    assert len(keys) == len(set(keys)), keys
+    names = [e["event"] for e in events]
+    assert names[:3] == ["mode_changed", "enabled", "pump_on"]
+    assert names.count("estop") == 1 and names.count("reset") == 1
+    assert [e["time_s"] for e in events] == sorted(e["time_s"] for e in events)

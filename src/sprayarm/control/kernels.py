@@ -34,6 +34,7 @@ step along the path is shortened by the same kind of factor and solved again.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba as nb
@@ -46,7 +47,7 @@ from sprayarm.hydraulics.kernels import (
     velocity_capacity_inline,
 )
 from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
-from sprayarm.resolve.saturation import task_scale
+from sprayarm.resolve.saturation import task_scale_bounded
 
 FloatArray = NDArray[np.float64]
 
@@ -57,6 +58,7 @@ CONSTRAINED = 1
 FAULT_NONE = 0
 FAULT_FOLLOWING_ERROR = 1  # the nozzle left the path by more than FOLLOWING_ERROR_M
 FAULT_UNREACHABLE = 2  # Newton-Raphson found no in-limit solution for settle ticks
+FAULT_BLOCKED = 3  # the path could not advance for settle ticks (a joint at its limit, the pump)
 #: The following-error bound of the supervisor [m].
 FOLLOWING_ERROR_M = 0.2
 
@@ -74,6 +76,9 @@ class ControllerParams(NamedTuple):
     servo_gain: float  # K of the position feedback [1/s]
     spool_lead: FloatArray  # (n,) tau, the spool time constants [s]
     dt: float  # control period [s]
+    lower: FloatArray  # (n,) the setpoints' lowest values: the joint limits and a margin
+    upper: FloatArray  # (n,) their highest values
+    braking: FloatArray  # (n,) the deceleration the setpoint may ask near a limit [rad/s^2, m/s^2]
 
 
 class ControllerState(NamedTuple):
@@ -93,6 +98,7 @@ class ControllerWork(NamedTuple):
     cap: FloatArray  # (n,) velocity caps at q_meas
     d_extend: FloatArray  # (n,) oil per unit of motion, extending
     d_retract: FloatArray  # (n,) and retracting
+    low: FloatArray  # (n,) the lowest velocity of this tick (cap, braking towards the lower limit)
     ones: FloatArray  # (n,) +1
     minus: FloatArray  # (n,) -1
     zero: FloatArray  # (n,) 0
@@ -106,7 +112,7 @@ def controller_work(n: int) -> ControllerWork:
     """Scratch arrays for a chain of n joints."""
     return ControllerWork(
         a=np.empty(n), b=np.empty(n), qdot_cmd=np.empty(n), servo=np.empty(n), cap=np.empty(n),
-        d_extend=np.empty(n), d_retract=np.empty(n), ones=np.ones(n), minus=-np.ones(n),
+        d_extend=np.empty(n), d_retract=np.empty(n), low=np.empty(n), ones=np.ones(n), minus=-np.ones(n),
         zero=np.zeros(n), q_new=np.empty(n), zero5=np.zeros(5), x_next=np.empty(5), dxds_next=np.empty(5),
     )  # fmt: skip
 
@@ -126,6 +132,7 @@ class SupervisorOutcome(NamedTuple):
 
     fault: int  # FAULT_*
     failed_ticks: int  # consecutive ticks with a failed solve
+    blocked_ticks: int  # consecutive ticks in which the path could not advance
 
 
 @nb.njit(inline="always", cache=True)
@@ -170,7 +177,9 @@ def _nullspace(params, state, work, x_ref, dxds, moving, speed_scale):  # type: 
     else:
         for i in range(n):
             b[i] = 0.0
-    sigma, mu, limited = task_scale(a, b, work.cap, work.d_extend, work.d_retract, params.pump_limit)
+    sigma, mu, limited = task_scale_bounded(
+        a, b, work.low, work.cap, work.d_extend, work.d_retract, params.pump_limit
+    )
     for i in range(n):  # the control unit's scale ramps a controlled stop
         qdot_cmd[i] = speed_scale * mu * (a[i] + sigma * b[i])
     advance = speed_scale * sigma * mu * params.dt if moving else 0.0
@@ -194,8 +203,8 @@ def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_sc
             break
         for i in range(n):
             qdot_cmd[i] = (q_new[i] - state.q_set[i]) / dt
-        scale, _, which = task_scale(
-            work.zero, qdot_cmd, work.cap, work.d_extend, work.d_retract, params.pump_limit
+        scale, _, which = task_scale_bounded(
+            work.zero, qdot_cmd, work.low, work.cap, work.d_extend, work.d_retract, params.pump_limit
         )
         if scale >= 0.999:
             break
@@ -212,6 +221,26 @@ def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_sc
         sigma = 0.0
     advance = sigma * dt if moving and failed == 0 else 0.0
     return StepOutcome(sigma, mu, limited, failed, advance)
+
+
+@nb.njit(inline="always", cache=True)
+def _braking_speed(distance, decel, dt):  # type: ignore[no-untyped-def]
+    """The speed towards a limit `distance` away that can still stop before it within one
+    period (distance / dt) and at the deceleration decel (sqrt(2 decel distance))."""
+    if distance <= 0.0:
+        return 0.0
+    return min(distance / dt, math.sqrt(2.0 * decel * distance))
+
+
+@nb.njit(inline="always", cache=True)
+def velocity_bounds_inline(params, q_set, high, low):  # type: ignore[no-untyped-def]
+    """The velocity bounds of this tick from the caps in `high` (n,): low_i = -cap_i and
+    high_i = cap_i, tightened near the setpoint limits so that the setpoint never passes
+    them and brakes towards them (0 at a limit: the joint may only move away)."""
+    for i in range(q_set.shape[0]):
+        cap = high[i]
+        low[i] = -min(cap, _braking_speed(q_set[i] - params.lower[i], params.braking[i], params.dt))
+        high[i] = min(cap, _braking_speed(params.upper[i] - q_set[i], params.braking[i], params.dt))
 
 
 @nb.njit(inline="always", cache=True)
@@ -248,6 +277,7 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     velocity_capacity_inline(q_meas, hydraulics, cap)
     for i in range(n):
         cap[i] = min(cap[i], params.joint_caps[i])
+    velocity_bounds_inline(params, state.q_set, cap, work.low)  # cap becomes the upper bound
     flow_for_velocity_inline(q_meas, work.ones, hydraulics, work.d_extend)
     flow_for_velocity_inline(q_meas, work.minus, hydraulics, work.d_retract)
     if params.method == NULLSPACE:
@@ -266,19 +296,26 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
 
 
 @nb.njit(inline="always", cache=True)
-def supervise_inline(position_error_m, failed, failed_ticks, settle_ticks, count_tick):  # type: ignore[no-untyped-def]
+def supervise_inline(  # type: ignore[no-untyped-def]
+    position_error_m, failed, failed_ticks, blocked, blocked_ticks, settle_ticks, count_tick
+):
     """The supervisor on one tick: FAULT_FOLLOWING_ERROR when the nozzle is more than
     FOLLOWING_ERROR_M [m] off its reference, FAULT_UNREACHABLE when the solve failed for
-    more than settle_ticks ticks in a row. count_tick: False when this tick was judged
-    already (the first row of a later chunk repeats the last one)."""
+    more than settle_ticks ticks in a row, FAULT_BLOCKED when the path could not advance
+    (blocked: 1) for more than settle_ticks ticks in a row (it cannot be followed: a joint
+    at its limit, the pump). count_tick: False when this tick was judged already (the
+    first row of a later chunk repeats the last one)."""
     if count_tick:
         failed_ticks = failed_ticks + 1 if failed == 1 else 0
+        blocked_ticks = blocked_ticks + 1 if blocked == 1 else 0
     fault = FAULT_NONE
     if position_error_m > FOLLOWING_ERROR_M:
         fault = FAULT_FOLLOWING_ERROR
     elif failed_ticks > settle_ticks:
         fault = FAULT_UNREACHABLE
-    return SupervisorOutcome(fault, failed_ticks)
+    elif blocked_ticks > settle_ticks:
+        fault = FAULT_BLOCKED
+    return SupervisorOutcome(fault, failed_ticks, blocked_ticks)
 
 
 @nb.njit(cache=True)

@@ -329,13 +329,13 @@ def advance_automatic_inline(params, state, advance, dt):  # type: ignore[no-unt
         for r in range(5):
             state.x_cmd[r] = state.table_x[1, r]
         return
-    station = state.wall[0] + fraction * (state.wall_next[0] - state.wall[0])
-    angle = state.wall[1] + fraction * (state.wall_next[1] - state.wall[1])
-    pose = state.scratch[6:11]
-    if wall_pose_inline(params, station, angle, pose, state.scratch):
-        state.wall[0], state.wall[1] = station, angle
-        for r in range(5):
-            state.x_cmd[r] = pose[r]
+    # part of the step: the pose moves that fraction of the way to the next one, as a
+    # path between them would (where the measured normal turns fast, e.g. at the scan's
+    # edge, the arm then crosses the turn at the speed it can follow)
+    state.wall[0] += fraction * (state.wall_next[0] - state.wall[0])
+    state.wall[1] += fraction * (state.wall_next[1] - state.wall[1])
+    for r in range(5):
+        state.x_cmd[r] += fraction * (state.table_x[1, r] - state.table_x[0, r])
 
 
 class LiveInput(NamedTuple):

@@ -10,7 +10,13 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.control.kernels import FAULT_FOLLOWING_ERROR, FAULT_NONE, FAULT_UNREACHABLE, FOLLOWING_ERROR_M
+from sprayarm.control.kernels import (
+    FAULT_BLOCKED,
+    FAULT_FOLLOWING_ERROR,
+    FAULT_NONE,
+    FAULT_UNREACHABLE,
+    FOLLOWING_ERROR_M,
+)
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.hydraulics import reference as hyd
 from sprayarm.resolve import NullSpaceResolver
@@ -30,31 +36,49 @@ class ReferenceStep(NamedTuple):
     advance: float  # [s of nominal time]
 
 
+Bounds = tuple[FloatArray, FloatArray]  # (low, high) velocity bounds (n,)
+
+
 def _feasible(
-    qdot: FloatArray, cap: FloatArray, d_extend: FloatArray, d_retract: FloatArray, pump: float
+    qdot: FloatArray, bounds: Bounds, d_extend: FloatArray, d_retract: FloatArray, pump: float
 ) -> bool:
+    low, high = bounds
     flow = float(np.sum(np.where(qdot > 0.0, d_extend * qdot, -d_retract * qdot)))
-    return bool(np.all(np.abs(qdot) <= cap * (1.0 + 1e-12)) and flow <= pump * (1.0 + 1e-12))
+    slack = 1e-12 * np.maximum(np.abs(low), np.abs(high))
+    inside = np.all(qdot <= high + slack) and np.all(qdot >= low - slack)
+    return bool(inside and flow <= pump * (1.0 + 1e-12))
+
+
+def velocity_bounds(
+    q_set: FloatArray, cap: FloatArray, lower: FloatArray, upper: FloatArray, braking: FloatArray, dt: float
+) -> Bounds:
+    """The velocity bounds of a tick: the caps, and towards a setpoint limit at most what
+    stops before it within one period and at the braking deceleration."""
+    to_upper = np.maximum(upper - q_set, 0.0)
+    to_lower = np.maximum(q_set - lower, 0.0)
+    high = np.minimum(cap, np.minimum(to_upper / dt, np.sqrt(2.0 * braking * to_upper)))
+    low = -np.minimum(cap, np.minimum(to_lower / dt, np.sqrt(2.0 * braking * to_lower)))
+    return low, high
 
 
 def path_scale(
-    a: FloatArray, b: FloatArray, cap: FloatArray, d_extend: FloatArray, d_retract: FloatArray, pump: float
+    a: FloatArray, b: FloatArray, bounds: Bounds, d_extend: FloatArray, d_retract: FloatArray, pump: float
 ) -> tuple[float, float]:
-    """(sigma, mu): the largest sigma in [0, 1] with a + sigma b feasible (caps, pump), by
-    bisection; when sigma = 0 is not feasible, sigma = 0 and the largest mu with mu a
+    """(sigma, mu): the largest sigma in [0, 1] with a + sigma b feasible (bounds, pump),
+    by bisection; when sigma = 0 is not feasible, sigma = 0 and the largest mu with mu a
     feasible."""
-    if not _feasible(a, cap, d_extend, d_retract, pump):
+    if not _feasible(a, bounds, d_extend, d_retract, pump):
         low, high = 0.0, 1.0
         for _ in range(80):
             mid = 0.5 * (low + high)
-            low, high = (mid, high) if _feasible(mid * a, cap, d_extend, d_retract, pump) else (low, mid)
+            low, high = (mid, high) if _feasible(mid * a, bounds, d_extend, d_retract, pump) else (low, mid)
         return 0.0, low
-    if _feasible(a + b, cap, d_extend, d_retract, pump):
+    if _feasible(a + b, bounds, d_extend, d_retract, pump):
         return 1.0, 1.0
     low, high = 0.0, 1.0
     for _ in range(80):
         mid = 0.5 * (low + high)
-        low, high = (mid, high) if _feasible(a + mid * b, cap, d_extend, d_retract, pump) else (low, mid)
+        low, high = (mid, high) if _feasible(a + mid * b, bounds, d_extend, d_retract, pump) else (low, mid)
     return low, 1.0
 
 
@@ -73,6 +97,9 @@ def nullspace_controller_step(
     pump_limit_m3s: float,
     servo_gain: float,
     dt: float,
+    lower: Any,
+    upper: Any,
+    braking: Any,
 ) -> ReferenceStep:
     """control.kernels.controller_step_inline with the null-space method (valves enabled,
     speed_scale > 0): resolution at the setpoint, path-keeping scale, setpoint, servo with
@@ -92,7 +119,9 @@ def nullspace_controller_step(
     cap = np.minimum(hyd.velocity_capacity(hydraulics, q_meas), np.asarray(joint_caps, dtype=float))
     d_extend = hyd.flow_for_velocity(hydraulics, q_meas, np.ones(robot.n_joints))[0]
     d_retract = hyd.flow_for_velocity(hydraulics, q_meas, -np.ones(robot.n_joints))[0]
-    sigma, mu = path_scale(a, b, cap, d_extend, d_retract, pump_limit_m3s)
+    limits = [np.asarray(v, dtype=float) for v in (lower, upper, braking)]
+    bounds = velocity_bounds(q_set, cap, limits[0], limits[1], limits[2], dt)
+    sigma, mu = path_scale(a, b, bounds, d_extend, d_retract, pump_limit_m3s)
     qdot_cmd = speed_scale * mu * (a + sigma * b)
     new_set = q_set + qdot_cmd * dt
     lead = hydraulics.spool_time_constant_s * (qdot_cmd - np.asarray(qdot_prev, dtype=float)) / dt
@@ -102,12 +131,22 @@ def nullspace_controller_step(
     return ReferenceStep(command, new_set, qdot_cmd, sigma, mu, advance)
 
 
-def supervise(position_error_m: float, failed: int, failed_ticks: int, settle_ticks: int) -> tuple[int, int]:
+def supervise(
+    position_error_m: float,
+    failed: int,
+    failed_ticks: int,
+    blocked: int,
+    blocked_ticks: int,
+    settle_ticks: int,
+) -> tuple[int, int, int]:
     """control.kernels.supervise_inline for a tick judged for the first time: (fault, the
-    new count of consecutive failed solves)."""
+    new counts of consecutive failed solves and of ticks the path could not advance)."""
     failed_ticks = failed_ticks + 1 if failed == 1 else 0
+    blocked_ticks = blocked_ticks + 1 if blocked == 1 else 0
     if position_error_m > FOLLOWING_ERROR_M:
-        return FAULT_FOLLOWING_ERROR, failed_ticks
+        return FAULT_FOLLOWING_ERROR, failed_ticks, blocked_ticks
     if failed_ticks > settle_ticks:
-        return FAULT_UNREACHABLE, failed_ticks
-    return FAULT_NONE, failed_ticks
+        return FAULT_UNREACHABLE, failed_ticks, blocked_ticks
+    if blocked_ticks > settle_ticks:
+        return FAULT_BLOCKED, failed_ticks, blocked_ticks
+    return FAULT_NONE, failed_ticks, blocked_ticks

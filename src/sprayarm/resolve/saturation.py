@@ -51,28 +51,32 @@ def _flow(a, b, sigma, d_extend, d_retract):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(inline="always", cache=True)
-def task_scale(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
-    """(sigma, mu, limited_by) for qdot = mu (a + sigma b); see the module docstring.
-
-    cap (n,) velocity caps [rad/s, m/s] > 0; d_extend, d_retract (n,) oil per unit of
-    joint motion [m^3/rad, m^3/m] >= 0; pump the oil supply [m^3/s] (inf: no limit).
-    """
+def task_scale_bounded(a, b, low, high, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
+    """(sigma, mu, limited_by) for qdot = mu (a + sigma b) with low_i <= qdot_i <= high_i
+    (low_i <= 0 <= high_i [rad/s, m/s]: the caps, and near a joint's position limit the
+    braking bound towards it); d_extend, d_retract (n,) oil per unit of joint motion
+    [m^3/rad, m^3/m] >= 0; pump the oil supply [m^3/s] (inf: no limit)."""
     n = a.shape[0]
     sigma = 1.0
     mu = 1.0
     limited_by = -1
     for i in range(n):  # sigma = 0 must be feasible, else scale the internal motion
-        if abs(a[i]) > cap[i] and cap[i] / abs(a[i]) < mu:
-            mu = cap[i] / abs(a[i])
+        scale = 1.0
+        if a[i] > high[i]:
+            scale = high[i] / a[i]
+        elif a[i] < low[i]:
+            scale = low[i] / a[i]
+        if scale < mu:
+            mu = scale
             limited_by = i
     if mu < 1.0:
         sigma = 0.0
     else:
-        for i in range(n):  # |a_i + sigma b_i| <= cap_i
+        for i in range(n):  # low_i <= a_i + sigma b_i <= high_i
             if b[i] > 0.0:
-                upper = (cap[i] - a[i]) / b[i]
+                upper = (high[i] - a[i]) / b[i]
             elif b[i] < 0.0:
-                upper = (-cap[i] - a[i]) / b[i]
+                upper = (low[i] - a[i]) / b[i]
             else:
                 continue
             if upper < sigma:
@@ -94,6 +98,12 @@ def task_scale(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped
             sigma = low
         limited_by = n
     return sigma, mu, limited_by
+
+
+@nb.njit(inline="always", cache=True)
+def task_scale(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
+    """task_scale_bounded with symmetric caps (n,) > 0: |qdot_i| <= cap_i."""
+    return task_scale_bounded(a, b, -cap, cap, d_extend, d_retract, pump)
 
 
 SCALE_RESULT = nb.types.Tuple((nb.float64, nb.float64, nb.int64))  # type: ignore[no-untyped-call]

@@ -77,11 +77,13 @@ class Carry(NamedTuple):
     failed: int
     failed_ticks: int
     s_before: float  # the path parameter at the start of the previous tick
+    blocked: int  # 1 when the last tick's path could not advance although it should
+    blocked_ticks: int
 
 
 def initial_carry() -> Carry:
     """At rest at the path's start."""
-    return Carry(0.0, 0, 0.0, 1.0, 1.0, 1.0, -1, 0, 0, 0.0)
+    return Carry(0.0, 0, 0.0, 1.0, 1.0, 1.0, -1, 0, 0, 0.0, 0, 0)
 
 
 class Logs(NamedTuple):
@@ -205,6 +207,8 @@ def run_loop(  # type: ignore[no-untyped-def]
     limited = carry.limited
     failed = carry.failed
     failed_ticks = carry.failed_ticks
+    blocked = carry.blocked
+    blocked_ticks = carry.blocked_ticks
     end = 0
     for k in range(k_start, min(k_stop, steps) + 1):
         moving = k >= settle_ticks and unit.speed_scale > 0.0
@@ -231,8 +235,11 @@ def run_loop(  # type: ignore[no-untyped-def]
                  plant, state.q_set, x_true, x_ref)  # fmt: skip
         logs.pump_on[k] = _concrete(reference, mode, unit, s, s_before)
         # 2. supervisor (the first row of a later call repeats the last one: judged already)
-        verdict = supervise_inline(err_p, failed, failed_ticks, settle_ticks, k != k_start or k == 0)
+        verdict = supervise_inline(
+            err_p, failed, failed_ticks, blocked, blocked_ticks, settle_ticks, k != k_start or k == 0
+        )
         failed_ticks = verdict.failed_ticks
+        blocked_ticks = verdict.blocked_ticks
         logs.fault[k] = verdict.fault
         if k == steps or verdict.fault != FAULT_NONE:
             end = k + 1
@@ -257,6 +264,7 @@ def run_loop(  # type: ignore[no-untyped-def]
             unit.speed_scale, unit.valves_enabled, q_meas, command,
         )  # fmt: skip
         sigma, mu, limited, failed = outcome.sigma, outcome.mu, outcome.limited, outcome.failed
+        blocked = 1 if moving and not at_end and outcome.advance <= 0.0 and unit.valves_enabled == 1 else 0
         for i in range(n):
             logs.valve_command[k, i] = command[i]
         # 5. the machine applies the valve commands for one period
@@ -268,7 +276,20 @@ def run_loop(  # type: ignore[no-untyped-def]
         elif mode == AUTOMATIC:
             advance_automatic_inline(live.automatic, modes, outcome.advance, dt)
         s += outcome.advance
-    carried = Carry(s, done_ticks, demand, supply, sigma, mu, limited, failed, failed_ticks, s_before)
+    carried = Carry(
+        s,
+        done_ticks,
+        demand,
+        supply,
+        sigma,
+        mu,
+        limited,
+        failed,
+        failed_ticks,
+        s_before,
+        blocked,
+        blocked_ticks,
+    )
     return end, carried
 
 

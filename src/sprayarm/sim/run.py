@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from sprayarm.control import ControlUnit, Mode, UnitOutput
 from sprayarm.control.kernels import (
     CONSTRAINED,
+    FAULT_BLOCKED,
     FAULT_FOLLOWING_ERROR,
     FAULT_UNREACHABLE,
     NULLSPACE,
@@ -97,7 +98,18 @@ class RunResult:
     figures: RunFigures | None = None  # the typed figures (summary is their serialised form)
 
 
-FAULTS = {FAULT_FOLLOWING_ERROR: "following error", FAULT_UNREACHABLE: "unreachable"}
+FAULTS = {
+    FAULT_FOLLOWING_ERROR: "following error",
+    FAULT_UNREACHABLE: "unreachable",
+    FAULT_BLOCKED: "blocked",  # the path could not advance: a joint at its limit, or the pump
+}
+#: A run whose nozzle left its reference by more than this is not completed [m].
+TRACKING_TOLERANCE_M = 0.05
+#: Setpoints stay this far inside the joint limits [rad] (revolute) and [m] (prismatic).
+LIMIT_MARGIN_RAD = 0.01
+LIMIT_MARGIN_M = 0.005
+#: Near a limit the setpoint brakes as from its full speed to rest within this time [s].
+BRAKING_TIME_S = 0.2
 
 
 def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> FloatArray:
@@ -210,7 +222,7 @@ class _Operator:
             applied = True
         if applied:
             output = self.unit.tick(now, arm_speed)
-        self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
+            self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
         self.last = output
         idle = not output.motion_allowed and self.next == len(self.events) and not output.stopping
         self.idle_since = (self.idle_since if self.idle_since is not None else k) if idle else None
@@ -311,6 +323,7 @@ def run_scenario(
         servo_gain=float(scenario.servo_gain),
         spool_lead=np.ascontiguousarray(hydraulics.spool_time_constant_s, dtype=np.float64),
         dt=float(dt),
+        **setpoint_limits(robot, CAP_MARGIN),
     )
     state = ControllerState(np.array(q0, dtype=np.float64), np.zeros(n))
     work = controller_work(n)
@@ -399,6 +412,19 @@ def run_scenario(
     return dataclasses.replace(result, figures=figures, summary=figures.as_dict())
 
 
+def setpoint_limits(robot: Robot, cap_margin: float) -> dict[str, FloatArray]:
+    """The setpoints' limits (the joint limits less LIMIT_MARGIN_*) and their braking
+    deceleration (the capped speed to rest in BRAKING_TIME_S), as ControllerParams keys."""
+    margin = np.where(robot.prismatic, LIMIT_MARGIN_M, LIMIT_MARGIN_RAD)
+    return {
+        "lower": np.ascontiguousarray(robot.lower + margin, dtype=np.float64),
+        "upper": np.ascontiguousarray(robot.upper - margin, dtype=np.float64),
+        "braking": np.ascontiguousarray(
+            robot.velocity_limits * cap_margin / BRAKING_TIME_S, dtype=np.float64
+        ),
+    }
+
+
 def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
     """The Cartesian mode driven by the space-mouse stream of a scenario, from its start
     pose; the operator starts after the settling time of the run."""
@@ -479,10 +505,11 @@ def summarise(
     """The figures of a run."""
     duration = float(result.time_s[-1]) if len(result.time_s) else 0.0
     on_path = result.path_s < nominal_s - 1e-9
+    within = bool(len(result.position_error_m) and result.position_error_m.max() <= TRACKING_TOLERANCE_M)
     if result.live_input is not None:  # an operator's stream: done when it ended without a fault
-        completed = bool(len(result.path_s) and result.fault is None)
+        completed = bool(len(result.path_s) and result.fault is None and within)
     else:
-        completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None)
+        completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None and within)
     started = result.path_s > 0
     slowed = (result.sigma * result.mu < 0.999) & on_path & started
     oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
