@@ -308,7 +308,7 @@ def test_a_run_the_loop_stops_is_reported_as_stopped(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The static-constraints method holds telescope 1 at 0.6 m and cannot reach the
-    whole raster: the supervisor stops the run (unreachable). The area run says
+    whole raster: the supervisor stops the run (blocked). The area run says
     "stopped" with the fault, measures what was sprayed until then, and exits with 4."""
     from sprayarm.cli import main
 
@@ -318,7 +318,7 @@ def test_a_run_the_loop_stops_is_reported_as_stopped(
     assert main(["run", str(scenario), "--out", str(tmp_path / "out")]) == 4
     assert "stopped after" in capsys.readouterr().err
     summary = json.loads((tmp_path / "out" / "summary.json").read_text(encoding="utf-8"))
-    assert summary["status"] == "stopped" and summary["fault"] in ("unreachable", "blocked")
+    assert summary["status"] == "stopped" and summary["fault"] == "blocked"
     assert not summary["completed"]
     assert summary["layer"]["within_15pct"] < 0.9
     assert summary["concrete_sprayed_m3"] > 0.0
