@@ -23,7 +23,7 @@ ALLOWED: dict[str, set[str]] = {
     "plan": {"errors", "_validate", "robot", "resolve", "tunnel", "spray"},
     "control": {"errors", "_validate", "robot", "resolve", "hydraulics", "tunnel"},
     "machine": {"errors", "_validate", "robot", "hydraulics"},
-    "io": {"errors", "_validate", "spray", "control"},
+    "io": {"errors", "_validate", "spray"},
     "runtime": {
         "errors",
         "_validate",
