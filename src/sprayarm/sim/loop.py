@@ -218,7 +218,7 @@ def run_loop(  # type: ignore[no-untyped-def]
             at_end = path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
         else:
             now = stream.start_s + (k - settle_ticks) * dt
-            if k != k_start or k == 0:  # the first row of a later call repeats the last one
+            if k < k_stop and k < steps:  # once per tick that runs (not for the last row of a call)
                 _live_reference(live, now, dt, moving)
             table_x, table_dxds, table_ds, table_s = modes.table_x, modes.table_dxds, dt, 0.0
             path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
