@@ -405,3 +405,70 @@ def test_a_scan_cloud_goes_into_the_point_cloud_files(tmp_path, ceiling):
     back = read_csv(tmp_path / "scan.csv")
     assert len(back.points) == int(cloud.valid.sum()) == len(cloud.points) - result.dropped_invalid
     assert back.points == pytest.approx(cloud.valid_points(), abs=1e-6)
+
+
+# -- errors in a description's scanner section name the file and the line ------------------
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("fan_deg: 180", "fan_deg: 900", "scanner.fan_deg: 900 is not valid; expected 1 to 360 deg"),
+        ("fan_deg: 180", "fan_deg: true", "scanner.fan_deg: True is not a number; expected 1 to 360 deg"),
+        (
+            "beams: 361 ",
+            "beams: 180.5 ",
+            "scanner.beams: 180.5 is not valid; expected an integer from 2 to 100000",
+        ),
+        ("beams: 361 ", "beams: " + "9" * 400 + " ", "scanner.beams: 999999999999999999999999999999..."),
+        ("range_max_m: 80", "range_max_m: " + "9" * 400, "scanner.range_max_m: 9999999999999"),
+        ("scan_rate_hz: 75", "scan_rate: 75", "scanner.scan_rate: unknown key(s) ['scan_rate']"),
+        (
+            "xyz_m: [0.0, 0.0, -0.30]",
+            "xyz_m: [0.0, 0.0]",
+            "scanner.mount.xyz_m: [0.0, 0.0] is not valid; expected [x, y, z]: three numbers [m]",
+        ),
+        ("xyz_m: [0.0, 0.0, -0.30]", "xyz_m: [0.0, 0.0, " + "9" * 400 + "]", "scanner.mount.xyz_m: "),
+        (
+            "xyz_m: [0.0, 0.0, -0.30]",
+            "xyz_m: [0.0, true, -0.3]",
+            "scanner.mount.xyz_m: [0.0, True, -0.3] is not valid",
+        ),
+        (
+            "xyz_m: [0.0, 0.0, -0.30]",
+            "xyz_m: [0.0, 0.0, -9.0]",
+            "scanner.mount.xyz_m: mount xyz_m: [0.0, 0.0,"
+            " -9.0]; the scanner must sit within 5 m of the nozzle tip",
+        ),
+        ("rpy_deg: [0.0, 0.0, 0.0]", "rpy_deg: nope", "scanner.mount.rpy_deg: 'nope' is not valid"),
+    ],
+)
+def test_scanner_section_errors_name_the_file_and_line(tmp_path, old, new, message):
+    """Errors of the scanner: section said 'scanner: ...' and named no file and no line;
+    a 400-digit number was an OverflowError."""
+    import shutil
+    from pathlib import Path
+
+    from sprayarm import load_robot
+    from sprayarm.robot.description import read_parameter_file
+
+    robot = load_robot()
+    shutil.copy(robot.urdf_path, tmp_path / "sc30.urdf")
+    path = tmp_path / "sc30.yaml"
+    text = Path(robot.parameter_path).read_text(encoding="utf-8")
+    assert text.count(old) == 1
+    path.write_text(text.replace(old, new), encoding="utf-8")
+    line = next(n for n, row in enumerate(path.read_text().splitlines(), 1) if new.strip() in row)
+    node = read_parameter_file(path).raw_scanner
+    with pytest.raises(InputError) as info:
+        scanner_from_mapping(node)
+    assert str(info.value).startswith(f"{path}: line {line}: {message}"), str(info.value)
+    assert len(str(info.value)) < 500
+
+
+def test_a_plain_scanner_mapping_keeps_its_source_name():
+    """Outside a description file, the source given names the section, as before."""
+    with pytest.raises(InputError, match=r"^my scanner: fan_deg: 900 is not valid; expected 1 to 360 deg"):
+        scanner_from_mapping({"fan_deg": 900}, source="my scanner")
+    with pytest.raises(InputError, match=r"^scanner mount: xyz_m: \[0, 0\] is not valid"):
+        ScannerMount.from_mapping({"xyz_m": [0, 0]})

@@ -29,6 +29,8 @@ from sprayarm.robot.urdf import PRISMATIC, Chain, load_chain
 
 FloatArray = NDArray[np.float64]
 
+_NDARRAY = np.ndarray  # the kernels' fast path takes plain arrays only
+
 #: |cos(beta)| below this counts as near the beta = +-90 deg singularity (about 2.6 deg).
 NEAR_SINGULAR_COS_BETA = 0.045
 
@@ -111,6 +113,8 @@ class Robot:
     def forward(self, q: Any) -> FloatArray:
         """Pose T_O_tcp of the nozzle tip in frame O, shape (4, 4)."""
         pose = np.empty((4, 4))
+        if type(q) is not _NDARRAY:  # lists, masked arrays, ...: checked and converted first
+            q = self._q(q)
         try:
             status = kernels.forward_kernel(q, self.packed, pose)
         except TypeError:
@@ -133,6 +137,8 @@ class Robot:
         """(task (5,), task Jacobian (5, n)) in one pass."""
         x = np.empty(5)
         jac = np.empty((5, self.n_joints))
+        if type(q) is not _NDARRAY:
+            q = self._q(q)
         try:
             status = kernels.task_kernel(q, self.packed, x, jac)
         except TypeError:
@@ -145,6 +151,8 @@ class Robot:
         """Geometric Jacobian of the nozzle tip, shape (6, n): rows [v; omega], both in
         frame O, v the velocity of the tip point (Pinocchio's LOCAL_WORLD_ALIGNED)."""
         jac = np.empty((6, self.n_joints))
+        if type(q) is not _NDARRAY:
+            q = self._q(q)
         try:
             status = kernels.geometric_jacobian_kernel(q, self.packed, jac)
         except TypeError:
@@ -169,8 +177,11 @@ class Robot:
         return bool(abs(np.cos(x[4])) < NEAR_SINGULAR_COS_BETA)
 
     def within_limits(self, q: Any, *, margin: float = 0.0) -> NDArray[np.bool_]:
-        """Per joint: lower + margin <= q <= upper - margin, shape (n,)."""
+        """Per joint: lower + margin <= q <= upper - margin, shape (n,).
+
+        margin: a finite number [rad] or [m] (negative: a tolerance beyond the limits)."""
         q = self._q(q)
+        margin = _validate.real_number("margin", margin, unit="rad or m")
         return np.asarray((q >= self.lower + margin) & (q <= self.upper - margin))
 
     def violated_limits(self, q: Any) -> tuple[str, ...]:
@@ -232,12 +243,15 @@ def load_robot(path: str | Path | None = None) -> Robot:
     """Load a robot description; the reference robot sc30 when no path is given.
 
     path: a parameter file (`.yaml`), a directory holding one, or a URDF (`.urdf`).
-    Raises DescriptionError naming the file, element and value of any problem.
+    Raises DescriptionError naming the file, element and value of any problem, and
+    InputError for a path that is not a str or os.PathLike.
     """
-    if path is None:
-        path = descriptions_dir() / "sc30" / "sc30.yaml"
-    path = Path(path)
-    if path.is_dir():
+    path = descriptions_dir() / "sc30" / "sc30.yaml" if path is None else _validate.check_path(path)
+    try:
+        is_directory = path.is_dir()
+    except OSError as err:
+        raise DescriptionError(path, "file", f"cannot be read ({err.strerror or err})") from None
+    if is_directory:
         found = sorted(path.glob("*.yaml"))
         if len(found) != 1:
             raise DescriptionError(

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm import _validate
 from sprayarm.errors import DescriptionError
 
 REVOLUTE = 0
@@ -79,13 +80,15 @@ def _floats(file: Path, element: str, text: str | None, count: int, default: str
     raw = default if text is None else text
     parts = raw.split()
     if len(parts) != count:
-        raise DescriptionError(file, element, f"expected {count} numbers, got {raw!r}")
+        raise DescriptionError(file, element, f"expected {count} numbers, got {_validate.shown(raw)}")
     try:
         values = [float(p) for p in parts]
     except ValueError:
-        raise DescriptionError(file, element, f"not a number in {raw!r}") from None
+        raise DescriptionError(file, element, f"not a number in {_validate.shown(raw)}") from None
     if not all(math.isfinite(v) for v in values):
-        raise DescriptionError(file, element, f"non-finite value in {raw!r}; values must be finite")
+        raise DescriptionError(
+            file, element, f"non-finite value in {_validate.shown(raw)}; values must be finite"
+        )
     return values
 
 
@@ -99,10 +102,12 @@ def _read_joint(file: Path, node: ET.Element) -> UrdfJoint:
     name = node.get("name")
     if not name:
         raise DescriptionError(file, "<joint>", "a joint without a name attribute")
-    element = f"joint {name!r}"
+    element = f"joint {_validate.shown(name)}"
     jtype = node.get("type", "")
     if jtype not in _ALL_TYPES:
-        raise DescriptionError(file, element, f"type {jtype!r} is not supported; valid: {sorted(_ALL_TYPES)}")
+        raise DescriptionError(
+            file, element, f"type {_validate.shown(jtype)} is not supported; valid: {sorted(_ALL_TYPES)}"
+        )
     parent, child = node.find("parent"), node.find("child")
     if parent is None or child is None or not parent.get("link") or not child.get("link"):
         raise DescriptionError(file, element, "needs <parent link=...> and <child link=...>")
@@ -166,17 +171,34 @@ def _read_joint(file: Path, node: ET.Element) -> UrdfJoint:
 
 
 def read_urdf_joints(file: Path) -> tuple[str, list[str], list[UrdfJoint]]:
-    """Parse a URDF: (robot name, link names, joints). Raises DescriptionError."""
+    """Parse a URDF: (robot name, link names, joints). Raises DescriptionError.
+
+    The file is read with the bounds of sprayarm._validate (at most 16 MiB); joint and
+    link names must be unique, as the URDF specification requires."""
     try:
-        root = ET.parse(file).getroot()
-    except FileNotFoundError:
-        raise DescriptionError(file, "file", "does not exist") from None
+        data = _validate.read_bytes(file)
+    except _validate.FileReadError as problem:
+        raise DescriptionError(file, "file", problem.problem) from None
+    try:
+        root = ET.fromstring(data)
     except ET.ParseError as err:
         raise DescriptionError(file, "XML", str(err)) from err
     if root.tag != "robot":
         raise DescriptionError(file, f"<{root.tag}>", "the root element must be <robot>")
     links = [str(link.get("name")) for link in root.findall("link")]
+    if any(not link.get("name") for link in root.findall("link")):
+        raise DescriptionError(file, "<link>", "a link without a name attribute")
     joints = [_read_joint(file, node) for node in root.findall("joint")]
+    for kind, names in (("link", links), ("joint", [j.name for j in joints])):
+        seen: set[str] = set()
+        for name in names:
+            if name in seen:
+                raise DescriptionError(
+                    file,
+                    f"{kind} {_validate.shown(name)}",
+                    f"two {kind}s have this name; every {kind} needs its own name",
+                )
+            seen.add(name)
     return str(root.get("name", file.stem)), links, joints
 
 
@@ -197,11 +219,15 @@ def load_chain(
     by_child = {}
     for joint in joints:
         if joint.child in by_child:
-            raise DescriptionError(file, f"link {joint.child!r}", "has two parent joints; a chain needs one")
+            raise DescriptionError(
+                file, f"link {_validate.shown(joint.child)}", "has two parent joints; a chain needs one"
+            )
         by_child[joint.child] = joint
     for name in exclude:
         if name not in {j.name for j in joints}:
-            raise DescriptionError(file, f"joint {name!r}", "named for exclusion, not in the URDF")
+            raise DescriptionError(
+                file, f"joint {_validate.shown(name)}", "named for exclusion, not in the URDF"
+            )
     parents = {j.parent for j in joints}
     roots = [link for link in links if link not in by_child]
     leaves = [link for link in links if link not in parents]
@@ -217,13 +243,17 @@ def load_chain(
         tip_link = leaves[0]
     for role, link in (("base link", base_link), ("tip link", tip_link)):
         if link not in links:
-            raise DescriptionError(file, role, f"link {link!r} is not in the URDF")
+            raise DescriptionError(file, role, f"link {_validate.shown(link)} is not in the URDF")
     path: list[UrdfJoint] = []
     link = tip_link
     seen = {link}
     while link != base_link:
         if link not in by_child or by_child[link].parent in seen:
-            raise DescriptionError(file, f"link {tip_link!r}", f"is not below the base link {base_link!r}")
+            raise DescriptionError(
+                file,
+                f"link {_validate.shown(tip_link)}",
+                f"is not below the base link {_validate.shown(base_link)}",
+            )
         joint = by_child[link]
         path.append(joint)
         link = joint.parent
@@ -247,7 +277,11 @@ def load_chain(
         vel.append(joint.velocity)
         pending = np.eye(4)
     if not names:
-        raise DescriptionError(file, "chain", f"no moving joint between {base_link!r} and {tip_link!r}")
+        raise DescriptionError(
+            file,
+            "chain",
+            f"no moving joint between {_validate.shown(base_link)} and {_validate.shown(tip_link)}",
+        )
 
     def frozen(values: list[Any], dtype: type = np.float64) -> NDArray[Any]:
         array: NDArray[Any] = np.array(values, dtype=dtype)

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.errors import InputError
+from sprayarm.robot.description import SourceMapping
 from sprayarm.tunnel import _ray_kernels
 from sprayarm.tunnel.raycast import MeshIndex
 
@@ -166,41 +167,103 @@ class ScannerMount:
     def from_mapping(cls, node: Mapping[str, Any], *, source: str = "scanner mount") -> ScannerMount:
         """From a description's mapping {xyz_m: [x, y, z], rpy_deg: [r, p, y]}."""
         if not isinstance(node, Mapping) or set(node) - {"xyz_m", "rpy_deg"}:
-            raise InputError(f"{source}: {node!r}; expected a mapping with xyz_m and rpy_deg")
-        try:
-            xyz = tuple(float(v) for v in node.get("xyz_m", (0.0, 0.0, -0.3)))
-            rpy = tuple(math.radians(float(v)) for v in node.get("rpy_deg", (0.0, 0.0, 0.0)))
-        except (TypeError, ValueError) as err:
             raise InputError(
-                f"{source}: {node!r}; xyz_m and rpy_deg must be lists of 3 numbers ({err})"
-            ) from None
-        if len(xyz) != 3 or len(rpy) != 3:
-            raise InputError(f"{source}: {node!r}; xyz_m and rpy_deg must be lists of 3 numbers")
-        return cls((xyz[0], xyz[1], xyz[2]), (rpy[0], rpy[1], rpy[2]))
+                f"{_location(node, None, source)}: {_validate.shown(node)} is not valid; expected a mapping"
+                " with xyz_m: [x, y, z] and rpy_deg: [roll, pitch, yaw]"
+            )
+        values = []
+        for key, default, expected in (
+            ("xyz_m", (0.0, 0.0, -0.3), "expected [x, y, z]: three numbers [m]"),
+            ("rpy_deg", (0.0, 0.0, 0.0), "expected [roll, pitch, yaw]: three numbers [deg]"),
+        ):
+            raw = node.get(key, default)
+            try:
+                numbers = _validate.vector(key, raw, 3)
+            except InputError:
+                raise InputError(
+                    f"{_location(node, key, source)}: {_validate.shown(raw)} is not valid; {expected}"
+                ) from None
+            values.append((float(numbers[0]), float(numbers[1]), float(numbers[2])))
+        (x, y, z), (roll, pitch, yaw) = values
+        try:
+            return cls((x, y, z), (math.radians(roll), math.radians(pitch), math.radians(yaw)))
+        except InputError as err:
+            key = "xyz_m" if "xyz_m" in str(err) else "rpy_deg"
+            raise InputError(f"{_location(node, key, source)}: {err}") from None
+
+
+#: the source of a scanner section read by the robot description (sprayarm.robot)
+_SECTION = "scanner"
+
+
+def _location(node: Any, key: Any, source: str) -> str:
+    """Where a value of the scanner section is written: 'FILE: line N: scanner.KEY' for a
+    mapping read from a description file, else 'SOURCE: KEY' ('SOURCE' for key None)."""
+    if isinstance(node, SourceMapping) and source in (_SECTION, f"{_SECTION}.mount"):
+        where = node.where(key)
+        return f"{where}: {source}" if key is None else f"{where}: {source}.{key}"
+    return source if key is None else f"{source}: {key}"
+
+
+def _expected(key: str) -> str:
+    """What ScannerSpec accepts for a field, in its own words: 'expected 1 to 360 deg'."""
+    single: dict[str, Any] = {key: math.nan}
+    try:
+        ScannerSpec(**single)
+    except InputError as err:
+        detail = str(err).split("; ", 1)[-1]
+        return "expected " + detail.removeprefix("valid: ")
+    return "expected a number"  # pragma: no cover - every field refuses NaN
 
 
 def _spec_from_mapping(node: Mapping[str, Any], source: str) -> ScannerSpec:
     names = {f for f in ScannerSpec.__dataclass_fields__ if f not in ("missing_value", "invalid_value")}
     valid = names | {"mount", "model"}
-    unknown = set(node) - valid
+    unknown = [key for key in node if key not in valid]
     if unknown:
-        raise InputError(f"{source}: unknown key(s) {sorted(map(str, unknown))}; valid: {sorted(valid)}")
+        raise InputError(
+            f"{_location(node, unknown[0], source)}: unknown key(s) {sorted(map(str, unknown))};"
+            f" valid: {sorted(valid)}"
+        )
     values: dict[str, Any] = {}
-    for key in names & set(node):
+    for key in (key for key in node if key in names):  # in the order of the file
         value = node[key]
+        number: float | int
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"{source}: {key}: {value!r} is not a number")
-        values[key] = int(value) if key == "beams" and float(value).is_integer() else value
-    return ScannerSpec(**values)
+            raise InputError(
+                f"{_location(node, key, source)}: {_validate.shown(value)} is not a number; {_expected(key)}"
+            )
+        try:
+            number = value if isinstance(value, int) and key == "beams" else float(value)
+            if key == "beams" and float(number).is_integer():
+                number = int(number)
+            single: dict[str, Any] = {key: number}
+            ScannerSpec(**single)  # the field's own check, the others at their defaults
+        except (InputError, OverflowError):
+            raise InputError(
+                f"{_location(node, key, source)}: {_validate.shown(value)} is not valid; {_expected(key)}"
+            ) from None
+        values[key] = number
+    try:
+        return ScannerSpec(**values)
+    except InputError as err:  # checks across fields (window_echo_range_m <= range_max_m)
+        raise InputError(f"{_location(node, None, source)}: {err}") from None
 
 
 def scanner_from_mapping(node: Any, *, seed: int = 0, source: str = "scanner") -> LaserScanner:
     """A LaserScanner from a description's `scanner` section: the ScannerSpec fields
     (but missing_value and invalid_value, the simulator's choice), `mount` as in
-    ScannerMount.from_mapping, and an optional `model` name."""
+    ScannerMount.from_mapping, and an optional `model` name.
+
+    Raises InputError "FILE: line N: scanner.FIELD: VALUE is not valid; expected ..." for
+    a section read by the robot description (source names it otherwise)."""
     if not isinstance(node, Mapping):
-        raise InputError(f"{source}: {node!r}; expected a mapping")
-    mount = ScannerMount.from_mapping(node.get("mount", {}), source=f"{source}: mount")
+        raise InputError(f"{source}: {_validate.shown(node)} is not valid; expected a mapping")
+    mount_node = node.get("mount", {})
+    if isinstance(node, SourceMapping) and source == _SECTION and isinstance(mount_node, SourceMapping):
+        mount = ScannerMount.from_mapping(mount_node, source=f"{_SECTION}.mount")
+    else:
+        mount = ScannerMount.from_mapping(mount_node, source=_location(node, "mount", source))
     return LaserScanner(_spec_from_mapping(node, source), mount, seed=seed)
 
 
