@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -204,3 +206,126 @@ def test_result_is_consistent(seed: int) -> None:
     )
     assert residual == pytest.approx(result.residual, abs=1e-12)
     assert result.converged == (result.residual <= 1e-12)
+
+
+# -- garbage the solver used to take -------------------------------------------------------
+
+Q_EQ = np.array([0.3, 0.2, 0.6, (1 + 0.2) / 6, -0.1, 1.0, 0.2, 0.1])  # meets eqs. (3) and (4)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [
+        (
+            {"max_iterations": 1.7},
+            "max_iterations: 1.7 is not valid; expected a whole number from 1 to 10000",
+        ),
+        ({"max_iterations": 50.0}, "max_iterations: 50.0 is not valid"),
+        ({"max_iterations": True}, "max_iterations: True is not valid"),
+        ({"max_iterations": "50"}, "max_iterations: '50' is not valid"),
+        ({"max_iterations": None}, "max_iterations: None is not valid"),
+        ({"tolerance": "x"}, "tolerance: 'x' is not valid; expected a finite number > 0"),
+        ({"tolerance": True}, "tolerance: True is not valid"),
+        ({"tolerance": [1e-9]}, "tolerance: [1e-09] is not valid"),
+        ({"max_step_rad": None}, "max_step_rad: None is not valid"),
+        ({"max_step_m": 10**400}, "max_step_m: 1000"),
+        ({"max_step_m": np.inf}, "max_step_m: inf is not valid"),
+    ],
+)
+def test_solver_options_of_the_wrong_type_are_input_errors(
+    sc30: sprayarm.Robot, kwargs: dict[str, object], text: str
+) -> None:
+    """max_iterations=1.7 became 1; a string or None raised ValueError or TypeError."""
+    with pytest.raises(sprayarm.InputError) as info:
+        sprayarm.ConstrainedSolver(sc30, **kwargs)  # type: ignore[arg-type]
+    assert str(info.value).startswith(text)
+
+
+def test_numpy_integers_are_whole_numbers(sc30: sprayarm.Robot) -> None:
+    assert sprayarm.ConstrainedSolver(sc30, max_iterations=np.int64(20)).max_iterations == 20
+
+
+@pytest.mark.parametrize(
+    ("x_target", "q_seed", "q3", "text"),
+    [
+        ("target", "seed", True, "q3: True is not valid; expected a length [m] or None"),
+        ("target", "seed", np.True_, "q3: np.True_ is not valid"),
+        ("target", "seed", False, "q3: False is not valid"),
+        ("target", "seed", "0.6", "q3: '0.6' is not valid"),
+        ("target", "seed", [0.6], "q3: [0.6] is not valid"),
+        ("bools", "seed", 0.6, "x_target:"),
+        ("target", "bool-list", 0.6, "q_seed:"),
+        (
+            "target",
+            "bool-array",
+            0.6,
+            "q_seed: array([False, False, False, False, False, False, False, False]) holds booleans",
+        ),
+        ("masked", "seed", 0.6, "x_target: a masked array with masked entries [2]"),
+        ("target", "masked", 0.6, "q_seed: a masked array with masked entries [0, 7]"),
+    ],
+)
+def test_booleans_and_masked_entries_are_refused(
+    sc30: sprayarm.Robot, x_target: str, q_seed: str, q3: object, text: str
+) -> None:
+    """True was taken as 1.0 (q3=True held telescope 1 at 1 m); a mask was ignored."""
+    target = sc30.task(Q_EQ)
+    targets = {
+        "target": target,
+        "bools": [True, False, True, False, False],
+        "masked": np.ma.masked_array(target, mask=[0, 0, 1, 0, 0]),
+    }
+    seeds = {
+        "seed": Q_EQ + 0.01,
+        "bool-list": [True] + [0.0] * 7,
+        "bool-array": np.zeros(8, dtype=bool),
+        "masked": np.ma.masked_array(Q_EQ, mask=[1, 0, 0, 0, 0, 0, 0, 1]),
+    }
+    solver = sprayarm.ConstrainedSolver(sc30)
+    for _ in range(2):  # the first call compiles nothing new; the second takes the warm path
+        with pytest.raises(sprayarm.InputError) as info:
+            solver.solve(targets[x_target], seeds[q_seed], q3)  # type: ignore[arg-type]
+        assert str(info.value).startswith(text)
+
+
+def test_a_masked_array_without_masked_entries_is_its_data(sc30: sprayarm.Robot) -> None:
+    solver = sprayarm.ConstrainedSolver(sc30)
+    target = sc30.task(Q_EQ)
+    plain = solver.solve(target, Q_EQ + 0.01, 0.6)
+    masked = solver.solve(np.ma.masked_array(target), np.ma.masked_array(Q_EQ + 0.01), 0.6)
+    np.testing.assert_array_equal(masked.q, plain.q)
+
+
+def long_chain_urdf(path: Path, joints: int) -> None:
+    """A planar-ish chain of `joints` revolute joints j1..jN with limits of +-0.1 rad."""
+    parts = ['<robot name="long"><link name="l0"/>']
+    for i in range(1, joints + 1):
+        axis = ("0 0 1", "0 1 0", "1 0 0")[i % 3]
+        parts.append(
+            f'<link name="l{i}"/><joint name="j{i}" type="revolute"><parent link="l{i - 1}"/>'
+            f'<child link="l{i}"/><origin xyz="0.05 0 0.01"/><axis xyz="{axis}"/>'
+            '<limit lower="-0.1" upper="0.1" velocity="1"/></joint>'
+        )
+    parts.append("</robot>")
+    path.write_text("".join(parts), encoding="utf-8")
+
+
+@pytest.mark.parametrize("joints", [8, 53, 54, 64, 70])
+def test_violated_limits_of_long_chains(tmp_path: Path, joints: int) -> None:
+    """The kernel's bit mask of violated joints overflows past 63 joints (j65 and j69
+    came back as j1 and j5) and loses bits past 53 (a float); the names are right for
+    every chain length."""
+    urdf = tmp_path / "long.urdf"
+    long_chain_urdf(urdf, joints)
+    robot = sprayarm.load_robot(urdf)
+    assert robot.n_joints == joints
+    outside = sorted({0, joints - 1, min(joints - 1, 64), min(joints - 1, 68), joints // 2})
+    q = np.zeros(joints)
+    q[outside] = [0.5 if k % 2 else -0.5 for k in range(len(outside))]
+    result = sprayarm.ConstrainedSolver(robot).solve(robot.task(q), q)
+    assert result.converged and result.iterations == 0
+    np.testing.assert_array_equal(result.q, q)
+    assert result.violated_limits == tuple(f"j{k + 1}" for k in outside)
+    assert result.violated_limits == robot.violated_limits(q)
+    inside = sprayarm.ConstrainedSolver(robot).solve(robot.task(np.zeros(joints)), np.zeros(joints))
+    assert inside.violated_limits == ()

@@ -310,3 +310,73 @@ def test_defaults_come_from_the_description(sc30: sprayarm.Robot) -> None:
     np.testing.assert_array_equal(resolver.weights, [37, 78, 100, 39, 25, 25, 12, 9])
     np.testing.assert_array_equal(resolver.gains, [c.gain for c in sc30.redundancy.nullspace_constraints])
     np.testing.assert_array_equal(resolver.drive_joints, [0, 1, 2])
+
+
+# -- garbage the resolver used to take -----------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "x_ref", [np.zeros(0), np.zeros(4), np.zeros(6), np.zeros((5, 1)), [], [0.0] * 4, np.zeros(5, dtype=bool)]
+)
+def test_an_x_ref_of_the_wrong_shape_is_refused(sc30: sprayarm.Robot, x_ref: object) -> None:
+    """x_ref=np.zeros(0) meant "no reference" to the kernel and was taken silently."""
+    resolver = sprayarm.NullSpaceResolver(sc30)
+    for call in (resolver.step, resolver.resolve):
+        with pytest.raises(sprayarm.InputError, match=r"^x_ref: "):
+            call(Q_WORK, np.zeros(5), x_ref=x_ref)
+
+
+@pytest.mark.parametrize(
+    ("q", "xdot", "x_ref", "text"),
+    [
+        (np.ma.masked_array(Q_WORK, mask=[1, 0, 0, 0, 0, 0, 0, 0]), np.zeros(5), None, "q: a masked array"),
+        (Q_WORK, np.ma.masked_array(np.zeros(5), mask=[0, 0, 0, 0, 1]), None, "xdot: a masked array"),
+        (Q_WORK, np.zeros(5), np.ma.masked_array(np.zeros(5), mask=[0, 1, 0, 0, 0]), "x_ref: a masked array"),
+        ([True] * 8, np.zeros(5), None, "q: "),
+        ([*Q_WORK[:7].tolist(), True], np.zeros(5), None, "q: "),
+        (
+            Q_WORK,
+            np.ones(5, dtype=bool),
+            None,
+            "xdot: array([ True,  True,  True,  True,  True]) holds booleans",
+        ),
+        (Q_WORK, [0.1, 0.0, 0.0, False, 0.0], None, "xdot: "),
+        (Q_WORK, np.zeros(5), [7.0, 0.0, 3.0, True, 0.0], "x_ref: "),
+    ],
+)
+def test_booleans_and_masked_entries_are_refused(
+    sc30: sprayarm.Robot, q: object, xdot: object, x_ref: object, text: str
+) -> None:
+    """Booleans were taken as 1.0 and 0.0, and a mask was ignored (once warm, the kernel
+    took a masked array as its data; cold, it raised a bare NumbaTypeError)."""
+    resolver = sprayarm.NullSpaceResolver(sc30)
+    for _ in range(2):
+        for call in (resolver.step, resolver.resolve):
+            with pytest.raises(sprayarm.InputError) as info:
+                call(q, xdot, x_ref=x_ref)
+            assert str(info.value).startswith(text)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [
+        ({"task_feedback_gain": True}, "task_feedback_gain: True is not valid"),
+        ({"task_feedback_gain": "5"}, "task_feedback_gain: '5' is not valid"),
+        ({"task_feedback_gain": 10**400}, "task_feedback_gain: 1000"),
+        ({"weights": [True] * 8}, "weights: "),
+        ({"gains": np.ones(3, dtype=bool)}, "gains: array([ True,  True,  True]) holds booleans"),
+        ({"constraint_motion": ["paper"]}, "constraint_motion: ['paper']"),
+    ],
+)
+def test_bad_options_are_input_errors(sc30: sprayarm.Robot, kwargs: dict[str, object], text: str) -> None:
+    with pytest.raises(sprayarm.InputError) as info:
+        sprayarm.NullSpaceResolver(sc30, **kwargs)  # type: ignore[arg-type]
+    assert str(info.value).startswith(text)
+
+
+def test_a_masked_array_without_masked_entries_gives_the_same_step(sc30: sprayarm.Robot) -> None:
+    resolver = sprayarm.NullSpaceResolver(sc30)
+    xdot = np.array([0.1, 0.0, 0.05, 0.0, 0.0])
+    np.testing.assert_array_equal(
+        resolver.step(np.ma.masked_array(Q_WORK), xdot), resolver.step(Q_WORK, xdot)
+    )

@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba.core.errors import NumbaError
 from numpy.typing import NDArray
 
 from sprayarm import _validate
@@ -58,21 +59,16 @@ class ConstrainedSolver:
         max_step_rad: float = 0.5,
         max_step_m: float = 0.5,
     ) -> None:
-        if not 1 <= int(max_iterations) <= 10_000:
-            raise InputError(f"max_iterations: {max_iterations}; valid: 1 to 10000")
-        for name, value in (
-            ("tolerance", tolerance),
-            ("max_step_rad", max_step_rad),
-            ("max_step_m", max_step_m),
-        ):
-            if not (np.isfinite(value) and value > 0):
-                raise InputError(f"{name}: {value} must be a positive finite number")
+        max_iterations = _validate.whole_number("max_iterations", max_iterations, low=1, high=10_000)
+        tolerance = _validate.real_number("tolerance", tolerance, low=0.0, low_open=True)
+        max_step_rad = _validate.real_number("max_step_rad", max_step_rad, low=0.0, low_open=True, unit="rad")
+        max_step_m = _validate.real_number("max_step_m", max_step_m, low=0.0, low_open=True, unit="m")
         constraints = robot.redundancy.static_constraints
         holds = [c.hold_joint for c in constraints if c.hold_joint >= 0]
         self.robot = robot
         self.hold_joint: int | None = holds[0] if holds else None
-        self.max_iterations = int(max_iterations)
-        self.tolerance = float(tolerance)
+        self.max_iterations = max_iterations
+        self.tolerance = tolerance
         n = robot.n_joints
         coefficients = np.array([c.coefficients for c in constraints]).reshape(len(constraints), n)
         hold_row = next((k for k, c in enumerate(constraints) if c.hold_joint >= 0), -1)
@@ -92,6 +88,9 @@ class ConstrainedSolver:
         self.packed = packed  # read-only: the model, then the solver settings, for the kernels
         self._n = n
         self._names = robot.joint_names
+        # the kernel's mask of violated joints is exact (and zero only without violations)
+        # for chains of up to 53 joints: int64 bits, returned as a float64
+        self._mask_exact = n <= _MASK_BITS
 
     def solve(self, x_target: Any, q_seed: Any, q3: float | None = None) -> IkResult:
         """Solve for x_target [x, y, z, alpha, beta] from q_seed (n,).
@@ -99,13 +98,20 @@ class ConstrainedSolver:
         q3: the value of the held joint (paper eq. 5; telescope 1 on the sc30) [m];
         None keeps its value in q_seed.
         """
-        hold_value = self._default_hold(q_seed, q3) if q3 is None or self.hold_joint is None else q3
+        if q3 is None or self.hold_joint is None:
+            hold_value = self._default_hold(q_seed, q3)
+        elif q3.__class__ in _BOOLS:  # the kernel would take True as 1.0
+            raise InputError(f"q3: {q3!r} is not valid; expected a length [m] or None")
+        else:
+            hold_value = q3
         q = np.empty(self._n)
         try:
+            if x_target.__class__ is not _NDARRAY or q_seed.__class__ is not _NDARRAY:
+                raise TypeError  # lists, masked arrays, ...: checked and converted first
             status, iterations, residual, cos_beta, mask = _newton_kernel(
                 x_target, q_seed, hold_value, self.packed, q
             )
-        except TypeError:
+        except (TypeError, NumbaError):
             status, iterations, residual, cos_beta, mask = self._checked_call(x_target, q_seed, hold_value, q)
         if status != 0.0:
             if status not in _OUTCOMES:
@@ -116,23 +122,28 @@ class ConstrainedSolver:
         near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
         if near_singular:
             reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
-        violated = () if mask == 0.0 else self._violated(int(mask))
+        violated = () if mask == 0.0 and self._mask_exact else self._violated(q)
         return _new_result(
             IkResult, (q, status == 0.0, int(iterations), residual, reason, violated, near_singular)
         )
 
-    def _violated(self, mask: int) -> tuple[str, ...]:
-        return tuple(name for i, name in enumerate(self._names) if mask >> i & 1)
+    def _violated(self, q: FloatArray) -> tuple[str, ...]:
+        """The joints of q outside their limits, compared as the kernel does. The kernel's
+        bit mask says only whether there are any: it holds 53 joints at most (a float)."""
+        lower, upper = self.robot.lower, self.robot.upper
+        return tuple(name for i, name in enumerate(self._names) if not lower[i] <= q[i] <= upper[i])
 
     def _default_hold(self, q_seed: Any, q3: float | None) -> float:
         if self.hold_joint is None:
             if q3 is not None:
                 raise InputError("q3: this robot's description has no held joint (eq. 5); pass None")
             return 0.0
+        if q_seed.__class__ is not _NDARRAY or q_seed.dtype != np.float64 or q_seed.ndim != 1:
+            q_seed = _validate.vector("q_seed", q_seed, self._n)  # lists, masks, ...: checked here
         try:
             return float(q_seed[self.hold_joint])
-        except (TypeError, IndexError, ValueError):
-            return 0.0  # the seed's own check reports the problem
+        except IndexError:
+            return 0.0  # a seed of the wrong length: the kernel's check reports it
 
     def _checked_call(
         self, x_target: Any, q_seed: Any, hold_value: Any, q_out: FloatArray
@@ -141,7 +152,9 @@ class ConstrainedSolver:
         n = self._n
         x_target = _validate.vector("x_target", x_target, 5, what="[x, y, z, alpha, beta] [m, rad]")
         q_seed = _validate.vector("q_seed", q_seed, n)
-        hold_value = _validate.vector("q3", [hold_value], 1)[0]
+        hold_value = _validate.real_number(
+            "q3", hold_value, low=-_validate.MAX_MAGNITUDE, high=_validate.MAX_MAGNITUDE, unit="m"
+        )
         if abs(x_target[4]) > np.pi / 2:
             raise InputError(f"x_target: beta = {x_target[4]!r} rad is outside [-pi/2, pi/2]")
         result: tuple[float, float, float, float, float] = _newton_kernel(
@@ -153,6 +166,9 @@ class ConstrainedSolver:
 
 
 _newton_kernel = kernels.newton_kernel
+_NDARRAY = np.ndarray  # the kernel's fast path takes plain arrays only
+_BOOLS: frozenset[type] = frozenset((bool, np.bool_))
+_MASK_BITS = 53  # joints whose limit bits a float64 holds exactly
 _OUTCOMES = frozenset(
     float(code) for code in (status_codes.OK, kernels.SINGULAR, kernels.MAX_ITERATIONS, kernels.STALLED)
 )

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+from numba.core.errors import NumbaError
 from numpy.typing import NDArray
 
 from sprayarm import _validate
@@ -42,7 +43,19 @@ FloatArray = NDArray[np.float64]
 ConstraintMotion = Literal["paper", "exact"]
 _NO_REFERENCE = np.zeros(0)  # an empty x_ref tells the kernel: no task feedback
 _step_kernel = kernels.nullspace_step_kernel
+_NDARRAY = np.ndarray  # the kernel's fast path takes plain arrays only
 _INPUT_ERRORS = (status_codes.BAD_LENGTH, status_codes.NOT_FINITE)
+
+
+def _plain_arrays(q: Any, xdot: Any, x_ref: Any) -> bool:
+    """True for plain ndarrays (not lists, not subclasses such as masked arrays) and an
+    x_ref that is None or of shape (5,): what the kernel may take unchecked."""
+    return (
+        q.__class__ is _NDARRAY
+        and xdot.__class__ is _NDARRAY
+        and (x_ref is None or (x_ref.__class__ is _NDARRAY and x_ref.shape == (5,)))
+    )
+
 
 STATUS_TEXT = {
     status_codes.OK: "ok",
@@ -92,15 +105,15 @@ class NullSpaceResolver:
         gains = _validate.vector(
             "gains", gains, m, what=f"one per null-space constraint {[c.name for c in constraints]}"
         )
-        if constraint_motion not in ("paper", "exact"):
+        if not isinstance(constraint_motion, str) or constraint_motion not in ("paper", "exact"):
             raise InputError(f"constraint_motion: {constraint_motion!r}; valid: 'paper', 'exact'")
         if constraint_motion == "exact" and (gains < 0).any():
             raise InputError(f"gains: {gains.tolist()} must be >= 0 with exact motion (decay rates [1/s])")
         if task_feedback_gain is None:
             task_feedback_gain = redundancy.task_feedback_gain
-        feedback = _validate.vector("task_feedback_gain", [task_feedback_gain], 1)[0]
-        if feedback < 0:
-            raise InputError(f"task_feedback_gain: {feedback} must be >= 0 [1/s]")
+        feedback = _validate.real_number(
+            "task_feedback_gain", task_feedback_gain, low=0.0, high=_validate.MAX_MAGNITUDE, unit="1/s"
+        )
         self.robot = robot
         self.weights = weights
         self.gains = gains
@@ -127,11 +140,14 @@ class NullSpaceResolver:
         qdot = np.empty(self._n)
         ref = _NO_REFERENCE if x_ref is None else x_ref
         try:
-            status = _step_kernel(q, xdot, ref, self.packed, qdot)
-        except TypeError:
+            if _plain_arrays(q, xdot, x_ref):
+                status = _step_kernel(q, xdot, ref, self.packed, qdot)
+            else:
+                raise TypeError  # lists, masked arrays, a wrong x_ref, ...: checked first
+        except (TypeError, NumbaError):
             q = _validate.vector("q", q, self._n)
             xdot = _validate.vector("xdot", xdot, 5, what="task velocity [m/s, rad/s]")
-            if x_ref is not None:
+            if x_ref is not None:  # an empty x_ref would mean "no reference" to the kernel
                 ref = _validate.vector("x_ref", ref, 5, what="[x, y, z, alpha, beta]")
             status = _step_kernel(q, xdot, ref, self.packed, qdot)
         if status % 10 in _INPUT_ERRORS:
@@ -150,16 +166,19 @@ class NullSpaceResolver:
 
         Without x_ref exactly eq. (10) with (16); with x_ref the task-error feedback is
         added. At a singular Jacobian the result is zero (hold); `resolve` says so.
-        Raises InputError for wrong shapes or non-finite values.
+        Raises InputError for wrong shapes (also an x_ref that is not (5,)), non-finite
+        values, booleans and masked arrays.
         """
-        qdot = np.empty(self._n)
-        try:  # the fast path: arrays of the right type; the kernel checks the values
-            status = _step_kernel(q, xdot, _NO_REFERENCE if x_ref is None else x_ref, self.packed, qdot)
-        except TypeError:
-            return self._call(q, xdot, x_ref)[0]
-        if status and status % 10 in _INPUT_ERRORS:
-            return self._call(q, xdot, x_ref)[0]  # raises with the precise message
-        return qdot
+        if x_ref is None and q.__class__ is _NDARRAY and xdot.__class__ is _NDARRAY:
+            qdot = np.empty(self._n)
+            try:  # the fast path: plain arrays of the right type; the kernel checks the values
+                status = _step_kernel(q, xdot, _NO_REFERENCE, self.packed, qdot)
+            except TypeError:
+                return self._call(q, xdot, None)[0]
+            if status and status % 10 in _INPUT_ERRORS:
+                return self._call(q, xdot, None)[0]  # raises with the precise message
+            return qdot
+        return self._call(q, xdot, x_ref)[0]  # lists, subclasses, x_ref: checked on the way
 
     def resolve(self, q: Any, xdot: Any, *, x_ref: Any = None) -> StepResult:
         """Like `step`, with the status of the step."""
