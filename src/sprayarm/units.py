@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import re
 
+from sprayarm._validate import shown
 from sprayarm.errors import UnitError
 
 #: unit -> factor to SI, per dimension
@@ -31,20 +32,21 @@ def parse_quantity(value: object, dimension: str) -> float:
     units = UNITS[dimension]
     valid = ", ".join(units)
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise UnitError(f"{value!r} is not a quantity; write a number and a unit ({valid})")
+        raise UnitError(f"{shown(value)} is not a quantity; write a number and a unit ({valid})")
     if not isinstance(value, str):
         raise UnitError(
-            f"{value!r} has no unit; write it with one of: {valid} (e.g. '{value} {next(iter(units))}')"
+            f"{shown(value)} has no unit; write it with one of: {valid}"
+            f" (e.g. '{shown(value, 20)} {next(iter(units))}')"
         )
     match = _QUANTITY.match(value)
     if not match:
-        raise UnitError(f"{value!r} is not 'number unit'; units for a {dimension}: {valid}")
+        raise UnitError(f"{shown(value)} is not 'number unit'; units for a {dimension}: {valid}")
     number, unit = float(match.group(1)), match.group(2)
     if unit not in units:
         other = [d for d, table in UNITS.items() if unit in table]
         hint = f" ('{unit}' is a unit of {other[0]})" if other else ""
-        raise UnitError(f"unit '{unit}' is not valid for a {dimension}{hint}; valid: {valid}")
+        raise UnitError(f"unit '{shown(unit)[1:-1]}' is not valid for a {dimension}{hint}; valid: {valid}")
     result = number * units[unit]
     if not math.isfinite(result):
-        raise UnitError(f"{value!r} is not finite")
+        raise UnitError(f"{shown(value)} is not finite")
     return result

@@ -20,6 +20,7 @@ line and the field. docs/scenarios.md lists every key.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,12 +29,161 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 
-from sprayarm.errors import ScenarioError, UnitError
+from sprayarm import _validate
+from sprayarm.errors import InputError, ScenarioError, UnitError
 from sprayarm.plan import paths
 from sprayarm.units import parse_quantity
 
 FORMAT = "sprayarm-scenario/1"
 Method = Literal["nullspace", "constrained"]
+
+# -- valid ranges ---------------------------------------------------------------------------
+
+#: unit in which a dimension's range is shown to the writer of a file: (unit, its SI value)
+_SHOWN_UNIT = {
+    "length": ("m", 1.0),
+    "speed": ("m/s", 1.0),
+    "angle": ("deg", math.pi / 180.0),
+    "angular_speed": ("deg/s", math.pi / 180.0),
+    "time": ("s", 1.0),
+    "frequency": ("Hz", 1.0),
+    "flow": ("m3/h", 1.0 / 3600.0),
+    "thickness": ("mm", 1e-3),
+    "": ("", 1.0),
+}
+_SI_UNIT = {"angle": "rad", "angular_speed": "rad/s", "flow": "m3/s", "thickness": "m"}
+_NOUN = {"": "a number", "angle": "an angle", "angular_speed": "an angular speed"}
+
+
+@dataclass(frozen=True)
+class _Limits:
+    """The valid values of a field [SI]: low to high, each end open or closed."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        above = self.low < value if self.low_open else self.low <= value
+        below = value < self.high if self.high_open else value <= self.high
+        return math.isfinite(value) and above and below
+
+    def describe(self, dimension: str, *, si: bool = False) -> str:
+        """'a speed > 0 and <= 5 m/s', in the unit of the file (or SI)."""
+        unit, factor = _SHOWN_UNIT[dimension]
+        if si:
+            unit, factor = _SI_UNIT.get(dimension, unit), 1.0
+        noun = _NOUN.get(dimension, f"a {dimension}")
+        suffix = f" {unit}" if unit else ""
+        low, high = self.low / factor, self.high / factor
+        if high == math.inf:
+            return f"{noun} {'>' if self.low_open else '>='} {low:g}{suffix}"
+        if not (self.low_open or self.high_open):
+            return f"{noun} from {low:g} to {high:g}{suffix}"
+        above = ">" if self.low_open else ">="
+        below = "<" if self.high_open else "<="
+        return f"{noun} {above} {low:g} and {below} {high:g}{suffix}"
+
+
+_POSITION = _Limits(-1e4, 1e4)  # [m]: stations and coordinates in the vehicle frame
+_ANGLE = _Limits(-2.0 * math.pi, 2.0 * math.pi)  # [rad]: wall angles, alpha
+_BETA = _Limits(-math.pi / 2.0, math.pi / 2.0)  # [rad]: the jet's beta (paper eq. 2)
+_PATH_SPEED = _Limits(0.0, 5.0, low_open=True)  # [m/s]
+_PATH_STAND_OFF = _Limits(0.0, 10.0, low_open=True)  # [m]
+_SEED = (0, 2**63 - 1)  # random seeds: whole numbers
+MAX_PATH_S = 3600.0  # the longest programmed path (line, arc, raster) at its speed [s]
+
+# attribute: (field in the file, dimension, valid values)
+_FieldTable = dict[str, tuple[str, str, _Limits]]
+_SCAN_FIELDS: _FieldTable = {
+    "scan_station_step_m": ("scan.station_step", "length", _Limits(0.005, 2.0)),
+    "scan_angle_step_rad": ("scan.angle_step", "angle", _Limits(0.01, math.pi)),
+    "dust_dropout": ("scan.dust_dropout", "", _Limits(0.0, 0.9)),
+    "cell_m": ("cell", "length", _Limits(0.02, 1.0)),
+}
+_BOUNDS_FIELDS: _FieldTable = {
+    "station_from_m": ("station_from", "length", _POSITION),
+    "station_to_m": ("station_to", "length", _POSITION),
+    "from_rad": ("from", "angle", _ANGLE),
+    "to_rad": ("to", "angle", _ANGLE),
+}
+_AREA_FIELDS: _FieldTable = {
+    **_BOUNDS_FIELDS,
+    "thickness_m": ("thickness", "thickness", _Limits(1e-3, 1.0)),
+    "flow_m3s": ("flow", "flow", _Limits(1e-5, 0.1)),
+    "stand_off_m": ("stand_off", "length", _Limits(0.3, 5.0)),
+    "spacing_m": ("spacing", "length", _Limits(0.0, 5.0, low_open=True)),
+    "overlap_m": ("overlap", "length", _Limits(0.0, 5.0)),
+    "clearance_m": ("clearance", "length", _Limits(0.0, 5.0)),
+    "max_speed_m_s": ("max_speed", "speed", _Limits(0.01, 5.0)),
+    "scan_margin_m": ("scan.margin", "length", _Limits(0.0, 10.0)),
+    **_SCAN_FIELDS,
+}
+_AUTOMATIC_FIELDS: _FieldTable = {
+    **_BOUNDS_FIELDS,
+    "start_station_m": ("start.station", "length", _POSITION),
+    "start_angle_rad": ("start.angle", "angle", _ANGLE),
+    "stand_off_m": ("stand_off", "length", _Limits(0.3, 5.0)),
+    "max_speed_m_s": ("max_speed", "speed", _Limits(0.01, 2.0)),
+    "deadband": ("deadband", "", _Limits(0.0, 0.9)),
+    "timeout_s": ("timeout", "time", _Limits(0.001, 10.0)),
+    "flow_m3s": ("flow", "flow", _Limits(1e-5, 0.1)),
+    "thickness_m": ("thickness", "thickness", _Limits(1e-3, 1.0)),
+    **_SCAN_FIELDS,
+}
+_STREAM_FIELDS: _FieldTable = {
+    "max_linear_speed_m_s": ("max_linear_speed", "speed", _Limits(0.0, 10.0, low_open=True)),
+    "max_angular_speed_rad_s": ("max_angular_speed", "angular_speed", _Limits(0.0, 10.0, low_open=True)),
+    "max_tcp_speed_m_s": ("max_tcp_speed", "speed", _Limits(0.0, 10.0, low_open=True)),
+    "deadband": ("deadband", "", _Limits(0.0, 1.0, high_open=True)),
+    "timeout_s": ("timeout", "time", _Limits(0.001, 10.0)),
+}
+_TUNNEL_FIELDS: _FieldTable = {
+    "start_station_m": ("stations.from", "length", _POSITION),
+    "face_station_m": ("stations.to", "length", _POSITION),
+    "roughness_rms_m": ("roughness.rms", "length", _Limits(0.0, 2.0)),
+    "roughness_mean_m": ("roughness.mean", "length", _Limits(-2.0, 2.0)),
+    "correlation_length_m": ("roughness.correlation_length", "length", _Limits(0.01, 100.0)),
+    "mesh_spacing_m": ("mesh_spacing", "length", _Limits(0.01, 2.0)),
+}
+_PROFILE_SIZE = {  # kind: the two sizes of profile_size_m, as in the file
+    "circular": (("diameter", _Limits(0.0, 100.0, low_open=True)), ("centre_height", _Limits(-100.0, 100.0))),
+    "horseshoe": (
+        ("width", _Limits(0.0, 100.0, low_open=True)),
+        ("wall_height", _Limits(0.0, 100.0, low_open=True)),
+    ),
+}
+_SCENARIO_FIELDS: _FieldTable = {
+    "control_rate_hz": ("control_rate", "frequency", _Limits(10.0, 100_000.0)),
+    "q3_start_m": ("start.q3", "length", _Limits(-100.0, 100.0)),
+    "servo_gain": ("servo_gain", "", _Limits(0.0, 1000.0)),
+    "settle_s": ("settle", "time", _Limits(0.0, 3600.0)),
+}
+_WALL_FIELDS: _FieldTable = {
+    "radius_m": ("wall.radius", "length", _Limits(0.5, 100.0)),
+    "centre_height_m": ("wall.centre_height", "length", _Limits(-100.0, 100.0)),
+}
+
+
+def _check_fields(spec: object, table: _FieldTable, prefix: str = "trajectory.") -> None:
+    """Each attribute of `spec` in `table` (None: not given) within its range; raises
+    ScenarioError naming the attribute and the field of the file."""
+    for attribute, (key, dimension, limits) in table.items():
+        value = getattr(spec, attribute)
+        if value is None:
+            continue
+        real = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+        if not (real and limits.contains(float(value))):
+            raise ScenarioError(
+                f"{prefix}{key} ({attribute}): {value!r} is not valid; expected"
+                f" {limits.describe(dimension, si=True)}"
+            )
+
+
+def _check_whole(name: str, value: object, low: int, high: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ScenarioError(f"{name}: {value!r} is not valid; expected a whole number from {low} to {high}")
 
 
 @dataclass(frozen=True)
@@ -112,6 +262,7 @@ class AreaPath:
     kind: Literal["area"] = "area"
 
     def __post_init__(self) -> None:
+        _check_fields(self, _AREA_FIELDS)
         if not self.station_from_m < self.station_to_m:
             raise ScenarioError(
                 f"trajectory.station_from {self.station_from_m!r} m must be less than"
@@ -119,19 +270,6 @@ class AreaPath:
             )
         if not self.from_rad < self.to_rad:
             raise ScenarioError(f"trajectory.from {self.from_rad!r} rad must be less than to {self.to_rad!r}")
-        checks = (
-            ("thickness", self.thickness_m, 1e-3, 1.0, "m"),
-            ("flow", self.flow_m3s, 1e-5, 0.1, "m3/s"),
-            ("stand_off", self.stand_off_m, 0.3, 5.0, "m"),
-            ("max_speed", self.max_speed_m_s, 0.01, 5.0, "m/s"),
-            ("scan.station_step", self.scan_station_step_m, 0.005, 2.0, "m"),
-            ("scan.angle_step", self.scan_angle_step_rad, 0.01, math.pi, "rad"),
-            ("scan.dust_dropout", self.dust_dropout, 0.0, 0.9, ""),
-            ("cell", self.cell_m, 0.02, 1.0, "m"),
-        )
-        for name, value, low, high, unit in checks:
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ScenarioError(f"trajectory.{name}: {value!r} is outside [{low:g}, {high:g}] {unit}")
 
 
 @dataclass(frozen=True)
@@ -163,27 +301,12 @@ class AutomaticPath:
     kind: Literal["automatic"] = "automatic"
 
     def __post_init__(self) -> None:
+        _check_fields(self, _AUTOMATIC_FIELDS)
         if not (self.station_from_m < self.station_to_m and self.from_rad < self.to_rad):
             raise ScenarioError(
                 f"trajectory: the scanned area {self.station_from_m!r}..{self.station_to_m!r} m,"
                 f" {self.from_rad!r}..{self.to_rad!r} rad: each 'from' must be less than its 'to'"
             )
-        checks: list[tuple[str, float, float, float, str]] = [
-            ("stand_off", self.stand_off_m, 0.3, 5.0, "m"),
-            ("max_speed", self.max_speed_m_s, 0.01, 2.0, "m/s"),
-            ("deadband", self.deadband, 0.0, 0.9, ""),
-            ("timeout", self.timeout_s, 0.001, 10.0, "s"),
-            ("thickness", self.thickness_m, 1e-3, 1.0, "m"),
-            ("scan.station_step", self.scan_station_step_m, 0.005, 2.0, "m"),
-            ("scan.angle_step", self.scan_angle_step_rad, 0.01, math.pi, "rad"),
-            ("scan.dust_dropout", self.dust_dropout, 0.0, 0.9, ""),
-            ("cell", self.cell_m, 0.02, 1.0, "m"),
-        ]
-        if self.flow_m3s is not None:
-            checks.append(("flow", self.flow_m3s, 1e-5, 0.1, "m3/s"))
-        for name, value, low, high, unit in checks:
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ScenarioError(f"trajectory.{name}: {value!r} is outside [{low:g}, {high:g}] {unit}")
 
 
 @dataclass(frozen=True)
@@ -205,6 +328,54 @@ class TunnelSpec:
     # wet, dark patches the scanner gets no return from: (station_from, station_to,
     # angle_from, angle_to) [m, rad], angles from the crown towards +y
     wet_patches: tuple[tuple[float, float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        _check_fields(self, _TUNNEL_FIELDS, "tunnel.")
+        _check_whole("tunnel.roughness.seed (roughness_seed)", self.roughness_seed, *_SEED)
+        if not self.face_station_m - self.start_station_m >= 0.1:
+            raise ScenarioError(
+                f"tunnel.stations: {self.start_station_m!r} to {self.face_station_m!r} m is not valid;"
+                " expected the face at least 0.1 m beyond the start"
+            )
+        if self.profile_file is None:
+            _check_profile(self.profile, self.profile_size_m)
+        for k, box in enumerate(self.wet_patches):
+            inside = len(box) == 4 and all(
+                limits.contains(v)
+                for v, limits in zip(box, (_POSITION, _POSITION, _ANGLE, _ANGLE), strict=True)
+            )
+            if not (inside and box[0] < box[1] and box[2] < box[3]):
+                raise ScenarioError(
+                    f"tunnel.wet_patches[{k}]: {box!r} is not valid; expected (station_from, station_to,"
+                    " angle_from, angle_to) [m, rad], each 'from' less than its 'to'"
+                )
+
+
+def _check_profile(profile: str, size: tuple[float, float] | None) -> None:
+    """A T-profile name, or "circular" or "horseshoe" with its two sizes [m]."""
+    from sprayarm.tunnel.profile import T_PROFILES
+
+    if profile in _PROFILE_SIZE:
+        (first, first_limits), (second, second_limits) = _PROFILE_SIZE[profile]
+        if size is None or len(size) != 2:
+            raise ScenarioError(
+                f"tunnel.profile: {profile!r} needs profile_size_m = ({first}, {second}) [m]; got {size!r}"
+            )
+        for name, value, limits in ((first, size[0], first_limits), (second, size[1], second_limits)):
+            if not limits.contains(value):
+                raise ScenarioError(
+                    f"tunnel.profile.{name}: {value!r} is not valid; expected {limits.describe('length')}"
+                )
+        if profile == "circular" and not abs(size[1]) < size[0] / 2.0:
+            raise ScenarioError(
+                f"tunnel.profile.centre_height: {size[1]!r} m is not valid; expected the road (z = 0) to cut"
+                f" the circle: |centre_height| < diameter / 2 = {size[0] / 2.0:g} m"
+            )
+    elif profile not in T_PROFILES:
+        raise ScenarioError(
+            f"tunnel.profile: {profile!r} is not valid; valid: {', '.join(T_PROFILES)}, circular, horseshoe"
+            " or a .csv profile file"
+        )
 
 
 PathSpec = LinePath | ArcPath | RasterPath | StreamPath | AreaPath | AutomaticPath
@@ -231,9 +402,18 @@ class Event:
 
     def __post_init__(self) -> None:
         if self.action not in ACTIONS:
-            raise ScenarioError(f"event action {self.action!r}; valid: {', '.join(ACTIONS)}")
-        if not (math.isfinite(self.at_s) and self.at_s >= 0):
-            raise ScenarioError(f"event time {self.at_s!r} must be finite and >= 0")
+            raise ScenarioError(f"event action: {self.action!r} is not valid; valid: {', '.join(ACTIONS)}")
+        if (
+            isinstance(self.at_s, bool)
+            or not isinstance(self.at_s, (int, float))
+            or not _EVENT_TIME.contains(self.at_s)
+        ):
+            raise ScenarioError(
+                f"event at_s: {self.at_s!r} is not valid; expected {_EVENT_TIME.describe('time')}"
+            )
+
+
+_EVENT_TIME = _Limits(0.0, math.inf)  # [s]
 
 
 @dataclass(frozen=True)
@@ -255,24 +435,35 @@ class Scenario:
     settle_s: float = 0.5  # time at the start pose before the path starts
     description: str = ""
     tunnel: TunnelSpec = field(default_factory=TunnelSpec)  # the rock wall of an area run
+    # where the scenario was read: "FILE: line N" of its trajectory ("" when built in
+    # Python), so that an error building the path names it
+    source: str = field(default="", repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.method not in ("nullspace", "constrained"):
-            raise ScenarioError(f"method: {self.method!r}; valid: 'nullspace', 'constrained'")
+            raise ScenarioError(f"method: {self.method!r} is not valid; valid: 'nullspace', 'constrained'")
         if self.constraint_motion not in ("paper", "exact"):
-            raise ScenarioError(f"constraint_motion: {self.constraint_motion!r}; valid: 'paper', 'exact'")
-        checks = (
-            ("control_rate_hz", self.control_rate_hz, 10.0, 100_000.0),
-            ("plant_substeps", self.plant_substeps, 1, 1000),
-            ("servo_gain", self.servo_gain, 0.0, 1000.0),
-            ("settle_s", self.settle_s, 0.0, 3600.0),
-        )
-        for name, value, low, high in checks:
-            if not (math.isfinite(value) and low <= value <= high):
-                raise ScenarioError(f"{name}: {value!r} is outside [{low}, {high}]")
+            raise ScenarioError(
+                f"constraint_motion: {self.constraint_motion!r} is not valid; valid: 'paper', 'exact'"
+            )
+        _check_fields(self, _SCENARIO_FIELDS, "")
+        _check_fields(self.wall, _WALL_FIELDS, "")
+        _check_whole("plant_substeps", self.plant_substeps, 1, 1000)
+        _check_whole("seed", self.seed, *_SEED)
 
     def path_table(self) -> paths.PathTable:
-        """The sampled path of this scenario."""
+        """The sampled path of this scenario. Bad values raise InputError; ScenarioError
+        naming the file and line of the trajectory for a scenario read from a file."""
+        if not self.source:
+            return self._path_table()
+        try:
+            return self._path_table()
+        except ScenarioError:
+            raise
+        except InputError as err:
+            raise ScenarioError(f"{self.source}: trajectory: {err}") from None
+
+    def _path_table(self) -> paths.PathTable:
         spec = self.trajectory
         if isinstance(spec, AreaPath | AutomaticPath):
             raise ScenarioError(
@@ -322,33 +513,50 @@ class Scenario:
 
 
 class _Reader:
-    """Values of a composed YAML document with the line of every key."""
+    """Values of a composed YAML document with the line of every key. Each problem is a
+    ScenarioError "FILE: line N: FIELD: VALUE is not valid; expected ..."."""
 
     def __init__(self, path: Path, text: str) -> None:
         self.path = path
         try:
-            root = yaml.compose(text, Loader=yaml.SafeLoader)
-        except yaml.YAMLError as err:
-            raise ScenarioError(f"{path}: not valid YAML: {str(err).replace(chr(10), ' ')}") from err
+            root = _validate.compose_yaml(text)
+        except _validate.FileReadError as problem:
+            raise ScenarioError(f"{path}: line {max(problem.line, 1)}: {problem.problem}") from None
         if not isinstance(root, yaml.MappingNode):
             raise ScenarioError(f"{path}: line 1: the scenario must be a mapping of keys")
         self.root = root
 
+    def where(self, node: yaml.Node) -> str:
+        return f"{self.path}: line {node.start_mark.line + 1}"
+
     def fail(self, node: yaml.Node, field_name: str, problem: str) -> ScenarioError:
-        return ScenarioError(f"{self.path}: line {node.start_mark.line + 1}: {field_name}: {problem}")
+        return ScenarioError(f"{self.where(node)}: {field_name}: {problem}")
+
+    @staticmethod
+    def text(node: yaml.Node) -> str:
+        """The value as written (shortened), for a message."""
+        if isinstance(node, yaml.ScalarNode):
+            return _validate.shorten(str(node.value)) if node.value else "''"
+        return "a list" if isinstance(node, yaml.SequenceNode) else "a mapping"
 
     def mapping(
         self, node: yaml.Node, where: str, required: set[str], optional: set[str]
     ) -> dict[str, yaml.Node]:
         if not isinstance(node, yaml.MappingNode):
-            raise self.fail(node, where, "expected a mapping of keys")
+            raise self.fail(
+                node, where or "scenario", f"{self.text(node)} is not valid; expected a mapping of keys"
+            )
         out: dict[str, yaml.Node] = {}
         for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise self.fail(key_node, where or "scenario", f"{self.text(key_node)} is not valid as a key")
             key = str(key_node.value)
             name = f"{where}.{key}" if where else key
             if key not in required | optional:
                 raise self.fail(
-                    key_node, name, f"unknown key; valid here: {', '.join(sorted(required | optional))}"
+                    key_node,
+                    _validate.shorten(name),
+                    f"unknown key; valid here: {', '.join(sorted(required | optional))}",
                 )
             if key in out:
                 raise self.fail(key_node, name, "given twice")
@@ -360,281 +568,454 @@ class _Reader:
 
     def scalar(self, node: yaml.Node, name: str) -> Any:
         if not isinstance(node, yaml.ScalarNode):
-            raise self.fail(node, name, "expected a single value")
-        return yaml.safe_load(yaml.serialize(node))
-
-    def quantity(self, node: yaml.Node, name: str, dimension: str) -> float:
+            raise self.fail(node, name, f"{self.text(node)} is not valid; expected a single value")
         try:
-            return parse_quantity(self.scalar(node, name), dimension)
+            return yaml.constructor.SafeConstructor().construct_object(node, deep=True)
+        except (yaml.YAMLError, ValueError, OverflowError) as err:  # e.g. a bad !!timestamp
+            problem = getattr(err, "problem", None) or str(err)
+            raise self.fail(node, name, f"{self.text(node)} is not valid ({problem})") from None
+
+    def quantity(self, node: yaml.Node, name: str, dimension: str, limits: _Limits | None = None) -> float:
+        try:
+            value = parse_quantity(self.scalar(node, name), dimension)
         except UnitError as err:
             raise self.fail(node, name, str(err)) from None
+        if limits is not None and not limits.contains(value):
+            raise self.fail(
+                node, name, f"{self.text(node)} is not valid; expected {limits.describe(dimension)}"
+            )
+        return value
 
-    def number(self, node: yaml.Node, name: str, *, integer: bool = False) -> float:
+    def number(self, node: yaml.Node, name: str, limits: _Limits) -> float:
+        """A bare number (no unit) within limits."""
         value = self.scalar(node, name)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise self.fail(node, name, f"{value!r} is not a finite number")
-        if integer and value != int(value):
-            raise self.fail(node, name, f"{value!r} is not a whole number")
-        return float(value)
+        expected = f"{self.text(node)} is not valid; expected {limits.describe('')}"
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.fail(node, name, expected)
+        try:
+            number = float(value)
+        except OverflowError:
+            raise self.fail(node, name, expected) from None
+        if not limits.contains(number):
+            raise self.fail(node, name, expected)
+        return number
+
+    def whole(self, node: yaml.Node, name: str, low: int, high: int) -> int:
+        """A whole number from low to high (4.0 counts as 4)."""
+        value = self.scalar(node, name)
+        expected = f"{self.text(node)} is not valid; expected a whole number from {low} to {high}"
+        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+            raise self.fail(node, name, expected)
+        return value
 
     def choice(self, node: yaml.Node, name: str, valid: tuple[str, ...]) -> str:
         value = self.scalar(node, name)
-        if value not in valid:
-            raise self.fail(node, name, f"{value!r}; valid: {', '.join(valid)}")
-        return str(value)
+        if not isinstance(value, str) or value not in valid:
+            raise self.fail(node, name, f"{self.text(node)} is not valid; valid: {', '.join(valid)}")
+        return value
+
+    def name(self, node: yaml.Node, name: str) -> str:
+        """A text (a name, a description)."""
+        return str(self.scalar(node, name))
+
+    def file(self, node: yaml.Node, name: str, what: str, *, directory: bool = False) -> Path:
+        """A file (or a directory) that exists, relative to the scenario file."""
+        value = self.scalar(node, name)
+        expected = f"expected {what}, relative to the scenario file"
+        if not isinstance(value, str):
+            raise self.fail(node, name, f"{self.text(node)} is not valid; {expected}")
+        try:
+            _validate.check_path(value, name)
+        except InputError:
+            raise self.fail(node, name, f"{self.text(node)} is not valid; {expected}") from None
+        path = self.path.parent / value
+        try:
+            found = path.is_file() or (directory and path.is_dir())
+        except OSError as err:
+            raise self.fail(
+                node, name, f"{self.text(node)} cannot be read ({err.strerror}); {expected}"
+            ) from None
+        if not found:
+            raise self.fail(node, name, f"{self.text(node)} is not valid: {path} does not exist; {expected}")
+        return path
+
+    def field(
+        self, node: yaml.Node, table: _FieldTable, attribute: str, prefix: str = "trajectory."
+    ) -> float:
+        """The value of `attribute` of a field table, checked against its range."""
+        key, dimension, limits = table[attribute]
+        if dimension:
+            return self.quantity(node, prefix + key, dimension, limits)
+        return self.number(node, prefix + key, limits)
+
+    def ordered(
+        self, low: yaml.Node, high: yaml.Node, low_name: str, high_name: str, values: tuple[float, float]
+    ) -> None:
+        """values[0] < values[1], else an error at `high`."""
+        if not values[0] < values[1]:
+            raise self.fail(
+                high,
+                high_name,
+                f"{self.text(high)} is not valid; expected more than {low_name} ({self.text(low)})",
+            )
 
 
-_POSE_KEYS = {"x": "length", "y": "length", "z": "length", "alpha": "angle", "beta": "angle"}
+_POSE_KEYS = {"x": ("length", _POSITION), "y": ("length", _POSITION), "z": ("length", _POSITION)}
+_POSE_KEYS |= {"alpha": ("angle", _ANGLE), "beta": ("angle", _BETA)}
 
 
 def _pose(reader: _Reader, node: yaml.Node, name: str) -> tuple[float, float, float, float, float]:
     fields = reader.mapping(node, name, set(_POSE_KEYS), set())
-    x, y, z, alpha, beta = (reader.quantity(fields[k], f"{name}.{k}", d) for k, d in _POSE_KEYS.items())
+    x, y, z, alpha, beta = (
+        reader.quantity(fields[k], f"{name}.{k}", d, lim) for k, (d, lim) in _POSE_KEYS.items()
+    )
     return (x, y, z, alpha, beta)
 
 
-def _trajectory(reader: _Reader, node: yaml.Node) -> PathSpec:
+def _trajectory(reader: _Reader, node: yaml.Node, wall: paths.Wall) -> PathSpec:
     if not isinstance(node, yaml.MappingNode):
-        raise reader.fail(node, "trajectory", "expected a mapping with a kind")
-    kinds = {str(k.value): v for k, v in node.value}
+        raise reader.fail(
+            node, "trajectory", f"{reader.text(node)} is not valid; expected a mapping with a kind"
+        )
+    kinds = {str(k.value): v for k, v in node.value if isinstance(k, yaml.ScalarNode)}
     if "kind" not in kinds:
         raise reader.fail(node, "trajectory", "missing field(s): kind")
     kind = reader.choice(
         kinds["kind"], "trajectory.kind", ("line", "arc", "raster", "stream", "area", "automatic")
     )
-    q = reader.quantity
     if kind == "area":
         return _area(reader, node)
     if kind == "automatic":
         return _automatic(reader, node)
     if kind == "stream":
-        optional = {"frame", "max_linear_speed", "max_angular_speed", "max_tcp_speed", "deadband", "timeout"}
-        f = reader.mapping(node, "trajectory", {"kind", "file", "start"}, optional)
-        values: dict[str, Any] = {
-            "file": reader.path.parent / str(reader.scalar(f["file"], "trajectory.file")),
-            "start": _pose(reader, f["start"], "trajectory.start"),
-        }
-        if "frame" in f:
-            values["frame"] = reader.choice(f["frame"], "trajectory.frame", ("vehicle", "nozzle"))
-        for key, dimension in (
-            ("max_linear_speed", "speed"),
-            ("max_angular_speed", "angular_speed"),
-            ("max_tcp_speed", "speed"),
-            ("timeout", "time"),
-        ):
-            if key in f:
-                suffix = {"speed": "_m_s", "angular_speed": "_rad_s", "time": "_s"}[dimension]
-                values[key + suffix] = q(f[key], f"trajectory.{key}", dimension)
-        if "deadband" in f:
-            values["deadband"] = reader.number(f["deadband"], "trajectory.deadband")
-        return StreamPath(**values)
+        return _stream(reader, node)
+    spec = _programmed(reader, node, kind, wall)
+    duration = _path_duration_s(spec, wall)
+    if not duration <= MAX_PATH_S:
+        raise reader.fail(
+            node,
+            "trajectory",
+            f"the {kind} would take about {duration:.3g} s; expected at most {MAX_PATH_S:g} s"
+            " (a higher speed or a shorter path)",
+        )
+    return spec
+
+
+def _stream(reader: _Reader, node: yaml.Node) -> StreamPath:
+    optional = {"frame", "max_linear_speed", "max_angular_speed", "max_tcp_speed", "deadband", "timeout"}
+    f = reader.mapping(node, "trajectory", {"kind", "file", "start"}, optional)
+    values: dict[str, Any] = {
+        "file": reader.file(f["file"], "trajectory.file", "a recorded stream (CSV)"),
+        "start": _pose(reader, f["start"], "trajectory.start"),
+    }
+    if "frame" in f:
+        values["frame"] = reader.choice(f["frame"], "trajectory.frame", ("vehicle", "nozzle"))
+    for attribute, (key, _, _) in _STREAM_FIELDS.items():
+        if key in f:
+            values[attribute] = reader.field(f[key], _STREAM_FIELDS, attribute)
+    return StreamPath(**values)
+
+
+def _programmed(
+    reader: _Reader, node: yaml.Node, kind: str, wall: paths.Wall
+) -> LinePath | ArcPath | RasterPath:
+    """A line, arc or raster, with the checks of plan.paths done here, on the file's fields."""
+    q = reader.quantity
     if kind == "line":
         f = reader.mapping(node, "trajectory", {"kind", "from", "to", "speed"}, set())
+        start, end = _pose(reader, f["from"], "trajectory.from"), _pose(reader, f["to"], "trajectory.to")
+        if start[:3] == end[:3]:
+            raise reader.fail(
+                f["to"],
+                "trajectory.to",
+                "the same position as trajectory.from is not valid; expected a line with a length",
+            )
         return LinePath(
-            start=_pose(reader, f["from"], "trajectory.from"),
-            end=_pose(reader, f["to"], "trajectory.to"),
-            speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+            start=start, end=end, speed_m_s=q(f["speed"], "trajectory.speed", "speed", _PATH_SPEED)
         )
     if kind == "arc":
         f = reader.mapping(node, "trajectory", {"kind", "station", "from", "to", "stand_off", "speed"}, set())
-        return ArcPath(
-            station_m=q(f["station"], "trajectory.station", "length"),
-            from_rad=q(f["from"], "trajectory.from", "angle"),
-            to_rad=q(f["to"], "trajectory.to", "angle"),
-            stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length"),
-            speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+        arc = ArcPath(
+            station_m=q(f["station"], "trajectory.station", "length", _POSITION),
+            from_rad=q(f["from"], "trajectory.from", "angle", _ANGLE),
+            to_rad=q(f["to"], "trajectory.to", "angle", _ANGLE),
+            stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length", _PATH_STAND_OFF),
+            speed_m_s=q(f["speed"], "trajectory.speed", "speed", _PATH_SPEED),
         )
+        if arc.from_rad == arc.to_rad:
+            raise reader.fail(
+                f["to"],
+                "trajectory.to",
+                f"{reader.text(f['to'])} is not valid; expected an angle other than trajectory.from",
+            )
+        _check_stand_off(reader, f["stand_off"], arc.stand_off_m, wall)
+        return arc
     keys = {"kind", "station_from", "station_to", "from", "to", "spacing", "stand_off", "speed"}
     f = reader.mapping(node, "trajectory", keys, set())
-    return RasterPath(
-        station_from_m=q(f["station_from"], "trajectory.station_from", "length"),
-        station_to_m=q(f["station_to"], "trajectory.station_to", "length"),
-        theta_from_rad=q(f["from"], "trajectory.from", "angle"),
-        theta_to_rad=q(f["to"], "trajectory.to", "angle"),
-        spacing_m=q(f["spacing"], "trajectory.spacing", "length"),
-        stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length"),
-        speed_m_s=q(f["speed"], "trajectory.speed", "speed"),
+    raster = RasterPath(
+        station_from_m=q(f["station_from"], "trajectory.station_from", "length", _POSITION),
+        station_to_m=q(f["station_to"], "trajectory.station_to", "length", _POSITION),
+        theta_from_rad=q(f["from"], "trajectory.from", "angle", _ANGLE),
+        theta_to_rad=q(f["to"], "trajectory.to", "angle", _ANGLE),
+        spacing_m=q(f["spacing"], "trajectory.spacing", "length", _Limits(0.0, 5.0, low_open=True)),
+        stand_off_m=q(f["stand_off"], "trajectory.stand_off", "length", _PATH_STAND_OFF),
+        speed_m_s=q(f["speed"], "trajectory.speed", "speed", _PATH_SPEED),
     )
+    if raster.station_from_m == raster.station_to_m:
+        raise reader.fail(
+            f["station_to"],
+            "trajectory.station_to",
+            f"{reader.text(f['station_to'])} is not valid; expected a station other than"
+            " trajectory.station_from",
+        )
+    _check_stand_off(reader, f["stand_off"], raster.stand_off_m, wall)
+    return raster
 
 
-def _bounds(reader: _Reader, f: dict[str, yaml.Node]) -> dict[str, float]:
+def _check_stand_off(reader: _Reader, node: yaml.Node, stand_off_m: float, wall: paths.Wall) -> None:
+    if not stand_off_m < wall.radius_m:
+        raise reader.fail(
+            node,
+            "trajectory.stand_off",
+            f"{reader.text(node)} is not valid; expected less than the wall radius ({wall.radius_m:g} m)",
+        )
+
+
+def _path_duration_s(spec: LinePath | ArcPath | RasterPath, wall: paths.Wall) -> float:
+    """About how long the path takes at its speed [s] (its length / speed)."""
+    if isinstance(spec, LinePath):
+        length = math.dist(spec.start[:3], spec.end[:3])
+    elif isinstance(spec, ArcPath):
+        length = (wall.radius_m - spec.stand_off_m) * abs(spec.to_rad - spec.from_rad)
+    else:
+        sweep = abs(spec.theta_to_rad - spec.theta_from_rad)
+        passes = math.floor(sweep * wall.radius_m / spec.spacing_m + 1e-9) + 1
+        length = passes * abs(spec.station_to_m - spec.station_from_m) + sweep * wall.radius_m
+    return length / spec.speed_m_s
+
+
+def _bounds(reader: _Reader, f: dict[str, yaml.Node], table: _FieldTable) -> dict[str, float]:
     """The area's stations and wall angles of an area or automatic trajectory."""
-    q = reader.quantity
-    return {
-        "station_from_m": q(f["station_from"], "trajectory.station_from", "length"),
-        "station_to_m": q(f["station_to"], "trajectory.station_to", "length"),
-        "from_rad": q(f["from"], "trajectory.from", "angle"),
-        "to_rad": q(f["to"], "trajectory.to", "angle"),
+    values = {
+        a: reader.field(f[table[a][0]], table, a)
+        for a in ("station_from_m", "station_to_m", "from_rad", "to_rad")
     }
+    stations = (values["station_from_m"], values["station_to_m"])
+    reader.ordered(
+        f["station_from"], f["station_to"], "trajectory.station_from", "trajectory.station_to", stations
+    )
+    reader.ordered(
+        f["from"], f["to"], "trajectory.from", "trajectory.to", (values["from_rad"], values["to_rad"])
+    )
+    return values
+
+
+def _table_fields(
+    reader: _Reader,
+    f: dict[str, yaml.Node],
+    table: _FieldTable,
+    values: dict[str, Any],
+    within: str = "",
+    prefix: str = "trajectory.",
+) -> None:
+    """Every field of `table` in the mapping f, read from the file section `within`
+    (e.g. "scan." of the trajectory, "roughness." of the tunnel, under `prefix`)."""
+    for attribute, (key, _, _) in table.items():
+        short = key.removeprefix(within)
+        if key.startswith(within) and "." not in short and short in f:
+            values[attribute] = reader.field(f[short], table, attribute, prefix)
 
 
 def _area(reader: _Reader, node: yaml.Node) -> AreaPath:
     required = {"kind", "station_from", "station_to", "from", "to", "thickness", "flow"}
     optional = {"stand_off", "spacing", "overlap", "clearance", "max_speed", "scan", "cell"}
     f = reader.mapping(node, "trajectory", required, optional)
-    q = reader.quantity
-    values: dict[str, Any] = {
-        **_bounds(reader, f),
-        "thickness_m": q(f["thickness"], "trajectory.thickness", "thickness"),
-        "flow_m3s": q(f["flow"], "trajectory.flow", "flow"),
-    }
-    lengths = {"stand_off": "stand_off_m", "spacing": "spacing_m", "overlap": "overlap_m"}
-    lengths |= {"clearance": "clearance_m", "cell": "cell_m"}
-    for key, name in lengths.items():
-        if key in f:
-            values[name] = q(f[key], f"trajectory.{key}", "length")
-    if "max_speed" in f:
-        values["max_speed_m_s"] = q(f["max_speed"], "trajectory.max_speed", "speed")
+    values: dict[str, Any] = _bounds(reader, f, _AREA_FIELDS)
+    _table_fields(reader, f, {a: v for a, v in _AREA_FIELDS.items() if a not in values}, values)
     if "scan" in f:
-        _scan_fields(reader, f["scan"], values, margin=True)
+        scan = reader.mapping(
+            f["scan"], "trajectory.scan", set(), {"station_step", "angle_step", "dust_dropout", "margin"}
+        )
+        _table_fields(reader, scan, _AREA_FIELDS, values, "scan.")
     try:
         return AreaPath(**values)
-    except ScenarioError as err:
+    except ScenarioError as err:  # pragma: no cover - the checks above come first
         raise reader.fail(node, "trajectory", str(err)) from None
-
-
-def _scan_fields(reader: _Reader, node: yaml.Node, values: dict[str, Any], *, margin: bool) -> None:
-    keys = {"station_step", "angle_step", "dust_dropout"} | ({"margin"} if margin else set())
-    scan = reader.mapping(node, "trajectory.scan", set(), keys)
-    q = reader.quantity
-    if "station_step" in scan:
-        values["scan_station_step_m"] = q(scan["station_step"], "trajectory.scan.station_step", "length")
-    if "angle_step" in scan:
-        values["scan_angle_step_rad"] = q(scan["angle_step"], "trajectory.scan.angle_step", "angle")
-    if "margin" in scan:
-        values["scan_margin_m"] = q(scan["margin"], "trajectory.scan.margin", "length")
-    if "dust_dropout" in scan:
-        values["dust_dropout"] = reader.number(scan["dust_dropout"], "trajectory.scan.dust_dropout")
 
 
 def _automatic(reader: _Reader, node: yaml.Node) -> AutomaticPath:
     required = {"kind", "file", "start", "station_from", "station_to", "from", "to"}
     optional = {"stand_off", "max_speed", "deadband", "timeout", "flow", "thickness", "scan", "cell"}
     f = reader.mapping(node, "trajectory", required, optional)
-    q = reader.quantity
     start = reader.mapping(f["start"], "trajectory.start", {"station", "angle"}, set())
     values: dict[str, Any] = {
-        "file": reader.path.parent / str(reader.scalar(f["file"], "trajectory.file")),
-        "start_station_m": q(start["station"], "trajectory.start.station", "length"),
-        "start_angle_rad": q(start["angle"], "trajectory.start.angle", "angle"),
-        **_bounds(reader, f),
+        "file": reader.file(f["file"], "trajectory.file", "a recorded stream (CSV)"),
+        "start_station_m": reader.field(start["station"], _AUTOMATIC_FIELDS, "start_station_m"),
+        "start_angle_rad": reader.field(start["angle"], _AUTOMATIC_FIELDS, "start_angle_rad"),
+        **_bounds(reader, f, _AUTOMATIC_FIELDS),
     }
-    for key, name, dimension in (
-        ("stand_off", "stand_off_m", "length"),
-        ("max_speed", "max_speed_m_s", "speed"),
-        ("timeout", "timeout_s", "time"),
-        ("flow", "flow_m3s", "flow"),
-        ("thickness", "thickness_m", "thickness"),
-        ("cell", "cell_m", "length"),
-    ):
-        if key in f:
-            values[name] = q(f[key], f"trajectory.{key}", dimension)
-    if "deadband" in f:
-        values["deadband"] = reader.number(f["deadband"], "trajectory.deadband")
+    _table_fields(reader, f, {a: v for a, v in _AUTOMATIC_FIELDS.items() if a not in values}, values)
     if "scan" in f:
-        _scan_fields(reader, f["scan"], values, margin=False)
+        scan = reader.mapping(
+            f["scan"], "trajectory.scan", set(), {"station_step", "angle_step", "dust_dropout"}
+        )
+        _table_fields(reader, scan, _AUTOMATIC_FIELDS, values, "scan.")
     try:
         return AutomaticPath(**values)
-    except ScenarioError as err:
+    except ScenarioError as err:  # pragma: no cover - the checks above come first
         raise reader.fail(node, "trajectory", str(err)) from None
 
 
-_SHAPES = {"circular": ("diameter", "centre_height"), "horseshoe": ("width", "wall_height")}
-
-
-def _shaped_profile(reader: _Reader, node: yaml.Node) -> dict[str, Any]:
+def _shaped_profile(reader: _Reader, node: yaml.MappingNode) -> dict[str, Any]:
     """{kind: circular, diameter, centre_height} or {kind: horseshoe, width, wall_height}."""
-    kinds = {str(k.value): v for k, v in node.value}
+    kinds = {str(k.value): v for k, v in node.value if isinstance(k, yaml.ScalarNode)}
     if "kind" not in kinds:
         raise reader.fail(node, "tunnel.profile", "missing field(s): kind (circular or horseshoe)")
-    kind = reader.choice(kinds["kind"], "tunnel.profile.kind", tuple(_SHAPES))
-    first, second = _SHAPES[kind]
+    kind = reader.choice(kinds["kind"], "tunnel.profile.kind", tuple(_PROFILE_SIZE))
+    (first, first_limits), (second, second_limits) = _PROFILE_SIZE[kind]
     f = reader.mapping(node, "tunnel.profile", {"kind", first, second}, set())
     size = (
-        reader.quantity(f[first], f"tunnel.profile.{first}", "length"),
-        reader.quantity(f[second], f"tunnel.profile.{second}", "length"),
+        reader.quantity(f[first], f"tunnel.profile.{first}", "length", first_limits),
+        reader.quantity(f[second], f"tunnel.profile.{second}", "length", second_limits),
     )
+    if kind == "circular" and not abs(size[1]) < size[0] / 2.0:
+        raise reader.fail(
+            f[second],
+            f"tunnel.profile.{second}",
+            f"{reader.text(f[second])} is not valid; expected less than half the diameter in magnitude"
+            f" ({size[0] / 2.0:g} m): the road (z = 0) must cut the circle",
+        )
     return {"profile": kind, "profile_size_m": size}
+
+
+def _profile(reader: _Reader, node: yaml.Node) -> dict[str, Any]:
+    if isinstance(node, yaml.MappingNode):
+        return _shaped_profile(reader, node)
+    from sprayarm.tunnel.profile import T_PROFILES
+
+    profile = reader.name(node, "tunnel.profile")
+    if profile.lower().endswith(".csv"):
+        return {
+            "profile": Path(profile).stem,
+            "profile_file": reader.file(node, "tunnel.profile", "a profile .csv file"),
+        }
+    names = {n.upper(): n for n in T_PROFILES} | {"T14": "T14.0"}
+    if profile.strip().upper() not in names:
+        raise reader.fail(
+            node,
+            "tunnel.profile",
+            f"{reader.text(node)} is not valid; valid: {', '.join(T_PROFILES)}, a .csv file or"
+            " {kind: circular, ...} or {kind: horseshoe, ...}",
+        )
+    return {"profile": names[profile.strip().upper()]}
 
 
 def _tunnel(reader: _Reader, node: yaml.Node) -> TunnelSpec:
     f = reader.mapping(
         node, "tunnel", set(), {"profile", "stations", "roughness", "mesh_spacing", "wet_patches"}
     )
-    values: dict[str, Any] = {}
-    if "profile" in f and isinstance(f["profile"], yaml.MappingNode):
-        values.update(_shaped_profile(reader, f["profile"]))
-    elif "profile" in f:
-        profile = str(reader.scalar(f["profile"], "tunnel.profile"))
-        if profile.lower().endswith(".csv"):
-            values["profile"], values["profile_file"] = Path(profile).stem, reader.path.parent / profile
-        else:
-            from sprayarm.tunnel.profile import T_PROFILES
-
-            name = profile.strip().upper()
-            names = {n.upper(): n for n in T_PROFILES} | {"T14": "T14.0"}
-            if name not in names:
-                raise reader.fail(
-                    f["profile"],
-                    "tunnel.profile",
-                    f"{profile!r}; valid: {', '.join(T_PROFILES)} or a .csv file",
-                )
-            values["profile"] = names[name]
+    values: dict[str, Any] = _profile(reader, f["profile"]) if "profile" in f else {}
     if "stations" in f:
         stations = reader.mapping(f["stations"], "tunnel.stations", {"from", "to"}, set())
-        values["start_station_m"] = reader.quantity(stations["from"], "tunnel.stations.from", "length")
-        values["face_station_m"] = reader.quantity(stations["to"], "tunnel.stations.to", "length")
+        start = reader.field(stations["from"], _TUNNEL_FIELDS, "start_station_m", "tunnel.")
+        face = reader.field(stations["to"], _TUNNEL_FIELDS, "face_station_m", "tunnel.")
+        if not face - start >= 0.1:
+            raise reader.fail(
+                stations["to"],
+                "tunnel.stations.to",
+                f"{reader.text(stations['to'])} is not valid; expected at least 0.1 m beyond"
+                f" tunnel.stations.from ({reader.text(stations['from'])})",
+            )
+        values["start_station_m"], values["face_station_m"] = start, face
     if "roughness" in f:
         rough = reader.mapping(
             f["roughness"], "tunnel.roughness", set(), {"rms", "mean", "correlation_length", "seed"}
         )
-        for key, name in (("rms", "roughness_rms_m"), ("mean", "roughness_mean_m")):
-            if key in rough:
-                values[name] = reader.quantity(rough[key], f"tunnel.roughness.{key}", "length")
-        if "correlation_length" in rough:
-            values["correlation_length_m"] = reader.quantity(
-                rough["correlation_length"], "tunnel.roughness.correlation_length", "length"
-            )
+        _table_fields(reader, rough, _TUNNEL_FIELDS, values, "roughness.", "tunnel.")
         if "seed" in rough:
-            values["roughness_seed"] = int(
-                reader.number(rough["seed"], "tunnel.roughness.seed", integer=True)
-            )
+            values["roughness_seed"] = reader.whole(rough["seed"], "tunnel.roughness.seed", *_SEED)
     if "mesh_spacing" in f:
-        values["mesh_spacing_m"] = reader.quantity(f["mesh_spacing"], "tunnel.mesh_spacing", "length")
+        values["mesh_spacing_m"] = reader.field(
+            f["mesh_spacing"], _TUNNEL_FIELDS, "mesh_spacing_m", "tunnel."
+        )
     if "wet_patches" in f:
-        node = f["wet_patches"]
-        if not isinstance(node, yaml.SequenceNode):
-            raise reader.fail(
-                node, "tunnel.wet_patches", "expected a list of {stations: {from, to}, angles: {from, to}}"
+        values["wet_patches"] = _wet_patches(reader, f["wet_patches"])
+    try:
+        return TunnelSpec(**values)
+    except ScenarioError as err:  # pragma: no cover - the checks above come first
+        raise reader.fail(node, "tunnel", str(err)) from None
+
+
+def _wet_patches(reader: _Reader, node: yaml.Node) -> tuple[tuple[float, float, float, float], ...]:
+    if not isinstance(node, yaml.SequenceNode):
+        raise reader.fail(
+            node,
+            "tunnel.wet_patches",
+            f"{reader.text(node)} is not valid; expected a list of"
+            " {stations: {from, to}, angles: {from, to}}",
+        )
+    patches = []
+    for k, item in enumerate(node.value):
+        name = f"tunnel.wet_patches[{k}]"
+        patch = reader.mapping(item, name, {"stations", "angles"}, set())
+        stations = reader.mapping(patch["stations"], f"{name}.stations", {"from", "to"}, set())
+        angles = reader.mapping(patch["angles"], f"{name}.angles", {"from", "to"}, set())
+        box = (
+            reader.quantity(stations["from"], f"{name}.stations.from", "length", _POSITION),
+            reader.quantity(stations["to"], f"{name}.stations.to", "length", _POSITION),
+            reader.quantity(angles["from"], f"{name}.angles.from", "angle", _ANGLE),
+            reader.quantity(angles["to"], f"{name}.angles.to", "angle", _ANGLE),
+        )
+        reader.ordered(
+            stations["from"], stations["to"], f"{name}.stations.from", f"{name}.stations.to", box[:2]
+        )
+        reader.ordered(angles["from"], angles["to"], f"{name}.angles.from", f"{name}.angles.to", box[2:])
+        patches.append(box)
+    return tuple(patches)
+
+
+def _events(reader: _Reader, node: yaml.Node) -> tuple[Event, ...]:
+    if not isinstance(node, yaml.SequenceNode):
+        raise reader.fail(
+            node, "events", f"{reader.text(node)} is not valid; expected a list of {{at: time, do: action}}"
+        )
+    events = []
+    for i, item in enumerate(node.value):
+        e = reader.mapping(item, f"events[{i}]", {"at", "do"}, set())
+        events.append(
+            Event(
+                at_s=reader.quantity(e["at"], f"events[{i}].at", "time", _EVENT_TIME),
+                action=reader.choice(e["do"], f"events[{i}].do", ACTIONS),
             )
-        patches = []
-        for k, item in enumerate(node.value):
-            name = f"tunnel.wet_patches[{k}]"
-            patch = reader.mapping(item, name, {"stations", "angles"}, set())
-            stations = reader.mapping(patch["stations"], f"{name}.stations", {"from", "to"}, set())
-            angles = reader.mapping(patch["angles"], f"{name}.angles", {"from", "to"}, set())
-            box = (
-                reader.quantity(stations["from"], f"{name}.stations.from", "length"),
-                reader.quantity(stations["to"], f"{name}.stations.to", "length"),
-                reader.quantity(angles["from"], f"{name}.angles.from", "angle"),
-                reader.quantity(angles["to"], f"{name}.angles.to", "angle"),
-            )
-            if not (box[0] < box[1] and box[2] < box[3]):
-                raise reader.fail(item, name, f"{box!r}: each 'from' must be less than its 'to'")
-            patches.append(box)
-        values["wet_patches"] = tuple(patches)
-    return TunnelSpec(**values)
+        )
+    return tuple(events)
+
+
+def _wall(reader: _Reader, node: yaml.Node) -> paths.Wall:
+    wall = reader.mapping(node, "wall", set(), {"radius", "centre_height"})
+    values = {}
+    for attribute, (key, _, _) in _WALL_FIELDS.items():
+        short = key.removeprefix("wall.")
+        if short in wall:
+            values[attribute] = reader.field(wall[short], _WALL_FIELDS, attribute, "")
+    return paths.Wall(**values)
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario file. Raises ScenarioError naming the file, line and field."""
-    path = Path(path)
+    """Read a scenario file. Raises ScenarioError "FILE: line N: FIELD: VALUE is not
+    valid; expected ..." naming the file, the line and the field of any problem."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: the scenario file does not exist") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: cannot be read: {err}") from err
+        path = _validate.check_path(path)
+    except InputError as err:
+        raise ScenarioError(f"scenario file: {err}") from None
+    try:
+        text = _validate.read_text(path)
+    except _validate.FileReadError as problem:
+        if problem.problem == "does not exist":
+            raise ScenarioError(f"{path}: the scenario file does not exist") from None
+        raise ScenarioError(f"{path}: {problem}") from None
     reader = _Reader(path, text)
     optional = {
         "description",
@@ -653,64 +1034,50 @@ def load_scenario(path: str | Path) -> Scenario:
     }
     f = reader.mapping(reader.root, "", {"format", "name", "trajectory"}, optional)
     if reader.scalar(f["format"], "format") != FORMAT:
-        raise reader.fail(f["format"], "format", f"this version reads {FORMAT!r}")
-    values: dict[str, Any] = {"name": str(reader.scalar(f["name"], "name"))}
-    values["trajectory"] = _trajectory(reader, f["trajectory"])
+        raise reader.fail(
+            f["format"], "format", f"{reader.text(f['format'])} is not valid; this version reads {FORMAT!r}"
+        )
+    values: dict[str, Any] = {"name": reader.name(f["name"], "name")}
+    wall = _wall(reader, f["wall"]) if "wall" in f else paths.Wall()
+    values["wall"] = wall
+    values["trajectory"] = _trajectory(reader, f["trajectory"], wall)
+    values["source"] = reader.where(f["trajectory"])
     if "description" in f:
-        values["description"] = str(reader.scalar(f["description"], "description"))
+        values["description"] = reader.name(f["description"], "description")
     if "robot" in f:
-        robot = str(reader.scalar(f["robot"], "robot"))
-        values["robot"] = None if robot == "sc30" else (path.parent / robot)
+        robot = reader.name(f["robot"], "robot")
+        if robot != "sc30":
+            values["robot"] = reader.file(
+                f["robot"],
+                "robot",
+                "sc30 or a robot description (a .yaml or .urdf file or a folder)",
+                directory=True,
+            )
     if "method" in f:
         values["method"] = reader.choice(f["method"], "method", ("nullspace", "constrained"))
     if "constraint_motion" in f:
         values["constraint_motion"] = reader.choice(
             f["constraint_motion"], "constraint_motion", ("paper", "exact")
         )
-    if "control_rate" in f:
-        values["control_rate_hz"] = reader.quantity(f["control_rate"], "control_rate", "frequency")
     if "plant_substeps" in f:
-        values["plant_substeps"] = int(reader.number(f["plant_substeps"], "plant_substeps", integer=True))
+        values["plant_substeps"] = reader.whole(f["plant_substeps"], "plant_substeps", 1, 1000)
     if "seed" in f:
-        values["seed"] = int(reader.number(f["seed"], "seed", integer=True))
-    if "servo_gain" in f:
-        values["servo_gain"] = reader.number(f["servo_gain"], "servo_gain")
-    if "settle" in f:
-        values["settle_s"] = reader.quantity(f["settle"], "settle", "time")
-    if "events" in f:
-        node = f["events"]
-        if not isinstance(node, yaml.SequenceNode):
-            raise reader.fail(node, "events", "expected a list of {at: time, do: action}")
-        events = []
-        for i, item in enumerate(node.value):
-            e = reader.mapping(item, f"events[{i}]", {"at", "do"}, set())
-            events.append(
-                Event(
-                    at_s=reader.quantity(e["at"], f"events[{i}].at", "time"),
-                    action=reader.choice(e["do"], f"events[{i}].do", ACTIONS),
-                )
-            )
-        values["events"] = tuple(events)
-    if "tunnel" in f:
-        values["tunnel"] = _tunnel(reader, f["tunnel"])
+        values["seed"] = reader.whole(f["seed"], "seed", *_SEED)
+    for attribute, (key, _, _) in _SCENARIO_FIELDS.items():
+        if key in f:
+            values[attribute] = reader.field(f[key], _SCENARIO_FIELDS, attribute, "")
     if "start" in f:
         start = reader.mapping(f["start"], "start", set(), {"q3"})
         if "q3" in start:
-            values["q3_start_m"] = reader.quantity(start["q3"], "start.q3", "length")
-    if "wall" in f:
-        wall = reader.mapping(f["wall"], "wall", set(), {"radius", "centre_height"})
-        values["wall"] = paths.Wall(
-            radius_m=reader.quantity(wall["radius"], "wall.radius", "length") if "radius" in wall else 5.25,
-            centre_height_m=(
-                reader.quantity(wall["centre_height"], "wall.centre_height", "length")
-                if "centre_height" in wall
-                else 2.2
-            ),
-        )
+            values["q3_start_m"] = reader.field(start["q3"], _SCENARIO_FIELDS, "q3_start_m", "")
+    if "events" in f:
+        values["events"] = _events(reader, f["events"])
+    if "tunnel" in f:
+        values["tunnel"] = _tunnel(reader, f["tunnel"])
     try:
         return Scenario(**values)
-    except ScenarioError as err:
-        raise ScenarioError(f"{path}: {err}") from None
+    except ScenarioError as err:  # pragma: no cover - the checks above come first
+        raise reader.fail(reader.root, "scenario", str(err)) from None
 
 
 def scenario_to_mapping(scenario: Scenario) -> Mapping[str, Any]:
