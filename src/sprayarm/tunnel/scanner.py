@@ -234,7 +234,9 @@ def _spec_from_mapping(node: Mapping[str, Any], source: str) -> ScannerSpec:
                 f"{_location(node, key, source)}: {_validate.shown(value)} is not a number; {_expected(key)}"
             )
         try:
-            number = value if isinstance(value, int) and key == "beams" else float(value)
+            number = value  # as written: an int stays an int
+            if not math.isfinite(float(value)):  # a 400-digit integer: OverflowError
+                raise InputError(key)
             if key == "beams" and float(number).is_integer():
                 number = int(number)
             single: dict[str, Any] = {key: number}
