@@ -100,7 +100,7 @@ class ConstrainedSolver:
         """
         if q3 is None or self.hold_joint is None:
             hold_value = self._default_hold(q_seed, q3)
-        elif q3.__class__ in _BOOLS:  # the kernel would take True as 1.0
+        elif q3.__class__ is not float and q3.__class__ in _BOOLS:  # the kernel takes True as 1.0
             raise InputError(f"q3: {q3!r} is not valid; expected a length [m] or None")
         else:
             hold_value = q3
@@ -122,14 +122,21 @@ class ConstrainedSolver:
         near_singular = abs(cos_beta) < NEAR_SINGULAR_COS_BETA
         if near_singular:
             reason += "; target near the beta = +-90 deg singularity (alpha ill-defined)"
-        violated = () if mask == 0.0 and self._mask_exact else self._violated(q)
+        if mask == 0.0 and self._mask_exact:
+            violated: tuple[str, ...] = ()
+        else:
+            violated = self._from_mask(int(mask)) if self._mask_exact else self._violated(q)
         return _new_result(
             IkResult, (q, status == 0.0, int(iterations), residual, reason, violated, near_singular)
         )
 
+    def _from_mask(self, mask: int) -> tuple[str, ...]:
+        return tuple(name for i, name in enumerate(self._names) if mask >> i & 1)
+
     def _violated(self, q: FloatArray) -> tuple[str, ...]:
-        """The joints of q outside their limits, compared as the kernel does. The kernel's
-        bit mask says only whether there are any: it holds 53 joints at most (a float)."""
+        """The joints of q outside their limits, compared as the kernel does: for chains
+        of more than 53 joints, whose bits the kernel's mask (int64 bits returned as a
+        float64) does not hold."""
         lower, upper = self.robot.lower, self.robot.upper
         return tuple(name for i, name in enumerate(self._names) if not lower[i] <= q[i] <= upper[i])
 
