@@ -182,7 +182,9 @@ def _check_fields(spec: object, table: _FieldTable, prefix: str = "trajectory.")
 
 
 def _check_whole(name: str, value: object, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+    """An int or NumPy integer (not a bool) from low to high."""
+    whole = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+    if not (whole and low <= int(value) <= high):  # type: ignore[call-overload]
         raise ScenarioError(f"{name}: {value!r} is not valid; expected a whole number from {low} to {high}")
 
 
