@@ -192,7 +192,7 @@ def test_refused_plan_keeps_the_scan(tmp_path: Path) -> None:
         ("profile: T10.5", "profile: T11", "tunnel.profile"),
         ("station_to: 9 m", "station_to: 6 m", "station_from"),
         ("dust_dropout: 0.02", "dust_dropout: 1.5", "dust_dropout"),
-        ("rms: 100 mm", "rms: 3 m", "roughness rms_m"),
+        ("rms: 100 mm", "rms: 3 m", r"tunnel\.roughness\.rms"),
     ],
 )
 def test_bad_scenario_values_are_named(tmp_path: Path, old: str, new: str, named: str) -> None:

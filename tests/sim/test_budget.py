@@ -47,6 +47,19 @@ def scenario_with(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Scenari
     return load_scenario(path)
 
 
+def scenario_file(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:
+    """The edited scenario file of scenario_with, not loaded."""
+    text = (scenarios_dir() / f"{name}.yaml").read_text(encoding="utf-8")
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new)
+    for csv in scenarios_dir().glob("*.csv"):
+        (tmp_path / csv.name).write_bytes(csv.read_bytes())
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 def peak_of(call: Callable[[], Any]) -> tuple[Any, float]:
     """(what call returned or raised, its peak of traced memory [B])."""
     tracemalloc.start()
@@ -113,7 +126,11 @@ def test_the_path_duration_matches_any_path_table(
     else:
         spec = RasterPath(7.0, 7.0 + size, math.radians(90), math.radians(60), spacing, 1.5, speed)
     scenario = Scenario(name="random", trajectory=spec)
-    found = check_budget(scenario, robot=SC30)
+    try:
+        found = check_budget(scenario, robot=SC30)
+    except ScenarioError:  # refused: then the path is indeed beyond the bound
+        assert scenario.path_table().duration_s + 2 * scenario.settle_s > budget.MAX_SIMULATED_S
+        return
     table = scenario.path_table()
     assert found.path_s == pytest.approx(table.duration_s, abs=1e-9)
     assert found.path_samples == len(table.s)
@@ -122,9 +139,18 @@ def test_the_path_duration_matches_any_path_table(
 # -- runs beyond the budget are refused before any work ----------------------------------
 
 
-def refused(scenario: Scenario, *patterns: str) -> ScenarioError:
+def refused(scenario: Scenario | Path, *patterns: str) -> ScenarioError:
     """check_budget refuses the scenario with a message matching every pattern, and its
-    peak memory stays below SMALL_PEAK_B."""
+    peak memory stays below SMALL_PEAK_B. A scenario file (a Path) that the loader itself
+    refuses, naming the trajectory's line, is refused before the budget too (its own
+    bound on a path's time, or on positions): that refusal is checked instead."""
+    if isinstance(scenario, Path):
+        loaded, peak = peak_of(lambda: load_scenario(scenario))
+        if isinstance(loaded, ScenarioError):
+            assert re.search(r": line \d+: trajectory", str(loaded)), str(loaded)
+            assert peak < SMALL_PEAK_B, f"peak {peak / 1e6:.1f} MB"
+            return loaded
+        scenario = loaded
     outcome, peak = peak_of(lambda: check_budget(scenario))
     assert isinstance(outcome, ScenarioError), f"not refused: {outcome}"
     for pattern in patterns:
@@ -137,7 +163,7 @@ def refused(scenario: Scenario, *patterns: str) -> ScenarioError:
 def test_a_crawling_line_is_refused(tmp_path: Path, speed: str) -> None:
     """side-wall-stroke at 1e-6 m/s asked the path table for 18.6 GiB; at 1e-4 m/s the
     run for 5.3 GB: both exceed 2 h of simulated time."""
-    scenario = scenario_with(tmp_path, "side-wall-stroke", ("speed: 0.3 m/s", f"speed: {speed}"))
+    scenario = scenario_file(tmp_path, "side-wall-stroke", ("speed: 0.3 m/s", f"speed: {speed}"))
     refused(
         scenario,
         r"trajectory\.speed",
@@ -148,8 +174,11 @@ def test_a_crawling_line_is_refused(tmp_path: Path, speed: str) -> None:
 
 
 def test_a_line_of_a_thousand_kilometres_is_refused(tmp_path: Path) -> None:
-    scenario = scenario_with(tmp_path, "tunnel-translation", ("x: 10.5 m, y: 0 m", "x: 1000007 m, y: 0 m"))
+    """Refused by the loader (positions beyond 10 km) or by the budget: never built."""
+    scenario = scenario_file(tmp_path, "tunnel-translation", ("x: 10.5 m, y: 0 m", "x: 1000007 m, y: 0 m"))
     refused(scenario, r"trajectory\.speed", r"0\.3 m/s over the 1e\+06 m line", r"at most 7200 s")
+    near = scenario_file(tmp_path, "tunnel-translation", ("x: 10.5 m, y: 0 m", "x: 9007 m, y: 0 m"))
+    refused(near, r"trajectory\.speed", r"0\.3 m/s over the 9000 m line", r"at most 7200 s")
 
 
 def test_a_long_settle_at_a_high_rate_is_refused(tmp_path: Path) -> None:
@@ -169,26 +198,26 @@ def test_a_high_rate_alone_is_refused_by_its_logs(tmp_path: Path) -> None:
 
 
 def test_a_stream_lasting_a_billion_seconds_is_refused(tmp_path: Path) -> None:
-    scenario = scenario_with(tmp_path, "space-mouse", ("file: space-mouse.csv", "file: long.csv"))
     (tmp_path / "long.csv").write_text("time_s,vx,vy,vz,wx,wy,wz\n0,0,0,0,0,0,0\n1e9,0.5,0,0,0,0,0\n")
+    scenario = scenario_with(tmp_path, "space-mouse", ("file: space-mouse.csv", "file: long.csv"))
     refused(scenario, r"trajectory\.file", r"long\.csv's samples from 0 s to 1e\+09 s", r"at most 7200 s")
 
 
 def test_a_broken_stream_is_reported_as_the_reader_does(tmp_path: Path) -> None:
     """A stream whose ends do not parse is read in full, and its error names the line."""
-    scenario = scenario_with(tmp_path, "space-mouse", ("file: space-mouse.csv", "file: bad.csv"))
     (tmp_path / "bad.csv").write_text("time_s,vx,vy,vz,wx,wy,wz\n0,0,0,0,0,0,0\nlater,0,0,0,0,0,0\n")
+    scenario = scenario_with(tmp_path, "space-mouse", ("file: space-mouse.csv", "file: bad.csv"))
     with pytest.raises(StreamError, match=r"bad\.csv: line 3"):
         check_budget(scenario)
 
 
 def test_a_huge_area_is_refused_by_its_scans_and_its_mesh(tmp_path: Path) -> None:
-    """A kilometre of a 1e6 m tunnel scanned every 5 mm: 1.4e8 readings and 3 million
+    """A kilometre of a 10 km tunnel scanned every 5 mm: 1.4e8 readings and 3 million
     mesh vertices, refused before the wall is meshed or scanned."""
     scenario = scenario_with(
         tmp_path,
         "auto-spray-t10.5",
-        ("to: 16 m", "to: 1000000 m"),
+        ("to: 16 m", "to: 10000 m"),
         ("station_from: 7 m", "station_from: 10 m"),
         ("station_to: 9 m", "station_to: 1010 m"),
         ("station_step: 50 mm", "station_step: 5 mm"),
@@ -229,11 +258,11 @@ def survey_mesh(scenario: Scenario, robot: Robot) -> Iterator[Any]:
 
 def test_a_long_tunnel_costs_what_twenty_metres_cost() -> None:
     """tunnel.stations.to 1000 m took 4.8 GB (the whole tunnel meshed for 2 m scanned),
-    1e6 m gave no answer in 120 s: now the mesh covers the scanned and sprayed stations
-    only, the same vertices and triangles for 20 m, 1000 m and 1e6 m, at the same peak
-    memory; the budget agrees."""
+    longer gave no answer in 120 s: now the mesh covers the scanned and sprayed stations
+    only, the same vertices and triangles for 20 m, 1000 m and 10 km (the loader's bound),
+    at the same peak memory; the budget agrees."""
     meshes, peaks = [], []
-    for face in (20.0, 1000.0, 1e6):
+    for face in (20.0, 1000.0, 1e4):
         scenario = area_with_tunnel(face)
         parts, peak = peak_of(lambda scenario=scenario: list(survey_mesh(scenario, SC30)))
         meshes.append(parts[1])

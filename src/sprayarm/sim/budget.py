@@ -219,7 +219,7 @@ def _trajectory(scenario: Scenario, robot: Robot) -> _Path:
         first, last, size = _stream_span(spec.file)
         duration = _stream_duration(first, last, 1.0 / scenario.control_rate_hz)
         what = f"{spec.file.name}'s samples from {first:g} s to {last:g} s"
-        return _Path(duration, round(duration * scenario.control_rate_hz) + 1, "trajectory.file", what, size)
+        return _Path(duration, 3, "trajectory.file", what, size)  # the Cartesian mode's stand-in table
     if isinstance(spec, AreaPath):
         return _area(scenario, spec, robot)
     return _automatic(scenario, spec, robot)
@@ -279,8 +279,10 @@ def _stream_span(path: Path) -> tuple[float, float, int]:
 
 
 def _stream_duration(first: float, last: float, dt: float) -> float:
-    """The duration [s] of the path a stream gives (sim.stream.stream_path)."""
-    return (max(2, math.floor((last - first) / dt) + 1) - 1) * dt
+    """The duration [s] of a stream's run in the Cartesian mode: its samples' span (the
+    stand-in path table of sim.scenario); dt [s] is the control period."""
+    del dt  # the run lasts as long as the stream, whatever the rate
+    return max(last - first, 1e-3)
 
 
 def _area(scenario: Scenario, spec: AreaPath, robot: Robot) -> _Path:

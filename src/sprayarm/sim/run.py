@@ -288,10 +288,13 @@ def run_scenario(
         check_budget(scenario, robot=robot)
     hydraulics = load_hydraulics(robot)
     dt = 1.0 / scenario.control_rate_hz
-    if live is None and path is None and isinstance(scenario.trajectory, StreamPath):
+    stream = live is None and path is None and isinstance(scenario.trajectory, StreamPath)
+    if stream and isinstance(scenario.trajectory, StreamPath):
         live = cartesian_input(scenario.trajectory, dt)
     live_run = live is not None
-    if live is not None:
+    if stream:
+        table = scenario.path_table()  # the start pose over the stream's duration
+    elif live is not None:
         table = _live_table(live)
     elif path is not None:
         table = path
