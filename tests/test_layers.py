@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "sprayarm"
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "_validate": {"errors"},
-    "units": {"errors"},
+    "units": {"errors", "_validate"},
     "robot": {"errors", "_validate"},
     "resolve": {"errors", "_validate", "robot"},
     "hydraulics": {"errors", "_validate", "robot"},
@@ -48,6 +48,7 @@ ALLOWED: dict[str, set[str]] = {
         "plan",
         "control",
         "machine",
+        "runtime",
         "io",
         "sprayarm",
     },
@@ -63,6 +64,7 @@ ALLOWED: dict[str, set[str]] = {
         "plan",
         "control",
         "machine",
+        "runtime",
         "io",
         "sim",
         "sprayarm",
@@ -79,6 +81,7 @@ ALLOWED: dict[str, set[str]] = {
         "plan",
         "control",
         "machine",
+        "runtime",
         "io",
         "sim",
         "bench",
@@ -110,12 +113,19 @@ def imports(path: Path) -> set[str]:
     return found
 
 
-def graph() -> dict[str, set[str]]:
-    edges: dict[str, set[str]] = {}
+def modules() -> list[tuple[str, Path]]:
+    """(its package, the file) of every module."""
+    found = []
     for path in ROOT.rglob("*.py"):
         rel = path.relative_to(ROOT)
         own = rel.parts[0] if len(rel.parts) > 1 else rel.stem
-        own = "sprayarm" if own == "__init__" else own
+        found.append(("sprayarm" if own == "__init__" else own, path))
+    return found
+
+
+def graph() -> dict[str, set[str]]:
+    edges: dict[str, set[str]] = {}
+    for own, path in modules():
         for module in imports(path):
             layer = layer_of(module)
             if layer is not None and layer != own:
@@ -150,9 +160,7 @@ def test_the_layers_have_no_circle() -> None:
 def test_no_private_name_crosses_a_package() -> None:
     """`from sprayarm.x.y import _name` only within package x."""
     crossing = []
-    for path in ROOT.rglob("*.py"):
-        rel = path.relative_to(ROOT)
-        own = rel.parts[0] if len(rel.parts) > 1 else rel.stem
+    for own, path in modules():
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("sprayarm."):
                 target = node.module.split(".")[1]
@@ -160,5 +168,5 @@ def test_no_private_name_crosses_a_package() -> None:
                     a.name for a in node.names if a.name.startswith("_") and not a.name.startswith("__")
                 ]
                 if private and target != own:
-                    crossing.append(f"{rel}: {node.module} {private}")
+                    crossing.append(f"{path.relative_to(ROOT)}: {node.module} {private}")
     assert not crossing, crossing

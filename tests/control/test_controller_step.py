@@ -16,11 +16,11 @@ from sprayarm.control.kernels import (
     controller_work,
     supervise_inline,
 )
+from sprayarm.control.params import setpoint_limits
 from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
 from sprayarm.hydraulics import reference as hyd
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import load_robot
-from sprayarm.sim.run import setpoint_limits
 
 ROBOT = load_robot()
 HYDRAULICS = load_hydraulics(ROBOT)

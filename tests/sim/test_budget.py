@@ -36,15 +36,7 @@ SC30 = load_robot()
 def scenario_with(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Scenario:
     """A shipped scenario file with its text edited (old, new), loaded from tmp_path (its
     stream files copied beside it)."""
-    text = (scenarios_dir() / f"{name}.yaml").read_text(encoding="utf-8")
-    for old, new in edits:
-        assert old in text, old
-        text = text.replace(old, new)
-    for csv in scenarios_dir().glob("*.csv"):
-        (tmp_path / csv.name).write_bytes(csv.read_bytes())
-    path = tmp_path / f"{name}.yaml"
-    path.write_text(text, encoding="utf-8")
-    return load_scenario(path)
+    return load_scenario(scenario_file(tmp_path, name, *edits))
 
 
 def scenario_file(tmp_path: Path, name: str, *edits: tuple[str, str]) -> Path:

@@ -14,7 +14,7 @@ supervisor (ARCHITECTURE.md, "One control tick").
   fault goes to the control unit, which decides the safe state (valves closed).
 
 Each is compiled with inline="always" and allocates nothing, so a fast loop composes
-them without a call between them (sim.loop), and the live controller steps the same
+them without a call between them (runtime.loop), and the live controller steps the same
 functions one tick at a time. `control.reference` holds their NumPy references.
 
 With the null-space method one tick is (paper eqs. 10, 14, 15, 16):

@@ -7,7 +7,7 @@ closes every valve and is idempotent. Backends are named and imported on first u
 - `sim`: the hydraulic plant in process (machine.simulated, machine.kernels), the default.
 
 The batch runs compose the compiled machine step of `sim` with the controller step in one
-loop (sim.loop); a backend on a bus plugs in behind the same two calls.
+loop (runtime.loop); a backend on a bus plugs in behind the same two calls.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ step, `write` the valve commands after it. For the simulated machine (`sim`), re
 the encoder model (quantisation and noise, hydraulics.kernels.encoder_read_inline) of the
 true joints, and writing advances the hydraulic plant (valves, pump with flow sharing,
 cylinders) by one control period in sub-steps (plant_advance_inline). Both are compiled
-with inline="always" and allocate nothing, so that the fast loop (sim.loop) composes
+with inline="always" and allocate nothing, so that the fast loop (runtime.loop) composes
 them with the controller step; the CANopen backend puts a bus in their place.
 """
 

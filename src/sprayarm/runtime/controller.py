@@ -1,5 +1,5 @@
 """The live controller: one tick at a time from live input, on the same compiled tick as
-the batch runs (sim.loop.run_loop, called for one tick).
+the batch runs (runtime.loop.run_loop, called for one tick).
 
     newest input sample (latest value wins, receiver's clock)
       -> control unit (mode, pump, enable, e-stop latch, reset)
@@ -24,13 +24,7 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.control import ControlUnit, Mode, UnitOutput
-from sprayarm.control.kernels import (
-    CONSTRAINED,
-    NULLSPACE,
-    ControllerParams,
-    ControllerState,
-    controller_work,
-)
+from sprayarm.control.kernels import ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
     CARTESIAN,
     COUNT_NEXT_SAMPLE,
@@ -40,11 +34,13 @@ from sprayarm.control.mode_kernels import (
     mode_state,
     no_wall,
 )
+from sprayarm.control.params import controller_params
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
+from sprayarm.hydraulics import load_hydraulics
 from sprayarm.machine.kernels import PlantParams, plant_state
-from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
+from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
+from sprayarm.runtime import loop
 
 FloatArray = NDArray[np.float64]
 #: Input samples the buffer holds between two compactions.
@@ -92,9 +88,6 @@ class LiveController:
         plant_substeps: int = 4,
         servo_gain: float = 8.0,
     ) -> None:
-        from sprayarm.sim import loop
-        from sprayarm.sim.run import CAP_MARGIN, setpoint_limits
-
         if method not in ("nullspace", "constrained"):
             raise InputError(f"method: {method!r} is not valid; expected 'nullspace' or 'constrained'")
         if not (math.isfinite(period_s) and 1e-4 <= period_s <= 0.1):
@@ -108,20 +101,10 @@ class LiveController:
         n = self.robot.n_joints
         self.dt = float(period_s)
         resolver = NullSpaceResolver(self.robot)
-        self._loop = loop
-        self.controller = ControllerParams(
-            method=NULLSPACE if method == "nullspace" else CONSTRAINED,
-            resolver=resolver.packed,
-            newton=ConstrainedSolver(self.robot).packed,
-            hold_value=float(q3),
-            hydraulics=pack_hydraulics(hydraulics),
-            joint_caps=np.ascontiguousarray(self.robot.velocity_limits * CAP_MARGIN),
-            pump_limit=float(hydraulics.pump.max_flow_m3s * CAP_MARGIN),
-            servo_gain=float(servo_gain),
-            spool_lead=np.ascontiguousarray(hydraulics.spool_time_constant_s, dtype=np.float64),
+        self.controller = controller_params(
+            self.robot, hydraulics, method=method, resolver=resolver, hold_value=q3, servo_gain=servo_gain,
             dt=self.dt,
-            **setpoint_limits(self.robot, CAP_MARGIN),
-        )
+        )  # fmt: skip
         q0 = np.asarray(found.q)
         self.state = ControllerState(q0.copy(), np.zeros(n))
         self.work = controller_work(n)
@@ -180,7 +163,6 @@ class LiveController:
 
     def tick(self) -> Telemetry:
         """Advance one control period from the newest input."""
-        loop = self._loop
         now = self.now_s
         logs = self.logs
         arm_speed = (

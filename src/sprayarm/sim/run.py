@@ -2,7 +2,7 @@
 
 `run_scenario(scenario)` finds the start pose (paper 3.1 from the home pose), builds the
 compiled loop's inputs (path table, resolver, hydraulics, encoder noise from the seed),
-runs `sim.loop.run_loop` in chunks (a progress bar for long runs) and returns a RunResult
+runs `runtime.loop.run_loop` in chunks (a progress bar for long runs) and returns a RunResult
 with the time series and the summary. The same scenario and seed give the same run.
 """
 
@@ -20,12 +20,9 @@ from numpy.typing import NDArray
 
 from sprayarm.control import ControlUnit, Mode, UnitOutput
 from sprayarm.control.kernels import (
-    CONSTRAINED,
     FAULT_BLOCKED,
     FAULT_FOLLOWING_ERROR,
     FAULT_UNREACHABLE,
-    NULLSPACE,
-    ControllerParams,
     ControllerState,
     controller_work,
 )
@@ -45,21 +42,27 @@ from sprayarm.control.mode_kernels import (
     no_wall,
     programmed_input,
 )
+from sprayarm.control.params import (  # noqa: F401 - the run's limits, named here too
+    CAP_MARGIN,
+    LIMIT_MARGIN_M,
+    LIMIT_MARGIN_RAD,
+    controller_params,
+    setpoint_limits,
+)
 from sprayarm.errors import ScenarioError
-from sprayarm.hydraulics import load_hydraulics, pack_hydraulics
+from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.io.streams import read_stream
 from sprayarm.machine.kernels import PlantParams, plant_state
 from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
-from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver, constrained_seed, solve_constrained
+from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
-from sprayarm.sim import loop
+from sprayarm.runtime import loop
 from sprayarm.sim.budget import check_budget
 from sprayarm.sim.scenario import Event, Scenario, StreamPath, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
-CAP_MARGIN = 0.9  # the resolved velocity may use 90 % of each cap and of the pump
 CHUNK_TICKS = 5_000
 STOP_CHUNK_TICKS = 10  # the control unit is ticked every 10 control ticks during a stop
 PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
@@ -105,11 +108,6 @@ FAULTS = {
 }
 #: A run whose nozzle left its reference by more than this is not completed [m].
 TRACKING_TOLERANCE_M = 0.05
-#: Setpoints stay this far inside the joint limits [rad] (revolute) and [m] (prismatic).
-LIMIT_MARGIN_RAD = 0.01
-LIMIT_MARGIN_M = 0.005
-#: Near a limit the setpoint brakes as from its full speed to rest within this time [s].
-BRAKING_TIME_S = 0.2
 
 
 def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> FloatArray:
@@ -167,7 +165,7 @@ class _Noise:
 
 
 class _Logs:
-    """The loop's logs (sim.loop.Logs), grown by half when a call would run past their end
+    """The loop's logs (runtime.loop.Logs), grown by half when a call would run past their end
     (a run may take up to five times its path's nominal time, but most take about that)."""
 
     def __init__(self, rows: int, n: int) -> None:
@@ -302,7 +300,6 @@ def run_scenario(
         table = scenario.path_table()
     q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
     resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
-    solver = ConstrainedSolver(robot)
     if scenario.method == "nullspace" and resolver.gains.size:
         q0 = _settled(resolver, q0, table.x[0])
     settle = round(scenario.settle_s / dt)
@@ -315,19 +312,10 @@ def run_scenario(
         min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS) + 1, robot.n_joints
     )
     n = robot.n_joints
-    controller = ControllerParams(
-        method=NULLSPACE if scenario.method == "nullspace" else CONSTRAINED,
-        resolver=resolver.packed,
-        newton=solver.packed,
-        hold_value=float(scenario.q3_start_m),
-        hydraulics=pack_hydraulics(hydraulics),
-        joint_caps=np.ascontiguousarray(robot.velocity_limits * CAP_MARGIN),
-        pump_limit=float(hydraulics.pump.max_flow_m3s * CAP_MARGIN),
-        servo_gain=float(scenario.servo_gain),
-        spool_lead=np.ascontiguousarray(hydraulics.spool_time_constant_s, dtype=np.float64),
-        dt=float(dt),
-        **setpoint_limits(robot, CAP_MARGIN),
-    )
+    controller = controller_params(
+        robot, hydraulics, method=scenario.method, resolver=resolver, hold_value=scenario.q3_start_m,
+        servo_gain=scenario.servo_gain, dt=dt,
+    )  # fmt: skip
     state = ControllerState(np.array(q0, dtype=np.float64), np.zeros(n))
     work = controller_work(n)
     plant_params = PlantParams(controller.hydraulics, float(dt), int(scenario.plant_substeps))
@@ -413,19 +401,6 @@ def run_scenario(
     )
     figures = summarise(result, table.duration_s, length, wall, dt, weights)
     return dataclasses.replace(result, figures=figures, summary=figures.as_dict())
-
-
-def setpoint_limits(robot: Robot, cap_margin: float) -> dict[str, FloatArray]:
-    """The setpoints' limits (the joint limits less LIMIT_MARGIN_*) and their braking
-    deceleration (the capped speed to rest in BRAKING_TIME_S), as ControllerParams keys."""
-    margin = np.where(robot.prismatic, LIMIT_MARGIN_M, LIMIT_MARGIN_RAD)
-    return {
-        "lower": np.ascontiguousarray(robot.lower + margin, dtype=np.float64),
-        "upper": np.ascontiguousarray(robot.upper - margin, dtype=np.float64),
-        "braking": np.ascontiguousarray(
-            robot.velocity_limits * cap_margin / BRAKING_TIME_S, dtype=np.float64
-        ),
-    }
 
 
 def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
