@@ -187,7 +187,7 @@ class ParameterSpec:
             return "one of: " + ", ".join(self.choices)
         span = f"{self._edge(self.low)} to {self._edge(self.high)} {self.edge_unit}".rstrip()
         if self.kind == "count":
-            return f"a whole number from {span}"
+            return f"{span} (a whole number)"
         if self.kind == "vector":
             return f"{self.length} values (one per {self.items}), each {span}"
         return span
@@ -485,10 +485,14 @@ class HostParameters(Mapping[str, Value]):
                 checked[name] = spec.default
                 continue
             try:
-                checked[name] = spec.convert(given[name], bare_si=True)
-                spec.check(checked[name])
+                value = spec.convert(given[name], bare_si=True)
+            except InputError as err:
+                raise InputError(f"{name}: {err}; valid: {spec.range_text()}") from None
+            try:
+                spec.check(value)
             except InputError as err:
                 raise InputError(f"{name}: {err}") from None
+            checked[name] = value
         object.__setattr__(self, "_specs", MappingProxyType(table))
         object.__setattr__(self, "_values", MappingProxyType(checked))
         object.__setattr__(self, "_changed_at", MappingProxyType(dict(changed_at_s or {})))
@@ -591,14 +595,16 @@ class HostParameters(Mapping[str, Value]):
         file = robot.parameter_path if robot.parameter_path is not None else robot.urdf_path
         specs = dict(PARAMETERS)
 
-        def take(name: str, element: str, value: Value, **narrowed: float) -> None:
-            spec = replace(specs[name], low=narrowed.get("low", specs[name].low))
-            spec = replace(spec, high=narrowed.get("high", spec.high), length=_length(value, spec))
-            try:
-                spec.check(value)
+        def take(
+            name: str, element: str, value: Value, *, low: float | None = None, high: float | None = None
+        ) -> None:
+            spec = specs[name]
+            low = spec.low if low is None else low
+            high = spec.high if high is None else high
+            try:  # the spec checks its new default
+                specs[name] = replace(spec, low=low, high=high, length=_length(value, spec), default=value)
             except InputError as err:
                 raise DescriptionError(file, element, f"{err} (host parameter {name})") from None
-            specs[name] = replace(spec, default=value)
 
         redundancy = robot.redundancy
         take("oil_weights", "redundancy.weights", tuple(float(w) for w in redundancy.weights))
@@ -778,7 +784,7 @@ def _keys(
     path: Path, node: yaml.Node, where: str, valid: tuple[str, ...]
 ) -> dict[str, tuple[yaml.Node, yaml.Node]]:
     if not isinstance(node, yaml.MappingNode):
-        raise _site_error(path, node, f"{where}: expected a mapping of keys")
+        raise _site_error(path, node, f"{where.rstrip('.')}: expected a mapping of keys")
     found: dict[str, tuple[yaml.Node, yaml.Node]] = {}
     for key_node, value_node in node.value:
         key = str(key_node.value)
@@ -799,24 +805,27 @@ def _scalar(path: Path, node: yaml.Node, where: str) -> Any:
         raise _site_error(path, node, f"{where}: {str(err).replace(chr(10), ' ')}") from None
 
 
-def _site_vector(path: Path, node: yaml.Node, where: str, spec: ParameterSpec) -> tuple[float, ...]:
+def _site_vector(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> tuple[float, ...]:
     if not isinstance(node, yaml.SequenceNode):
-        raise _site_error(path, node, f"{where}: expected a list; valid: {spec.range_text()}")
+        raise _site_error(path, node, f"{key} ({spec.name}): expected a list; valid: {spec.range_text()}")
     entries = []
     for index, item in enumerate(node.value):
-        raw = _scalar(path, item, f"{where}[{index}]")
+        where = f"{key}[{index}] ({spec.name})"
+        raw = _scalar(path, item, where)
         try:
             entries.append(spec.convert_entry(raw, bare_si=False))
         except InputError as err:
-            raise _site_error(path, item, f"{where}[{index}]: {err}; valid: {spec.range_text()}") from None
+            raise _site_error(path, item, f"{where}: {err}; valid: {spec.range_text()}") from None
     return tuple(entries)
 
 
-def _site_value(path: Path, node: yaml.Node, where: str, spec: ParameterSpec) -> Value:
-    """The SI value of one parameter node; a bare number is refused for a dimensional one."""
+def _site_value(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> Value:
+    """The SI value of the node of `key` (as "parameters.stand_off"); a bare number is
+    refused for a dimensional parameter."""
+    where = f"{key} ({spec.name})"
     value: Value
     if spec.kind == "vector":
-        value = _site_vector(path, node, where, spec)
+        value = _site_vector(path, node, key, spec)
     else:
         raw = _scalar(path, node, where)
         try:
@@ -844,7 +853,7 @@ def _read_site_file(path: Path, specs: Mapping[str, ParameterSpec]) -> dict[str,
     values: dict[str, Value] = {}
     for key, (_, node) in _keys(path, top["parameters"][1], "parameters.", tuple(by_key)).items():
         spec = by_key[key]
-        values[spec.name] = _site_value(path, node, f"parameters.{key} ({spec.name})", spec)
+        values[spec.name] = _site_value(path, node, f"parameters.{key}", spec)
     return values
 
 
