@@ -3,8 +3,10 @@ for changes at run time (range, role, motion), immutability, and the documentati
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
+import pickle
 import re
 import shutil
 from pathlib import Path
@@ -309,7 +311,7 @@ def test_choices(value: str) -> None:
 @pytest.mark.parametrize(
     ("name", "value", "problem"),
     [
-        ("stand_off_m", "1.8 m/s", "unit 'm/s' is not valid for a length"),
+        ("stand_off_m", "1.8 m/s", "stand_off_m: '1.8 m/s': unit 'm/s' is not valid for a length"),
         ("stand_off_m", "far", "is not 'number unit'"),
         ("stand_off_m", True, "is not a number"),
         ("stand_off_m", [1.5], "is not a number"),
@@ -544,6 +546,17 @@ def test_the_set_is_immutable() -> None:
     np.testing.assert_array_equal(ROBOT.redundancy.weights, [37, 78, 100, 39, 25, 25, 12, 9])
 
 
+def test_copies_and_pickles_are_the_same_set() -> None:
+    params = engineer(BASE, "stand_off_m", 2.0).parameters
+    assert copy.copy(params) is params and copy.deepcopy(params) is params
+    restored = pickle.loads(pickle.dumps(params))
+    assert restored == params and restored.specs == params.specs and restored.number("stand_off_m") == 2.0
+    result = engineer(BASE, "deadband", 0.1)
+    assert (
+        dataclasses.asdict(result)["parameters"] is result.parameters
+    )  # a protocol writer may take it whole
+
+
 def test_the_constructor_checks_every_value() -> None:
     assert HostParameters({"stand_off_m": "2 m"}).number("stand_off_m") == 2.0
     with pytest.raises(InputError, match=r"unknown parameter\(s\) \['colour'\]"):
@@ -587,7 +600,12 @@ def test_a_site_file_may_set_every_parameter(tmp_path: Path) -> None:
 BAD_SITES = [
     ("unknown key", "  colour: red\n", 3, "parameters.colour: unknown key; valid: stand_off, "),
     ("bare number", "  stand_off: 1.5\n", 3, "parameters.stand_off (stand_off_m): 1.5 has no unit"),
-    ("wrong unit", "  stand_off: 1.5 m/s\n", 3, "unit 'm/s' is not valid for a length"),
+    (
+        "wrong unit",
+        "  stand_off: 1.5 m/s\n",
+        3,
+        "stand_off (stand_off_m): '1.5 m/s': unit 'm/s' is not valid for a length",
+    ),
     (
         "out of range",
         "  stand_off: 3.5 m\n",

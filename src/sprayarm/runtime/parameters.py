@@ -516,6 +516,15 @@ class HostParameters(Mapping[str, Value]):
         body = ", ".join(f"{name}={self.text(name)!r}" for name in self._values)
         return f"HostParameters({body})"
 
+    def __copy__(self) -> HostParameters:
+        return self  # immutable: a copy is the same set
+
+    def __deepcopy__(self, memo: dict[int, object]) -> HostParameters:
+        return self
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_restore, (dict(self._values), dict(self._specs), dict(self._changed_at)))
+
     # -- reading -------------------------------------------------------------------------
 
     @property
@@ -673,7 +682,7 @@ class HostParameters(Mapping[str, Value]):
         try:
             new = spec.convert(change.value, bare_si=True)
         except InputError as err:
-            return result(False, f"{name}: {err}; valid: {spec.range_text()}")
+            return result(False, f"{name}: {_problem(change.value, err)}; valid: {spec.range_text()}")
         try:
             spec.check(new)
         except InputError as err:
@@ -710,6 +719,19 @@ class HostParameters(Mapping[str, Value]):
                 f" try again from t = {_g(last + MIN_CHANGE_INTERVAL_S)} s"
             )
         return ""
+
+
+def _restore(
+    values: dict[str, Value], specs: dict[str, ParameterSpec], changed_at_s: dict[str, float]
+) -> HostParameters:
+    """A pickled set, checked again."""
+    return HostParameters(values, specs=specs, changed_at_s=changed_at_s)
+
+
+def _problem(raw: object, err: InputError) -> str:
+    """The message of `err`, with the offending value when it does not show it."""
+    text = str(err)
+    return text if repr(raw) in text or str(raw) in text else f"{raw!r}: {text}"
 
 
 def _as_float(value: Value) -> float:
@@ -815,7 +837,9 @@ def _site_vector(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> 
         try:
             entries.append(spec.convert_entry(raw, bare_si=False))
         except InputError as err:
-            raise _site_error(path, item, f"{where}: {err}; valid: {spec.range_text()}") from None
+            raise _site_error(
+                path, item, f"{where}: {_problem(raw, err)}; valid: {spec.range_text()}"
+            ) from None
     return tuple(entries)
 
 
@@ -831,7 +855,9 @@ def _site_value(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> V
         try:
             value = spec.convert(raw, bare_si=False)
         except InputError as err:
-            raise _site_error(path, node, f"{where}: {err}; valid: {spec.range_text()}") from None
+            raise _site_error(
+                path, node, f"{where}: {_problem(raw, err)}; valid: {spec.range_text()}"
+            ) from None
     try:
         spec.check(value)
     except InputError as err:
