@@ -90,7 +90,9 @@ def _paced(seconds: float, work: Any, *, spin_s: float) -> dict[str, Any]:
             intervals.add(tick.start_ns - previous.start_ns - expected)
             previous = tick
             work()
-    return {**asdict(pacer.figures()), "interval": asdict(intervals.figures())}
+    between = intervals.figures()
+    interval = {"p50_s": between.jitter_p50_s, "p99_s": between.jitter_p99_s, "max_s": between.jitter_max_s}
+    return {**asdict(pacer.figures()), "interval": interval}
 
 
 def _naive(seconds: float, work: Any) -> dict[str, Any]:
@@ -185,7 +187,7 @@ def bench_pacing(*, seconds: float) -> Outcome:
         f" {paced['overruns']} of {paced['ticks']} ({_percent(paced['overrun_share'])});"
         f" CPU {_percent(paced['cpu_share'])} of a core (work {_percent(work_share)}, final spin"
         f" {_percent(paced['spin_share'])}); start-to-start interval error p99"
-        f" {_us(paced['interval']['jitter_p99_s'])} vs 9a's {_us(naive['jitter_p99_s'])}",
+        f" {_us(paced['interval']['p99_s'])} vs 9a's {_us(naive['jitter_p99_s'])}",
         f"p99 <= {_us(P99_TARGET_S)}; overruns < {_percent(OVERRUN_TARGET)}; CPU < {_percent(CPU_TARGET)}"
         " of a core",
         verdict(failures),
