@@ -156,10 +156,9 @@ class Calibration:
                     f"calibration: axis {axis}: minimum {low[i]:g}, center {mid[i]:g}, maximum {high[i]:g}"
                     " are not valid; expected minimum < center < maximum [counts]"
                 )
-            if not 0.0 <= arrays["deadband"][i] < 1.0:
-                raise InputError(
-                    f"calibration.deadband[{axis}]: {arrays['deadband'][i]!r} is not valid; expected [0, 1)"
-                )
+            deadband = float(arrays["deadband"][i])
+            if not 0.0 <= deadband < 1.0:
+                raise InputError(f"calibration.deadband[{axis}]: {deadband!r} is not valid; expected [0, 1)")
         for field, array in arrays.items():
             array.setflags(write=False)
             object.__setattr__(self, field, array)

@@ -79,11 +79,12 @@ class RecordedStream:
         time_now = self._clock() if now is None else check_real("now", now)
         if self._start_s is None:
             self._start_s = time_now
-        newest = int(np.searchsorted(self._offsets, time_now - self._start_s, side="right")) - 1
+        arrivals = self._start_s + self._offsets  # the stamps given, compared as given
+        newest = int(np.searchsorted(arrivals, time_now, side="right")) - 1
         if newest < self._next:
             return None
         self._next = newest + 1
-        return InputSample(self._start_s + float(self._offsets[newest]), self._values[newest], (), self._name)
+        return InputSample(float(arrivals[newest]), self._values[newest], (), self._name)
 
     def close(self) -> None:
         self._closed = True
