@@ -11,6 +11,7 @@ import os
 import struct
 import subprocess
 import sys
+import threading
 import tomllib
 from collections import deque, namedtuple
 from collections.abc import Callable, Iterator
@@ -183,6 +184,7 @@ def test_sample_is_frozen_and_its_axes_read_only() -> None:
         (math.nan, np.zeros(6), "t_s: nan"),
         (1.0, np.zeros(5), r"axes: shape \(5,\)"),
         ("1", np.zeros(6), "t_s"),
+        (1.0, ["a"] * 6, r"axes: \['a'.* expected 6 numbers"),
     ],
 )
 def test_sample_refuses_a_bad_time_or_shape(t_s: Any, axes: Any, match: str) -> None:
@@ -455,6 +457,24 @@ def test_close_is_idempotent_and_a_closed_device_polls_none() -> None:
         assert mouse.poll() is not None
     mouse.close()
     assert backend.closes == 1 and not mouse.connected and mouse.poll() is None and backend.opens == 1
+
+
+def test_a_backend_failing_to_open_is_a_device_error_and_retried() -> None:
+    class Failing(ReplayHid):
+        def open(self) -> ReportLayout:
+            self.opens += 1
+            raise PermissionError(13, "Permission denied", "/dev/hidraw0")
+
+    with pytest.raises(DeviceError, match=r"spacemouse: the device cannot be opened \(PermissionError"):
+        SpaceMouse(backend=Failing([]), must_be_present=False)
+    clock = Clock()
+    backend = ReplayHid([])
+    backend.present = False
+    mouse = SpaceMouse(backend=backend, clock=clock, must_be_present=False)
+    backend.__class__ = Failing  # the device appears, but cannot be opened
+    clock.advance(0.5)
+    assert mouse.poll() is None and not mouse.connected
+    assert mouse.last_error is not None and "Permission denied" in mouse.last_error
 
 
 def test_device_and_index_are_for_the_default_backend_only() -> None:
@@ -913,6 +933,28 @@ def test_terminal_keys_release_each_after_its_own_last_press() -> None:
     assert not keyboard.poll().axes.any()  # type: ignore[union-attr]
 
 
+def test_keys_from_another_thread_while_polling() -> None:
+    keyboard = Keyboard(level=0.1)
+    keys = list(KEY_AXES)
+
+    def type_keys() -> None:
+        for i in range(20000):
+            key = keys[i % len(keys)]
+            keyboard.press(key)
+            if i % 3 == 0:
+                keyboard.release(key)
+
+    worker = threading.Thread(target=type_keys)
+    worker.start()
+    polled = 0
+    while worker.is_alive():
+        sample = keyboard.poll()
+        assert sample is not None and np.all(np.abs(sample.axes) <= 1.0)
+        polled += 1
+    worker.join()
+    assert polled > 0
+
+
 def test_keyboard_options_and_close() -> None:
     with pytest.raises(InputError, match=r"level: 0 .* \(0, 1\]"):
         Keyboard(level=0)
@@ -1026,6 +1068,7 @@ def test_open_device_makes_every_registered_device(tmp_path: Path) -> None:
             {"levle": 0.5},
             r"keyboard: options \['levle'\] are not valid; valid: level, hold_timeout_s",
         ),
+        (["keyboard"], {}, r"input device \['keyboard'\] is not known"),
         ("recorded", {}, r"recorded: options \['source'\] are required"),
         ("recorded", {"source": "/nonexistent/op.csv"}, r"the stream file does not exist"),
     ],

@@ -65,7 +65,7 @@ def open_device(name: str, **options: Any) -> InputDevice:
     """The device registered under name, made with options (the keyword arguments of its
     class). An unknown name or option raises InputError naming the valid ones; a device
     that cannot be used raises DeviceError (one line)."""
-    key = name.strip().lower() if isinstance(name, str) else name
+    key = name.strip().lower() if isinstance(name, str) else ""
     if key not in DEVICES:
         raise InputError(f"input device {name!r} is not known; valid: {', '.join(sorted(DEVICES))}")
     module, class_name = DEVICES[key]

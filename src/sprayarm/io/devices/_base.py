@@ -84,7 +84,12 @@ class InputSample:
 
     def __post_init__(self) -> None:
         check_real("t_s", self.t_s)
-        axes = np.array(self.axes, dtype=np.float64)
+        try:
+            axes = np.array(self.axes, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise InputError(
+                f"axes: {self.axes!r} is not valid ({err}); expected 6 numbers {list(AXES)}"
+            ) from None
         if axes.shape != (6,):
             raise InputError(f"axes: shape {axes.shape} is not valid; expected (6,) {list(AXES)}")
         axes.setflags(write=False)

@@ -22,6 +22,7 @@ auto-repeat delay (0.25 to 0.66 s on common systems).
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -60,7 +61,7 @@ class Keyboard:
     adds; hold_timeout_s [s]; key_up_events: True for a source that sends releases (the
     browser), False for one that does not (a terminal). clock: the receiver's clock [s],
     also the time of a press or release given without t_s. poll() gives the state at
-    every poll."""
+    every poll. press and release may come from another thread than poll."""
 
     def __init__(
         self,
@@ -87,6 +88,7 @@ class Keyboard:
         self._last_event: dict[str, float] = {}
         self._last_any = -math.inf
         self._closed = False
+        self._lock = threading.Lock()
 
     @property
     def name(self) -> str:
@@ -100,6 +102,10 @@ class Keyboard:
     def pressed(self) -> dict[str, float]:
         """The keys held now and the deflection of each (before the hold timeout of the
         next poll)."""
+        with self._lock:
+            return self._deflections()
+
+    def _deflections(self) -> dict[str, float]:
         return {key: min(1.0, steps * self._level) for key, steps in self._steps.items()}
 
     def _time(self, t_s: float | None) -> float:
@@ -112,13 +118,14 @@ class Keyboard:
         if name is None or self._closed:
             return False
         now = self._time(t_s)
-        self._last_any = max(self._last_any, now)
-        if name == NEUTRAL:
-            self._steps.clear()
-            self._last_event.clear()
-            return True
-        self._steps[name] = min(self._steps.get(name, 0) + 1, self._max_steps)
-        self._last_event[name] = now
+        with self._lock:
+            self._last_any = max(self._last_any, now)
+            if name == NEUTRAL:
+                self._steps.clear()
+                self._last_event.clear()
+            else:
+                self._steps[name] = min(self._steps.get(name, 0) + 1, self._max_steps)
+                self._last_event[name] = now
         return True
 
     def release(self, key: str, t_s: float | None = None) -> bool:
@@ -126,9 +133,11 @@ class Keyboard:
         name = canonical_key(key)
         if name is None or self._closed:
             return False
-        self._last_any = max(self._last_any, self._time(t_s))
-        self._steps.pop(name, None)
-        self._last_event.pop(name, None)
+        now = self._time(t_s)
+        with self._lock:
+            self._last_any = max(self._last_any, now)
+            self._steps.pop(name, None)
+            self._last_event.pop(name, None)
         return True
 
     def _expire(self, now: float) -> None:
@@ -145,18 +154,21 @@ class Keyboard:
         if self._closed:
             return None
         now = self._clock()
-        self._expire(now)
+        with self._lock:
+            self._expire(now)
+            deflections = self._deflections()
         axes = np.zeros(6)
-        for key, deflection in self.pressed.items():
+        for key, deflection in deflections.items():
             axis, sign = KEY_AXES[key]
             axes[axis] += sign * deflection
         return InputSample(now, np.clip(axes, -1.0, 1.0) + 0.0, (), self._name)
 
     def close(self) -> None:
         """Release every key and stop (idempotent)."""
-        self._closed = True
-        self._steps.clear()
-        self._last_event.clear()
+        with self._lock:
+            self._closed = True
+            self._steps.clear()
+            self._last_event.clear()
 
     def __enter__(self) -> Keyboard:
         return self

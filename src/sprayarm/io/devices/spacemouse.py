@@ -366,7 +366,10 @@ class SpaceMouse(HotPlugDevice):
         return self._counts.copy()
 
     def _connect(self) -> Calibration:
-        layout = self._backend.open()
+        try:
+            layout = self._backend.open()
+        except OSError as err:
+            raise DeviceError(f"{self.name}: the device cannot be opened ({_one_line(err)})") from err
         if not isinstance(layout, ReportLayout):
             self._backend.close()
             raise DeviceError(f"{self.name}: the backend's open() gave {layout!r}; expected a ReportLayout")
