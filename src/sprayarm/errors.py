@@ -11,7 +11,9 @@ misconfiguration and bad input; each carries the offending value and says what i
         ├── ScenarioError     a scenario file or value (names the file, line and field)
         ├── StreamError       a recorded input stream (names the file and line)
         ├── ProfileFileError  a tunnel profile file (names the file and line)
-        └── PointCloudError   a point-cloud file (names the file and the problem)
+        ├── PointCloudError   a point-cloud file (names the file and the problem)
+        └── DeviceError       an input device or its library cannot be used
+            └── DeviceNotFoundError   the device is not plugged in
 
 InputError and DescriptionError are also ValueErrors, so that callers that catch
 ValueError for bad values keep working.
@@ -71,3 +73,13 @@ class PointCloudError(InputError):
         self.file = str(file)
         self.problem = problem
         super().__init__(f"{self.file}: {problem}")
+
+
+class DeviceError(InputError):
+    """An input device cannot be used: its Python package or the system's HID library is
+    missing, or the device cannot be opened. The message is one line: the device, the
+    cause, and what to do."""
+
+
+class DeviceNotFoundError(DeviceError):
+    """The device is not plugged in (it may be later: the devices reconnect by themselves)."""

@@ -331,3 +331,13 @@ def test_cyclic_urdf_is_rejected(tmp_path):
     err = load_error(params)
     assert "loop.urdf" in str(err)
     assert "'c'" in str(err)
+
+
+def test_a_description_folder_with_a_site_file_beside_loads() -> None:
+    """descriptions/sc30 holds sc30.yaml and a site file (site.yaml): the folder loads the
+    description, the file that declares its format."""
+    from sprayarm.robot.model import descriptions_dir
+
+    folder = descriptions_dir() / "sc30"
+    assert len(list(folder.glob("*.yaml"))) >= 2
+    assert sprayarm.load_robot(folder).joint_names == sprayarm.load_robot().joint_names

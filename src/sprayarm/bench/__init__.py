@@ -28,6 +28,7 @@ from sprayarm.bench._batch import bench_batch
 from sprayarm.bench._common import Outcome, Row
 from sprayarm.bench._loop import bench_closed_loop
 from sprayarm.bench._newton import bench_newton
+from sprayarm.bench._pacing import bench_pacing
 from sprayarm.bench._startup import bench_startup
 from sprayarm.bench._step import bench_step
 from sprayarm.bench._timing import format_time, loop_overhead_ns
@@ -44,10 +45,11 @@ class Settings(NamedTuple):
     batch_repeats: int
     pinocchio_subset: int  # configurations of the Pinocchio loop anchor
     process_runs: int  # timed fresh processes (after one warm-up run)
+    pacing_s: float  # seconds of the paced 1 kHz loop (row 9; its anchors min(5 s, pacing_s / 5) each)
 
 
-FULL = Settings(500, 500, 200, 20, 1_000_000, 9, 50_000, 3)  # about 15 s on the 2-core machine
-QUICK = Settings(50, 60, 50, 5, 1_000_000, 3, 5_000, 3)  # about 8 s
+FULL = Settings(500, 500, 200, 20, 1_000_000, 9, 50_000, 3, 60.0)
+QUICK = Settings(50, 60, 50, 5, 1_000_000, 3, 5_000, 3, 10.0)
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,7 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
         ("closed loop", lambda: bench_closed_loop(runs=settings.process_runs)),
         ("wall model", lambda: bench_wall_model(robot, blocks=settings.step_blocks)),
         ("area end to end", lambda: bench_area(runs=settings.process_runs)),
+        ("fixed-period pacing", lambda: bench_pacing(seconds=settings.pacing_s)),
     )
     for name, stage in stages:
         if echo:

@@ -19,6 +19,7 @@ from sprayarm import _validate
 from sprayarm.errors import DescriptionError, InputError
 from sprayarm.robot import kernels, reference
 from sprayarm.robot.description import (
+    FORMAT,
     NozzleCircling,
     Redundancy,
     default_redundancy,
@@ -252,10 +253,12 @@ def load_robot(path: str | Path | None = None) -> Robot:
     except OSError as err:
         raise DescriptionError(path, "file", f"cannot be read ({err.strerror or err})") from None
     if is_directory:
-        found = sorted(path.glob("*.yaml"))
+        found = [f for f in sorted(path.glob("*.yaml")) if _is_description(f)]
         if len(found) != 1:
             raise DescriptionError(
-                path, "directory", f"expected one *.yaml parameter file, found {len(found)}"
+                path,
+                "directory",
+                f"expected one *.yaml parameter file (format: {FORMAT}), found {len(found)}",
             )
         path = found[0]
     if path.suffix.lower() == ".urdf":
@@ -280,3 +283,14 @@ def load_robot(path: str | Path | None = None) -> Robot:
         parameter_path=path,
         raw_redundancy=params.raw_redundancy,
     )
+
+
+def _is_description(file: Path) -> bool:
+    """A YAML file of a description folder that declares the description format near its
+    top (a site file or other YAML beside it does not)."""
+    try:
+        with file.open("rb") as handle:
+            head = handle.read(4096)
+    except OSError:
+        return False
+    return f"format: {FORMAT}".encode() in head

@@ -26,13 +26,11 @@ import importlib
 import inspect
 from typing import TYPE_CHECKING, Any
 
-from sprayarm.errors import InputError
+from sprayarm.errors import DeviceError, DeviceNotFoundError, InputError
 from sprayarm.io.devices._base import (
     AXES,
     RETRY_INTERVAL_S,
     Calibration,
-    DeviceError,
-    DeviceNotFoundError,
     InputDevice,
     InputSample,
 )

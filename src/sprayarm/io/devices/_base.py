@@ -12,7 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.errors import InputError
+from sprayarm.errors import DeviceError, DeviceNotFoundError, InputError
 
 FloatArray = NDArray[np.float64]
 Clock = Callable[[], float]
@@ -22,16 +22,6 @@ Clock = Callable[[], float]
 AXES = ("vx", "vy", "vz", "wx", "wy", "wz")
 #: A device that is gone is looked for again at most this often [s].
 RETRY_INTERVAL_S = 0.5
-
-
-class DeviceError(InputError):
-    """An input device cannot be used: its Python package or the system's HID library is
-    missing, or the device cannot be opened. The message is one line: the device, the
-    cause, and what to do."""
-
-
-class DeviceNotFoundError(DeviceError):
-    """The device is not plugged in (it may be later: the devices reconnect by themselves)."""
 
 
 def check_real(name: str, value: Any) -> float:

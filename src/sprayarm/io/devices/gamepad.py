@@ -33,13 +33,11 @@ from typing import Protocol
 
 import numpy as np
 
-from sprayarm.errors import InputError
+from sprayarm.errors import DeviceError, DeviceNotFoundError, InputError
 from sprayarm.io.devices._base import (
     AXES,
     Calibration,
     Clock,
-    DeviceError,
-    DeviceNotFoundError,
     FloatArray,
     HotPlugDevice,
 )

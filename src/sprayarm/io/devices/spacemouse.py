@@ -44,12 +44,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from sprayarm.errors import InputError
+from sprayarm.errors import DeviceError, DeviceNotFoundError, InputError
 from sprayarm.io.devices._base import (
     Calibration,
     Clock,
-    DeviceError,
-    DeviceNotFoundError,
     FloatArray,
     HotPlugDevice,
     check_real,
