@@ -119,6 +119,12 @@ def _parser() -> argparse.ArgumentParser:
         help="folder for comparison.md and comparison.json (replaced whole)",
     )
     compare.add_argument("--quick", action="store_true", help="three speeds instead of eight")
+    protocol = command("protocol", "export the protocol of a live controller (SQLite) as files", written)
+    protocol.add_argument("db", type=Path, help="the protocol database")
+    protocol.add_argument("--export", choices=("csv", "json"), required=True, help="one file per table")
+    protocol.add_argument(
+        "--out", type=Path, required=True, help="folder for sessions, events, telemetry (replaced whole)"
+    )
     return parser
 
 
@@ -142,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
         return _guarded("layer", args.out, lambda: _layer(args))
     if args.command == "compare":
         return _guarded("compare", args.out, lambda: _compare(args.out, quick=args.quick))
+    if args.command == "protocol":
+        return _guarded("protocol", args.out, lambda: _protocol(args))
     return BAD_INPUT  # pragma: no cover
 
 
@@ -295,6 +303,16 @@ def _compare(out: Path, *, quick: bool) -> _Outcome:
         results = compare(folder.staging, speeds=(0.1, 0.3, 1.0) if quick else SPEEDS_M_S)
     count = len(results["scenarios"])
     return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
+
+
+def _protocol(args: argparse.Namespace) -> _Outcome:
+    """`sprayarm protocol`: the sessions, events and telemetry of a protocol as CSV or JSON."""
+    from sprayarm.runtime.protocol import ProtocolReader, export
+    from sprayarm.sim.outdir import output_folder
+
+    with ProtocolReader(args.db) as reader, output_folder(args.out) as folder:
+        files = export(reader, folder.staging, fmt=args.export)
+    return _Outcome(out=[f"{args.db}: exported as {args.export}", *_files(folder, files)])
 
 
 def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:

@@ -1,0 +1,875 @@
+"""The protocol of the operation cycle: one SQLite database (WAL) holding the sessions of a
+live controller, their events and their telemetry. The schema is in docs/protocol.md.
+
+    info = SessionInfo(machine="sim", robot="sc30", period_s=0.001, joint_names=names, joint_units=units)
+    with ProtocolWriter("protocol.db", session=info) as protocol:
+        protocol.event(1.25, "mode_change", who="operator", old_value="manual", new_value="cartesian")
+        protocol.telemetry(TelemetryRow(t_s=1.25, mode="cartesian", q=q, ...))
+        protocol.close(t_s=600.0, figures=SessionFigures(...))
+
+`event` and `telemetry` only check their arguments and put them on the writer's queue
+(a few microseconds); a thread of the writer encodes and commits them beside the tick:
+
+- events are committed with `synchronous=FULL` as soon as the thread takes them (within
+  50 ms of their arrival on a disk that keeps up): an event committed is in the file
+  after a kill of the process or a power cut;
+- telemetry rows are committed in chunks (TELEMETRY_CHUNK) at least every
+  TELEMETRY_COMMIT_S, with `synchronous=NORMAL` (safe against a kill; a power cut may
+  lose the rows since the last event's commit);
+- events and telemetry rows wait in two queues. When `queue_size` telemetry rows wait, a
+  new row is dropped and counted (`status().telemetry_dropped`, and `telemetry_dropped`
+  in the session's figures). An event is never dropped: `event` waits for room only when
+  `event_backlog` events wait (100,000: minutes of a disk that takes no write).
+
+A locked database or a failing disk is retried with the batch in hand (`status().error`
+says why); the queues bound the memory meanwhile. The thread's Python work runs one row
+at a time between SQLite calls, which release the GIL.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import csv
+import json
+import math
+import re
+import socket
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
+from importlib import metadata
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError, SprayarmError
+
+FloatArray = NDArray[np.float64]
+
+SCHEMA_VERSION = 1  # PRAGMA user_version
+APPLICATION_ID = 0x53505241  # PRAGMA application_id, "SPRA": the file is a sprayarm protocol
+QUEUE_SIZE = 10_000  # telemetry rows waiting beyond which a new one is dropped
+EVENT_BACKLOG = 100_000  # events waiting beyond which `event` waits for room
+TELEMETRY_COMMIT_S = 0.2  # [s] the longest a telemetry row waits for its commit on a free disk
+TELEMETRY_CHUNK = 200  # telemetry rows at most in one commit (a few ms of the thread's work)
+BUSY_TIMEOUT_S = 0.1  # [s] the wait on a locked database before the batch is retried
+RETRY_MAX_S = 1.0  # [s] the longest pause between two tries of a batch
+#: The event kinds sprayarm writes (docs/protocol.md says what their columns hold); any
+#: other short identifier is accepted too.
+EVENT_KINDS = (
+    "session_start",
+    "session_end",
+    "mode_change",
+    "button",
+    "parameter_change",
+    "parameter_refused",
+    "fault",
+    "fault_reset",
+    "scan",
+    "spray_pass",
+    "estop",
+    "input_lost",
+    "access_refused",
+)
+_KIND = re.compile(r"[a-z][a-z0-9_]{0,39}")
+JOINT_UNITS = ("rad", "m")
+EXPORT_FORMATS = ("csv", "json")
+
+_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY, started_at TEXT NOT NULL, t_s REAL NOT NULL DEFAULT 0.0, ended_t_s REAL,
+    machine TEXT NOT NULL, robot TEXT NOT NULL, site TEXT NOT NULL, period_s REAL NOT NULL, seed INTEGER,
+    host TEXT NOT NULL, sprayarm_version TEXT NOT NULL, joint_names TEXT NOT NULL, joint_units TEXT NOT NULL,
+    parameters TEXT NOT NULL);
+CREATE TABLE events (
+    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), t_s REAL NOT NULL,
+    kind TEXT NOT NULL, who TEXT NOT NULL, detail TEXT NOT NULL, old_value TEXT, new_value TEXT,
+    data TEXT NOT NULL);
+CREATE INDEX events_session_t ON events (session_id, t_s);
+CREATE TABLE telemetry (
+    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), t_s REAL NOT NULL,
+    mode TEXT NOT NULL, q TEXT NOT NULL, q_set TEXT NOT NULL, valve_command TEXT NOT NULL,
+    flow_lpm TEXT NOT NULL, pump_demand_lpm REAL, tracking_error_m REAL, angle_error_rad REAL,
+    limited_by INTEGER NOT NULL, fault TEXT, jitter_s REAL);
+CREATE INDEX telemetry_session_t ON telemetry (session_id, t_s);
+CREATE TABLE session_figures (
+    session_id INTEGER PRIMARY KEY REFERENCES sessions(id), t_s REAL NOT NULL, ticks INTEGER,
+    overruns INTEGER, jitter_p50_s REAL, jitter_p99_s REAL, jitter_max_s REAL,
+    telemetry_dropped INTEGER NOT NULL);
+"""
+_TELEMETRY_COLUMNS = (
+    "session_id, t_s, mode, q, q_set, valve_command, flow_lpm, pump_demand_lpm, tracking_error_m,"
+    " angle_error_rad, limited_by, fault, jitter_s"
+)
+_EVENT_COLUMNS = "session_id, t_s, kind, who, detail, old_value, new_value, data"
+_OWN_EVENT = f"INSERT INTO events ({_EVENT_COLUMNS}) VALUES (?, ?, ?, '', '', NULL, NULL, '{{}}')"
+
+
+def _installed_version() -> str:
+    try:
+        return metadata.version("sprayarm")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionInfo:
+    """What a session records at its start (the `sessions` table).
+
+    machine: the machine backend ("sim", "canopen"); robot: its name; site: free text
+    (tunnel, station, shift); period_s: the control period [s]; seed: of the simulated
+    machine (None on a real one); joint_names, joint_units: the n joints and the unit of
+    each ("rad" or "m"), shape (n,); parameters: the host parameters at the start (JSON).
+    """
+
+    machine: str
+    robot: str
+    period_s: float
+    joint_names: tuple[str, ...]
+    joint_units: tuple[str, ...]
+    site: str = ""
+    seed: int | None = None
+    parameters: Mapping[str, Any] = field(default_factory=dict)
+    host: str = field(default_factory=socket.gethostname)
+    sprayarm_version: str = field(default_factory=_installed_version)
+
+    def __post_init__(self) -> None:
+        for name in ("machine", "robot", "site", "host", "sprayarm_version"):
+            if not isinstance(getattr(self, name), str):
+                raise InputError(f"session {name} {getattr(self, name)!r}: expected text")
+        if not isinstance(self.period_s, int | float) or not (0.0 < self.period_s < math.inf):
+            raise InputError(f"session period_s {self.period_s!r}: expected a positive number of seconds")
+        if self.seed is not None and (not isinstance(self.seed, int) or isinstance(self.seed, bool)):
+            raise InputError(f"session seed {self.seed!r}: expected an integer or None")
+        if len(self.joint_names) != len(self.joint_units) or not self.joint_names:
+            raise InputError(
+                f"session joint_names {self.joint_names!r} and joint_units {self.joint_units!r}:"
+                " expected one unit for each of the joints (at least one)"
+            )
+        bad = [unit for unit in self.joint_units if unit not in JOINT_UNITS]
+        if bad:
+            raise InputError(f"session joint_units {bad!r}: valid {', '.join(JOINT_UNITS)}")
+        try:
+            json.dumps(dict(self.parameters), allow_nan=False)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"session parameters: not JSON data ({err})") from None
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionFigures:
+    """The session's summary figures, written by `ProtocolWriter.close`: control ticks,
+    overruns (ticks that missed their period), the tick's period error (jitter) [s]."""
+
+    ticks: int
+    overruns: int
+    jitter_p50_s: float
+    jitter_p99_s: float
+    jitter_max_s: float
+
+
+_FIGURE_FIELDS = list(SessionFigures.__dataclass_fields__)
+
+
+class TelemetryRow(NamedTuple):
+    """One tick's telemetry: t_s [s since the session start], the mode's name, joint values
+    q and setpoints q_set (n,) [rad, m], valve commands (n,) in [-1, 1], the joints' flows
+    (n,) [L/min], the pump demand [L/min], tracking error [m], nozzle angle error [rad],
+    limited_by (-1 none, 0..n-1 the joint, n the pump), the fault (None when there is
+    none), jitter_s: the tick's period error [s]."""
+
+    t_s: float
+    mode: str
+    q: FloatArray
+    q_set: FloatArray
+    valve_command: FloatArray
+    flow_lpm: FloatArray
+    pump_demand_lpm: float
+    tracking_error_m: float
+    angle_error_rad: float
+    limited_by: int
+    fault: str | None = None
+    jitter_s: float = 0.0
+
+
+class TelemetryRecord(NamedTuple):
+    """A telemetry row as read back: its id, its session and the fields of TelemetryRow
+    (a missing number is NaN)."""
+
+    id: int
+    session_id: int
+    t_s: float
+    mode: str
+    q: FloatArray
+    q_set: FloatArray
+    valve_command: FloatArray
+    flow_lpm: FloatArray
+    pump_demand_lpm: float
+    tracking_error_m: float
+    angle_error_rad: float
+    limited_by: int
+    fault: str | None
+    jitter_s: float
+
+
+class Event(NamedTuple):
+    """An event as read back; `data` holds the further fields given to `event`."""
+
+    id: int
+    session_id: int
+    t_s: float
+    kind: str
+    who: str
+    detail: str
+    old_value: str | None
+    new_value: str | None
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True, kw_only=True)
+class Session:
+    """A session as read back: SessionInfo's fields, started_at (ISO 8601, UTC), ended_t_s
+    [s] (None while it runs, or when its process was killed), and the figures and dropped
+    telemetry rows written by `close` (None before)."""
+
+    id: int
+    started_at: str
+    t_s: float
+    ended_t_s: float | None
+    machine: str
+    robot: str
+    site: str
+    period_s: float
+    seed: int | None
+    host: str
+    sprayarm_version: str
+    joint_names: tuple[str, ...]
+    joint_units: tuple[str, ...]
+    parameters: dict[str, Any]
+    figures: SessionFigures | None
+    telemetry_dropped: int | None
+
+
+_SESSION_COLUMNS = [
+    name for name in Session.__dataclass_fields__ if name not in ("figures", "telemetry_dropped")
+]
+
+
+class WriterStatus(NamedTuple):
+    """The writer's state: items waiting, rows committed, telemetry rows dropped, the last
+    error of the disk (None when the last batch went through), whether its thread runs."""
+
+    queued: int
+    events_written: int
+    telemetry_written: int
+    telemetry_dropped: int
+    error: str | None
+    running: bool
+
+
+def _json(value: Any) -> str:
+    """JSON text; NaN and infinities become null, numpy values plain numbers and lists."""
+
+    def plain(item: Any) -> Any:
+        if isinstance(item, np.ndarray | np.generic):
+            return item.tolist()
+        raise TypeError(f"{type(item).__name__} {item!r} is not JSON data")
+
+    def finite(item: Any) -> Any:
+        if isinstance(item, float) and not math.isfinite(item):
+            return None
+        if isinstance(item, dict):
+            return {key: finite(v) for key, v in item.items()}
+        if isinstance(item, list | tuple):
+            return [finite(v) for v in item]
+        return item
+
+    try:
+        return json.dumps(value, default=plain, allow_nan=False)
+    except ValueError:
+        return json.dumps(finite(json.loads(json.dumps(value, default=plain))), allow_nan=False)
+
+
+def _float_list(values: list[float]) -> str:
+    text = json.dumps(values)
+    return _json(values) if "N" in text or "I" in text else text  # NaN, Infinity
+
+
+def _schema_of(db: sqlite3.Connection, path: Path) -> bool:
+    """True for a sprayarm protocol, False for an empty database; InputError otherwise."""
+    try:
+        application_id = db.execute("PRAGMA application_id").fetchone()[0]
+        version = db.execute("PRAGMA user_version").fetchone()[0]
+        tables = db.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
+    except sqlite3.DatabaseError as err:
+        raise InputError(f"{path}: not a sprayarm protocol: {err}") from None
+    if application_id == 0 and version == 0 and tables == 0:
+        return False
+    if application_id != APPLICATION_ID:
+        raise InputError(f"{path}: not a sprayarm protocol (a SQLite database of another schema)")
+    if version != SCHEMA_VERSION:
+        raise InputError(
+            f"{path}: a sprayarm protocol of schema version {version}; this sprayarm reads version"
+            f" {SCHEMA_VERSION}"
+        )
+    return True
+
+
+class ProtocolWriter:
+    """Record a session into the protocol database at `path` (created when missing, a new
+    session appended otherwise). InputError, before the session starts, when the file
+    cannot be written or is not a sprayarm protocol. Module docstring: the queue, the
+    commits and what is dropped; close() (or the `with` block) ends the session."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        session: SessionInfo,
+        queue_size: int = QUEUE_SIZE,
+        event_backlog: int = EVENT_BACKLOG,
+    ) -> None:
+        if not (isinstance(queue_size, int) and isinstance(event_backlog, int) and queue_size >= 1):
+            raise InputError(f"queue_size {queue_size!r}: expected an integer of at least 1")
+        if event_backlog < queue_size:
+            raise InputError(f"event_backlog {event_backlog!r}: expected at least queue_size {queue_size}")
+        self.path = Path(path)
+        self._joints = len(session.joint_names)
+        self._queue_size, self._event_backlog = queue_size, event_backlog
+        self._db = self._open()
+        self.session_id = self._start(session)
+        self._t0 = time.monotonic()
+        self._chunk = max(1, min(TELEMETRY_CHUNK, queue_size // 2))  # telemetry rows a commit takes
+        self._events: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._rows: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._end: tuple[float, tuple[Any, ...]] | None = None  # set by close()
+        self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # the thread waits for items
+        self._room = threading.Condition(self._lock)  # `event` waits for room
+        self._urgent = False  # events, a chunk of rows or the end wait: the thread takes them now
+        self._closed = False
+        self._dropped = self._events_written = self._telemetry_written = 0
+        self._error: str | None = None
+        self._failure: BaseException | None = None
+        self._synchronous = "FULL"
+        self._thread = threading.Thread(target=self._run, name="sprayarm-protocol", daemon=True)
+        self._thread.start()
+
+    def _open(self) -> sqlite3.Connection:
+        if self.path.is_dir():
+            raise InputError(f"{self.path}: a folder; the protocol is a file")
+        try:
+            db = sqlite3.connect(
+                self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
+            )
+        except sqlite3.Error as err:
+            raise InputError(f"{self.path}: cannot be opened for writing: {err}") from None
+        try:
+            created = not _schema_of(db, self.path)
+            if db.execute("PRAGMA journal_mode=WAL").fetchone()[0] != "wal":
+                raise InputError(f"{self.path}: cannot be written in WAL mode")
+            db.execute("PRAGMA synchronous=FULL")
+            db.execute("PRAGMA foreign_keys=ON")
+            if created:
+                db.execute("BEGIN IMMEDIATE")
+                for statement in _SCHEMA.split(";"):
+                    if statement.strip():
+                        db.execute(statement)
+                meta = {
+                    "format": "sprayarm protocol",
+                    "schema_version": str(SCHEMA_VERSION),
+                    "sprayarm_version": _installed_version(),
+                    "created_at": datetime.now(UTC).isoformat(timespec="milliseconds"),
+                }
+                db.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
+                db.execute(f"PRAGMA application_id={APPLICATION_ID}")
+                db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+                db.execute("COMMIT")
+        except sqlite3.Error as err:
+            db.close()
+            raise InputError(f"{self.path}: cannot be written: {err}") from None
+        except InputError:
+            db.close()
+            raise
+        return db
+
+    def _start(self, info: SessionInfo) -> int:
+        row = (
+            datetime.now(UTC).isoformat(timespec="milliseconds"),
+            info.machine,
+            info.robot,
+            info.site,
+            float(info.period_s),
+            info.seed,
+            info.host,
+            info.sprayarm_version,
+            _json(list(info.joint_names)),
+            _json(list(info.joint_units)),
+            _json(dict(info.parameters)),
+        )
+        try:
+            self._db.execute("BEGIN IMMEDIATE")
+            cursor = self._db.execute(
+                "INSERT INTO sessions (started_at, machine, robot, site, period_s, seed, host,"
+                " sprayarm_version, joint_names, joint_units, parameters) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
+                row,
+            )
+            session_id = int(cursor.lastrowid or 0)
+            self._db.execute(_OWN_EVENT, (session_id, 0.0, "session_start"))
+            self._db.execute("COMMIT")
+        except sqlite3.Error as err:
+            self._db.close()
+            raise InputError(f"{self.path}: cannot be written: {err}") from None
+        return session_id
+
+    # -- the caller's side: check, queue, return ------------------------------------------
+
+    def event(
+        self,
+        t_s: float,
+        kind: str,
+        *,
+        who: str = "",
+        detail: str = "",
+        old_value: object = None,
+        new_value: object = None,
+        **fields: Any,
+    ) -> None:
+        """Queue an event at t_s [s since the session start]: kind (a short identifier,
+        EVENT_KINDS), who caused it, a detail text, old and new value (parameter changes;
+        text, other values as JSON), any further fields as the JSON object `data`. Never
+        dropped; waits only when EVENT_BACKLOG items wait (module docstring)."""
+        if not isinstance(kind, str) or not _KIND.fullmatch(kind):
+            raise InputError(f"event kind {kind!r}: expected a short identifier (a-z, 0-9, _; 1 to 40)")
+        if not isinstance(t_s, int | float) or not math.isfinite(t_s):
+            raise InputError(f"event {kind} t_s {t_s!r}: expected a finite number of seconds")
+        if not isinstance(who, str) or not isinstance(detail, str):
+            raise InputError(f"event {kind}: who {who!r} and detail {detail!r} must be text")
+        try:
+            values = [v if v is None or isinstance(v, str) else _json(v) for v in (old_value, new_value)]
+            data = _json(fields) if fields else "{}"
+        except TypeError as err:
+            raise InputError(f"event {kind}: {err}") from None
+        item = ("e", float(t_s), kind, who, detail, values[0], values[1], data)
+        with self._lock:
+            self._check_open()
+            while len(self._events) >= self._event_backlog and self._thread.is_alive():
+                self._room.wait(0.1)
+            self._events.append(item)
+            self._urgent = True
+            self._arrived.notify()
+
+    def telemetry(self, row: TelemetryRow) -> None:
+        """Queue one tick's telemetry; dropped and counted when QUEUE_SIZE items wait."""
+        n, joint_values = self._joints, self._joint_values
+        try:
+            t_s = float(row.t_s)
+            item = (
+                "t",
+                t_s,
+                str(row.mode),
+                joint_values("q", row.q, n),
+                joint_values("q_set", row.q_set, n),
+                joint_values("valve_command", row.valve_command, n),
+                joint_values("flow_lpm", row.flow_lpm, n),
+                float(row.pump_demand_lpm),
+                float(row.tracking_error_m),
+                float(row.angle_error_rad),
+                int(row.limited_by),
+                None if row.fault is None else str(row.fault),
+                float(row.jitter_s),
+            )
+        except (TypeError, ValueError, AttributeError) as err:
+            raise InputError(f"telemetry row {row!r:.80}: {err}") from None
+        if not math.isfinite(t_s):
+            raise InputError(f"telemetry t_s {row.t_s!r}: expected a finite number of seconds")
+        with self._lock:
+            self._check_open()
+            rows = self._rows
+            if len(rows) >= self._queue_size:
+                self._dropped += 1
+                return
+            rows.append(item)
+            if not self._urgent and len(rows) >= self._chunk:
+                self._urgent = True
+                self._arrived.notify()
+
+    @staticmethod
+    def _joint_values(name: str, values: Any, n: int) -> list[float]:
+        """A copy of the (n,) values, as a list (the caller may reuse its array)."""
+        if type(values) is not np.ndarray or values.dtype != np.float64:
+            values = np.asarray(values, dtype=np.float64)
+        if values.shape != (n,):
+            raise ValueError(f"{name} of shape {values.shape}, expected ({n},)")
+        return values.tolist()  # type: ignore[no-any-return]
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise SprayarmError(f"{self.path}: session {self.session_id} is closed; open a new writer")
+
+    def status(self) -> WriterStatus:
+        """The writer's state now (WriterStatus)."""
+        with self._lock:
+            queued, dropped = len(self._events) + len(self._rows), self._dropped
+        return WriterStatus(
+            queued,
+            self._events_written,
+            self._telemetry_written,
+            dropped,
+            self._error,
+            self._thread.is_alive(),
+        )
+
+    def close(self, *, t_s: float | None = None, figures: SessionFigures | None = None) -> None:
+        """End the session at t_s [s] (by default the writer's clock since it started the
+        session): write what waits, the session_end event, `sessions.ended_t_s` and the
+        session's figures, then close the file. Waits for the disk; idempotent."""
+        end_s = time.monotonic() - self._t0 if t_s is None else t_s
+        if not isinstance(end_s, int | float) or not math.isfinite(end_s):
+            raise InputError(f"close t_s {t_s!r}: expected a finite number of seconds")
+        numbers: tuple[Any, ...] = (None,) * 5
+        if figures is not None:
+            try:
+                numbers = (
+                    int(figures.ticks),
+                    int(figures.overruns),
+                    float(figures.jitter_p50_s),
+                    float(figures.jitter_p99_s),
+                    float(figures.jitter_max_s),
+                )
+            except (TypeError, ValueError, AttributeError) as err:
+                raise InputError(f"close figures {figures!r}: {err}") from None
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._end = (float(end_s), numbers)
+            self._urgent = True
+            self._arrived.notify()
+        self._thread.join()
+        if self._failure is not None:
+            raise SprayarmError(
+                f"{self.path}: the protocol writer failed ({self._failure!r}); session {self.session_id}"
+                " lacks what was queued after the failure"
+            ) from self._failure
+
+    def __enter__(self) -> ProtocolWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the writer's thread ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            end = None
+            while end is None:
+                events, rows, end = self._take()
+                self._write(events, rows, end)
+        except BaseException as err:  # a defect: recorded, raised again by close()
+            self._failure, self._error = err, repr(err)
+            with self._lock:
+                self._room.notify_all()
+        finally:
+            with contextlib.suppress(sqlite3.Error):
+                self._db.close()
+
+    def _take(
+        self,
+    ) -> tuple[list[tuple[Any, ...]], list[tuple[Any, ...]], tuple[float, tuple[Any, ...]] | None]:
+        """Every event queued, a chunk of telemetry rows, the end once nothing else waits:
+        when something is urgent or TELEMETRY_COMMIT_S passed."""
+        deadline = time.monotonic() + TELEMETRY_COMMIT_S
+        with self._lock:
+            while not self._urgent:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    break
+                self._arrived.wait(remaining)
+            events, self._events = list(self._events), collections.deque()
+            rows = [self._rows.popleft() for _ in range(min(len(self._rows), self._chunk))]
+            end = None if self._rows else self._end
+            self._urgent = self._end is not None or len(self._rows) >= self._chunk
+            self._room.notify_all()
+        return events, rows, end
+
+    def _write(
+        self,
+        events: list[tuple[Any, ...]],
+        rows: list[tuple[Any, ...]],
+        end: tuple[float, tuple[Any, ...]] | None,
+    ) -> None:
+        """Commit one batch, tried again (the batch kept) while the database is locked or
+        the disk fails."""
+        pause = 0.01
+        while True:
+            try:
+                self._commit(events, rows, end)
+                self._error = None
+                return
+            except sqlite3.Error as err:
+                self._error = f"{type(err).__name__}: {err}"
+                with contextlib.suppress(sqlite3.Error):
+                    self._db.execute("ROLLBACK")
+                time.sleep(pause)
+                pause = min(2.0 * pause, RETRY_MAX_S)
+
+    def _commit(
+        self,
+        events: list[tuple[Any, ...]],
+        rows: list[tuple[Any, ...]],
+        end: tuple[float, tuple[Any, ...]] | None,
+    ) -> None:
+        sid, db = self.session_id, self._db
+        if not (events or rows or end):
+            return
+        synchronous = "FULL" if events or end else "NORMAL"
+        if synchronous != self._synchronous:
+            db.execute(f"PRAGMA synchronous={synchronous}")
+            self._synchronous = synchronous
+        db.execute("BEGIN IMMEDIATE")
+        db.executemany(
+            f"INSERT INTO events ({_EVENT_COLUMNS}) VALUES (?,?,?,?,?,?,?,?)",
+            ((sid, *item[1:]) for item in events),
+        )
+        db.executemany(  # one row encoded at a time, between SQLite's steps
+            f"INSERT INTO telemetry ({_TELEMETRY_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            (self._encoded(item) for item in rows),
+        )
+        if end is not None:
+            self._write_end(*end)
+        db.execute("COMMIT")
+        self._events_written += len(events) + (end is not None)
+        self._telemetry_written += len(rows)
+
+    def _encoded(self, item: tuple[Any, ...]) -> tuple[Any, ...]:
+        _, t_s, mode, *arrays, pump, tracking, angle, limited_by, fault, jitter = item
+        encoded = (_float_list(values) for values in arrays)
+        return (self.session_id, t_s, mode, *encoded, pump, tracking, angle, limited_by, fault, jitter)
+
+    def _write_end(self, t_s: float, numbers: tuple[Any, ...]) -> None:
+        sid, db = self.session_id, self._db
+        db.execute(_OWN_EVENT, (sid, t_s, "session_end"))
+        db.execute("UPDATE sessions SET ended_t_s = ? WHERE id = ?", (t_s, sid))
+        with self._lock:
+            dropped = self._dropped
+        db.execute("INSERT INTO session_figures VALUES (?,?,?,?,?,?,?,?)", (sid, t_s, *numbers, dropped))
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+
+def _number(value: float | None) -> float:
+    return math.nan if value is None else float(value)
+
+
+def _array(text: str) -> FloatArray:
+    return np.array(json.loads(text), dtype=np.float64)  # null (a NaN written) -> NaN
+
+
+class ProtocolReader:
+    """Read a protocol database, opened read-only (also while a writer records into it:
+    it sees what is committed). InputError naming the file when it is missing, not a
+    SQLite database, not a sprayarm protocol or of another schema version."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"{self.path}: no such protocol file")
+        if self.path.stat().st_size == 0:
+            raise InputError(f"{self.path}: not a sprayarm protocol (an empty file)")
+        try:
+            self._db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True)
+        except sqlite3.Error as err:
+            raise InputError(f"{self.path}: cannot be opened: {err}") from None
+        try:
+            if not _schema_of(self._db, self.path):
+                raise InputError(f"{self.path}: not a sprayarm protocol (an empty database)")
+        except InputError:
+            self._db.close()
+            raise
+
+    def _rows(self, sql: str, arguments: Sequence[Any] = ()) -> Iterator[tuple[Any, ...]]:
+        try:
+            yield from self._db.execute(sql, arguments)
+        except sqlite3.Error as err:
+            raise InputError(f"{self.path}: cannot be read: {err}") from None
+
+    @staticmethod
+    def _where(session_id: int | None, kind: str | None = None) -> tuple[str, list[Any]]:
+        clauses, arguments = [], []
+        for column, value in (("session_id", session_id), ("kind", kind)):
+            if value is not None:
+                clauses.append(f"{column} = ?")
+                arguments.append(value)
+        return (" WHERE " + " AND ".join(clauses) if clauses else ""), arguments
+
+    def sessions(self) -> list[Session]:
+        """Every session, oldest first."""
+        found = []
+        for row in self._rows(
+            f"SELECT {', '.join('s.' + name for name in _SESSION_COLUMNS)}, f.session_id,"
+            f" {', '.join(_FIGURE_FIELDS)}, telemetry_dropped"
+            " FROM sessions s LEFT JOIN session_figures f ON f.session_id = s.id ORDER BY s.id"
+        ):
+            record = dict(zip(_SESSION_COLUMNS, row, strict=False))
+            for name in ("joint_names", "joint_units"):
+                record[name] = tuple(json.loads(record[name]))
+            record["parameters"] = json.loads(record["parameters"])
+            ticks, overruns, p50, p99, top = row[len(record) + 1 : -1]
+            figures = SessionFigures(
+                ticks=ticks,
+                overruns=overruns,
+                jitter_p50_s=_number(p50),
+                jitter_p99_s=_number(p99),
+                jitter_max_s=_number(top),
+            )
+            found.append(
+                Session(
+                    **record,
+                    figures=None if row[len(record)] is None else figures,
+                    telemetry_dropped=row[-1],
+                )
+            )
+        return found
+
+    def events(self, session_id: int | None = None, kind: str | None = None) -> list[Event]:
+        """The events (of one session, of one kind), in the order they were queued."""
+        where, arguments = self._where(session_id, kind)
+        sql = f"SELECT id, {_EVENT_COLUMNS} FROM events{where} ORDER BY id"
+        return [Event._make((*row[:8], json.loads(row[8]))) for row in self._rows(sql, arguments)]
+
+    def iter_telemetry(self, session_id: int | None = None) -> Iterator[TelemetryRecord]:
+        """The telemetry rows (of one session) in the order they were queued, one at a time."""
+        where, arguments = self._where(session_id)
+        for row in self._rows(
+            f"SELECT id, {_TELEMETRY_COLUMNS} FROM telemetry{where} ORDER BY id", arguments
+        ):
+            yield TelemetryRecord._make(
+                (
+                    *row[:4],
+                    *(_array(text) for text in row[4:8]),
+                    *(_number(value) for value in row[8:11]),
+                    *row[11:13],
+                    _number(row[13]),
+                )
+            )
+
+    def telemetry(self, session_id: int | None = None) -> list[TelemetryRecord]:
+        """The telemetry rows (of one session) as a list (iter_telemetry for long sessions)."""
+        return list(self.iter_telemetry(session_id))
+
+    def close(self) -> None:
+        """Close the file (idempotent)."""
+        self._db.close()
+
+    def __enter__(self) -> ProtocolReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# -- export ----------------------------------------------------------------------------------
+
+_ARRAYS = {
+    "q": "q_{i}{unit}",
+    "q_set": "q_set_{i}{unit}",
+    "valve_command": "valve_command_{i}",
+    "flow_lpm": "flow_{i}_lpm",
+}
+
+
+def _cell(value: Any) -> Any:
+    """A CSV cell: empty for a missing value or NaN, JSON for lists and mappings."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return ""
+    if isinstance(value, dict | list | tuple):
+        return _json(value)
+    return value
+
+
+def _plain(value: Any) -> Any:
+    """A JSON value: NaN as null, arrays as lists."""
+    if isinstance(value, np.ndarray):
+        return [None if not math.isfinite(v) else v for v in value.tolist()]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _session_record(session: Session) -> dict[str, Any]:
+    record = {name: getattr(session, name) for name in _SESSION_COLUMNS}
+    figures = asdict(session.figures) if session.figures is not None else dict.fromkeys(_FIGURE_FIELDS)
+    return {**record, **figures, "telemetry_dropped": session.telemetry_dropped}
+
+
+def _joint_headers(sessions: Sequence[Session]) -> dict[str, list[str]]:
+    """The CSV columns of each telemetry array: one per joint, q_3_m when every session's
+    joint 3 is prismatic, q_3 when the sessions differ (their joint_units say)."""
+    n = max((len(s.joint_units) for s in sessions), default=0)
+    suffixes = []
+    for i in range(n):
+        units = {s.joint_units[i] for s in sessions if i < len(s.joint_units)}
+        suffixes.append(f"_{units.pop()}" if len(units) == 1 else "")
+    return {name: [form.format(i=i, unit=suffixes[i]) for i in range(n)] for name, form in _ARRAYS.items()}
+
+
+def export(reader: ProtocolReader, folder: str | Path, *, fmt: str = "csv") -> dict[str, Path]:
+    """Write the sessions (with their figures), events and telemetry of the protocol into
+    `folder` (which must exist), as sessions.csv, events.csv, telemetry.csv (arrays one
+    column per joint, units in the headers) or as one JSON file per table (a list of
+    objects, arrays as lists, NaN as null). Returns {table: path}."""
+    if fmt not in EXPORT_FORMATS:
+        raise InputError(f"export format {fmt!r}: valid {', '.join(EXPORT_FORMATS)}")
+    folder = Path(folder)
+    sessions = reader.sessions()
+    tables: dict[str, tuple[list[str], Iterator[dict[str, Any]]]] = {
+        "sessions": (
+            [*_SESSION_COLUMNS, *_FIGURE_FIELDS, "telemetry_dropped"],
+            (_session_record(s) for s in sessions),
+        ),
+        "events": (list(Event._fields), (e._asdict() for e in reader.events())),
+        "telemetry": (list(TelemetryRecord._fields), (t._asdict() for t in reader.iter_telemetry())),
+    }
+    headers = _joint_headers(sessions)
+    paths: dict[str, Path] = {}
+    for table, (columns, records) in tables.items():
+        path = paths.setdefault(table, folder / f"{table}.{fmt}")
+        with path.open("w", encoding="utf-8", newline="") as file:
+            if fmt == "json":
+                _write_json(file, records)
+            else:
+                _write_csv(file, columns, records, headers if table == "telemetry" else {})
+    return paths
+
+
+def _write_json(file: Any, records: Iterator[dict[str, Any]]) -> None:
+    file.write("[")
+    for count, record in enumerate(records):
+        file.write(",\n" if count else "\n")
+        file.write(json.dumps({key: _plain(value) for key, value in record.items()}, allow_nan=False))
+    file.write("\n]\n")
+
+
+def _write_csv(
+    file: Any, columns: list[str], records: Iterator[dict[str, Any]], arrays: Mapping[str, list[str]]
+) -> None:
+    writer = csv.writer(file)
+    writer.writerow([header for name in columns for header in arrays.get(name, [name])])
+    for record in records:
+        cells = []
+        for name in columns:
+            if name in arrays:
+                values = record[name].tolist()
+                cells += [_cell(v) for v in values] + [""] * (len(arrays[name]) - len(values))
+            else:
+                cells.append(_cell(record[name]))
+        writer.writerow(cells)
