@@ -318,17 +318,20 @@ def kill_trial(db: Path, delay_s: float) -> list[int]:
 
 
 def test_an_event_committed_before_sigkill_is_in_the_file(db: Path) -> None:
-    delays = random.Random(20240611)
+    """The seed's three delays (0.76, 0.58, 0.50 s) fall 0.1 to 0.18 s into the writer's
+    0.2 s cycle of telemetry commits: a writer that committed events only with its
+    telemetry would lose printed events in each trial."""
+    delays = random.Random(41)
     for trial in range(3):
         printed = kill_trial(db, delays.uniform(0.3, 1.5))
         assert printed, "the writer printed no event in time"
-        with sqlite3.connect(db) as plain:
-            assert plain.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
-        with ProtocolReader(db) as reader:
+        with ProtocolReader(db) as reader:  # read-only, before anything recovers the WAL
             sessions = reader.sessions()
             assert len(sessions) == trial + 1  # a killed file takes the next session
             assert sessions[-1].ended_t_s is None
             stored = {e.data["seq"] for e in reader.events(sessions[-1].id, "button")}
+        with sqlite3.connect(db) as plain:
+            assert plain.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
         missing = sorted(set(printed) - stored)
         assert not missing, f"trial {trial}: {len(missing)} printed events not in the file: {missing[:10]}"
 
@@ -376,6 +379,13 @@ def test_a_bad_file_is_refused_naming_it(tmp_path: Path, kind: str) -> None:
         ProtocolReader(tmp_path / "missing.db")
 
 
+def test_bad_json_inside_a_protocol_is_refused_naming_it(recorded: Path) -> None:
+    with sqlite3.connect(recorded) as plain:
+        plain.execute("UPDATE telemetry SET q = '[0.1, 0.2' WHERE id = 3")
+    with ProtocolReader(recorded) as reader, pytest.raises(InputError, match=re.escape(str(recorded))):
+        reader.telemetry()
+
+
 def test_bad_values_are_refused_before_they_are_queued(db: Path) -> None:
     with pytest.raises(InputError, match="joint_units"):
         info(joint_units=("rad",) * 7 + ("deg",))
@@ -385,8 +395,9 @@ def test_bad_values_are_refused_before_they_are_queued(db: Path) -> None:
         info(parameters={"speed": object()})
     rng = np.random.default_rng(7)
     writer = ProtocolWriter(db, session=info())
-    with pytest.raises(InputError, match="kind"):
-        writer.event(0.0, "Mode Change")
+    for kind in ("Mode Change", "", "x" * 41, "session_end"):
+        with pytest.raises(InputError, match="kind"):
+            writer.event(0.0, kind)
     with pytest.raises(InputError, match="t_s"):
         writer.event(math.nan, "button")
     with pytest.raises(InputError, match="q of shape"):
@@ -398,6 +409,29 @@ def test_bad_values_are_refused_before_they_are_queued(db: Path) -> None:
         writer.event(1.0, "button")
     with pytest.raises(SprayarmError, match="closed"):
         writer.telemetry(row(1.0, rng))
+
+
+def test_a_folder_that_does_not_exist_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "no such folder" / "protocol.db"
+    with pytest.raises(InputError, match=re.escape(str(path))):
+        ProtocolWriter(path, session=info())
+    with pytest.raises(InputError, match="a folder"):
+        ProtocolWriter(tmp_path, session=info())
+
+
+def test_a_defect_in_the_writer_thread_is_raised_by_close(db: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(self: ProtocolWriter, item: tuple[object, ...]) -> tuple[object, ...]:
+        raise RuntimeError("encoder defect")
+
+    monkeypatch.setattr(ProtocolWriter, "_encoded", broken)
+    writer = ProtocolWriter(db, session=info(), queue_size=10, event_backlog=10)
+    writer.telemetry(row(0.0, np.random.default_rng(10)))
+    wait_until(lambda: not writer.status().running, "stopped")
+    assert "encoder defect" in str(writer.status().error)
+    for i in range(30):  # no room is made any more: events are kept, the caller is not held
+        writer.event(0.01 * i, "button")
+    with pytest.raises(SprayarmError, match="writer failed"):
+        writer.close()
 
 
 def test_the_caller_may_reuse_its_arrays(db: Path) -> None:

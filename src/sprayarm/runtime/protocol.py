@@ -60,7 +60,7 @@ TELEMETRY_COMMIT_S = 0.2  # [s] the longest a telemetry row waits for its commit
 TELEMETRY_CHUNK = 200  # telemetry rows at most in one commit (a few ms of the thread's work)
 BUSY_TIMEOUT_S = 0.1  # [s] the wait on a locked database before the batch is retried
 RETRY_MAX_S = 1.0  # [s] the longest pause between two tries of a batch
-#: The event kinds sprayarm writes (docs/protocol.md says what their columns hold); any
+#: The event kinds sprayarm knows (docs/protocol.md says what their columns hold); any
 #: other short identifier is accepted too.
 EVENT_KINDS = (
     "session_start",
@@ -78,6 +78,7 @@ EVENT_KINDS = (
     "access_refused",
 )
 _KIND = re.compile(r"[a-z][a-z0-9_]{0,39}")
+_OWN_KINDS = frozenset({"session_start", "session_end"})
 JOINT_UNITS = ("rad", "m")
 EXPORT_FORMATS = ("csv", "json")
 
@@ -157,7 +158,7 @@ class SessionInfo:
         if bad:
             raise InputError(f"session joint_units {bad!r}: valid {', '.join(JOINT_UNITS)}")
         try:
-            json.dumps(dict(self.parameters), allow_nan=False)
+            _json(dict(self.parameters))
         except (TypeError, ValueError) as err:
             raise InputError(f"session parameters: not JSON data ({err})") from None
 
@@ -444,10 +445,17 @@ class ProtocolWriter:
         """Queue an event at t_s [s since the session start]: kind (a short identifier,
         EVENT_KINDS), who caused it, a detail text, old and new value (parameter changes;
         text, other values as JSON), any further fields as the JSON object `data`. Never
-        dropped; waits only when EVENT_BACKLOG items wait (module docstring)."""
-        if not isinstance(kind, str) or not _KIND.fullmatch(kind):
-            raise InputError(f"event kind {kind!r}: expected a short identifier (a-z, 0-9, _; 1 to 40)")
-        if not isinstance(t_s, int | float) or not math.isfinite(t_s):
+        dropped; waits only when `event_backlog` events wait (module docstring)."""
+        if not isinstance(kind, str) or not _KIND.fullmatch(kind) or kind in _OWN_KINDS:
+            raise InputError(
+                f"event kind {kind!r}: expected a short identifier (a-z, 0-9, _; 1 to 40 characters),"
+                " not session_start or session_end (the writer's own)"
+            )
+        try:
+            time_s = float(t_s)
+        except (TypeError, ValueError):
+            time_s = math.nan
+        if not math.isfinite(time_s):
             raise InputError(f"event {kind} t_s {t_s!r}: expected a finite number of seconds")
         if not isinstance(who, str) or not isinstance(detail, str):
             raise InputError(f"event {kind}: who {who!r} and detail {detail!r} must be text")
@@ -456,7 +464,7 @@ class ProtocolWriter:
             data = _json(fields) if fields else "{}"
         except TypeError as err:
             raise InputError(f"event {kind}: {err}") from None
-        item = ("e", float(t_s), kind, who, detail, values[0], values[1], data)
+        item = ("e", time_s, kind, who, detail, values[0], values[1], data)
         with self._lock:
             self._check_open()
             while len(self._events) >= self._event_backlog and self._thread.is_alive():
@@ -466,7 +474,8 @@ class ProtocolWriter:
             self._arrived.notify()
 
     def telemetry(self, row: TelemetryRow) -> None:
-        """Queue one tick's telemetry; dropped and counted when QUEUE_SIZE items wait."""
+        """Queue one tick's telemetry (TelemetryRow, its arrays copied); dropped and counted
+        when `queue_size` rows wait."""
         n, joint_values = self._joints, self._joint_values
         try:
             t_s = float(row.t_s)
@@ -529,7 +538,9 @@ class ProtocolWriter:
     def close(self, *, t_s: float | None = None, figures: SessionFigures | None = None) -> None:
         """End the session at t_s [s] (by default the writer's clock since it started the
         session): write what waits, the session_end event, `sessions.ended_t_s` and the
-        session's figures, then close the file. Waits for the disk; idempotent."""
+        session's figures, then close the file. Waits for the disk; idempotent. Raises
+        SprayarmError when the writer's thread failed (a defect: what it had not written
+        is lost)."""
         end_s = time.monotonic() - self._t0 if t_s is None else t_s
         if not isinstance(end_s, int | float) or not math.isfinite(end_s):
             raise InputError(f"close t_s {t_s!r}: expected a finite number of seconds")
@@ -670,10 +681,6 @@ def _number(value: float | None) -> float:
     return math.nan if value is None else float(value)
 
 
-def _array(text: str) -> FloatArray:
-    return np.array(json.loads(text), dtype=np.float64)  # null (a NaN written) -> NaN
-
-
 class ProtocolReader:
     """Read a protocol database, opened read-only (also while a writer records into it:
     it sees what is committed). InputError naming the file when it is missing, not a
@@ -695,6 +702,15 @@ class ProtocolReader:
         except InputError:
             self._db.close()
             raise
+
+    def _json(self, text: str) -> Any:
+        try:
+            return json.loads(text)
+        except (TypeError, ValueError):
+            raise InputError(f"{self.path}: not JSON where the schema has JSON: {text!r:.60}") from None
+
+    def _array(self, text: str) -> FloatArray:
+        return np.array(self._json(text), dtype=np.float64)  # null (a NaN written) -> NaN
 
     def _rows(self, sql: str, arguments: Sequence[Any] = ()) -> Iterator[tuple[Any, ...]]:
         try:
@@ -721,8 +737,8 @@ class ProtocolReader:
         ):
             record = dict(zip(_SESSION_COLUMNS, row, strict=False))
             for name in ("joint_names", "joint_units"):
-                record[name] = tuple(json.loads(record[name]))
-            record["parameters"] = json.loads(record["parameters"])
+                record[name] = tuple(self._json(record[name]))
+            record["parameters"] = self._json(record["parameters"])
             ticks, overruns, p50, p99, top = row[len(record) + 1 : -1]
             figures = SessionFigures(
                 ticks=ticks,
@@ -744,7 +760,7 @@ class ProtocolReader:
         """The events (of one session, of one kind), in the order they were queued."""
         where, arguments = self._where(session_id, kind)
         sql = f"SELECT id, {_EVENT_COLUMNS} FROM events{where} ORDER BY id"
-        return [Event._make((*row[:8], json.loads(row[8]))) for row in self._rows(sql, arguments)]
+        return [Event._make((*row[:8], self._json(row[8]))) for row in self._rows(sql, arguments)]
 
     def iter_telemetry(self, session_id: int | None = None) -> Iterator[TelemetryRecord]:
         """The telemetry rows (of one session) in the order they were queued, one at a time."""
@@ -755,7 +771,7 @@ class ProtocolReader:
             yield TelemetryRecord._make(
                 (
                     *row[:4],
-                    *(_array(text) for text in row[4:8]),
+                    *(self._array(text) for text in row[4:8]),
                     *(_number(value) for value in row[8:11]),
                     *row[11:13],
                     _number(row[13]),
