@@ -224,12 +224,16 @@ def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_sc
 
 
 @nb.njit(inline="always", cache=True)
-def _braking_speed(distance, decel, dt):  # type: ignore[no-untyped-def]
-    """The speed towards a limit `distance` away that can still stop before it within one
-    period (distance / dt) and at the deceleration decel (sqrt(2 decel distance))."""
+def _braking_speed(distance, decel, dt, cap):  # type: ignore[no-untyped-def]
+    """The speed, at most cap, towards a limit `distance` away that can still stop before
+    it within one period (distance / dt) and at the deceleration decel
+    (sqrt(2 decel distance)); far from the limit (both at least cap) it is cap, without a
+    root or a division."""
     if distance <= 0.0:
         return 0.0
-    return min(distance / dt, math.sqrt(2.0 * decel * distance))
+    if distance >= cap * dt and 2.0 * decel * distance >= cap * cap:
+        return cap
+    return min(cap, distance / dt, math.sqrt(2.0 * decel * distance))
 
 
 @nb.njit(inline="always", cache=True)
@@ -237,10 +241,12 @@ def velocity_bounds_inline(params, q_set, high, low):  # type: ignore[no-untyped
     """The velocity bounds of this tick from the caps in `high` (n,): low_i = -cap_i and
     high_i = cap_i, tightened near the setpoint limits so that the setpoint never passes
     them and brakes towards them (0 at a limit: the joint may only move away)."""
+    dt = params.dt
     for i in range(q_set.shape[0]):
         cap = high[i]
-        low[i] = -min(cap, _braking_speed(q_set[i] - params.lower[i], params.braking[i], params.dt))
-        high[i] = min(cap, _braking_speed(params.upper[i] - q_set[i], params.braking[i], params.dt))
+        decel = params.braking[i]
+        low[i] = -_braking_speed(q_set[i] - params.lower[i], decel, dt, cap)
+        high[i] = _braking_speed(params.upper[i] - q_set[i], decel, dt, cap)
 
 
 @nb.njit(inline="always", cache=True)
@@ -318,7 +324,7 @@ def supervise_inline(  # type: ignore[no-untyped-def]
     return SupervisorOutcome(fault, failed_ticks, blocked_ticks)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def controller_step(  # type: ignore[no-untyped-def]
     params, state, work, path_x, path_dxds, ds, s, moving, speed_scale, valves_enabled, q_meas, command
 ):

@@ -171,7 +171,7 @@ def _concrete(reference, live_mode, unit, s, s_before):  # type: ignore[no-untyp
     return reference.pump[index]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def run_loop(  # type: ignore[no-untyped-def]
     controller, state, work, plant_params, plant, reference, live, unit, carry, k_start, k_stop, steps,
     settle_ticks, noise, logs,
