@@ -30,6 +30,7 @@ from typing import Any, Literal
 
 import yaml
 
+from sprayarm import _validate
 from sprayarm.errors import DescriptionError, InputError, UnitError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.robot import Robot
@@ -793,7 +794,9 @@ def _site_root(path: Path, text: str) -> yaml.MappingNode:
                 raise _site_error(
                     path, event.start_mark, "YAML anchors and aliases are not allowed in a site file"
                 )
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        root = _validate.compose_yaml(text)  # the package's bounded reader
+    except _validate.FileReadError as err:
+        raise InputError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         raise _site_error(path, mark, f"not valid YAML: {str(err).replace(chr(10), ' ')}") from None
@@ -822,9 +825,10 @@ def _scalar(path: Path, node: yaml.Node, where: str) -> Any:
     if not isinstance(node, yaml.ScalarNode):
         raise _site_error(path, node, f"{where}: expected a single value")
     try:
-        return yaml.safe_load(yaml.serialize(node))
-    except yaml.YAMLError as err:
-        raise _site_error(path, node, f"{where}: {str(err).replace(chr(10), ' ')}") from None
+        return _validate.load_yaml(yaml.serialize(node))
+    except (yaml.YAMLError, _validate.FileReadError) as err:
+        problem = str(err).replace(chr(10), " ").removeprefix("line 1: ")
+        raise _site_error(path, node, f"{where}: {problem}") from None
 
 
 def _site_vector(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> tuple[float, ...]:
