@@ -326,14 +326,9 @@ def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  
 
 
 @nb.njit(inline="always", cache=True)
-def _damped_step(jac, f, rows, n, system, rhs, step):  # type: ignore[no-untyped-def]
-    """A Levenberg-Marquardt step where the Newton system is singular: step (n,) solves
-    (J^T J + lambda I) step = -J^T f for the stacked system jac (rows, n) = [J; C], with
-    lambda = DAMPING times the largest diagonal entry of J^T J. A joint that moves
-    nothing (a zero column, e.g. the head rotation with the jet along its axis at
-    q8 = +-90 deg) stays where it is, and the others take the Gauss-Newton step on the
-    rest, which moves the seed off the singular point. system (>= n, >= n) and rhs
-    (>= n) are scratch. False when J is zero."""
+def _normal_equations(jac, f, rows, n, system, rhs):  # type: ignore[no-untyped-def]
+    """system[:n, :n] = J^T J and rhs[:n] = -J^T f of the stacked system jac (rows, n);
+    returns the largest diagonal entry of J^T J."""
     largest = 0.0
     for i in range(n):
         s = 0.0
@@ -346,6 +341,19 @@ def _damped_step(jac, f, rows, n, system, rhs, step):  # type: ignore[no-untyped
                 s += jac[r, i] * jac[r, c]
             system[i, c] = s
         largest = max(largest, system[i, i])
+    return largest
+
+
+@nb.njit(inline="always", cache=True)
+def _damped_step(jac, f, rows, n, system, rhs, step):  # type: ignore[no-untyped-def]
+    """A Levenberg-Marquardt step where the Newton system is singular: step (n,) solves
+    (J^T J + lambda I) step = -J^T f for the stacked system jac (rows, n) = [J; C], with
+    lambda = DAMPING times the largest diagonal entry of J^T J. A joint that moves
+    nothing (a zero column, e.g. the head rotation with the jet along its axis at
+    q8 = +-90 deg) stays where it is, and the others take the Gauss-Newton step on the
+    rest, which moves the seed off the singular point. system (>= n, >= n) and rhs
+    (>= n) are scratch. False when J is zero."""
+    largest = _normal_equations(jac, f, rows, n, system, rhs)
     if not largest > 0.0:
         return False
     for i in range(n):
@@ -477,16 +485,7 @@ def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[
                         s += jac[r, i] * rhs[r]
                     step[i] = s
         else:  # least squares: step = -(J^T J)^-1 J^T f
-            for i in range(n):
-                s = 0.0
-                for r in range(rows):
-                    s -= jac[r, i] * f[r]
-                rhs[i] = s
-                for c in range(n):
-                    s = 0.0
-                    for r in range(rows):
-                        s += jac[r, i] * jac[r, c]
-                    system[i, c] = s
+            _normal_equations(jac, f, rows, n, system, rhs)
             solved = cholesky_solve(system, rhs, n, RANK_TOLERANCE)
             if solved:
                 for i in range(n):
