@@ -59,10 +59,19 @@ def _parser() -> argparse.ArgumentParser:
             name, help=text, description=text, epilog=epilog, formatter_class=formatter, **options
         )
 
-    command(
+    demo = command(
         "demo",
-        "headless demo: follow a path along a tunnel wall (null-space method)",
-        exit_codes(DONE, INTERNAL_ERROR),
+        "demo: follow a path along a tunnel wall (null-space method); with --headless a live session on"
+        " the wall clock with the simulated machine and a scripted operator, its protocol in SQLite",
+        exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT),
+    )
+    demo.add_argument("--headless", action="store_true", help="a live session without a station")
+    demo.add_argument("--duration", type=float, default=10.0, help="[s] of the live session (default 10)")
+    demo.add_argument(
+        "--out", type=Path, help="folder for protocol.sqlite and summary.json (with --headless)"
+    )
+    demo.add_argument(
+        "--input", type=Path, help="a recorded stream (CSV) as the operator (default: built in)"
     )
     # the suite parses its own options and prints its own help (--quick, --json PATH)
     bench = "benchmark suite: kernels against the anchors, one table (--quick, --json PATH)"
@@ -139,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     if extra:
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     if args.command == "demo":
+        if args.headless:
+            return _headless(args)
         from sprayarm.sim.demo import main as demo
 
         return demo()
@@ -228,6 +239,31 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
         outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(result.summary)}")
         outcome.code = STOPPED
     return outcome
+
+
+def _headless(args: argparse.Namespace) -> int:
+    """`sprayarm demo --headless`: a live session on the wall clock (runtime.session)."""
+    from sprayarm.errors import SprayarmError
+    from sprayarm.runtime.session import Script, run_headless
+
+    if args.out is None:
+        print(
+            "sprayarm demo --headless: --out DIR is needed (protocol.sqlite, summary.json)", file=sys.stderr
+        )
+        return BAD_INPUT
+    try:
+        script = Script.from_file(args.input) if args.input is not None else None
+        summary = run_headless(args.duration, args.out, script=script)
+    except SprayarmError as err:
+        print(f"sprayarm demo --headless: {err}", file=sys.stderr)
+        return BAD_INPUT
+    print(
+        f"live session: {summary['ticks']} ticks at {1 / summary['period_s']:.0f} Hz"
+        f" in {summary['wall_s']:.1f} s,"
+        f" jitter p99 {summary['jitter_p99_s'] * 1e6:.0f} us, max {summary['jitter_max_s'] * 1e6:.0f} us,"
+        f" {summary['overruns']} overruns; protocol {summary['protocol']}"
+    )
+    return DONE
 
 
 def _span(text: str, option: str) -> tuple[str, str]:
