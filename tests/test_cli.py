@@ -84,7 +84,7 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         (["run"], "01234"),
         (["layer"], "012"),
         (["compare"], "012"),
-        (["demo"], "01"),
+        (["demo"], "012"),
         (["bench"], "012"),
     ],
 )

@@ -80,6 +80,7 @@ def run_headless(
         raise InputError(f"{database} exists; a session writes a new protocol")
     out.mkdir(parents=True, exist_ok=True)
     script = script if script is not None else Script.built_in(duration_s)
+    LiveController(period_s=period_s, seed=seed).tick()  # load the compiled tick before the clock runs
     controller = LiveController(period_s=period_s, seed=seed)
     robot = controller.robot
     units = tuple("m" if p else "rad" for p in robot.prismatic)
