@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,11 @@ BUILT_IN_SCRIPT: tuple[tuple[float, tuple[float, ...]], ...] = (
     (3.5, (0.0, -0.5, 0.0, 0.0, 0.0, 0.0)),
     (5.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
 )
+#: The pacer asks for this SCHED_FIFO priority (kept as "default" where it is refused).
+REALTIME_PRIORITY = 50
+#: The interpreter's switch interval during a session [s]: the protocol writer's thread
+#: must not hold the interpreter for the default 5 ms, a tick is 1 ms.
+SWITCH_INTERVAL_S = 1e-4
 #: The operator sends a sample this often [s] (a space mouse's report rate).
 SAMPLE_PERIOD_S = 0.02
 
@@ -94,21 +100,13 @@ def run_headless(
         unit = controller.unit
         unit.select_mode(Mode.CARTESIAN, 0.0)
         unit.set_enable(True, 0.0)
-        next_sample = 0
-        pacer = Pacer(period_s)
-        with pacer:
-            for _ in range(ticks):
-                tick = pacer.wait()
-                now = controller.now_s
-                while next_sample < len(script.time_s) and script.time_s[next_sample] <= now + 1e-9:
-                    controller.submit(script.samples[next_sample])
-                    next_sample += 1
-                telemetry = controller.tick()
-                for event in controller.output.events:
-                    writer.event(event.time, str(event.name), who="operator", detail=event.detail)
-                errors.append(telemetry.tracking_error_m)
-                if controller.k % TELEMETRY_EVERY == 1:
-                    writer.telemetry(_row(telemetry, tick.lateness_s))
+        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)  # the writer thread hands the interpreter back soon
+        try:
+            next_sample = _loop(controller, writer, pacer, script, ticks, errors)
+        finally:
+            sys.setswitchinterval(switch)
         figures = pacer.figures()
         session = SessionFigures(
             ticks=figures.ticks, overruns=figures.overruns, jitter_p50_s=figures.jitter_p50_s,
@@ -138,6 +136,32 @@ def run_headless(
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
+
+
+def _loop(
+    controller: LiveController,
+    writer: ProtocolWriter,
+    pacer: Pacer,
+    script: Script,
+    ticks: int,
+    errors: list[float],
+) -> int:
+    """The paced ticks; returns how many of the script's samples were handed over."""
+    next_sample = 0
+    with pacer:
+        for _ in range(ticks):
+            tick = pacer.wait()
+            now = controller.now_s
+            while next_sample < len(script.time_s) and script.time_s[next_sample] <= now + 1e-9:
+                controller.submit(script.samples[next_sample])
+                next_sample += 1
+            telemetry = controller.tick()
+            for event in controller.output.events:
+                writer.event(event.time, str(event.name), who="operator", detail=event.detail)
+            errors.append(telemetry.tracking_error_m)
+            if controller.k % TELEMETRY_EVERY == 1:
+                writer.telemetry(_row(telemetry, tick.lateness_s))
+    return next_sample
 
 
 def _row(telemetry: Any, lateness_s: float) -> TelemetryRow:
