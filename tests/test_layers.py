@@ -36,60 +36,12 @@ ALLOWED: dict[str, set[str]] = {
         "machine",
         "io",
     },
-    "sim": {
-        "errors",
-        "_validate",
-        "units",
-        "robot",
-        "resolve",
-        "hydraulics",
-        "tunnel",
-        "spray",
-        "plan",
-        "control",
-        "machine",
-        "runtime",
-        "io",
-        "sprayarm",
-    },
-    "bench": {
-        "errors",
-        "_validate",
-        "units",
-        "robot",
-        "resolve",
-        "hydraulics",
-        "tunnel",
-        "spray",
-        "plan",
-        "control",
-        "machine",
-        "runtime",
-        "io",
-        "sim",
-        "sprayarm",
-    },
-    "cli": {
-        "errors",
-        "_validate",
-        "units",
-        "robot",
-        "resolve",
-        "hydraulics",
-        "tunnel",
-        "spray",
-        "plan",
-        "control",
-        "machine",
-        "runtime",
-        "io",
-        "sim",
-        "bench",
-        "sprayarm",
-    },
     "sprayarm": {"errors", "robot", "resolve"},  # the public face: __init__.py
 }
-TOP_LEVEL = {"errors", "_validate", "units", "cli"}
+#: sim/ knows every domain layer and runtime/; bench/ also sim/; the CLI also bench/
+ALLOWED["sim"] = set(ALLOWED)  # every layer above and the public face
+ALLOWED["bench"] = ALLOWED["sim"] | {"sim"}
+ALLOWED["cli"] = ALLOWED["bench"] | {"bench"}
 
 
 def layer_of(module: str) -> str | None:

@@ -148,7 +148,7 @@ def test_table_defaults_are_the_simulations_defaults() -> None:
     """The host parameters start where the simulated modes and runs start."""
     from sprayarm.control import CartesianConfig
     from sprayarm.control.automatic import AutomaticConfig
-    from sprayarm.sim.run import CAP_MARGIN
+    from sprayarm.control.params import CAP_MARGIN
     from sprayarm.sim.scenario import AreaPath, Scenario, StreamPath
 
     cartesian, automatic = CartesianConfig(), AutomaticConfig()

@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
+from sprayarm.control.params import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD
 from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.robot import load_robot
-from sprayarm.sim.run import LIMIT_MARGIN_M, LIMIT_MARGIN_RAD, TRACKING_TOLERANCE_M, run_scenario, summarise
+from sprayarm.sim.run import TRACKING_TOLERANCE_M, run_scenario, summarise
 from sprayarm.sim.scenario import LinePath, Scenario
 
 ROBOT = load_robot()

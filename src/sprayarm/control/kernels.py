@@ -59,6 +59,12 @@ FAULT_NONE = 0
 FAULT_FOLLOWING_ERROR = 1  # the nozzle left the path by more than FOLLOWING_ERROR_M
 FAULT_UNREACHABLE = 2  # Newton-Raphson found no in-limit solution for settle ticks
 FAULT_BLOCKED = 3  # the path could not advance for settle ticks (a joint at its limit, the pump)
+#: The supervisor's fault codes by name, as runs and the protocol report them.
+FAULT_NAMES = {
+    FAULT_FOLLOWING_ERROR: "following error",
+    FAULT_UNREACHABLE: "unreachable",
+    FAULT_BLOCKED: "blocked",  # the path could not advance: a joint at its limit, or the pump
+}
 #: The following-error bound of the supervisor [m].
 FOLLOWING_ERROR_M = 0.2
 

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.control import ControlUnit, Mode, UnitOutput
-from sprayarm.control.kernels import ControllerState, controller_work
+from sprayarm.control.kernels import FAULT_NAMES, ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
     CARTESIAN,
     COUNT_NEXT_SAMPLE,
@@ -64,9 +64,6 @@ class Telemetry:
     fault: str | None
     x: FloatArray  # (5,) nozzle pose
     x_ref: FloatArray  # (5,) commanded pose
-
-
-FAULTS = {1: "following error", 2: "unreachable", 3: "blocked"}
 
 
 class LiveController:
@@ -187,7 +184,7 @@ class LiveController:
         )  # fmt: skip
         code = int(logs.fault[0])
         if code and self.fault is None:
-            self.fault = FAULTS.get(code, f"fault {code}")
+            self.fault = FAULT_NAMES.get(code, f"fault {code}")
             self.unit.set_fault(now, self.fault)
         self.k += 1
         self.last = Telemetry(

@@ -255,7 +255,7 @@ def run_loop(  # type: ignore[no-untyped-def]
         s_before = s
         # 3. encoders
         plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
-        if mode != PROGRAMMED:  # the measured nozzle pose for the live mode's next tick
+        if mode == CARTESIAN:  # the measured nozzle pose: the frame of the mode's next tick
             measured = chain_inline(q_meas, controller.resolver, jac6)
             task_rows_inline(measured, jac6, modes.pose_meas, jac5)
         # 4. controller step

@@ -20,9 +20,7 @@ from numpy.typing import NDArray
 
 from sprayarm.control import ControlUnit, Mode, UnitOutput
 from sprayarm.control.kernels import (
-    FAULT_BLOCKED,
-    FAULT_FOLLOWING_ERROR,
-    FAULT_UNREACHABLE,
+    FAULT_NAMES,
     ControllerState,
     controller_work,
 )
@@ -42,13 +40,7 @@ from sprayarm.control.mode_kernels import (
     no_wall,
     programmed_input,
 )
-from sprayarm.control.params import (  # noqa: F401 - the run's limits, named here too
-    CAP_MARGIN,
-    LIMIT_MARGIN_M,
-    LIMIT_MARGIN_RAD,
-    controller_params,
-    setpoint_limits,
-)
+from sprayarm.control.params import controller_params
 from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
@@ -101,11 +93,6 @@ class RunResult:
     figures: RunFigures | None = None  # the typed figures (summary is their serialised form)
 
 
-FAULTS = {
-    FAULT_FOLLOWING_ERROR: "following error",
-    FAULT_UNREACHABLE: "unreachable",
-    FAULT_BLOCKED: "blocked",  # the path could not advance: a joint at its limit, or the pump
-}
 #: A run whose nozzle left its reference by more than this is not completed [m].
 TRACKING_TOLERANCE_M = 0.05
 
@@ -286,14 +273,11 @@ def run_scenario(
         check_budget(scenario, robot=robot)
     hydraulics = load_hydraulics(robot)
     dt = 1.0 / scenario.control_rate_hz
-    stream = live is None and path is None and isinstance(scenario.trajectory, StreamPath)
-    if stream and isinstance(scenario.trajectory, StreamPath):
+    if live is None and path is None and isinstance(scenario.trajectory, StreamPath):
         live = cartesian_input(scenario.trajectory, dt)
     live_run = live is not None
-    if stream:
-        table = scenario.path_table()  # the start pose over the stream's duration
-    elif live is not None:
-        table = _live_table(live)
+    if live is not None:
+        table = _live_table(live)  # the start pose over the stream's duration
     elif path is not None:
         table = path
     else:
@@ -360,7 +344,7 @@ def run_scenario(
         print(file=sys.stderr)
     cut = slice(0, end)
     logged = logs.arrays
-    fault = FAULTS.get(int(logged.fault[end - 1]))
+    fault = FAULT_NAMES.get(int(logged.fault[end - 1]))
     if fault is not None:  # the supervisor's fault goes to the control unit: valves closed
         operator.fault((end - 1) * dt, fault)
     result = RunResult(
