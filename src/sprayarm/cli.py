@@ -73,6 +73,21 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--input", type=Path, help="a recorded stream (CSV) as the operator (default: built in)"
     )
+    demo.add_argument(
+        "--device",
+        help="an input device as the operator: spacemouse, gamepad, keyboard (with --headless;"
+        " spacemouse needs pip install 'sprayarm[devices]')",
+    )
+    demo.add_argument("--site", type=Path, help="a site file of host parameters (docs/parameters.md)")
+    replay = command(
+        "replay",
+        "replay a recorded session through the controller and compare it with its telemetry",
+        exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT)
+        + "\n  3  the replay differs from the recording (summary.json says where)",
+    )
+    replay.add_argument("database", type=Path, help="a protocol database (protocol.sqlite)")
+    replay.add_argument("--out", type=Path, required=True, help="folder for summary.json")
+    replay.add_argument("--session", type=int, help="the session's id (default: the newest)")
     # the suite parses its own options and prints its own help (--quick, --json PATH)
     bench = "benchmark suite: kernels against the anchors, one table (--quick, --json PATH)"
     command("bench", bench, "", add_help=False)
@@ -153,6 +168,8 @@ def main(argv: list[str] | None = None) -> int:
         from sprayarm.sim.demo import main as demo
 
         return demo()
+    if args.command == "replay":
+        return _replay(args)
     if args.command == "run":
         return _guarded("run", args.out, lambda: _run(args.scenario, args.out, args.format))
     if args.command == "layer":
@@ -251,12 +268,24 @@ def _headless(args: argparse.Namespace) -> int:
             "sprayarm demo --headless: --out DIR is needed (protocol.sqlite, summary.json)", file=sys.stderr
         )
         return BAD_INPUT
+    from sprayarm.errors import InputError
+
+    device = None
     try:
+        if args.input is not None and args.device is not None:
+            raise InputError("--input and --device: give one operator, not both")
         script = Script.from_file(args.input) if args.input is not None else None
-        summary = run_headless(args.duration, args.out, script=script)
+        if args.device is not None:
+            from sprayarm.io.devices import open_device
+
+            device = open_device(args.device)
+        summary = run_headless(args.duration, args.out, script=script, site_file=args.site, device=device)
     except SprayarmError as err:
         print(f"sprayarm demo --headless: {err}", file=sys.stderr)
         return BAD_INPUT
+    finally:
+        if device is not None:
+            device.close()
     print(
         f"live session: {summary['ticks']} ticks at {1 / summary['period_s']:.0f} Hz"
         f" in {summary['wall_s']:.1f} s,"
@@ -264,6 +293,24 @@ def _headless(args: argparse.Namespace) -> int:
         f" {summary['overruns']} overruns; protocol {summary['protocol']}"
     )
     return DONE
+
+
+def _replay(args: argparse.Namespace) -> int:
+    """`sprayarm replay DB --out DIR` (runtime.replay)."""
+    from sprayarm.errors import SprayarmError
+    from sprayarm.runtime.replay import replay
+
+    try:
+        summary = replay(args.database, args.out, session_id=args.session)
+    except SprayarmError as err:
+        print(f"sprayarm replay: {err}", file=sys.stderr)
+        return BAD_INPUT
+    print(
+        f"replay of session {summary['session']}: {summary['ticks']} ticks, {summary['rows_compared']} of"
+        f" {summary['recorded_rows']} telemetry rows compared, max deviation {summary['max_deviation']:.3g}"
+        f" ({'reproduced' if summary['reproduced'] else 'DIFFERS'}); {args.out / 'summary.json'}"
+    )
+    return DONE if summary["reproduced"] else REFUSED
 
 
 def _span(text: str, option: str) -> tuple[str, str]:

@@ -188,9 +188,9 @@ def test_the_file_is_a_versioned_protocol(db: Path) -> None:
         assert plain.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
         meta = dict(plain.execute("SELECT key, value FROM meta"))
         indexes = {name for (name,) in plain.execute("SELECT name FROM sqlite_master WHERE type = 'index'")}
-    assert meta["schema_version"] == "1" and meta["format"] == "sprayarm protocol"
+    assert meta["schema_version"] == str(SCHEMA_VERSION) and meta["format"] == "sprayarm protocol"
     assert meta["sprayarm_version"] == sprayarm.__version__ and meta["created_at"].endswith("+00:00")
-    assert {"events_session_t", "telemetry_session_t"} <= indexes
+    assert {"events_session_t", "telemetry_session_t", "inputs_session_t"} <= indexes
 
 
 # -- beside the writer -----------------------------------------------------------------------
@@ -355,7 +355,7 @@ def other_schema(path: Path) -> None:
 def newer_schema(path: Path) -> None:
     ProtocolWriter(path, session=info()).close()
     with sqlite3.connect(path) as plain:
-        plain.execute("PRAGMA user_version = 2")
+        plain.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
 
 
 BAD_FILES = {

@@ -20,6 +20,7 @@ class Mode(Enum):
     MANUAL = "manual"  # each actuator on its own, like the original control unit
     CARTESIAN = "cartesian"  # the nozzle guided with the space mouse
     AUTOMATIC = "automatic"  # wall following on a valid scan
+    PROGRAMMED = "programmed"  # a loaded path (a scenario's, the area planner's)
 
 
 class UnitState(Enum):
@@ -41,6 +42,7 @@ class Lamp(Enum):
     MODE_MANUAL = "mode_manual"
     MODE_CARTESIAN = "mode_cartesian"
     MODE_AUTOMATIC = "mode_automatic"
+    MODE_PROGRAMMED = "mode_programmed"
     PUMP = "pump"  # the concrete pump is on
     MEASURING = "measuring"  # the scan program runs
     ESTOP = "estop"  # the emergency stop is latched
@@ -53,6 +55,7 @@ MODE_LAMPS = {
     Mode.MANUAL: Lamp.MODE_MANUAL,
     Mode.CARTESIAN: Lamp.MODE_CARTESIAN,
     Mode.AUTOMATIC: Lamp.MODE_AUTOMATIC,
+    Mode.PROGRAMMED: Lamp.MODE_PROGRAMMED,
 }
 
 

@@ -27,6 +27,9 @@ With the null-space method one tick is (paper eqs. 10, 14, 15, 16):
 4. servo: qdot_cmd + tau d(qdot_cmd)/dt + K (q_set - q_meas) through the valves' inverse
    model (feed-forward with a lead of the spool time constant tau, position feedback on
    the encoders).
+In the manual mode (one lever per joint) steps 1-2 are: the levers' joint velocities,
+each within its velocity bounds (caps, braking towards the limits), and all of them
+scaled down together where they would need more oil than the pump supplies.
 With the static constraints, steps 1-2 are: Newton-Raphson for x_ref(s + sigma dt) from
 q_set, qdot_cmd = (q_new - q_set) / dt, and when that is beyond a cap or the pump, the
 step along the path is shortened by the same kind of factor and solved again.
@@ -230,6 +233,29 @@ def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_sc
 
 
 @nb.njit(inline="always", cache=True)
+def _manual(params, work, joint_rate, speed_scale):  # type: ignore[no-untyped-def]
+    """The levers' joint velocities joint_rate (n,) within this tick's bounds and the pump."""
+    qdot_cmd = work.qdot_cmd
+    n = qdot_cmd.shape[0]
+    limited = -1
+    for i in range(n):
+        wanted = speed_scale * joint_rate[i]
+        bounded = min(max(wanted, work.low[i]), work.cap[i])
+        if bounded != wanted:
+            limited = i
+        qdot_cmd[i] = bounded
+    scale, _, which = task_scale_bounded(
+        work.zero, qdot_cmd, work.low, work.cap, work.d_extend, work.d_retract, params.pump_limit
+    )
+    if scale < 1.0:
+        for i in range(n):
+            qdot_cmd[i] *= scale
+        limited = which
+    # the mode's time advances while motion is allowed (the supervisor: never "blocked")
+    return StepOutcome(1.0, min(scale, 1.0), limited, 0, speed_scale * params.dt)
+
+
+@nb.njit(inline="always", cache=True)
 def _braking_speed(distance, decel, dt, cap):  # type: ignore[no-untyped-def]
     """The speed, at most cap, towards a limit `distance` away that can still stop before
     it within one period (distance / dt) and at the deceleration decel
@@ -271,6 +297,8 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     valves_enabled,
     q_meas,
     command,
+    manual,
+    joint_rate,
 ):
     """One controller step: the valve commands (n,) in [-1, 1] of this tick into `command`.
 
@@ -278,7 +306,9 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     table (path_x, path_dxds at spacing ds) at parameter s, with x_ref and dxds its pose
     and slope there (path_reference_inline); moving: the path may advance; speed_scale:
     the control unit's velocity scale (0: no motion); valves_enabled: 0 on e-stop or a
-    fault; q_meas: the encoders (n,); work: ControllerWork. Returns a StepOutcome."""
+    fault; q_meas: the encoders (n,); work: ControllerWork; manual: the manual mode, the
+    joints at the levers' velocities joint_rate (n,) instead of the reference. Returns a
+    StepOutcome."""
     n = q_meas.shape[0]
     if valves_enabled == 0 or speed_scale <= 0.0:
         # e-stop or fault (valve enable off), or no motion allowed (enable released,
@@ -292,7 +322,9 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     velocity_bounds_inline(params, state.q_set, cap, work.low)  # cap becomes the upper bound
     flow_for_velocity_inline(q_meas, work.ones, hydraulics, work.d_extend)
     flow_for_velocity_inline(q_meas, work.minus, hydraulics, work.d_retract)
-    if params.method == NULLSPACE:
+    if manual:
+        outcome = _manual(params, work, joint_rate, speed_scale)
+    elif params.method == NULLSPACE:
         outcome = _nullspace(params, state, work, x_ref, dxds, moving, speed_scale)
     else:
         outcome = _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_scale)
@@ -332,15 +364,17 @@ def supervise_inline(  # type: ignore[no-untyped-def]
 
 @nb.njit(cache=True, error_model="numpy")
 def controller_step(  # type: ignore[no-untyped-def]
-    params, state, work, path_x, path_dxds, ds, s, moving, speed_scale, valves_enabled, q_meas, command
-):
+    params, state, work, path_x, path_dxds, ds, s, moving, speed_scale, valves_enabled, q_meas, command,
+    manual=False, joint_rate=None,
+):  # fmt: skip
     """Entry point of one controller step from Python (the reference taken at s): the
-    outcome and whether the path is done."""
+    outcome and whether the path is done. manual, joint_rate (n,): the manual mode."""
     x_ref = np.empty(5)
     dxds = np.empty(5)
     at_end = path_reference_inline(path_x, path_dxds, ds, s, x_ref, dxds)
+    rates = work.zero if joint_rate is None else joint_rate
     outcome = controller_step_inline(
         params, state, work, path_x, path_dxds, ds, s, x_ref, dxds, moving, speed_scale, valves_enabled,
-        q_meas, command,
+        q_meas, command, manual, rates,
     )  # fmt: skip
     return outcome, at_end

@@ -7,6 +7,10 @@ control.automatic are their plain-Python references).
 - Automatic (paper 1 and 5): two axes move a point over the scanned wall (along the
   tunnel, along the profile); the nozzle stays at the stand-off along the measured normal
   with the jet against it; at the edge of the scanned area the point holds.
+- Manual (paper 5, "move every joint separately"): one lever per joint -> that joint's
+  velocity (deadband, full lever = the joint's manual speed), rate limited; the
+  controller step keeps it within the caps, the braking distance to the limits and the
+  pump (control.kernels).
 
 Each tick the mode hands the controller step a two-row reference table at spacing dt:
 the commanded pose now and where the command would take it in one period. The
@@ -39,6 +43,7 @@ IntArray = NDArray[np.int64]
 PROGRAMMED = 0
 CARTESIAN = 1
 AUTOMATIC = 2
+MANUAL = 3
 
 VEHICLE_FRAME = 0
 NOZZLE_FRAME = 1
@@ -55,7 +60,8 @@ COUNTS = 6
 
 class InputStream(NamedTuple):
     """Operator input as the receiver got it: receiver times (M,) [s], increasing, and
-    the samples (M, 6) [vx, vy, vz, wx, wy, wz] in [-1, 1]."""
+    the samples (M, 6) [vx, vy, vz, wx, wy, wz] in [-1, 1] (the manual mode: (M, n), one
+    lever per joint)."""
 
     time_s: FloatArray
     samples: FloatArray
@@ -88,6 +94,15 @@ class AutomaticParams(NamedTuple):
     max_acceleration_m_s2: float
 
 
+class ManualParams(NamedTuple):
+    """The manual mode: per joint (n,) the lever's deadband, the speed at full lever
+    [rad/s, m/s] and the rate limit of the commanded speed [rad/s^2, m/s^2]."""
+
+    deadbands: FloatArray
+    speeds: FloatArray
+    accelerations: FloatArray
+
+
 class ModeState(NamedTuple):
     """The live mode's memory (updated in place)."""
 
@@ -100,26 +115,28 @@ class ModeState(NamedTuple):
     table_dxds: FloatArray  # (2, 5)
     pose_meas: FloatArray  # (5,) the last measured nozzle pose
     counts: IntArray  # (COUNTS,) COUNT_*
-    command: FloatArray  # (6,) the command in force this tick (zeros when none)
+    command: FloatArray  # (max(6, n),) the command in force this tick (zeros when none)
     scratch: FloatArray  # (16,) working space (no allocation per tick)
     accepted_at: FloatArray  # (1,) receiver time of the last accepted sample [s]; NaN before
+    joint_rate: FloatArray  # (n,) rate-limited commanded joint velocity (manual) [rad/s, m/s]
 
 
-def mode_state(x0: FloatArray, wall0: tuple[float, float] = (0.0, 0.0)) -> ModeState:
-    """A mode at rest at the pose x0 (5,) (and, automatic, the wall point wall0)."""
+def mode_state(x0: FloatArray, wall0: tuple[float, float] = (0.0, 0.0), *, n_joints: int = 8) -> ModeState:
+    """A mode at rest at the pose x0 (5,) (and, automatic, the wall point wall0), for an
+    arm of n_joints joints."""
     x = np.array(x0, dtype=np.float64)
     table = np.vstack([x, x])
     return ModeState(
         x_cmd=x.copy(), xdot=np.zeros(5), wall=np.array(wall0, dtype=np.float64), wall_velocity=np.zeros(2),
         wall_next=np.array(wall0, dtype=np.float64), table_x=table, table_dxds=np.zeros((2, 5)),
-        pose_meas=x.copy(), counts=np.zeros(COUNTS, dtype=np.int64), command=np.zeros(6),
-        scratch=np.zeros(16), accepted_at=np.full(1, np.nan),
+        pose_meas=x.copy(), counts=np.zeros(COUNTS, dtype=np.int64), command=np.zeros(max(6, n_joints)),
+        scratch=np.zeros(16), accepted_at=np.full(1, np.nan), joint_rate=np.zeros(n_joints),
     )  # fmt: skip
 
 
 @nb.njit(inline="always", cache=True)
 def _neutral(sample, deadbands):  # type: ignore[no-untyped-def]
-    for i in range(6):  # noqa: SIM110 - compiled: no generator
+    for i in range(sample.shape[0]):  # noqa: SIM110 - compiled: no generator
         if abs(sample[i]) > deadbands[i]:
             return False
     return True
@@ -127,7 +144,7 @@ def _neutral(sample, deadbands):  # type: ignore[no-untyped-def]
 
 @nb.njit(inline="always", cache=True)
 def _acceptable(sample):  # type: ignore[no-untyped-def]
-    for i in range(6):  # noqa: SIM110 - compiled: no generator
+    for i in range(sample.shape[0]):  # noqa: SIM110 - compiled: no generator
         if not abs(sample[i]) <= 1.0:  # NaN fails too
             return False
     return True
@@ -160,7 +177,8 @@ def watchdog_inline(stream, now, deadbands, state):  # type: ignore[no-untyped-d
                 counts[COUNT_ARMED] = 1
         nxt += 1
     counts[COUNT_NEXT_SAMPLE] = nxt
-    for i in range(6):
+    width = stream.samples.shape[1]
+    for i in range(width):
         state.command[i] = 0.0
     accepted_at = state.accepted_at[0]
     old = not (now - accepted_at <= timeout)  # also when nothing was accepted yet (NaN)
@@ -178,7 +196,7 @@ def watchdog_inline(stream, now, deadbands, state):  # type: ignore[no-untyped-d
     if counts[COUNT_ARMED] == 0:
         counts[COUNT_STALE] += 1
         return 0
-    for i in range(6):
+    for i in range(width):
         state.command[i] = stream.samples[nxt - 1, i]
     return 1
 
@@ -338,15 +356,41 @@ def advance_automatic_inline(params, state, advance, dt):  # type: ignore[no-unt
         state.x_cmd[r] += fraction * (state.table_x[1, r] - state.table_x[0, r])
 
 
+@nb.njit(inline="always", cache=True)
+def manual_reference_inline(params, stream, now, dt, state):  # type: ignore[no-untyped-def]
+    """This tick's joint velocities of the manual mode into state.joint_rate: each lever
+    past its deadband, scaled to the joint's manual speed, rate limited (a released or a
+    lost lever ramps the joint to rest)."""
+    fresh = watchdog_inline(stream, now, params.deadbands, state) == 1
+    for i in range(state.joint_rate.shape[0]):
+        wanted = _deadband(state.command[i], params.deadbands[i]) * params.speeds[i] if fresh else 0.0
+        limit = params.accelerations[i] * dt
+        state.joint_rate[i] += min(max(wanted - state.joint_rate[i], -limit), limit)
+
+
+@nb.njit(inline="always", cache=True)
+def advance_manual_inline(state, achieved, speed_scale):  # type: ignore[no-untyped-def]
+    """The commanded joint velocity falls to what the controller step allowed (achieved
+    (n,), with the control unit's scale), so that the ramp starts from the real speed."""
+    for i in range(state.joint_rate.shape[0]):
+        if speed_scale > 0.0:
+            allowed = achieved[i] / speed_scale
+            if abs(allowed) < abs(state.joint_rate[i]):
+                state.joint_rate[i] = allowed
+        else:
+            state.joint_rate[i] = 0.0
+
+
 class LiveInput(NamedTuple):
     """The live mode of a run and everything it reads: mode PROGRAMMED (a path table, the
-    rest unused), CARTESIAN or AUTOMATIC."""
+    rest unused), CARTESIAN, AUTOMATIC or MANUAL (the stream holds one lever per joint)."""
 
     mode: int
     stream: InputStream
     cartesian: CartesianParams
     automatic: AutomaticParams
     state: ModeState
+    manual: ManualParams
 
 
 def cartesian_params(
@@ -376,10 +420,24 @@ def no_wall() -> AutomaticParams:
                            1.5, 0.3, 0.05, 0.6)  # fmt: skip
 
 
-def programmed_input(x0: FloatArray) -> LiveInput:
+def manual_params(speeds: FloatArray, accelerations: FloatArray, *, deadband: float = 0.05) -> ManualParams:
+    """ManualParams for the joints' full-lever speeds (n,) and rate limits (n,)."""
+    speeds = np.array(speeds, dtype=np.float64)
+    return ManualParams(
+        np.full(speeds.shape[0], float(deadband)), speeds, np.array(accelerations, dtype=np.float64)
+    )
+
+
+def no_levers(n_joints: int = 8) -> ManualParams:
+    """Manual parameters of a run in another mode (every lever at rest)."""
+    return ManualParams(np.full(n_joints, 0.05), np.zeros(n_joints), np.ones(n_joints))
+
+
+def programmed_input(x0: FloatArray, n_joints: int = 8) -> LiveInput:
     """The LiveInput of a programmed path (no operator stream)."""
     stream = InputStream(np.zeros(1), np.zeros((1, 6)), 0.1, 0.0)
-    return LiveInput(PROGRAMMED, stream, cartesian_params(), no_wall(), mode_state(x0))
+    state = mode_state(x0, n_joints=n_joints)
+    return LiveInput(PROGRAMMED, stream, cartesian_params(), no_wall(), state, no_levers(n_joints))
 
 
 def automatic_params(model: object, *, stand_off_m: float, max_speed_m_s: float, deadband: float,

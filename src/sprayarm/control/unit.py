@@ -21,7 +21,8 @@ Rules (safety.md, ISO 13850, IEC 62745):
   the pump needs `pump_on` again. Reset never restarts anything.
 - The pump runs only after `pump_on` in a selected mode; mode OFF switches it off. The
   scan program (`start_measuring`) starts only with the arm stopped; while it runs the
-  mode cannot change. AUTOMATIC is selectable only while `scan_valid()` says so.
+  mode cannot change. AUTOMATIC is selectable only while `scan_valid()` says so, and
+  PROGRAMMED only while `path_loaded()` says a path is loaded.
 """
 
 from __future__ import annotations
@@ -49,13 +50,20 @@ def _no_scan() -> bool:
 
 class ControlUnit:
     """scan_valid: tells whether a valid wall scan exists (AUTOMATIC needs one); without
-    it AUTOMATIC is always refused. config: stop thresholds and times."""
+    it AUTOMATIC is always refused. path_loaded: whether a programmed path is loaded
+    (PROGRAMMED needs one); without it PROGRAMMED is refused. config: stop thresholds
+    and times."""
 
     def __init__(
-        self, *, scan_valid: Callable[[], bool] | None = None, config: UnitConfig | None = None
+        self,
+        *,
+        scan_valid: Callable[[], bool] | None = None,
+        path_loaded: Callable[[], bool] | None = None,
+        config: UnitConfig | None = None,
     ) -> None:
         self.config = config if config is not None else UnitConfig()
         self._scan_valid = scan_valid if scan_valid is not None else _no_scan
+        self._path_loaded = path_loaded if path_loaded is not None else _no_scan
         self._data = UnitData()
 
     # -- requests ------------------------------------------------------------------------
@@ -231,7 +239,16 @@ class ControlUnit:
             return f"mode {mode!r} is not one of {[m.name for m in Mode]}"
         if self._data.measuring:
             return "measuring: stop the scan program first"
+        if mode is Mode.PROGRAMMED:
+            return self._path_problem()
         return self._scan_problem() if mode is Mode.AUTOMATIC else None
+
+    def _path_problem(self) -> str | None:
+        try:
+            loaded = bool(self._path_loaded())
+        except Exception as err:  # a failing check counts as no path
+            return f"programmed refused: path check failed ({err!r})"
+        return None if loaded else "programmed refused: no path loaded"
 
     def _scan_problem(self) -> str | None:
         try:
@@ -244,6 +261,7 @@ class ControlUnit:
         """The arm has stopped: the pending mode takes effect (AUTOMATIC only if the scan
         is still valid; else the old mode stays, disarmed)."""
         problem = self._scan_problem() if mode is Mode.AUTOMATIC else None
+        problem = self._path_problem() if mode is Mode.PROGRAMMED else problem
         if problem is None:
             self._switch(mode)
             return

@@ -1,50 +1,115 @@
-"""The live controller: one tick at a time from live input, on the same compiled tick as
-the batch runs (runtime.loop.run_loop, called for one tick).
+"""The controller of one arm: the same compiled tick (runtime.loop.run_loop) for the live
+session, the station, replays and every batch run.
 
-    newest input sample (latest value wins, receiver's clock)
+    newest input sample (latest value wins, read on the receiver's clock)
       -> control unit (mode, pump, enable, e-stop latch, reset)
-      -> the active mode (Cartesian: six axes integrated every tick)
+      -> the active mode: manual levers | Cartesian | automatic | programmed path
       -> controller step (resolver, saturation, setpoint, servo) -> supervisor
       -> machine (the simulated plant) -> encoders -> next tick
 
-Input samples are stamped with the controller's clock when they arrive (`submit`), so
-that the watchdog judges them on the receiver's clock; the samples wait in a buffer that
-the compiled watchdog reads. The buffer's free slots hold +inf, so the live stream never
-"ends". Every tick's state is available as a `Telemetry` record.
+Input: `submit(axes)` (space mouse, jog: the Cartesian and automatic modes) and
+`submit_levers(levers)` (manual mode) stamp a sample with the controller's clock when it
+arrives; `submit_script` hands over a script's samples with their receiver times (a
+scenario's stream, a replay). The compiled watchdog reads them on that one clock, so a
+sample submitted at tick k and a scripted sample stamped k dt are the same input.
+Buttons: `request(action)`, under the control unit's rules. Host parameters:
+`set_parameter`, checked (runtime.parameters) and effective from the next tick.
+
+`run(ticks)` advances up to `ticks` ticks in one compiled call; it stops early at a fault
+and at the end of a batch run, and steps one tick per call while the control unit ramps
+a controlled stop, so the unit sees every tick of the ramp. `tick()` is `run(1)` and
+returns that tick's `Telemetry`. A live session calls `tick()` on the wall clock; a batch
+run calls `run()` up to its next scripted event. Everything that happens is a
+`ControllerEvent` of the protocol's kinds (`events`, and the listeners of `add_listener`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
-from sprayarm.control import ControlUnit, Mode, UnitOutput
-from sprayarm.control.kernels import FAULT_NAMES, ControllerState, controller_work
+from sprayarm.control import ControlUnit, Mode, UnitConfig, UnitOutput
+from sprayarm.control._unit_types import EventName
+from sprayarm.control.kernels import FAULT_NAMES, ControllerParams, ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
+    AUTOMATIC,
     CARTESIAN,
+    COUNT_HELD,
+    COUNT_LOST,
     COUNT_NEXT_SAMPLE,
+    COUNT_REJECTED,
+    COUNT_STALE,
+    MANUAL,
+    PROGRAMMED,
+    AutomaticParams,
+    CartesianParams,
     InputStream,
     LiveInput,
+    ManualParams,
     cartesian_params,
+    manual_params,
     mode_state,
     no_wall,
 )
-from sprayarm.control.params import controller_params
+from sprayarm.control.params import BRAKING_TIME_S, controller_params
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
+from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.machine.kernels import PlantParams, plant_state
+from sprayarm.plan.paths import PathTable
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime import loop
+from sprayarm.runtime.figures import RunningFigures
+from sprayarm.runtime.parameters import ChangeResult, HostParameters, ParameterChange
 
 FloatArray = NDArray[np.float64]
-#: Input samples the buffer holds between two compactions.
+#: Input samples a live buffer holds between two compactions.
 BUFFER_SAMPLES = 4096
+#: Ticks of encoder noise drawn at once (the same draws however a run is cut into calls).
+NOISE_BLOCK = 5_000
+#: Rows of the logs of a live controller (a window; a batch run keeps all rows).
+WINDOW_ROWS = 4_096
+#: How long a live controller's supervisor lets a failed solve or a blocked path pass [s].
+PATIENCE_S = 0.5
+#: No tick limit (a live controller runs until it is stopped).
+FOREVER = 2**62
+#: The buttons of the control unit, by the name `request` takes.
+ACTIONS = (
+    "mode_off",
+    "mode_manual",
+    "mode_cartesian",
+    "mode_automatic",
+    "mode_programmed",
+    "press_enable",
+    "release_enable",
+    "pump_on",
+    "pump_off",
+    "start_measuring",
+    "stop_measuring",
+    "emergency_stop",
+    "reset",
+)
+_COMPILED_MODE = {
+    Mode.OFF: PROGRAMMED,  # holds: no motion is allowed in mode OFF
+    Mode.MANUAL: MANUAL,
+    Mode.CARTESIAN: CARTESIAN,
+    Mode.AUTOMATIC: AUTOMATIC,
+    Mode.PROGRAMMED: PROGRAMMED,
+}
+#: The control unit's events as protocol kinds (the others keep their own name).
+_UNIT_KINDS = {
+    EventName.ESTOP: "estop",
+    EventName.FAULT: "fault",
+    EventName.RESET: "fault_reset",
+}
 
 
 @dataclass(frozen=True)
@@ -66,64 +131,326 @@ class Telemetry:
     x_ref: FloatArray  # (5,) commanded pose
 
 
-class LiveController:
-    """The controller of one arm with the simulated machine, stepped tick by tick.
+@dataclass(frozen=True)
+class ControllerEvent:
+    """One protocol event: t_s [s] on the controller's clock, tick (the tick before which
+    it took effect), kind (runtime.protocol.EVENT_KINDS, or the control unit's event
+    name), who, detail, old and new value (text), further data (JSON-able)."""
 
-    robot: the arm (default sc30); start: the nozzle's start pose (5,) [m, rad]; q3: the
-    held telescope of the start pose (eq. 5) [m]; method: "nullspace" or "constrained";
-    period_s: the control period [s]; seed: the encoders' noise."""
+    t_s: float
+    tick: int
+    kind: str
+    who: str
+    detail: str
+    old_value: str | None = None
+    new_value: str | None = None
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+class Reply(NamedTuple):
+    """The answer to a request."""
+
+    accepted: bool
+    reason: str
+
+
+class _Noise:
+    """Encoder noise in blocks of NOISE_BLOCK rows drawn in order from the seed, so that
+    tick k gets the same draw however the run is cut into calls."""
+
+    def __init__(self, rng: np.random.Generator, n: int) -> None:
+        self.rng, self.n = rng, n
+        self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
+        self.drawn = 0  # blocks drawn so far
+
+    def rows(self, k: int, k_stop: int) -> FloatArray:
+        """The rows of ticks k .. k_stop - 1 (at least one); k never decreases."""
+        while self.drawn * NOISE_BLOCK < k_stop + 1:
+            self.blocks[self.drawn] = self.rng.standard_normal((NOISE_BLOCK, self.n))
+            self.drawn += 1
+        first, last = k // NOISE_BLOCK, k_stop // NOISE_BLOCK
+        for old in [b for b in self.blocks if b < first]:
+            del self.blocks[old]
+        if first == last:
+            offset = k - first * NOISE_BLOCK
+            return self.blocks[first][offset : offset + max(k_stop - k, 1)]
+        stacked = np.vstack([self.blocks[b] for b in range(first, last + 1)])
+        offset = k - first * NOISE_BLOCK
+        return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
+
+
+class _Buffer:
+    """Input samples as the receiver got them, in the compiled watchdog's InputStream; the
+    free slots hold +inf, so a live stream never "ends". Grows for a script; compacts
+    (keeping the samples not yet read and the newest one read) for a live stream."""
+
+    def __init__(self, width: int, timeout_s: float, start_s: float, size: int = BUFFER_SAMPLES) -> None:
+        self.stream = InputStream(np.full(size, np.inf), np.zeros((size, width)), float(timeout_s), start_s)
+        self.count = 0
+
+    def add(self, times: FloatArray, samples: FloatArray, counts: Any) -> None:
+        m = len(times)
+        if self.count and m and times[0] < self.stream.time_s[self.count - 1]:
+            newest = self.stream.time_s[self.count - 1]
+            raise InputError(f"input at {times[0]!r} s is before the newest sample ({newest!r} s)")
+        if self.count + m > len(self.stream.time_s):
+            self._compact(counts)
+        if self.count + m > len(self.stream.time_s):
+            size = max(2 * len(self.stream.time_s), self.count + m)
+            times_new = np.full(size, np.inf)
+            samples_new = np.zeros((size, self.stream.samples.shape[1]))
+            times_new[: self.count] = self.stream.time_s[: self.count]
+            samples_new[: self.count] = self.stream.samples[: self.count]
+            self.stream = self.stream._replace(time_s=times_new, samples=samples_new)
+        self.stream.time_s[self.count : self.count + m] = times
+        self.stream.samples[self.count : self.count + m] = samples
+        self.count += m
+
+    def _compact(self, counts: Any) -> None:
+        first = max(int(counts[COUNT_NEXT_SAMPLE]) - 1, 0)
+        kept = self.count - first
+        self.stream.time_s[:kept] = self.stream.time_s[first : self.count]
+        self.stream.samples[:kept] = self.stream.samples[first : self.count]
+        self.stream.time_s[kept:] = np.inf
+        counts[COUNT_NEXT_SAMPLE] -= first
+        self.count = kept
+
+    def newest_before(self, now: float) -> int:
+        """The index of the first sample after now (the watchdog's next one)."""
+        return int(np.searchsorted(self.stream.time_s[: self.count], now + 1e-12, side="right"))
+
+
+class _Logs:
+    """The loop's logs (runtime.loop.Logs). keep: every row of the run, grown by half when
+    a call would run past their end; else a window that keeps the last two rows when it
+    is full (row0: the tick of its first row)."""
+
+    def __init__(self, rows: int, n: int, keep: bool) -> None:
+        self.arrays = loop.empty_logs(rows, n)
+        self.keep = keep
+        self.row0 = 0
+
+    def make_room(self, k: int, k_stop: int) -> None:
+        """Room for the rows of ticks k .. k_stop."""
+        needed = k_stop - self.row0 + 1
+        size = len(self.arrays.time_s)
+        if needed <= size:
+            return
+        if self.keep:
+            grown = []
+            for old in self.arrays:
+                new = np.zeros((max(needed, size * 3 // 2), *old.shape[1:]))
+                new[: len(old)] = old
+                grown.append(new)
+            self.arrays = loop.Logs(*grown)
+            return
+        first = max(k - 1, self.row0)  # the last two rows stay (the arm's speed)
+        kept = k - first + 1
+        if k_stop - first + 1 > size:
+            raise InputError(f"a call of {k_stop - k} ticks does not fit the window of {size} rows")
+        for array in self.arrays:
+            array[:kept] = array[first - self.row0 : first - self.row0 + kept]
+        self.row0 = first
+
+    def row(self, k: int) -> int:
+        return k - self.row0
+
+
+class LiveController:
+    """The controller of one arm with the simulated machine (module docstring).
+
+    robot: the arm (default sc30); q0: the joints at the start (n,), else solved (paper
+    3.1) for the nozzle pose `start` (5,) [m, rad] with the telescope q3 [m] held (eq. 5);
+    method: "nullspace" or "constrained"; period_s: the control period [s]; seed: the
+    encoders' noise; parameters: the host parameters (default: the robot's); servo_gain
+    [1/s]: overrides the parameters' when given. A batch run also gives: settle_s (no
+    motion before, and the path held that long after its end before the run ends),
+    steps (the most ticks), end_at_path (the run ends at the path's end), keep_logs
+    (every row kept, for the run's time series), the modes' settings (cartesian,
+    automatic with wall_start, input_timeout_s), x_start (5,): the pose the modes start
+    from (default: the nozzle's at q0), a path (PathTable with its concrete pump per row)
+    and constraint_motion of the null-space resolver. patience_s: how long the supervisor
+    lets a failed solve or a blocked path pass [s] (default: settle_s in a batch run,
+    PATIENCE_S live)."""
 
     def __init__(
         self,
         *,
         robot: Robot | None = None,
         start: Any = (8.0, 0.0, 5.5, 0.0, 0.0),
+        q0: Any = None,
         q3: float = 0.6,
-        method: str = "nullspace",
+        method: str | None = None,
         period_s: float = 1e-3,
         seed: int = 0,
         plant_substeps: int = 4,
-        servo_gain: float = 8.0,
+        servo_gain: float | None = None,
+        parameters: HostParameters | None = None,
+        settle_s: float = 0.0,
+        steps: int | None = None,
+        end_at_path: bool = False,
+        keep_logs: bool = False,
+        cartesian: CartesianParams | None = None,
+        automatic: AutomaticParams | None = None,
+        wall_start: tuple[float, float] = (0.0, 0.0),
+        x_start: Any = None,
+        input_timeout_s: float | None = None,
+        path: PathTable | None = None,
+        pump: Any = None,
+        constraint_motion: str | None = None,
+        unit_config: UnitConfig | None = None,
+        patience_s: float | None = None,
     ) -> None:
-        if method not in ("nullspace", "constrained"):
-            raise InputError(f"method: {method!r} is not valid; expected 'nullspace' or 'constrained'")
-        if not (math.isfinite(period_s) and 1e-4 <= period_s <= 0.1):
+        if not (isinstance(period_s, int | float) and math.isfinite(period_s) and 1e-4 <= period_s <= 0.1):
             raise InputError(f"period_s: {period_s!r} is not valid; expected 0.0001 to 0.1 s")
         self.robot = robot if robot is not None else load_robot()
-        hydraulics = load_hydraulics(self.robot)
-        x0 = _validate.vector("start", start, 5)
-        found = solve_constrained(self.robot, x0, constrained_seed(self.robot, q3), q3=q3)
-        if not found.converged or found.violated_limits:
-            raise InputError(f"start: {np.round(x0, 3).tolist()} is not reachable: {found.reason}")
+        self.hydraulics = load_hydraulics(self.robot)
+        base = (
+            parameters
+            if parameters is not None
+            else HostParameters.from_description(self.robot, self.hydraulics)
+        )
+        if method is not None and method != base.choice("method"):
+            if method not in base.spec("method").choices:
+                raise InputError(
+                    f"method: {method!r} is not valid; expected one of {list(base.spec('method').choices)}"
+                )
+            base = HostParameters({**base, "method": method}, specs=base.specs)
+        self.parameters = base
+        self._servo_gain = servo_gain
+        self._constraint_motion = constraint_motion
         n = self.robot.n_joints
+        self.n = n
         self.dt = float(period_s)
-        resolver = NullSpaceResolver(self.robot)
-        self.controller = controller_params(
-            self.robot, hydraulics, method=method, resolver=resolver, hold_value=q3, servo_gain=servo_gain,
-            dt=self.dt,
-        )  # fmt: skip
-        q0 = np.asarray(found.q)
-        self.state = ControllerState(q0.copy(), np.zeros(n))
+        if q0 is None:
+            x0 = _validate.vector("start", start, 5)
+            found = solve_constrained(self.robot, x0, constrained_seed(self.robot, q3), q3=q3)
+            if not found.converged or found.violated_limits:
+                reason = (
+                    found.reason if not found.converged else f"joints beyond limits {found.violated_limits}"
+                )
+                raise InputError(f"start: {np.round(x0, 3).tolist()} is not reachable: {reason}")
+            q0 = np.asarray(found.q)
+        q_start = _validate.vector("q0", q0, n)
+        self.q3 = float(q3)
+        self.controller = self._compiled_params(self.parameters)
+        self.state = ControllerState(q_start.copy(), np.zeros(n))
         self.work = controller_work(n)
         self.plant_params = PlantParams(self.controller.hydraulics, self.dt, int(plant_substeps))
-        self.plant = plant_state(q0)
-        x_start = self.robot.task(q0)
-        table = np.vstack([x_start, x_start, x_start])
-        self.reference = loop.PathReference(table, np.zeros((3, 5)), 1.0, np.zeros(3))
-        times = np.full(BUFFER_SAMPLES, np.inf)
-        samples = np.zeros((BUFFER_SAMPLES, 6))
-        self._stream = InputStream(times, samples, 0.1, 0.0)
-        self._count = 0  # samples in the buffer
-        self.live = LiveInput(CARTESIAN, self._stream, cartesian_params(), no_wall(), mode_state(x_start))
-        self.unit = ControlUnit()
-        self.unit.tick(0.0, 0.0)
+        self.plant = plant_state(q_start)
+        x_start = self.robot.task(q_start) if x_start is None else _validate.vector("x_start", x_start, 5)
+        self.settle_ticks = round(float(settle_s) / self.dt)
+        self.steps = FOREVER if steps is None else int(steps)
+        self.end_at_path = bool(end_at_path)
+        if patience_s is None:
+            self.patience_ticks = self.settle_ticks if self.end_at_path else round(PATIENCE_S / self.dt)
+        else:
+            self.patience_ticks = round(float(patience_s) / self.dt)
+        timeout = (
+            float(input_timeout_s)
+            if input_timeout_s is not None
+            else self.parameters.number("input_timeout_s")
+        )
+        start_s = self.settle_ticks * self.dt
+        self._axes = _Buffer(6, timeout, start_s)
+        self._levers = _Buffer(n, timeout, start_s)
+        self._cartesian = cartesian if cartesian is not None else self._cartesian_params()
+        self._automatic = automatic if automatic is not None else no_wall()
+        self._manual = self._manual_params()
+        self._wall_start = (float(wall_start[0]), float(wall_start[1]))
+        self._hold_path = self._stand_in(x_start)
+        self.reference = self._hold_path
+        self._path: loop.PathReference | None = None
+        self._mode = Mode.OFF
+        if path is not None:
+            self.load_path(path, pump)
+        state = mode_state(x_start, self._wall_start, n_joints=n)
+        self.live = LiveInput(
+            PROGRAMMED, self._axes.stream, self._cartesian, self._automatic, state, self._manual
+        )
+        self._input_counts = np.zeros(7, dtype=np.int64)  # summed over the modes' states
+        self.unit = ControlUnit(
+            scan_valid=lambda: self._automatic.radii.size > 1, path_loaded=lambda: self._path is not None,
+            config=unit_config,
+        )  # fmt: skip
         self.carry = loop.initial_carry()
-        self.logs = loop.empty_logs(2, n)
-        self._rng = np.random.default_rng(seed)
+        self.logs = _Logs(WINDOW_ROWS if not keep_logs else max(self.settle_ticks * 2 + 2, 2), n, keep_logs)
+        self._noise = _Noise(np.random.default_rng(seed), n)
+        self.sums = RunningFigures(
+            self.dt, self.robot.joint_names, paper_coefficients(self.robot), self.hydraulics.pump.max_flow_m3s
+        )
+        self._fed = 0  # the ticks whose log rows are in `sums`
+        self.seed = seed
         self.k = 0
-        self.output: UnitOutput = self.unit.snapshot()
+        self.ended = 0  # the number of ticks logged when a batch run ended, else 0
+        self.output: UnitOutput = self.unit.tick(0.0, 0.0)
+        self._unit_at: float | None = None  # the time of the unit's last tick (None: tick it again)
+        self._mode = self.output.mode
         self.last: Telemetry | None = None
         self.fault: str | None = None
+        self.events: list[ControllerEvent] = []
+        self._listeners: list[Callable[[ControllerEvent], None]] = []
+        self._concrete = False
+        self._lost = 0
+        self._take_unit_events(self.output)
+
+    # -- settings ---------------------------------------------------------------------
+
+    def _compiled_params(self, parameters: HostParameters) -> ControllerParams:
+        robot = self.robot
+        gains = np.asarray(parameters.vector("nullspace_gains_per_s"), dtype=np.float64)
+        weights = np.asarray(parameters.vector("oil_weights"), dtype=np.float64)
+        kwargs: dict[str, Any] = {
+            "gains": gains,
+            "weights": weights,
+            "task_gain": parameters.number("task_feedback_gain_per_s"),
+        }
+        if self._constraint_motion is not None:
+            kwargs["constraint_motion"] = self._constraint_motion
+        resolver = _resolver(robot, kwargs)
+        servo = self._servo_gain if self._servo_gain is not None else parameters.number("servo_gain_per_s")
+        params = controller_params(
+            robot, self.hydraulics, method=parameters.choice("method"), resolver=resolver, hold_value=self.q3,
+            servo_gain=float(servo), dt=self.dt,
+        )  # fmt: skip
+        margin = parameters.number("cap_margin")
+        pump = parameters.number("pump_limit_m3s")
+        return params._replace(
+            joint_caps=np.ascontiguousarray(robot.velocity_limits * margin), pump_limit=float(pump * margin)
+        )
+
+    def _cartesian_params(self) -> CartesianParams:
+        p = self.parameters
+        return cartesian_params(
+            max_linear_speed=p.number("max_linear_speed_m_s"),
+            max_angular_speed=p.number("max_angular_speed_rad_s"),
+            max_tcp_speed=p.number("max_tcp_speed_m_s"),
+            deadbands=np.full(6, p.number("deadband")),
+        )
+
+    def _manual_params(self) -> ManualParams:
+        p = self.parameters
+        speeds = self.robot.velocity_limits * p.number("cap_margin") * p.number("manual_speed_scale")
+        accelerations = self.robot.velocity_limits * p.number("cap_margin") / BRAKING_TIME_S
+        return manual_params(speeds, accelerations, deadband=p.number("deadband"))
+
+    def _stand_in(self, x: FloatArray) -> loop.PathReference:
+        table = np.vstack([x, x, x])
+        return loop.PathReference(table, np.zeros((3, 5)), 1.0, np.zeros(3))
+
+    def load_path(self, path: PathTable, pump: Any = None) -> None:
+        """The path of the programmed mode: a table (poses at spacing ds) and its concrete
+        pump per row (N,) (1 on, 0 off; default off). Taken when the programmed mode starts."""
+        rows = len(path.x)
+        concrete = np.zeros(rows) if pump is None else np.asarray(pump, dtype=np.float64)
+        if concrete.shape != (rows,):
+            raise InputError(f"pump: shape {concrete.shape}; expected one value per path row ({rows},)")
+        self._path = loop.PathReference(
+            np.array(path.x, dtype=np.float64), np.array(path.dxds, dtype=np.float64),
+            float(path.s[1] - path.s[0]), concrete,
+        )  # fmt: skip
+        if self._mode is Mode.PROGRAMMED:
+            self.reference = self._path
 
     # -- input ------------------------------------------------------------------------
 
@@ -133,73 +460,345 @@ class LiveController:
         return self.k * self.dt
 
     def submit(self, axes: Any) -> None:
-        """A new input sample (6,) [vx, vy, vz, wx, wy, wz], received now: stamped with the
-        controller's clock (the receiver's), judged by the watchdog at the next tick. A
-        sample with NaN, inf or values outside [-1, 1] is kept and rejected whole there."""
+        """A new sample (6,) [vx, vy, vz, wx, wy, wz] of the space mouse or the jog, received
+        now: stamped with the controller's clock, judged by the watchdog at the next tick.
+        A sample with NaN, inf or values outside [-1, 1] is kept and rejected whole there."""
         values = np.asarray(axes, dtype=np.float64)
         if values.shape != (6,):
             raise InputError(f"axes: shape {values.shape} is not valid; expected (6,)")
-        if self._count == BUFFER_SAMPLES:
-            self._compact()
-        self._stream.samples[self._count] = values
-        self._stream.time_s[self._count] = self.now_s
-        self._count += 1
+        self._axes.add(np.array([self.now_s]), values[None, :], self._counts_of(self._axes))
+        self._record_input("axes", values)
 
-    def _compact(self) -> None:
-        """Keep the samples the watchdog has not read, and the newest one read."""
-        counts = self.live.state.counts
-        first = max(int(counts[COUNT_NEXT_SAMPLE]) - 1, 0)
-        kept = self._count - first
-        self._stream.time_s[:kept] = self._stream.time_s[first : self._count]
-        self._stream.samples[:kept] = self._stream.samples[first : self._count]
-        self._stream.time_s[kept:] = np.inf
-        counts[COUNT_NEXT_SAMPLE] -= first
-        self._count = kept
+    def submit_levers(self, levers: Any) -> None:
+        """A new sample of the manual mode's levers (n,) in [-1, 1], one per joint."""
+        values = np.asarray(levers, dtype=np.float64)
+        if values.shape != (self.n,):
+            raise InputError(f"levers: shape {values.shape} is not valid; expected ({self.n},)")
+        self._levers.add(np.array([self.now_s]), values[None, :], self._counts_of(self._levers))
+        self._record_input("levers", values)
+
+    def submit_script(self, times: Any, samples: Any, *, levers: bool = False, final: bool = False) -> None:
+        """A script's samples (M, 6), or (M, n) levers, with their receiver times (M,) [s] on
+        the controller's clock (non-decreasing, not before the newest sample). final: the
+        script ends with them (the stream is done after its last sample; a batch run ends
+        then), else more may come."""
+        times = np.asarray(times, dtype=np.float64)
+        samples = np.asarray(samples, dtype=np.float64)
+        width = self.n if levers else 6
+        if times.ndim != 1 or samples.shape != (len(times), width):
+            raise InputError(
+                f"script: times {times.shape} and samples {samples.shape}; expected (M,), (M, {width})"
+            )
+        if not np.isfinite(times).all() or (np.diff(times) < 0).any():
+            raise InputError("script: times must be finite and non-decreasing")
+        buffer = self._levers if levers else self._axes
+        buffer.add(times, samples, self._counts_of(buffer))
+        if final:
+            stream, count = buffer.stream, buffer.count
+            buffer.stream = stream._replace(
+                time_s=stream.time_s[:count].copy(), samples=stream.samples[:count].copy()
+            )
+            if (self.live.mode == MANUAL) == levers:
+                self.live = self.live._replace(stream=buffer.stream)
+
+    def _counts_of(self, buffer: _Buffer) -> Any:
+        mode = self.live.mode
+        active = (mode == MANUAL) == (buffer is self._levers) and mode != PROGRAMMED
+        return self.live.state.counts if active else np.zeros(7, dtype=np.int64)
+
+    def _record_input(self, device: str, values: FloatArray) -> None:
+        if self._listeners:
+            self._emit("input", "operator", device, data={"values": values.tolist()}, store=False)
+
+    # -- buttons and parameters ----------------------------------------------------------
+
+    def request(self, action: str, *, who: str = "operator") -> Reply:
+        """A button of the control unit (ACTIONS), effective from the next tick."""
+        if action not in ACTIONS:
+            self._emit("button", who, f"{action!r} refused: unknown; valid: {', '.join(ACTIONS)}",
+                       data={"action": str(action), "accepted": False})  # fmt: skip
+            return Reply(False, f"unknown action {action!r}; valid: {', '.join(ACTIONS)}")
+        now = self.now_s
+        if self._unit_at != now:  # the unit learns the arm's speed at this tick first
+            self._take_unit_events(self._tick_unit())
+        unit = self.unit
+        calls: dict[str, Callable[[], Any]] = {
+            "mode_off": lambda: unit.select_mode(Mode.OFF, now),
+            "mode_manual": lambda: unit.select_mode(Mode.MANUAL, now),
+            "mode_cartesian": lambda: unit.select_mode(Mode.CARTESIAN, now),
+            "mode_automatic": lambda: unit.select_mode(Mode.AUTOMATIC, now),
+            "mode_programmed": lambda: unit.select_mode(Mode.PROGRAMMED, now),
+            "press_enable": lambda: unit.set_enable(True, now),
+            "release_enable": lambda: unit.set_enable(False, now),
+            "pump_on": lambda: unit.pump_on(now),
+            "pump_off": lambda: unit.pump_off(now),
+            "start_measuring": lambda: unit.start_measuring(now),
+            "stop_measuring": lambda: unit.stop_measuring(now),
+            "emergency_stop": lambda: unit.emergency_stop(now),
+            "reset": lambda: unit.reset(now),
+        }
+        reply = calls[action]()
+        self._emit(
+            "button", who, f"{action}: {reply.reason}", data={"action": action, "accepted": reply.accepted}
+        )
+        self._unit_at = None  # tick the unit again before the next tick
+        return Reply(bool(reply.accepted), str(reply.reason))
+
+    def set_parameter(
+        self, name: str, value: object, *, who: str = "engineer", role: str = "engineer"
+    ) -> ChangeResult:
+        """Change a host parameter (runtime.parameters: checked, refused while it would make
+        the commanded motion jump); effective from the next tick; recorded either way."""
+        change = ParameterChange(str(name), value, who, self.now_s)
+        moving = bool(self.output.motion_allowed)
+        result = self.parameters.apply(change, moving=moving, role=role)
+        if result.accepted and result.parameters is not self.parameters:
+            try:
+                self._take_parameters(result.parameters)
+            except InputError as err:  # the set is valid, but the arm cannot take it
+                result = dataclasses.replace(
+                    result, accepted=False, parameters=self.parameters, reason=f"{name}: {err}"
+                )
+        kind = "parameter_change" if result.accepted else "parameter_refused"
+        self._emit(kind, who, result.reason, old_value=result.old_text, new_value=result.new_text,
+                   data={"name": result.name, "role": role, "value": _plain(value)})  # fmt: skip
+        return result
+
+    def _take_parameters(self, parameters: HostParameters) -> None:
+        old = self.parameters
+        self.parameters = parameters
+        try:
+            self.controller = self._compiled_params(parameters)
+        except Exception:
+            self.parameters = old
+            raise
+        self._cartesian = self._cartesian_params()._replace(frame=self._cartesian.frame)
+        self._manual = self._manual_params()
+        timeout = parameters.number("input_timeout_s")
+        for buffer in (self._axes, self._levers):
+            buffer.stream = buffer.stream._replace(timeout_s=timeout)
+        if self._automatic.radii.size > 1:
+            self._automatic = self._automatic._replace(
+                stand_off_m=parameters.number("stand_off_m"),
+                max_speed_m_s=parameters.number("automatic_max_speed_m_s"),
+                deadband=parameters.number("deadband"),
+            )
+        self.live = self.live._replace(
+            cartesian=self._cartesian, manual=self._manual, automatic=self._automatic,
+            stream=self._levers.stream if self.live.mode == MANUAL else self._axes.stream,
+        )  # fmt: skip
+
+    def set_wall(self, automatic: AutomaticParams) -> None:
+        """The wall model of the automatic mode (after a scan)."""
+        self._automatic = automatic
+        self.live = self.live._replace(automatic=automatic)
+
+    # -- events -----------------------------------------------------------------------
+
+    def add_listener(self, listener: Callable[[ControllerEvent], None]) -> None:
+        """listener(event) for every event from now on (and every input sample, kind
+        "input", which `events` does not keep); it runs between ticks and must be quick."""
+        self._listeners.append(listener)
+
+    def _emit(self, kind: str, who: str, detail: str, *, old_value: str | None = None,
+              new_value: str | None = None, data: dict[str, Any] | None = None, store: bool = True,
+              t_s: float | None = None) -> None:  # fmt: skip
+        event = ControllerEvent(self.now_s if t_s is None else t_s, self.k, kind, who, detail, old_value,
+                                new_value, data or {})  # fmt: skip
+        if store:
+            self.events.append(event)
+        for listener in self._listeners:
+            listener(event)
+
+    def _take_unit_events(self, output: UnitOutput) -> None:
+        for event in output.events:
+            kind = _UNIT_KINDS.get(event.name, str(event.name))
+            if event.name is EventName.MODE_CHANGED:
+                old, _, new = event.detail.partition(";")[0].partition(" -> ")
+                self._emit("mode_change", "unit", event.detail, old_value=old.strip(), new_value=new.strip(),
+                           t_s=event.time, data={"unit_event": str(event.name)})  # fmt: skip
+                continue
+            self._emit(kind, "unit", event.detail, t_s=event.time, data={"unit_event": str(event.name)})
 
     # -- the tick ---------------------------------------------------------------------
 
-    def tick(self) -> Telemetry:
-        """Advance one control period from the newest input."""
+    def _arm_speed(self) -> float:
+        k = self.k
+        if k - self.logs.row0 < 1:
+            return 0.0
+        q = self.logs.arrays.q
+        row = self.logs.row(k)
+        return float(np.max(np.abs(q[row] - q[row - 1]) / self.dt / self.robot.velocity_limits))
+
+    def _tick_unit(self) -> UnitOutput:
         now = self.now_s
-        logs = self.logs
-        arm_speed = (
-            0.0
-            if self.last is None
-            else float(np.max(np.abs(logs.q[1] - logs.q[0]) / self.dt / self.robot.velocity_limits))
-        )
-        self.output = output = self.unit.tick(now, arm_speed)
-        cartesian = output.mode is Mode.CARTESIAN
+        self.output = output = self.unit.tick(now, self._arm_speed())
+        self._unit_at = now
+        return output
+
+    def _follow_mode(self, output: UnitOutput) -> None:
+        """The compiled mode of the unit's mode; entering a mode starts it at the arm's pose."""
+        if output.mode is self._mode:
+            return
+        self._mode = output.mode
+        mode = _COMPILED_MODE[output.mode]
+        counts = self.live.state.counts
+        self._input_counts[: len(counts)] += counts
+        row = self.logs.row(self.k)
+        x_now = self.logs.arrays.x[row].copy() if self.k > 0 else self.robot.task(self.plant.q)
+        first = self.k == 0
+        state = self.live.state if first else mode_state(x_now, self._wall_start, n_joints=self.n)
+        if not first:
+            state.pose_meas[:] = x_now
+            buffer = self._levers if mode == MANUAL else self._axes
+            state.counts[COUNT_NEXT_SAMPLE] = max(buffer.newest_before(self.now_s) - 1, 0)
+            if mode == AUTOMATIC:
+                self._enter_wall(state, x_now)
+        stream = self._levers.stream if mode == MANUAL else self._axes.stream
+        self.live = self.live._replace(mode=mode, state=state, stream=stream)
+        self._lost = int(state.counts[COUNT_LOST])
+        if output.mode is Mode.PROGRAMMED and self._path is not None:
+            self.reference = self._path
+            if not first:
+                self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
+        elif mode == PROGRAMMED:  # mode OFF: hold where the arm is
+            self.reference = self._stand_in(x_now)
+            self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
+
+    def _enter_wall(self, state: Any, x_now: FloatArray) -> None:
+        """The automatic mode entered live: the wall point where the jet of the nozzle now
+        meets the wall model (its station along the tunnel, its angle over the profile)."""
+        grid = self._automatic.grid
+        state.wall[0] = state.wall_next[0] = float(x_now[0])
+        state.wall[1] = state.wall_next[1] = float(math.atan2(x_now[2] - grid[7], x_now[1] - grid[6]))
+
+    def run(self, ticks: int) -> int:
+        """Advance up to `ticks` ticks in one compiled call (module docstring); returns the
+        ticks advanced (0 once a batch run has ended)."""
+        if self.ended:
+            return 0
+        if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
+            raise InputError(f"ticks: {ticks!r} is not valid; expected a whole number of at least 1")
+        output = self._tick_unit() if self._unit_at != self.now_s else self.output
+        self._take_unit_events(output)
+        self._follow_mode(output)
+        k = self.k
+        k_stop = min(k + (1 if output.stopping else ticks), self.steps)
+        motion = output.motion_allowed and self._mode is not Mode.OFF
         unit = loop.UnitCommand(
-            float(output.velocity_scale) if output.motion_allowed and cartesian else 0.0,
+            float(output.velocity_scale) if motion else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
             1 if output.pump_on else 0,
         )
-        live = self.live._replace(stream=self._stream._replace(start_s=now))  # the mode's clock: now
-        noise = self._rng.standard_normal((1, self.robot.n_joints))
-        # one tick: log row 0 is the state at its start (with its reference and valve
-        # commands), row 1 the state after it
-        _, self.carry = loop.run_loop(
-            self.controller, self.state, self.work, self.plant_params, self.plant, self.reference, live,
-            unit, self.carry, 0, 1, 2, 0, noise, logs,
+        buffer = self._levers if self.live.mode == MANUAL else self._axes
+        if self.live.stream is not buffer.stream:  # grown, compacted or ended since
+            self.live = self.live._replace(stream=buffer.stream)
+        if not self.logs.keep and k_stop - self.logs.row0 + 1 > len(self.logs.arrays.time_s):
+            self._feed(k)  # the rows that the window drops
+        self.logs.make_room(k, k_stop)
+        logs = self.logs.arrays
+        end, self.carry = loop.run_loop(
+            self.controller, self.state, self.work, self.plant_params, self.plant, self.reference, self.live,
+            unit, self.carry, k, k_stop, self.steps, self.settle_ticks, self._noise.rows(k, k_stop), logs,
+            self.logs.row0, self.end_at_path, self.patience_ticks,
         )  # fmt: skip
-        code = int(logs.fault[0])
-        if code and self.fault is None:
+        last = end - 1 if end else k_stop
+        row = self.logs.row(last)
+        self._after(k, last, row, logs)
+        if end and (self.end_at_path or last >= self.steps):
+            self.ended = end  # a batch run ends at its path's end, at a fault, or at its last tick
+        advanced = last - k
+        self.k = last
+        self._unit_at = None
+        return advanced
+
+    def _after(self, k: int, last: int, row: int, logs: loop.Logs) -> None:
+        """Events of the ticks k .. last: a fault, concrete starting or stopping, a lost input."""
+        code = int(logs.fault[row])
+        if code and self.fault is None and self.output.fault is None:
             self.fault = FAULT_NAMES.get(code, f"fault {code}")
-            self.unit.set_fault(now, self.fault)
-        self.k += 1
+            t = last * self.dt
+            self.unit.set_fault(t, self.fault)
+            self._emit("fault", "supervisor", self.fault, t_s=t, data={"code": code})
+        if self.output.fault is None and self.fault is not None and not self.output.estop_latched:
+            self.fault = None  # reset
+        first = self.logs.row(k)
+        flowing = logs.pump_on[first : row + 1] > 0.5
+        if flowing.size and (flowing[-1] != self._concrete or (flowing != flowing[-1]).any()):
+            changes = np.flatnonzero(np.diff(np.concatenate([[self._concrete], flowing]).astype(np.int8)))
+            for index in changes:
+                on = bool(flowing[index])
+                self._emit("spray_pass", "controller", "start" if on else "end", t_s=(k + index) * self.dt)
+            self._concrete = bool(flowing[-1])
+        lost = int(self.live.state.counts[COUNT_LOST])
+        if lost > self._lost and self.live.mode != PROGRAMMED:
+            self._emit(
+                "input_lost", "watchdog", f"no fresh input within {self.live.stream.timeout_s:g} s: stopping"
+            )
+        self._lost = lost
+
+    def tick(self) -> Telemetry:
+        """Advance one control period from the newest input; the tick's telemetry."""
+        k = self.k
+        self.run(1)
+        logs, row = self.logs.arrays, self.logs.row(k)
+        after = min(row + 1, self.logs.row(self.k))
         self.last = Telemetry(
-            t_s=now,
-            mode=output.mode.value,
-            q=logs.q[1].copy(),
-            q_set=logs.q_set[1].copy(),
-            valve_command=logs.valve_command[0].copy(),
-            flows_m3s=logs.flows_m3s[1].copy(),
-            pump_demand_m3s=float(logs.pump_demand_m3s[1]),
-            tracking_error_m=float(logs.position_error_m[0]),
-            angle_error_rad=float(logs.angle_error_rad[0]),
-            limited_by=int(logs.limited_by[1]),
+            t_s=k * self.dt,
+            mode=self._mode.value,
+            q=logs.q[after].copy(),
+            q_set=logs.q_set[after].copy(),
+            valve_command=logs.valve_command[row].copy(),
+            flows_m3s=logs.flows_m3s[after].copy(),
+            pump_demand_m3s=float(logs.pump_demand_m3s[after]),
+            tracking_error_m=float(logs.position_error_m[row]),
+            angle_error_rad=float(logs.angle_error_rad[row]),
+            limited_by=int(logs.limited_by[after]),
             fault=self.fault,
-            x=logs.x[0].copy(),
-            x_ref=logs.x_ref[0].copy(),
+            x=logs.x[row].copy(),
+            x_ref=logs.x_ref[row].copy(),
         )
         return self.last
+
+    def _feed(self, stop: int) -> None:
+        if stop > self._fed:
+            self.sums.add(self.logs.arrays, self.logs.row(self._fed), self.logs.row(stop))
+            self._fed = stop
+
+    def figures(self) -> dict[str, Any]:
+        """The run's figures over every tick so far (runtime.figures.RunningFigures)."""
+        self._feed(self.ended if self.ended else self.k + 1)
+        return self.sums.figures()
+
+    def input_counts(self) -> dict[str, int]:
+        """The operator input's counts over the session: ticks with a rejected sample, with
+        no fresh command, held at the edge of the scan; losses of the input."""
+        counts = self._input_counts[: len(self.live.state.counts)] + self.live.state.counts
+        return {
+            "samples": self._axes.count + self._levers.count,
+            "rejected_ticks": int(counts[COUNT_REJECTED]),
+            "stale_ticks": int(counts[COUNT_STALE]),
+            "held_at_edge_ticks": int(counts[COUNT_HELD]),
+            "losses": int(counts[COUNT_LOST]),
+        }
+
+    def time_series(self) -> loop.Logs:
+        """The rows of a batch run (keep_logs): views of ticks 0 .. the last logged."""
+        rows = self.ended if self.ended else self.k + 1
+        return loop.Logs(*(array[:rows] for array in self.logs.arrays))
+
+
+def _resolver(robot: Robot, kwargs: dict[str, Any]) -> NullSpaceResolver:
+    """The null-space resolver with the host parameters' gains and weights."""
+    return NullSpaceResolver(
+        robot, kwargs["weights"], kwargs["gains"], constraint_motion=kwargs.get("constraint_motion", "paper"),
+        task_feedback_gain=float(kwargs["task_gain"]),
+    )  # fmt: skip
+
+
+def _plain(value: object) -> object:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value if isinstance(value, str | int | float | list | type(None)) else repr(value)

@@ -34,11 +34,14 @@ from sprayarm.control.kernels import (
 from sprayarm.control.mode_kernels import (
     AUTOMATIC,
     CARTESIAN,
+    MANUAL,
     PROGRAMMED,
     advance_automatic_inline,
     advance_cartesian_inline,
+    advance_manual_inline,
     automatic_reference_inline,
     cartesian_reference_inline,
+    manual_reference_inline,
 )
 from sprayarm.machine.kernels import plant_read_inline, plant_write_inline
 from sprayarm.robot.kernels import chain_inline, task_rows_inline
@@ -122,7 +125,7 @@ def empty_logs(rows: int, n: int) -> Logs:
 def _log_row(  # type: ignore[no-untyped-def]
     logs,
     k,
-    dt,
+    time_s,
     carry_s,
     sigma,
     mu,
@@ -138,7 +141,7 @@ def _log_row(  # type: ignore[no-untyped-def]
     x_true,
     x_ref,
 ):  # type: ignore[no-untyped-def]
-    logs.time_s[k] = k * dt
+    logs.time_s[k] = time_s
     logs.path_s[k] = carry_s
     logs.sigma[k] = sigma
     logs.mu[k] = mu
@@ -174,17 +177,21 @@ def _concrete(reference, live_mode, unit, s, s_before):  # type: ignore[no-untyp
 @nb.njit(cache=True, error_model="numpy")
 def run_loop(  # type: ignore[no-untyped-def]
     controller, state, work, plant_params, plant, reference, live, unit, carry, k_start, k_stop, steps,
-    settle_ticks, noise, logs,
+    settle_ticks, noise, logs, row0, end_at_path, patience_ticks,
 ):  # fmt: skip
     """Ticks k_start .. k_stop - 1 (module docstring) from `carry`; the controller state,
-    the live mode's state, the plant and the logs are updated in place. Log row k is the
-    state at the start of tick k. reference: the programmed path (mode PROGRAMMED of
-    live: control.mode_kernels.LiveInput), else the operator's stream drives the
-    Cartesian or automatic mode. Returns (end, carry): end 0 when the run goes on (call
-    again from k_stop), else the number of log rows: the run ends after `steps` ticks,
-    when the path (or the operator's stream) is done and the arm has then held still for
-    settle_ticks ticks, or at a fault of the supervisor (logs.fault). noise (>= k_stop -
-    k_start, n): this call's standard normals of the encoders."""
+    the live mode's state, the plant and the logs are updated in place. Log row k - row0
+    is the state at the start of tick k (row0: the tick of the logs' first row). The
+    controller's clock is k dt [s]: the receiver's clock of the operator's samples.
+    reference: the programmed path (mode PROGRAMMED of live:
+    control.mode_kernels.LiveInput), else the operator's stream drives the Cartesian,
+    automatic or manual mode. Returns (end, carry): end 0 when the run goes on (call
+    again from k_stop), else the number of ticks logged (k + 1): the run ends after
+    `steps` ticks, at a fault of the supervisor (logs.fault) and, with end_at_path, when
+    the path (or the operator's stream) is done and the arm has then held still for
+    settle_ticks ticks (no motion before tick settle_ticks). patience_ticks: the ticks of
+    a failed solve or a blocked path the supervisor lets pass (supervise_inline). noise
+    (>= k_stop - k_start, n): this call's standard normals of the encoders."""
     n = state.q_set.shape[0]
     q_meas = np.empty(n)
     command = np.empty(n)
@@ -213,13 +220,21 @@ def run_loop(  # type: ignore[no-untyped-def]
     for k in range(k_start, min(k_stop, steps) + 1):
         moving = k >= settle_ticks and unit.speed_scale > 0.0
         # 1. the reference of the active mode, and the true nozzle, logged
+        row = k - row0
         if mode == PROGRAMMED:
             table_x, table_dxds, table_ds, table_s = reference.x, reference.dxds, reference.ds, s
             at_end = path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
         else:
-            now = stream.start_s + (k - settle_ticks) * dt
+            now = k * dt
             if k < k_stop and k < steps:  # once per tick that runs (not for the last row of a call)
                 _live_reference(live, now, dt, moving)
+            if mode == MANUAL:  # the reference: the setpoint's nozzle pose
+                task_rows_inline(chain_inline(state.q_set, controller.resolver, jac6), jac6, x_ref, jac5)
+                for r in range(5):
+                    modes.table_x[0, r] = x_ref[r]
+                    modes.table_x[1, r] = x_ref[r]
+                    modes.table_dxds[0, r] = 0.0
+                    modes.table_dxds[1, r] = 0.0
             table_x, table_dxds, table_ds, table_s = modes.table_x, modes.table_dxds, dt, 0.0
             path_reference_inline(table_x, table_dxds, table_ds, table_s, x_ref, dxds)
             at_end = now > stream.time_s[stream.time_s.shape[0] - 1]
@@ -231,25 +246,25 @@ def run_loop(  # type: ignore[no-untyped-def]
         err_p = math.sqrt(err_p)
         err_a = abs((x_true[3] - x_ref[3] + math.pi) % (2.0 * math.pi) - math.pi)
         err_b = abs(x_true[4] - x_ref[4])
-        _log_row(logs, k, dt, s, sigma, mu, limited, demand, supply, err_p, max(err_a, err_b), failed, unit,
-                 plant, state.q_set, x_true, x_ref)  # fmt: skip
-        logs.pump_on[k] = _concrete(reference, mode, unit, s, s_before)
+        _log_row(logs, row, k * dt, s, sigma, mu, limited, demand, supply, err_p, max(err_a, err_b), failed,
+                 unit, plant, state.q_set, x_true, x_ref)  # fmt: skip
+        logs.pump_on[row] = _concrete(reference, mode, unit, s, s_before)
         # 2. supervisor (the first row of a later call repeats the last one: judged already)
         verdict = supervise_inline(
-            err_p, failed, failed_ticks, blocked, blocked_ticks, settle_ticks, k != k_start or k == 0
+            err_p, failed, failed_ticks, blocked, blocked_ticks, patience_ticks, k != k_start or k == 0
         )
         failed_ticks = verdict.failed_ticks
         blocked_ticks = verdict.blocked_ticks
-        logs.fault[k] = verdict.fault
-        if k == steps or verdict.fault != FAULT_NONE:
-            end = k + 1
+        logs.fault[row] = verdict.fault
+        if k == steps or (verdict.fault != FAULT_NONE and unit.valves_enabled == 1):
+            end = k + 1  # (with the valves closed on a fault already, the ticks go on: the arm holds)
             break
         if k == k_stop:
             end = 0  # not finished: the next call starts at tick k_stop
             break
         if at_end:
             done_ticks += 1
-            if done_ticks > settle_ticks:
+            if end_at_path and done_ticks > settle_ticks:
                 end = k + 1
                 break
         s_before = s
@@ -261,12 +276,12 @@ def run_loop(  # type: ignore[no-untyped-def]
         # 4. controller step
         outcome = controller_step_inline(
             controller, state, work, table_x, table_dxds, table_ds, table_s, x_ref, dxds, moving,
-            unit.speed_scale, unit.valves_enabled, q_meas, command,
+            unit.speed_scale, unit.valves_enabled, q_meas, command, mode == MANUAL, modes.joint_rate,
         )  # fmt: skip
         sigma, mu, limited, failed = outcome.sigma, outcome.mu, outcome.limited, outcome.failed
         blocked = 1 if moving and not at_end and outcome.advance <= 0.0 and unit.valves_enabled == 1 else 0
         for i in range(n):
-            logs.valve_command[k, i] = command[i]
+            logs.valve_command[row, i] = command[i]
         # 5. the machine applies the valve commands for one period
         pumped = plant_write_inline(plant, plant_params, command)
         demand, supply = pumped.demand, pumped.supply
@@ -275,6 +290,8 @@ def run_loop(  # type: ignore[no-untyped-def]
             advance_cartesian_inline(modes, outcome.advance, dt)
         elif mode == AUTOMATIC:
             advance_automatic_inline(live.automatic, modes, outcome.advance, dt)
+        elif mode == MANUAL:
+            advance_manual_inline(modes, work.qdot_cmd, unit.speed_scale)
         s += outcome.advance
     carried = Carry(
         s,
@@ -302,6 +319,12 @@ def _live_reference(live, now, dt, moving):  # type: ignore[no-untyped-def]
         return
     if live.mode == CARTESIAN:
         cartesian_reference_inline(live.cartesian, live.stream, now, dt, modes)
+    elif live.mode == MANUAL:
+        manual_reference_inline(live.manual, live.stream, now, dt, modes)
+        if not moving:
+            for i in range(modes.joint_rate.shape[0]):
+                modes.joint_rate[i] = 0.0
+        return
     else:
         automatic_reference_inline(live.automatic, live.stream, now, dt, live.cartesian.deadbands, modes)
     if not moving:

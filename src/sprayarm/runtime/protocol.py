@@ -16,6 +16,9 @@ live controller, their events and their telemetry. The schema is in docs/protoco
 - telemetry rows are committed in chunks (TELEMETRY_CHUNK) at least every
   TELEMETRY_COMMIT_S, with `synchronous=NORMAL` (safe against a kill; a power cut may
   lose the rows since the last event's commit);
+- operator input samples (`input`: the space mouse's axes, the levers, as the controller
+  received them, with their tick) are committed with the telemetry and never dropped:
+  a replay feeds them back;
 - events and telemetry rows wait in two queues. When `queue_size` telemetry rows wait, a
   new row is dropped and counted (`status().telemetry_dropped`, and `telemetry_dropped`
   in the session's figures). An event is never dropped: `event` waits for room only when
@@ -52,7 +55,7 @@ from sprayarm.errors import InputError, SprayarmError
 
 FloatArray = NDArray[np.float64]
 
-SCHEMA_VERSION = 1  # PRAGMA user_version
+SCHEMA_VERSION = 2  # PRAGMA user_version (2: the inputs table)
 APPLICATION_ID = 0x53505241  # PRAGMA application_id, "SPRA": the file is a sprayarm protocol
 QUEUE_SIZE = 10_000  # telemetry rows waiting beyond which a new one is dropped
 EVENT_BACKLOG = 100_000  # events waiting beyond which `event` waits for room
@@ -100,6 +103,10 @@ CREATE TABLE telemetry (
     flow_lpm TEXT NOT NULL, pump_demand_lpm REAL, tracking_error_m REAL, angle_error_rad REAL,
     limited_by INTEGER NOT NULL, fault TEXT, jitter_s REAL);
 CREATE INDEX telemetry_session_t ON telemetry (session_id, t_s);
+CREATE TABLE inputs (
+    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), t_s REAL NOT NULL,
+    tick INTEGER NOT NULL, device TEXT NOT NULL, axes TEXT NOT NULL);
+CREATE INDEX inputs_session_t ON inputs (session_id, t_s);
 CREATE TABLE session_figures (
     session_id INTEGER PRIMARY KEY REFERENCES sessions(id), t_s REAL NOT NULL, ticks INTEGER,
     overruns INTEGER, jitter_p50_s REAL, jitter_p99_s REAL, jitter_max_s REAL,
@@ -110,6 +117,7 @@ _TELEMETRY_COLUMNS = (
     " angle_error_rad, limited_by, fault, jitter_s"
 )
 _EVENT_COLUMNS = "session_id, t_s, kind, who, detail, old_value, new_value, data"
+_INPUT_COLUMNS = "session_id, t_s, tick, device, axes"
 _OWN_EVENT = f"INSERT INTO events ({_EVENT_COLUMNS}) VALUES (?, ?, ?, '', '', NULL, NULL, '{{}}')"
 
 
@@ -233,6 +241,19 @@ class Event(NamedTuple):
     data: dict[str, Any]
 
 
+class InputRecord(NamedTuple):
+    """An operator input sample as read back: t_s [s], the controller's tick it arrived
+    before, the device ("axes": six space-mouse or jog axes, "levers": one per joint) and
+    its values."""
+
+    id: int
+    session_id: int
+    t_s: float
+    tick: int
+    device: str
+    values: FloatArray
+
+
 @dataclass(frozen=True, kw_only=True)
 class Session:
     """A session as read back: SessionInfo's fields, started_at (ISO 8601, UTC), ended_t_s
@@ -348,6 +369,7 @@ class ProtocolWriter:
         self._t0 = time.monotonic()
         self._chunk = max(1, min(TELEMETRY_CHUNK, queue_size // 2))  # telemetry rows a commit takes
         self._events: collections.deque[tuple[Any, ...]] = collections.deque()
+        self._inputs: collections.deque[tuple[Any, ...]] = collections.deque()
         self._rows: collections.deque[tuple[Any, ...]] = collections.deque()
         self._end: tuple[float, tuple[Any, ...]] | None = None  # set by close()
         self._lock = threading.Lock()
@@ -473,6 +495,21 @@ class ProtocolWriter:
             self._urgent = True
             self._arrived.notify()
 
+    def input(self, t_s: float, tick: int, device: str, values: Any) -> None:
+        """Queue one operator input sample (module docstring): t_s [s], the tick, the device
+        name and its values (a few numbers in [-1, 1], NaN and inf kept as null)."""
+        try:
+            item = ("i", float(t_s), int(tick), str(device), _float_list(np.asarray(values, float).tolist()))
+        except (TypeError, ValueError) as err:
+            raise InputError(f"input at {t_s!r} s: {err}") from None
+        if not math.isfinite(item[1]):
+            raise InputError(f"input t_s {t_s!r}: expected a finite number of seconds")
+        with self._lock:
+            self._check_open()
+            while len(self._inputs) >= self._event_backlog and self._thread.is_alive():
+                self._room.wait(0.1)
+            self._inputs.append(item)
+
     def telemetry(self, row: TelemetryRow) -> None:
         """Queue one tick's telemetry (TelemetryRow, its arrays copied); dropped and counted
         when `queue_size` rows wait."""
@@ -525,7 +562,7 @@ class ProtocolWriter:
     def status(self) -> WriterStatus:
         """The writer's state now (WriterStatus)."""
         with self._lock:
-            queued, dropped = len(self._events) + len(self._rows), self._dropped
+            queued, dropped = len(self._events) + len(self._rows) + len(self._inputs), self._dropped
         return WriterStatus(
             queued,
             self._events_written,
@@ -595,8 +632,8 @@ class ProtocolWriter:
     def _take(
         self,
     ) -> tuple[list[tuple[Any, ...]], list[tuple[Any, ...]], tuple[float, tuple[Any, ...]] | None]:
-        """Every event queued, a chunk of telemetry rows, the end once nothing else waits:
-        when something is urgent or TELEMETRY_COMMIT_S passed."""
+        """Every event queued, a chunk of telemetry rows with every input sample queued, the
+        end once nothing else waits: when something is urgent or TELEMETRY_COMMIT_S passed."""
         deadline = time.monotonic() + TELEMETRY_COMMIT_S
         with self._lock:
             while not self._urgent:
@@ -606,6 +643,8 @@ class ProtocolWriter:
                 self._arrived.wait(remaining)
             events, self._events = list(self._events), collections.deque()
             rows = [self._rows.popleft() for _ in range(min(len(self._rows), self._chunk))]
+            rows += self._inputs
+            self._inputs = collections.deque()
             end = None if self._rows else self._end
             self._urgent = self._end is not None or len(self._rows) >= self._chunk
             self._room.notify_all()
@@ -652,13 +691,17 @@ class ProtocolWriter:
         )
         db.executemany(  # one row encoded at a time, between SQLite's steps
             f"INSERT INTO telemetry ({_TELEMETRY_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (self._encoded(item) for item in rows),
+            (self._encoded(item) for item in rows if item[0] == "t"),
+        )
+        db.executemany(
+            f"INSERT INTO inputs ({_INPUT_COLUMNS}) VALUES (?,?,?,?,?)",
+            ((sid, *item[1:]) for item in rows if item[0] == "i"),
         )
         if end is not None:
             self._write_end(*end)
         db.execute("COMMIT")
         self._events_written += len(events) + (end is not None)
-        self._telemetry_written += len(rows)
+        self._telemetry_written += sum(1 for item in rows if item[0] == "t")
 
     def _encoded(self, item: tuple[Any, ...]) -> tuple[Any, ...]:
         _, t_s, mode, *arrays, pump, tracking, angle, limited_by, fault, jitter = item
@@ -762,6 +805,12 @@ class ProtocolReader:
         sql = f"SELECT id, {_EVENT_COLUMNS} FROM events{where} ORDER BY id"
         return [Event._make((*row[:8], self._json(row[8]))) for row in self._rows(sql, arguments)]
 
+    def inputs(self, session_id: int | None = None) -> list[InputRecord]:
+        """The operator input samples (of one session), in the order they arrived."""
+        where, arguments = self._where(session_id)
+        sql = f"SELECT id, {_INPUT_COLUMNS} FROM inputs{where} ORDER BY id"
+        return [InputRecord._make((*row[:5], self._array(row[5]))) for row in self._rows(sql, arguments)]
+
     def iter_telemetry(self, session_id: int | None = None) -> Iterator[TelemetryRecord]:
         """The telemetry rows (of one session) in the order they were queued, one at a time."""
         where, arguments = self._where(session_id)
@@ -839,10 +888,11 @@ def _joint_headers(sessions: Sequence[Session]) -> dict[str, list[str]]:
 
 
 def export(reader: ProtocolReader, folder: str | Path, *, fmt: str = "csv") -> dict[str, Path]:
-    """Write the sessions (with their figures), events and telemetry of the protocol into
-    `folder` (which must exist), as sessions.csv, events.csv, telemetry.csv (arrays one
-    column per joint, units in the headers) or as one JSON file per table (a list of
-    objects, arrays as lists, NaN as null). Returns {table: path}."""
+    """Write the sessions (with their figures), events, telemetry and input samples of the
+    protocol into `folder` (which must exist), as sessions.csv, events.csv, telemetry.csv
+    (arrays one column per joint, units in the headers), inputs.csv (values as a JSON
+    list), or as one JSON file per table (a list of objects, arrays as lists, NaN as
+    null). Returns {table: path}."""
     if fmt not in EXPORT_FORMATS:
         raise InputError(f"export format {fmt!r}: valid {', '.join(EXPORT_FORMATS)}")
     folder = Path(folder)
@@ -854,6 +904,7 @@ def export(reader: ProtocolReader, folder: str | Path, *, fmt: str = "csv") -> d
         ),
         "events": (list(Event._fields), (e._asdict() for e in reader.events())),
         "telemetry": (list(TelemetryRecord._fields), (t._asdict() for t in reader.iter_telemetry())),
+        "inputs": (list(InputRecord._fields), (i._asdict() for i in reader.inputs())),
     }
     headers = _joint_headers(sessions)
     paths: dict[str, Path] = {}

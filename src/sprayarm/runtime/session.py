@@ -1,12 +1,14 @@
-"""A live session without a station: the live controller with the simulated machine,
-paced on the wall clock, driven by a scripted operator, with the protocol of the session
-in SQLite (`sprayarm demo --headless`).
+"""A live session without a station: the controller with the simulated machine, paced on
+the wall clock, driven by a scripted operator or an input device, with the protocol of
+the session in SQLite (`sprayarm demo --headless`).
 
 Per tick: wait for the tick's deadline (runtime.pacing), hand the controller the
-operator's samples that are due, advance one tick (runtime.controller), and every
+operator's buttons, parameter changes and samples that are due (the script's, or the
+newest sample of the device), advance one tick (runtime.controller), and every
 TELEMETRY_EVERY ticks queue a telemetry row for the protocol writer (runtime.protocol,
-which never blocks the tick). The operator selects the Cartesian mode and presses the
-enable at the start; the control unit's events go to the protocol as they happen.
+which never blocks the tick). Every event of the controller (buttons, mode changes,
+parameter changes, faults and resets, spray passes, lost input) and every input sample
+go to the protocol as they happen, so that `replay` can feed the session back.
 """
 
 from __future__ import annotations
@@ -21,23 +23,43 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.control import Mode
 from sprayarm.errors import InputError
-from sprayarm.runtime.controller import LiveController
+from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.pacing import Pacer
+from sprayarm.runtime.parameters import HostParameters
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 
 FloatArray = NDArray[np.float64]
 #: Telemetry rows per second at 1 kHz: one every this many ticks.
 TELEMETRY_EVERY = 10
 M3S_TO_LPM = 60_000.0
-#: The built-in operator: (from [s], the six deflections): along the tunnel, rest, across.
-BUILT_IN_SCRIPT: tuple[tuple[float, tuple[float, ...]], ...] = (
+#: The built-in operator's space mouse: (from [s], the six deflections).
+BUILT_IN_AXES: tuple[tuple[float, tuple[float, ...]], ...] = (
     (0.0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
     (0.5, (0.6, 0.0, 0.0, 0.0, 0.0, 0.0)),
     (2.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
     (3.5, (0.0, -0.5, 0.0, 0.0, 0.0, 0.0)),
     (5.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+)
+#: The built-in operator's levers in the manual mode: (from [s], one per joint).
+BUILT_IN_LEVERS: tuple[tuple[float, tuple[float, ...]], ...] = (
+    (6.0, (0.0,) * 8),
+    (7.0, (0.0, 0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    (8.5, (0.0,) * 8),
+)
+#: The built-in operator's buttons and host parameter changes: (at [s], what, argument).
+BUILT_IN_ACTIONS: tuple[tuple[float, str, Any], ...] = (
+    (0.0, "request", "mode_cartesian"),
+    (0.0, "request", "press_enable"),
+    (1.0, "request", "pump_on"),
+    (2.0, "parameter", ("max_linear_speed_m_s", "0.25 m/s")),
+    (2.2, "request", "pump_off"),
+    (6.0, "request", "release_enable"),
+    (6.2, "request", "mode_manual"),
+    (6.4, "request", "press_enable"),
+    (9.0, "request", "release_enable"),
+    (9.2, "request", "mode_cartesian"),
+    (9.4, "request", "press_enable"),
 )
 #: The pacer asks for this SCHED_FIFO priority (kept as "default" where it is refused).
 REALTIME_PRIORITY = 50
@@ -48,63 +70,113 @@ SWITCH_INTERVAL_S = 1e-4
 SAMPLE_PERIOD_S = 0.02
 
 
+def _sampled(
+    table: tuple[tuple[float, tuple[float, ...]], ...], start_s: float, end_s: float
+) -> tuple[FloatArray, FloatArray]:
+    times = np.arange(start_s, end_s, SAMPLE_PERIOD_S)
+    starts = np.array([t for t, _ in table])
+    values = np.array([v for _, v in table])
+    return times, values[np.searchsorted(starts, times, side="right") - 1]
+
+
 @dataclass(frozen=True)
 class Script:
-    """Operator samples: receiver times (N,) [s from the session start] and deflections (N, 6)."""
+    """The operator of a session: space-mouse samples at receiver times (N,) [s from the
+    session start] with deflections (N, 6); lever samples (M,) with (M, n); actions
+    (at [s], "request" with a button of runtime.controller.ACTIONS, or "parameter" with
+    (name, value)), in time order."""
 
     time_s: FloatArray
     samples: FloatArray
+    lever_time_s: FloatArray
+    levers: FloatArray
+    actions: tuple[tuple[float, str, Any], ...]
 
     @classmethod
-    def built_in(cls, duration_s: float) -> Script:
-        """BUILT_IN_SCRIPT sampled every SAMPLE_PERIOD_S over duration_s [s]."""
-        times = np.arange(0.0, duration_s, SAMPLE_PERIOD_S)
-        starts = np.array([t for t, _ in BUILT_IN_SCRIPT])
-        values = np.array([v for _, v in BUILT_IN_SCRIPT])
-        return cls(times, values[np.searchsorted(starts, times, side="right") - 1])
+    def built_in(cls, duration_s: float, n_joints: int = 8) -> Script:
+        """The built-in operator over duration_s [s]: the Cartesian mode along the tunnel
+        and across it, the pump on for a spray pass, a speed cap lowered, the manual mode
+        with one lever, and back to the Cartesian mode."""
+        times, samples = _sampled(BUILT_IN_AXES, 0.0, min(duration_s, 6.3))  # until in manual
+        late_times, late = _sampled(BUILT_IN_AXES[:1], 9.1, duration_s)  # before back in Cartesian
+        lever_times, levers = _sampled(BUILT_IN_LEVERS, 6.0, min(duration_s, 9.3))
+        if n_joints != 8:
+            levers = np.zeros((len(lever_times), n_joints))
+        return cls(
+            np.concatenate([times, late_times]),
+            np.vstack([samples, late]) if len(late) else samples,
+            lever_times,
+            levers.reshape(len(lever_times), n_joints),
+            tuple(a for a in BUILT_IN_ACTIONS if a[0] < duration_s),
+        )
 
     @classmethod
-    def from_file(cls, path: Path) -> Script:
-        """A recorded stream (io.streams CSV), its first sample at the session start."""
+    def from_file(cls, path: Path, n_joints: int = 8) -> Script:
+        """A recorded stream (io.streams CSV) in the Cartesian mode, its first sample at the
+        session start."""
         from sprayarm.io.streams import read_stream
 
         stream = read_stream(path)
-        return cls(stream.time_s - stream.time_s[0], stream.deflections)
+        return cls(
+            stream.time_s - stream.time_s[0], stream.deflections, np.zeros(0), np.zeros((0, n_joints)),
+            ((0.0, "request", "mode_cartesian"), (0.0, "request", "press_enable")),
+        )  # fmt: skip
 
 
 def run_headless(
-    duration_s: float, out: Path, *, script: Script | None = None, period_s: float = 1e-3, seed: int = 0
+    duration_s: float,
+    out: Path,
+    *,
+    script: Script | None = None,
+    period_s: float = 1e-3,
+    seed: int = 0,
+    site_file: Path | None = None,
+    device: Any = None,
 ) -> dict[str, Any]:
     """Run a live session for duration_s [s] on the wall clock; write out/protocol.sqlite
-    and out/summary.json (out is created; it must not hold a protocol already). Returns
-    the summary."""
-    if not (math.isfinite(duration_s) and 0.0 < duration_s <= 3600.0):
+    and out/summary.json (out is created; it must not hold a protocol already). device:
+    an opened input device (io.devices) whose newest sample is the operator's every tick,
+    with the Cartesian mode selected and the enable pressed at the start. Returns the
+    summary."""
+    if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and 0.0 < duration_s <= 3600.0):
         raise InputError(f"duration: {duration_s!r} s is not valid; expected 0 to 3600 s")
     out = Path(out)
     database = out / "protocol.sqlite"
     if database.exists():
         raise InputError(f"{database} exists; a session writes a new protocol")
-    out.mkdir(parents=True, exist_ok=True)
-    script = script if script is not None else Script.built_in(duration_s)
-    LiveController(period_s=period_s, seed=seed).tick()  # load the compiled tick before the clock runs
+    LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded before anything else
     controller = LiveController(period_s=period_s, seed=seed)
+    if site_file is not None:
+        controller = LiveController(
+            period_s=period_s, seed=seed, parameters=controller.parameters.with_site_file(site_file)
+        )
     robot = controller.robot
+    if script is None:
+        script = (
+            Script(
+                np.zeros(0),
+                np.zeros((0, 6)),
+                np.zeros(0),
+                np.zeros((0, robot.n_joints)),
+                ((0.0, "request", "mode_cartesian"), (0.0, "request", "press_enable")),
+            )
+            if device is not None
+            else Script.built_in(duration_s, robot.n_joints)
+        )
+    out.mkdir(parents=True, exist_ok=True)
     units = tuple("m" if p else "rad" for p in robot.prismatic)
     info = SessionInfo(
         machine="sim", robot=robot.name, period_s=period_s, joint_names=robot.joint_names, joint_units=units,
-        seed=seed,
+        seed=seed, parameters=_parameters_record(controller.parameters),
     )  # fmt: skip
     ticks = round(duration_s / period_s)
-    errors: list[float] = []
     with ProtocolWriter(database, session=info) as writer:
-        unit = controller.unit
-        unit.select_mode(Mode.CARTESIAN, 0.0)
-        unit.set_enable(True, 0.0)
+        controller.add_listener(_recorder(writer))
         pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # the writer thread hands the interpreter back soon
         try:
-            next_sample = _loop(controller, writer, pacer, script, ticks, errors)
+            _loop(controller, writer, pacer, script, ticks, device)
         finally:
             sys.setswitchinterval(switch)
         figures = pacer.figures()
@@ -124,47 +196,97 @@ def run_headless(
         "wall_s": figures.wall_s,
         "cpu_share": figures.cpu_share,
         "realtime_policy": figures.realtime_policy,
-        "duration_s": controller.now_s,
-        "machine": "sim",
-        "method": "nullspace",
-        "fault": controller.fault,
-        "completed": controller.fault is None,
-        "tracking_error_max_m": float(max(errors)) if errors else 0.0,
+        **_run_keys(controller),
         "final_pose": None if last is None else [float(v) for v in last.x],
-        "samples": int(next_sample),
         "protocol": str(database),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
 
 
+def _run_keys(controller: LiveController) -> dict[str, Any]:
+    """The keys of `sprayarm run`'s summary that a live session has."""
+    output = controller.unit.snapshot()
+    return {
+        "duration_s": controller.now_s,
+        "machine": "sim",
+        "method": controller.parameters.choice("method"),
+        "fault": controller.fault,
+        "completed": controller.fault is None,
+        **controller.figures(),
+        "input": controller.input_counts(),
+        "unit_final": {
+            "mode": output.mode.value,
+            "pump_on": output.pump_on,
+            "estop_latched": output.estop_latched,
+            "motion_allowed": output.motion_allowed,
+            "fault": output.fault,
+        },
+        "events": len(controller.events),
+    }
+
+
+def _parameters_record(parameters: HostParameters) -> dict[str, Any]:
+    return {name: list(value) if isinstance(value, tuple) else value for name, value in parameters.items()}
+
+
+def _recorder(writer: ProtocolWriter) -> Any:
+    """The controller's events into the protocol (input samples into its inputs table)."""
+
+    def record(event: ControllerEvent) -> None:
+        if event.kind == "input":
+            writer.input(event.t_s, event.tick, event.detail, event.data["values"])
+            return
+        writer.event(
+            event.t_s, event.kind, who=event.who, detail=event.detail, old_value=event.old_value,
+            new_value=event.new_value, tick=event.tick, **event.data,
+        )  # fmt: skip
+
+    return record
+
+
+def apply_action(controller: LiveController, what: str, argument: Any, who: str = "operator") -> None:
+    """One scripted action: a button ("request") or a parameter change ("parameter")."""
+    if what == "request":
+        controller.request(str(argument), who=who)
+    elif what == "parameter":
+        name, value = argument
+        controller.set_parameter(str(name), value, who="engineer", role="engineer")
+    else:
+        raise InputError(f"script action {what!r}: expected 'request' or 'parameter'")
+
+
 def _loop(
-    controller: LiveController,
-    writer: ProtocolWriter,
-    pacer: Pacer,
-    script: Script,
-    ticks: int,
-    errors: list[float],
-) -> int:
-    """The paced ticks; returns how many of the script's samples were handed over."""
-    next_sample = 0
+    controller: LiveController, writer: ProtocolWriter, pacer: Pacer, script: Script, ticks: int, device: Any
+) -> None:
+    """The paced ticks."""
+    next_sample = next_lever = next_action = 0
+    times, levers, actions = script.time_s, script.lever_time_s, script.actions
     with pacer:
         for _ in range(ticks):
             tick = pacer.wait()
-            now = controller.now_s
-            while next_sample < len(script.time_s) and script.time_s[next_sample] <= now + 1e-9:
+            now = controller.now_s + 1e-9
+            while next_action < len(actions) and actions[next_action][0] <= now:
+                _, what, argument = actions[next_action]
+                apply_action(controller, what, argument)
+                next_action += 1
+            while next_sample < len(times) and times[next_sample] <= now:
                 controller.submit(script.samples[next_sample])
                 next_sample += 1
+            while next_lever < len(levers) and levers[next_lever] <= now:
+                controller.submit_levers(script.levers[next_lever])
+                next_lever += 1
+            if device is not None:
+                sample = device.poll()
+                if sample is not None:
+                    controller.submit(sample.axes)
             telemetry = controller.tick()
-            for event in controller.output.events:
-                writer.event(event.time, str(event.name), who="operator", detail=event.detail)
-            errors.append(telemetry.tracking_error_m)
             if controller.k % TELEMETRY_EVERY == 1:
-                writer.telemetry(_row(telemetry, tick.lateness_s))
-    return next_sample
+                writer.telemetry(telemetry_row(telemetry, tick.lateness_s))
 
 
-def _row(telemetry: Any, lateness_s: float) -> TelemetryRow:
+def telemetry_row(telemetry: Telemetry, lateness_s: float = 0.0) -> TelemetryRow:
+    """The protocol's row of one tick's telemetry."""
     return TelemetryRow(
         t_s=telemetry.t_s,
         mode=telemetry.mode,

@@ -39,6 +39,7 @@ from sprayarm.control.mode_kernels import (
     automatic_params,
     cartesian_params,
     mode_state,
+    no_levers,
     wall_pose,
 )
 from sprayarm.errors import ScenarioError
@@ -102,7 +103,8 @@ def run_automatic(scenario: Scenario, *, robot: Robot | None = None, progress: b
         InputStream(stream.time_s, stream.deflections, float(spec.timeout_s), float(stream.time_s[0])),
         cartesian_params(deadbands=np.full(6, spec.deadband)),
         params,
-        mode_state(start, (float(spec.start_station_m), float(spec.start_angle_rad))),
+        mode_state(start, (spec.start_station_m, spec.start_angle_rad), n_joints=robot.n_joints),
+        no_levers(robot.n_joints),
     )
     run = run_scenario(scenario, robot=robot, live=live, progress=progress)
     counts = run.live_input or {}

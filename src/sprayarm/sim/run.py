@@ -18,45 +18,31 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.control import ControlUnit, Mode, UnitOutput
-from sprayarm.control.kernels import (
-    FAULT_NAMES,
-    ControllerState,
-    controller_work,
-)
 from sprayarm.control.mode_kernels import (
     CARTESIAN,
-    COUNT_HELD,
-    COUNT_LOST,
-    COUNT_REJECTED,
-    COUNT_STALE,
     NOZZLE_FRAME,
-    PROGRAMMED,
     VEHICLE_FRAME,
     InputStream,
     LiveInput,
     cartesian_params,
     mode_state,
+    no_levers,
     no_wall,
-    programmed_input,
 )
-from sprayarm.control.params import controller_params
 from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.io.streams import read_stream
-from sprayarm.machine.kernels import PlantParams, plant_state
 from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
-from sprayarm.runtime import loop
+from sprayarm.runtime.controller import LiveController
 from sprayarm.sim.budget import check_budget
-from sprayarm.sim.scenario import Event, Scenario, StreamPath, scenario_to_mapping
+from sprayarm.sim.scenario import Scenario, StreamPath, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
 CHUNK_TICKS = 5_000
-STOP_CHUNK_TICKS = 10  # the control unit is ticked every 10 control ticks during a stop
 PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
 
 
@@ -129,129 +115,18 @@ def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
     return np.asarray(result.q)
 
 
-class _Noise:
-    """Encoder noise in blocks of CHUNK_TICKS rows drawn in order from the seed, so that
-    tick k gets the same draw however the run is cut into chunks."""
-
-    def __init__(self, rng: np.random.Generator, n: int) -> None:
-        self.rng, self.n = rng, n
-        self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
-        self.drawn = 0  # blocks drawn so far
-
-    def rows(self, k: int, k_stop: int) -> FloatArray:
-        """The rows of ticks k .. k_stop - 1 (at least one); k never decreases."""
-        while self.drawn * CHUNK_TICKS < k_stop + 1:
-            self.blocks[self.drawn] = self.rng.standard_normal((CHUNK_TICKS, self.n))
-            self.drawn += 1
-        first, last = k // CHUNK_TICKS, k_stop // CHUNK_TICKS
-        for old in [b for b in self.blocks if b < first]:
-            del self.blocks[old]
-        stacked = np.vstack([self.blocks[b] for b in range(first, last + 1)])
-        offset = k - first * CHUNK_TICKS
-        return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
-
-
-class _Logs:
-    """The loop's logs (runtime.loop.Logs), grown by half when a call would run past their end
-    (a run may take up to five times its path's nominal time, but most take about that)."""
-
-    def __init__(self, rows: int, n: int) -> None:
-        self.arrays = loop.empty_logs(rows, n)
-
-    def ensure(self, rows: int) -> None:
-        if rows <= len(self.arrays.time_s):
-            return
-        size = max(rows, len(self.arrays.time_s) * 3 // 2)
-        grown = []
-        for old in self.arrays:
-            new = np.zeros((size, *old.shape[1:]))
-            new[: len(old)] = old
-            grown.append(new)
-        self.arrays = loop.Logs(*grown)
-
-
-def _arm_speed(q_log: FloatArray, k: int, dt: float, limits: FloatArray) -> float:
-    """max |qdot_i| / v_max_i from the last two logged rows (0 at the start)."""
-    if k < 1:
-        return 0.0
-    return float(np.max(np.abs(q_log[k] - q_log[k - 1]) / dt / limits))
-
-
-class _Operator:
-    """The control unit and the scenario's operator actions, between chunks of ticks.
-
-    Before the path the operator selects CARTESIAN, presses the enable and switches the
-    pump on; then the scenario's events happen at their times. The unit's output decides
-    each chunk's velocity scale and whether the valves are enabled."""
-
-    def __init__(self, scenario: Scenario, dt: float) -> None:
-        self.unit = ControlUnit()
-        self.dt = dt
-        self.events = sorted(scenario.events, key=lambda e: e.at_s)
-        self.next = 0
-        self.idle_since: int | None = None
-        self.events_log: list[tuple[float, str, str]] = []
-        self.unit.tick(0.0, 0.0)
-        self.unit.select_mode(Mode.CARTESIAN, 0.0)
-        self.unit.set_enable(True, 0.0)
-        self.unit.pump_on(0.0)
-
-    def before(self, k: int, arm_speed: float) -> UnitOutput:
-        now = k * self.dt
-        output = self.unit.tick(now, arm_speed)  # the unit learns the arm's speed first
-        self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
-        applied = False
-        while self.next < len(self.events) and self.events[self.next].at_s <= now + 1e-12:
-            _apply(self.unit, self.events[self.next], now)
-            self.next += 1
-            applied = True
-        if applied:
-            output = self.unit.tick(now, arm_speed)
-            self.events_log.extend((e.time, str(e.name), e.detail) for e in output.events)
-        self.last = output
-        idle = not output.motion_allowed and self.next == len(self.events) and not output.stopping
-        self.idle_since = (self.idle_since if self.idle_since is not None else k) if idle else None
-        return output
-
-    def fault(self, now: float, reason: str) -> None:
-        """The supervisor stopped the run: the unit enters its fault state."""
-        self.unit.set_fault(now, reason)
-        self.events_log.extend((e.time, str(e.name), e.detail) for e in self.unit.snapshot().events)
-
-    def final(self) -> dict[str, Any]:
-        out = self.unit.snapshot()
-        self.events_log.extend((e.time, str(e.name), e.detail) for e in out.events)
-        return {
-            "mode": out.mode.value,
-            "pump_on": out.pump_on,
-            "estop_latched": out.estop_latched,
-            "motion_allowed": out.motion_allowed,
-            "fault": out.fault,
-        }
-
-    def chunk_end(self, k: int, output: UnitOutput) -> int:
-        """Short chunks while the unit ramps a stop; else up to the next event."""
-        if output.stopping:
-            return k + STOP_CHUNK_TICKS
-        end = k + CHUNK_TICKS
-        if self.next < len(self.events):
-            end = min(end, max(k + 1, round(self.events[self.next].at_s / self.dt)))
-        return end
-
-
-def _apply(unit: ControlUnit, event: Event, now: float) -> None:
-    actions = {
-        "emergency_stop": lambda: unit.emergency_stop(now),
-        "reset": lambda: unit.reset(now),
-        "press_enable": lambda: unit.set_enable(True, now),
-        "release_enable": lambda: unit.set_enable(False, now),
-        "pump_on": lambda: unit.pump_on(now),
-        "pump_off": lambda: unit.pump_off(now),
-        "mode_off": lambda: unit.select_mode(Mode.OFF, now),
-        "mode_cartesian": lambda: unit.select_mode(Mode.CARTESIAN, now),
-        "mode_manual": lambda: unit.select_mode(Mode.MANUAL, now),
-    }
-    actions[event.action]()
+#: The scenario's events as the control unit's buttons (runtime.controller.ACTIONS).
+_ACTIONS = {
+    "emergency_stop": "emergency_stop",
+    "reset": "reset",
+    "press_enable": "press_enable",
+    "release_enable": "release_enable",
+    "pump_on": "pump_on",
+    "pump_off": "pump_off",
+    "mode_off": "mode_off",
+    "mode_cartesian": "mode_cartesian",
+    "mode_manual": "mode_manual",
+}
 
 
 def run_scenario(
@@ -283,70 +158,54 @@ def run_scenario(
     else:
         table = scenario.path_table()
     q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
-    resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
-    if scenario.method == "nullspace" and resolver.gains.size:
+    if scenario.method == "nullspace" and len(robot.redundancy.nullspace_constraints):
+        resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
         q0 = _settled(resolver, q0, table.x[0])
     settle = round(scenario.settle_s / dt)
     # at most: the path at a fifth of its nominal speed (a live stream runs on the
     # clock), plus settling at both ends
     slowest = 1 if live is not None else 5
     steps = round(table.duration_s / dt * slowest) + 2 * settle + 10
-    rng = np.random.default_rng(scenario.seed)
-    logs = _Logs(
-        min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS) + 1, robot.n_joints
-    )
-    n = robot.n_joints
-    controller = controller_params(
-        robot, hydraulics, method=scenario.method, resolver=resolver, hold_value=scenario.q3_start_m,
-        servo_gain=scenario.servo_gain, dt=dt,
+    options: dict[str, Any] = {}
+    if live is not None:
+        options = {
+            "cartesian": live.cartesian,
+            "automatic": live.automatic,
+            "wall_start": (float(live.state.wall[0]), float(live.state.wall[1])),
+            "x_start": live.state.x_cmd,
+            "input_timeout_s": live.stream.timeout_s,
+        }
+    else:
+        options = {"path": table, "pump": pump}
+    controller = LiveController(
+        robot=robot, q0=q0, q3=scenario.q3_start_m, method=scenario.method, period_s=dt, seed=scenario.seed,
+        plant_substeps=int(scenario.plant_substeps), servo_gain=scenario.servo_gain,
+        settle_s=scenario.settle_s, steps=steps, end_at_path=True, keep_logs=True,
+        constraint_motion=scenario.constraint_motion, **options,
     )  # fmt: skip
-    state = ControllerState(np.array(q0, dtype=np.float64), np.zeros(n))
-    work = controller_work(n)
-    plant_params = PlantParams(controller.hydraulics, float(dt), int(scenario.plant_substeps))
-    plant = plant_state(q0)
-    concrete = np.zeros(len(table.x)) if pump is None else np.asarray(pump, dtype=np.float64)
-    if concrete.shape != (len(table.x),):
-        raise ScenarioError(
-            f"pump: shape {concrete.shape}; expected one value per path row ({len(table.x)},)"
-        )
-    # writable copies: the loop reads the path and a live mode's table through one type
-    reference = loop.PathReference(
-        np.array(table.x), np.array(table.dxds), float(table.s[1] - table.s[0]), concrete
-    )
-    if live is None:
-        live = programmed_input(table.x[0])
-    carry = loop.initial_carry()
+    controller.logs.make_room(0, min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS))
+    if live is not None:  # the operator's stream on the controller's clock, from the end of settling
+        stream = live.stream
+        times = stream.time_s - stream.start_s + settle * dt
+        controller.submit_script(times, stream.samples, final=True)
+        mode = "mode_cartesian" if live.mode == CARTESIAN else "mode_automatic"
+    else:
+        mode = "mode_programmed"
+    for action in (mode, "press_enable", "pump_on"):  # the operator before the path
+        controller.request(action, who="scenario")
     show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
-    noise = _Noise(rng, n)
-    operator = _Operator(scenario, dt)
     started = time.perf_counter()
-    end, k = 0, 0
-    while end == 0:
-        output = operator.before(k, _arm_speed(logs.arrays.q, k, dt, robot.velocity_limits))
-        k_stop = min(operator.chunk_end(k, output), steps)
-        logs.ensure(k_stop + 1)
-        unit = loop.UnitCommand(
-            float(output.velocity_scale) if output.motion_allowed else 0.0,
-            0 if output.estop_latched or output.fault is not None else 1,
-            1 if output.pump_on else 0,
-        )
-        end, carry = loop.run_loop(
-            controller, state, work, plant_params, plant, reference, live, unit, carry, k, k_stop, steps,
-            settle, noise.rows(k, k_stop), logs.arrays,
-        )  # fmt: skip
-        if end == 0 and operator.idle_since is not None and k_stop - operator.idle_since > settle:
-            end = k_stop + 1  # stopped for good (no motion allowed, nothing more planned)
-        k = k_stop
-        if show:
-            print(f"\r{scenario.name}: {k * dt:7.1f} s simulated", end="", file=sys.stderr, flush=True)
+    rows = _drive(controller, scenario, dt, settle, show)
     wall = time.perf_counter() - started
     if show:
         print(file=sys.stderr)
-    cut = slice(0, end)
-    logged = logs.arrays
-    fault = FAULT_NAMES.get(int(logged.fault[end - 1]))
-    if fault is not None:  # the supervisor's fault goes to the control unit: valves closed
-        operator.fault((end - 1) * dt, fault)
+    logged = controller.time_series()
+    cut = slice(0, rows)
+    fault = controller.fault
+    unit_events = tuple(
+        (e.t_s, str(e.data["unit_event"]), e.detail) for e in controller.events if "unit_event" in e.data
+    )
+    final = controller.unit.snapshot()
     result = RunResult(
         scenario=scenario,
         joint_names=robot.joint_names,
@@ -362,8 +221,14 @@ def run_scenario(
         solver_failed=logged.solver_failed[cut].copy(),
         fault=fault,
         path_description=table.description,
-        unit_events=tuple(operator.events_log),
-        unit_final=operator.final(),
+        unit_events=unit_events,
+        unit_final={
+            "mode": final.mode.value,
+            "pump_on": final.pump_on,
+            "estop_latched": final.estop_latched,
+            "motion_allowed": final.motion_allowed,
+            "fault": final.fault,
+        },
         # views of the logs (their rows are contiguous; the logs are at most 1.5 times the
         # run): copying them doubled a long run's peak memory
         q=logged.q[cut],
@@ -375,7 +240,7 @@ def run_scenario(
         summary={},
         pump_on=logged.pump_on[cut].copy(),
         valve_command=logged.valve_command[cut],
-        live_input=None if live.mode == PROGRAMMED else _input_counts(live),
+        live_input=controller.input_counts() if live_run else None,
     )
     weights = paper_coefficients(robot)
     length = (
@@ -385,6 +250,36 @@ def run_scenario(
     )
     figures = summarise(result, table.duration_s, length, wall, dt, weights)
     return dataclasses.replace(result, figures=figures, summary=figures.as_dict())
+
+
+def _drive(controller: LiveController, scenario: Scenario, dt: float, settle: int, show: bool) -> int:
+    """The scenario's script through the controller: its events at their times, the ticks
+    between them in calls of up to CHUNK_TICKS. Returns the number of ticks logged: the
+    run ends at the path's end (and settling), at a fault, or once no motion is allowed
+    and nothing more is planned for the settling time."""
+    events = sorted(scenario.events, key=lambda e: e.at_s)
+    following = 0
+    idle_since: int | None = None
+    while True:
+        k = controller.k
+        now = controller.now_s
+        while following < len(events) and events[following].at_s <= now + 1e-12:
+            controller.request(_ACTIONS[events[following].action], who="scenario")
+            following += 1
+        stop = k + CHUNK_TICKS
+        if following < len(events):
+            stop = min(stop, max(k + 1, round(events[following].at_s / dt)))
+        controller.run(stop - k)
+        if controller.ended:
+            return controller.ended
+        output = controller.output
+        idle = not output.motion_allowed and following == len(events) and not output.stopping
+        idle_since = (idle_since if idle_since is not None else k) if idle else None
+        if idle_since is not None and controller.k - idle_since > settle:
+            return controller.k + 1  # stopped for good (no motion allowed, nothing more planned)
+        if show:
+            simulated = controller.k * dt
+            print(f"\r{scenario.name}: {simulated:7.1f} s simulated", end="", file=sys.stderr, flush=True)
 
 
 def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
@@ -400,7 +295,8 @@ def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
         max_acceleration=MAX_ACCELERATION_M_S2,
     )
     timed = InputStream(stream.time_s, stream.deflections, float(spec.timeout_s), float(stream.time_s[0]))
-    return LiveInput(CARTESIAN, timed, params, no_wall(), mode_state(np.array(spec.start, dtype=np.float64)))
+    start = mode_state(np.array(spec.start, dtype=np.float64))
+    return LiveInput(CARTESIAN, timed, params, no_wall(), start, no_levers())
 
 
 def _live_table(live: LiveInput) -> PathTable:
@@ -409,17 +305,6 @@ def _live_table(live: LiveInput) -> PathTable:
     duration = float(live.stream.time_s[-1] - live.stream.time_s[0])
     kind = "space-mouse" if live.mode == CARTESIAN else "automatic mode"
     return path_table_from(np.vstack([start, start, start]), max(duration, 1e-3), f"{kind} stream")
-
-
-def _input_counts(live: LiveInput) -> dict[str, int]:
-    counts = live.state.counts
-    return {
-        "samples": len(live.stream.time_s),
-        "rejected_ticks": int(counts[COUNT_REJECTED]),
-        "stale_ticks": int(counts[COUNT_STALE]),
-        "held_at_edge_ticks": int(counts[COUNT_HELD]),
-        "losses": int(counts[COUNT_LOST]),
-    }
 
 
 @dataclass(frozen=True)
