@@ -32,6 +32,7 @@ ALLOWED: dict[str, set[str]] = {
         "resolve",
         "hydraulics",
         "tunnel",
+        "plan",  # the programmed mode's path (plan.paths.PathTable)
         "control",
         "machine",
         "io",

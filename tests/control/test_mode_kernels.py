@@ -102,7 +102,7 @@ def test_watchdog_matches_the_command_watchdog(gaps: list[int], values: list[flo
             continue
         if expected.fresh:
             assert status == 1
-            np.testing.assert_array_equal(state.command, expected.command)
+            np.testing.assert_array_equal(state.command[:6], expected.command)
         else:
             assert status == 0
             assert not state.command.any()

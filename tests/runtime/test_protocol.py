@@ -468,7 +468,7 @@ def test_csv_export_has_one_column_per_joint_with_units(recorded: Path, tmp_path
     out = tmp_path / "csv"
     out.mkdir()
     files = export(ProtocolReader(recorded), out, fmt="csv")
-    assert set(files) == {"sessions", "events", "telemetry"}
+    assert set(files) == {"sessions", "events", "telemetry", "inputs"}
     with ProtocolReader(recorded) as reader:
         stored = reader.telemetry()
         (session,) = reader.sessions()
@@ -529,6 +529,7 @@ def test_the_command_exports_and_its_exit_codes(
         "sessions.json",
         "events.json",
         "telemetry.json",
+        "inputs.json",
     }
     capsys.readouterr()
 
@@ -565,3 +566,15 @@ def test_every_column_and_event_kind_is_documented(db: Path) -> None:
                 assert f"| `{column}` |" in section, f"{table}.{column} is not documented"
     for kind in EVENT_KINDS:
         assert f"| `{kind}` |" in text, f"event kind {kind} is not documented"
+
+
+def test_input_samples_are_recorded_and_read_back(db: Path) -> None:
+    with ProtocolWriter(db, session=info()) as writer:
+        writer.input(0.5, 500, "axes", [0.1, 0.0, 0.0, 0.0, 0.0, float("nan")])
+        writer.input(0.52, 520, "levers", [0.5] * 3)
+    with ProtocolReader(db) as reader:
+        samples = reader.inputs()
+    assert [(s.t_s, s.tick, s.device) for s in samples] == [(0.5, 500, "axes"), (0.52, 520, "levers")]
+    assert samples[0].values[0] == 0.1 and np.isnan(samples[0].values[5])  # NaN kept (as null)
+    with ProtocolWriter(db, session=info()) as writer, pytest.raises(InputError, match="t_s"):
+        writer.input(float("inf"), 0, "axes", [0.0])

@@ -3,12 +3,15 @@ database read back with sqlite3, the summary's keys, the scripted operator's mot
 
 from __future__ import annotations
 
+import itertools
 import json
 import sqlite3
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from sprayarm import load_robot
 from sprayarm.cli import main
 from sprayarm.errors import InputError
 from sprayarm.runtime.session import TELEMETRY_EVERY, run_headless
@@ -27,7 +30,7 @@ def test_a_headless_session_writes_its_protocol_and_summary(tmp_path: Path) -> N
     assert rows == 2000 // TELEMETRY_EVERY and last - first > 1.9  # 100 Hz over the session
     kinds = [k for (k,) in db.execute("SELECT kind FROM events ORDER BY id")]
     assert kinds[0] == "session_start" and kinds[-1] == "session_end"
-    assert "mode_changed" in kinds and "enabled" in kinds
+    assert "mode_change" in kinds and "enabled" in kinds and "button" in kinds
     ticks, overruns = db.execute("SELECT ticks, overruns FROM session_figures").fetchone()
     assert ticks == 2000 and overruns == summary["overruns"]
     # the built-in operator pushes along the tunnel from 0.5 s: the nozzle moved
@@ -42,3 +45,43 @@ def test_the_cli_runs_a_headless_session(tmp_path: Path, capsys: pytest.CaptureF
     assert "live session: 500 ticks" in capsys.readouterr().out
     assert main(["demo", "--headless", "--duration", "0.5"]) == 2
     assert main(["demo", "--headless", "--duration", "-1", "--out", str(tmp_path / "e")]) == 2
+
+
+class _Unplugged:
+    """A device deflected along x for `polls` polls, then unplugged (polls None)."""
+
+    name = "test device"
+
+    def __init__(self, polls: int) -> None:
+        self.left = polls
+        self.connected = True
+
+    def poll(self) -> object:
+        from sprayarm.io.devices import InputSample
+
+        if self.left <= 0:
+            self.connected = False
+            return None
+        self.left -= 1
+        axes = np.zeros(6) if self.left > 1900 else np.array([0.8, 0, 0, 0, 0, 0])  # neutral first
+        return InputSample(t_s=0.0, axes=axes, buttons=(), source=self.name)
+
+    def close(self) -> None:
+        self.connected = False
+
+
+def test_a_device_unplugged_while_deflected_stops_the_arm(tmp_path: Path) -> None:
+    """The session polls the device every tick; unplugged at 2 s while deflected, the
+    watchdog stops the arm: no fresh sample within 0.1 s, then the mode's ramp."""
+    summary = run_headless(4.0, tmp_path / "u", device=_Unplugged(2000), paced=False)
+    assert summary["input"]["losses"] == 1
+    db = sqlite3.connect(tmp_path / "u" / "protocol.sqlite")
+    robot = load_robot()
+    rows = [
+        (t, robot.task(json.loads(q))[:3]) for t, q in db.execute("SELECT t_s, q FROM telemetry ORDER BY t_s")
+    ]
+    # the nozzle (the joints go on settling onto the null-space constraints while it holds)
+    moving = [t for (t, x), (_, x_next) in itertools.pairwise(rows) if np.linalg.norm(x_next - x) > 1e-4]
+    assert moving and 1.5 < max(moving) < 2.0 + 0.1 + 1.0  # stopped within the timeout and the ramp
+    kinds = [k for (k,) in db.execute("SELECT kind FROM events")]
+    assert "input_lost" in kinds

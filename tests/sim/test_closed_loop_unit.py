@@ -96,3 +96,25 @@ def test_every_event_of_the_unit_is_recorded_once() -> None:
     assert names[:3] == ["mode_changed", "enabled", "pump_on"]
     assert names.count("estop") == 1 and names.count("reset") == 1
     assert [e["time_s"] for e in events] == sorted(e["time_s"] for e in events)
+
+
+@pytest.mark.parametrize(
+    "events",
+    [
+        (Event(2.0, "release_enable"), Event(3.0, "press_enable")),
+        (Event(2.0, "mode_off"), Event(4.0, "mode_cartesian")),
+        (Event(2.5, "emergency_stop"), Event(3.0, "reset")),
+    ],
+    ids=["enable", "mode-change", "estop"],
+)
+def test_a_batch_run_is_the_live_controller_stepped_tick_by_tick(events: tuple[Event, ...]) -> None:
+    """One code path: the same scenario run in calls of up to 5000 ticks and one tick per
+    call (as the live session steps the controller) gives the same run, bit for bit,
+    with its events (a controlled stop, a passive stop, an e-stop) in between."""
+    scenario = dataclasses.replace(ARC, events=events)
+    batch = run_scenario(scenario)
+    ticked = run_scenario(scenario, chunk_ticks=1)
+    assert len(batch.time_s) == len(ticked.time_s)
+    for name in ("q", "q_set", "x", "x_ref", "flows_m3s", "position_error_m", "sigma", "mu"):
+        assert np.array_equal(getattr(batch, name), getattr(ticked, name)), name
+    assert batch.unit_events == ticked.unit_events

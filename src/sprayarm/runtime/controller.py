@@ -79,6 +79,11 @@ NOISE_BLOCK = 5_000
 WINDOW_ROWS = 4_096
 #: How long a live controller's supervisor lets a failed solve or a blocked path pass [s].
 PATIENCE_S = 0.5
+#: A programmed path entered away from its start is approached first, at most this fast
+#: [m/s, rad/s], starting and ending at rest; closer than APPROACH_WITHIN [m, rad] it is not.
+APPROACH_SPEED_M_S = 0.1
+APPROACH_TURN_RAD_S = 0.2
+APPROACH_WITHIN = 1e-3
 #: No tick limit (a live controller runs until it is stopped).
 FOREVER = 2**62
 #: The buttons of the control unit, by the name `request` takes.
@@ -392,6 +397,8 @@ class LiveController:
         self._listeners: list[Callable[[ControllerEvent], None]] = []
         self._concrete = False
         self._lost = 0
+        self._call_key: tuple[int, ...] = ()
+        self._entry: Any = None
         self._take_unit_events(self.output)
 
     # -- settings ---------------------------------------------------------------------
@@ -541,7 +548,7 @@ class LiveController:
         self._emit(
             "button", who, f"{action}: {reply.reason}", data={"action": action, "accepted": reply.accepted}
         )
-        self._unit_at = None  # tick the unit again before the next tick
+        self._take_unit_events(self._tick_unit())  # what the button did, in its order
         return Reply(bool(reply.accepted), str(reply.reason))
 
     def set_parameter(
@@ -612,6 +619,8 @@ class LiveController:
 
     def _take_unit_events(self, output: UnitOutput) -> None:
         for event in output.events:
+            if event.name is EventName.RESET:
+                self.fault = None  # the supervisor's fault is cleared with the unit's
             kind = _UNIT_KINDS.get(event.name, str(event.name))
             if event.name is EventName.MODE_CHANGED:
                 old, _, new = event.detail.partition(";")[0].partition(" -> ")
@@ -636,6 +645,12 @@ class LiveController:
         self._unit_at = now
         return output
 
+    def unit_output(self) -> UnitOutput:
+        """The control unit's output for the next tick (the unit ticked now, if it was not)."""
+        if self._unit_at != self.now_s:
+            self._take_unit_events(self._tick_unit())
+        return self.output
+
     def _follow_mode(self, output: UnitOutput) -> None:
         """The compiled mode of the unit's mode; entering a mode starts it at the arm's pose."""
         if output.mode is self._mode:
@@ -658,7 +673,7 @@ class LiveController:
         self.live = self.live._replace(mode=mode, state=state, stream=stream)
         self._lost = int(state.counts[COUNT_LOST])
         if output.mode is Mode.PROGRAMMED and self._path is not None:
-            self.reference = self._path
+            self.reference = self._path if first else _with_approach(self._path, x_now)
             if not first:
                 self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
         elif mode == PROGRAMMED:  # mode OFF: hold where the arm is
@@ -679,8 +694,7 @@ class LiveController:
             return 0
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise InputError(f"ticks: {ticks!r} is not valid; expected a whole number of at least 1")
-        output = self._tick_unit() if self._unit_at != self.now_s else self.output
-        self._take_unit_events(output)
+        output = self.unit_output()
         self._follow_mode(output)
         k = self.k
         k_stop = min(k + (1 if output.stopping else ticks), self.steps)
@@ -697,11 +711,12 @@ class LiveController:
             self._feed(k)  # the rows that the window drops
         self.logs.make_room(k, k_stop)
         logs = self.logs.arrays
-        end, self.carry = loop.run_loop(
+        end, carried = self._call(
             self.controller, self.state, self.work, self.plant_params, self.plant, self.reference, self.live,
             unit, self.carry, k, k_stop, self.steps, self.settle_ticks, self._noise.rows(k, k_stop), logs,
             self.logs.row0, self.end_at_path, self.patience_ticks,
         )  # fmt: skip
+        self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
         row = self.logs.row(last)
         self._after(k, last, row, logs)
@@ -712,6 +727,22 @@ class LiveController:
         self._unit_at = None
         return advanced
 
+    def _call(self, *args: Any) -> tuple[int, tuple[Any, ...]]:
+        """run_loop(*args). Numba's dispatcher types every argument at each call (for these
+        nested tuples of arrays, most of a live tick's cost); while the same objects come
+        again (their types cannot have changed), the compiled overload found for them the
+        first time is called directly."""
+        key = (*(id(a) for a in args[:7]), id(args[14]))
+        if key == self._call_key and self._entry is not None:
+            result: tuple[int, tuple[Any, ...]] = self._entry(*args)
+            return result
+        result = loop.run_loop(*args)
+        signature = tuple(loop.run_loop.typeof_pyval(a) for a in args)
+        overload = loop.run_loop.overloads.get(signature)
+        self._entry = overload.entry_point if overload is not None else None
+        self._call_key = key
+        return result
+
     def _after(self, k: int, last: int, row: int, logs: loop.Logs) -> None:
         """Events of the ticks k .. last: a fault, concrete starting or stopping, a lost input."""
         code = int(logs.fault[row])
@@ -720,8 +751,6 @@ class LiveController:
             t = last * self.dt
             self.unit.set_fault(t, self.fault)
             self._emit("fault", "supervisor", self.fault, t_s=t, data={"code": code})
-        if self.output.fault is None and self.fault is not None and not self.output.estop_latched:
-            self.fault = None  # reset
         first = self.logs.row(k)
         flowing = logs.pump_on[first : row + 1] > 0.5
         if flowing.size and (flowing[-1] != self._concrete or (flowing != flowing[-1]).any()):
@@ -786,6 +815,31 @@ class LiveController:
         """The rows of a batch run (keep_logs): views of ticks 0 .. the last logged."""
         rows = self.ended if self.ended else self.k + 1
         return loop.Logs(*(array[:rows] for array in self.logs.arrays))
+
+
+def _with_approach(path: loop.PathReference, x_now: FloatArray) -> loop.PathReference:
+    """The path with an approach from the nozzle's pose x_now to its first pose prepended
+    (module constants; a smooth start and stop; the pump off), at the path's spacing."""
+    start = path.x[0]
+    delta = start - x_now
+    delta[3] = (delta[3] + math.pi) % (2 * math.pi) - math.pi
+    distance = float(np.linalg.norm(delta[:3]))
+    turn = float(np.abs(delta[3:]).max())
+    if distance <= APPROACH_WITHIN and turn <= APPROACH_WITHIN:
+        return path
+    # smoothstep u(t) = 3 t^2 - 2 t^3 peaks at 1.5 times the mean speed
+    duration = max(1.5 * distance / APPROACH_SPEED_M_S, 1.5 * turn / APPROACH_TURN_RAD_S, 0.5)
+    rows = max(3, math.ceil(duration / path.ds) + 1)
+    t = np.linspace(0.0, 1.0, rows)
+    u = (3.0 * t**2 - 2.0 * t**3)[:, None]
+    du = (6.0 * t - 6.0 * t**2)[:, None] / ((rows - 1) * path.ds)
+    x = x_now + u * delta
+    x[-1] = start
+    dxds = du * delta
+    return loop.PathReference(
+        np.vstack([x[:-1], path.x]), np.vstack([dxds[:-1], path.dxds]), path.ds,
+        np.concatenate([np.zeros(rows - 1), path.pump]),
+    )  # fmt: skip
 
 
 def _resolver(robot: Robot, kwargs: dict[str, Any]) -> NullSpaceResolver:

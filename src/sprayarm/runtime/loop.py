@@ -185,13 +185,16 @@ def run_loop(  # type: ignore[no-untyped-def]
     controller's clock is k dt [s]: the receiver's clock of the operator's samples.
     reference: the programmed path (mode PROGRAMMED of live:
     control.mode_kernels.LiveInput), else the operator's stream drives the Cartesian,
-    automatic or manual mode. Returns (end, carry): end 0 when the run goes on (call
-    again from k_stop), else the number of ticks logged (k + 1): the run ends after
-    `steps` ticks, at a fault of the supervisor (logs.fault) and, with end_at_path, when
-    the path (or the operator's stream) is done and the arm has then held still for
-    settle_ticks ticks (no motion before tick settle_ticks). patience_ticks: the ticks of
-    a failed solve or a blocked path the supervisor lets pass (supervise_inline). noise
-    (>= k_stop - k_start, n): this call's standard normals of the encoders."""
+    automatic or manual mode.
+
+    Returns (end, carry), carry a plain tuple of Carry's fields. end: 0 when the run goes
+    on (call again from k_stop), else the number of ticks logged (k + 1): the run ends
+    after `steps` ticks, at a fault of the supervisor (logs.fault) while the valves are
+    enabled, and, with end_at_path, when the path (or the operator's stream) is done and
+    the arm has then held still for settle_ticks ticks. No motion before tick
+    settle_ticks. patience_ticks: the ticks of a failed solve or a blocked path that the
+    supervisor lets pass (supervise_inline). noise (>= k_stop - k_start, n): this call's
+    standard normals of the encoders."""
     n = state.q_set.shape[0]
     q_meas = np.empty(n)
     command = np.empty(n)
@@ -293,20 +296,9 @@ def run_loop(  # type: ignore[no-untyped-def]
         elif mode == MANUAL:
             advance_manual_inline(modes, work.qdot_cmd, unit.speed_scale)
         s += outcome.advance
-    carried = Carry(
-        s,
-        done_ticks,
-        demand,
-        supply,
-        sigma,
-        mu,
-        limited,
-        failed,
-        failed_ticks,
-        s_before,
-        blocked,
-        blocked_ticks,
-    )
+    # a plain tuple (the caller makes it a Carry): boxing a named tuple costs more than the tick
+    carried = (s, done_ticks, demand, supply, sigma, mu, limited, failed, failed_ticks, s_before, blocked,
+               blocked_ticks)  # fmt: skip
     return end, carried
 
 

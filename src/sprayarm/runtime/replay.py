@@ -29,8 +29,8 @@ from sprayarm.runtime.session import TELEMETRY_EVERY, apply_action, telemetry_ro
 
 #: The recorded events that are the operator's (fed back); the others are the outcome.
 REPLAYED_KINDS = ("button", "parameter_change", "parameter_refused")
-_COMPARED = ("q", "q_set", "valve_command", "flow_lpm", "pump_demand_lpm", "tracking_error_m")
-_COMPARED += ("angle_error_rad", "limited_by")
+_COMPARED: tuple[str, ...] = ("q", "q_set", "valve_command", "flow_lpm", "pump_demand_lpm")
+_COMPARED += ("tracking_error_m", "angle_error_rad", "limited_by")
 
 
 def _session(reader: ProtocolReader, session_id: int | None) -> Session:

@@ -13,6 +13,7 @@ go to the protocol as they happen, so that `replay` can feed the session back.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
@@ -132,12 +133,14 @@ def run_headless(
     seed: int = 0,
     site_file: Path | None = None,
     device: Any = None,
+    paced: bool = True,
 ) -> dict[str, Any]:
     """Run a live session for duration_s [s] on the wall clock; write out/protocol.sqlite
     and out/summary.json (out is created; it must not hold a protocol already). device:
     an opened input device (io.devices) whose newest sample is the operator's every tick,
-    with the Cartesian mode selected and the enable pressed at the start. Returns the
-    summary."""
+    with the Cartesian mode selected and the enable pressed at the start. paced: False
+    runs the ticks as fast as they go (a scripted session; the jitter figures then
+    measure nothing). Returns the summary."""
     if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and 0.0 < duration_s <= 3600.0):
         raise InputError(f"duration: {duration_s!r} s is not valid; expected 0 to 3600 s")
     out = Path(out)
@@ -176,7 +179,7 @@ def run_headless(
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # the writer thread hands the interpreter back soon
         try:
-            _loop(controller, writer, pacer, script, ticks, device)
+            _loop(controller, writer, pacer if paced else None, script, ticks, device)
         finally:
             sys.setswitchinterval(switch)
         figures = pacer.figures()
@@ -257,14 +260,19 @@ def apply_action(controller: LiveController, what: str, argument: Any, who: str 
 
 
 def _loop(
-    controller: LiveController, writer: ProtocolWriter, pacer: Pacer, script: Script, ticks: int, device: Any
+    controller: LiveController,
+    writer: ProtocolWriter,
+    pacer: Pacer | None,
+    script: Script,
+    ticks: int,
+    device: Any,
 ) -> None:
-    """The paced ticks."""
+    """The paced ticks (pacer None: as fast as they go)."""
     next_sample = next_lever = next_action = 0
     times, levers, actions = script.time_s, script.lever_time_s, script.actions
-    with pacer:
+    with pacer if pacer is not None else contextlib.nullcontext():
         for _ in range(ticks):
-            tick = pacer.wait()
+            lateness = pacer.wait().lateness_s if pacer is not None else 0.0
             now = controller.now_s + 1e-9
             while next_action < len(actions) and actions[next_action][0] <= now:
                 _, what, argument = actions[next_action]
@@ -282,7 +290,7 @@ def _loop(
                     controller.submit(sample.axes)
             telemetry = controller.tick()
             if controller.k % TELEMETRY_EVERY == 1:
-                writer.telemetry(telemetry_row(telemetry, tick.lateness_s))
+                writer.telemetry(telemetry_row(telemetry, lateness))
 
 
 def telemetry_row(telemetry: Telemetry, lateness_s: float = 0.0) -> TelemetryRow:

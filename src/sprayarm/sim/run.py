@@ -137,12 +137,15 @@ def run_scenario(
     path: PathTable | None = None,
     pump: NDArray[np.bool_] | None = None,
     live: LiveInput | None = None,
+    chunk_ticks: int = CHUNK_TICKS,
 ) -> RunResult:
     """Run the scenario; see the module docstring. path: follow this path table instead
     of the scenario's trajectory; pump (N,): the path's concrete pump per row (e.g. of an
     area plan); live: a Cartesian or automatic mode driven by the operator's stream
     instead of a path (a space-mouse scenario builds its own). The run ends with a fault
-    of the supervisor, or when the path (the stream) is done and the arm has held still."""
+    of the supervisor, or when the path (the stream) is done and the arm has held still.
+    chunk_ticks: the most ticks per compiled call (1: tick by tick, as a live session;
+    the run is the same)."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     if path is None and live is None:
         check_budget(scenario, robot=robot)
@@ -195,7 +198,7 @@ def run_scenario(
         controller.request(action, who="scenario")
     show = progress if progress is not None else steps > PROGRESS_AFTER_TICKS and sys.stderr.isatty()
     started = time.perf_counter()
-    rows = _drive(controller, scenario, dt, settle, show)
+    rows = _drive(controller, scenario, dt, settle, show, chunk_ticks)
     wall = time.perf_counter() - started
     if show:
         print(file=sys.stderr)
@@ -252,7 +255,9 @@ def run_scenario(
     return dataclasses.replace(result, figures=figures, summary=figures.as_dict())
 
 
-def _drive(controller: LiveController, scenario: Scenario, dt: float, settle: int, show: bool) -> int:
+def _drive(
+    controller: LiveController, scenario: Scenario, dt: float, settle: int, show: bool, chunk_ticks: int
+) -> int:
     """The scenario's script through the controller: its events at their times, the ticks
     between them in calls of up to CHUNK_TICKS. Returns the number of ticks logged: the
     run ends at the path's end (and settling), at a fault, or once no motion is allowed
@@ -266,18 +271,20 @@ def _drive(controller: LiveController, scenario: Scenario, dt: float, settle: in
         while following < len(events) and events[following].at_s <= now + 1e-12:
             controller.request(_ACTIONS[events[following].action], who="scenario")
             following += 1
-        stop = k + CHUNK_TICKS
+        stop = k + chunk_ticks
         if following < len(events):
             stop = min(stop, max(k + 1, round(events[following].at_s / dt)))
+        output = controller.unit_output()
+        idle = not output.motion_allowed and following == len(events) and not output.stopping
+        idle_since = (idle_since if idle_since is not None else k) if idle else None
+        if idle_since is not None:
+            stop = min(stop, max(k + 1, idle_since + settle + 1))
         controller.run(stop - k)
         if controller.ended:
             return controller.ended
-        output = controller.output
-        idle = not output.motion_allowed and following == len(events) and not output.stopping
-        idle_since = (idle_since if idle_since is not None else k) if idle else None
         if idle_since is not None and controller.k - idle_since > settle:
             return controller.k + 1  # stopped for good (no motion allowed, nothing more planned)
-        if show:
+        if show and controller.k % CHUNK_TICKS < chunk_ticks:
             simulated = controller.k * dt
             print(f"\r{scenario.name}: {simulated:7.1f} s simulated", end="", file=sys.stderr, flush=True)
 
