@@ -739,7 +739,7 @@ class LiveController:
         result = loop.run_loop(*args)
         signature = tuple(loop.run_loop.typeof_pyval(a) for a in args)
         overload = loop.run_loop.overloads.get(signature)
-        self._entry = overload.entry_point if overload is not None else None
+        self._entry = getattr(overload, "entry_point", None)  # numba.core.compiler.CompileResult
         self._call_key = key
         return result
 
