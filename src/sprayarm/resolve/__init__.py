@@ -2,6 +2,7 @@
 
 from sprayarm.resolve.constrained import ConstrainedSolver, IkResult, constrained_seed, solve_constrained
 from sprayarm.resolve.nullspace import NullSpaceResolver, StepResult
+from sprayarm.resolve.settle import settle_on_constraints
 
 __all__ = [
     "ConstrainedSolver",
@@ -9,5 +10,6 @@ __all__ = [
     "NullSpaceResolver",
     "StepResult",
     "constrained_seed",
+    "settle_on_constraints",
     "solve_constrained",
 ]
