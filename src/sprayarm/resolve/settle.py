@@ -116,4 +116,4 @@ def settle_on_constraints_reference(
     zero = np.zeros(5)
     for _ in range(steps):
         q = q + dt * exact.step(q, zero, x_ref=x_ref)
-    return q
+    return np.asarray(q, dtype=np.float64)
