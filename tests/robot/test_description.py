@@ -341,3 +341,28 @@ def test_a_description_folder_with_a_site_file_beside_loads() -> None:
     folder = descriptions_dir() / "sc30"
     assert len(list(folder.glob("*.yaml"))) >= 2
     assert sprayarm.load_robot(folder).joint_names == sprayarm.load_robot().joint_names
+
+
+def test_a_parameter_file_is_parsed_once_while_its_text_is_unchanged(sc30, monkeypatch) -> None:
+    """load_robot and load_hydraulics read the same file: parsed once, and again when its
+    text changes (the change is seen)."""
+    from sprayarm.hydraulics import load_hydraulics
+    from sprayarm.robot import description
+
+    _, yaml = sc30
+    parses: list[Path] = []
+    parse = description._parse_yaml
+
+    def counted(path: Path, text: str) -> object:
+        parses.append(path)
+        return parse(path, text)
+
+    monkeypatch.setattr(description, "_parse_yaml", counted)
+    robot = sprayarm.load_robot(yaml)
+    load_hydraulics(robot)
+    sprayarm.load_robot(yaml)
+    assert parses == [yaml]
+    assert robot.redundancy.weights[0] == 37.0
+    corrupt(yaml, "boom_slew: 37", "boom_slew: 38")
+    assert sprayarm.load_robot(yaml).redundancy.weights[0] == 38.0
+    assert parses == [yaml, yaml]

@@ -137,8 +137,18 @@ _ParameterLoader.add_constructor("tag:yaml.org,2002:map", _ParameterLoader.const
 def read_yaml(path: Path) -> Any:
     """The data of a YAML parameter file, its mappings SourceMappings. The file is read
     with the bounds of sprayarm._validate (size, nesting, aliases). Raises DescriptionError."""
+    return _parse_yaml(path, _read_text(path))
+
+
+def _read_text(path: Path) -> str:
     try:
-        text = _validate.read_text(path)
+        return _validate.read_text(path)
+    except _validate.FileReadError as problem:
+        raise error(path, "file", problem.problem, problem.line or None) from None
+
+
+def _parse_yaml(path: Path, text: str) -> Any:
+    try:
         return _validate.load_yaml(text, lambda stream: _ParameterLoader(stream, path))
     except _validate.FileReadError as problem:
         if problem.problem.startswith("not valid YAML: "):
@@ -274,9 +284,28 @@ def _urdf_path(file: Path, doc: Mapping[str, Any]) -> Path:
     return urdf
 
 
+#: Parameter files parsed in this process, by (path, text): a file is parsed once while its
+#: text is unchanged (load_robot, load_hydraulics and the scanner all read the same file,
+#: and parsing it costs more than a short run's set-up should).
+_PARSED: dict[tuple[str, str], ParameterFile] = {}
+_PARSED_KEPT = 8
+
+
 def read_parameter_file(path: Path) -> ParameterFile:
-    """Read and check the top level of a parameter file."""
-    doc = read_yaml(path)
+    """Read and check the top level of a parameter file. The result is shared by every
+    call that reads the same text from the same path (its raw sections are read-only)."""
+    text = _read_text(path)
+    key = (str(path), text)
+    parsed = _PARSED.get(key)
+    if parsed is None:
+        parsed = _parameter_file(path, _parse_yaml(path, text))
+        if len(_PARSED) >= _PARSED_KEPT:
+            _PARSED.clear()
+        _PARSED[key] = parsed
+    return parsed
+
+
+def _parameter_file(path: Path, doc: Any) -> ParameterFile:
     check_keys(
         path,
         "top level",
