@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sprayarm import __version__
+from sprayarm import __version__, _warmup
 
 if TYPE_CHECKING:
     from sprayarm.sim.outdir import OutputFolder
@@ -181,11 +181,14 @@ def _guarded(command: str, out: Path, body: Callable[[], _Outcome]) -> int:
     try:
         outcome = body()
     except SprayarmError as err:
+        _warmup.finish()
         print(f"sprayarm {command}: {err}", file=sys.stderr)
         return BAD_INPUT
     except OSError as err:
+        _warmup.finish()
         print(f"sprayarm {command}: {err}; {out} is left as it was", file=sys.stderr)
         return INTERNAL_ERROR
+    _warmup.finish()  # the first run's compile line ended before the results
     for line in outcome.out:
         print(line)
     for line in outcome.err:
@@ -232,13 +235,30 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
         f"{scenario.name}: {s.method}, {s.duration_s:.1f} s,"
         f" max error {s.tracking_error_max_m * 1e3:.2f} mm,"
         f" oil {s.oil_l:.1f} L, peak pump {s.peak_pump_demand_lpm:.0f} L/min,"
-        f" {s.realtime_factor or 0.0:.0f}x real time"
+        f" {first_run_factor(s.duration_s, s.realtime_factor)}"
     )
     outcome.out += _files(folder, files)
     if s.fault is not None:
         outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(result.summary)}")
         outcome.code = STOPPED
     return outcome
+
+
+def first_run_factor(simulated_s: float, factor: float | None, what: str = "") -> str:
+    """'Nx real time' (of the loop, or `what`); when this process compiled kernels, also
+    the factor of the whole command so far (since `import sprayarm`), with its seconds of
+    compiling: a first run is not as fast as the next ones."""
+    text = f"{factor or 0.0:.0f}x real time{what}"
+    compiled = _warmup.compiled()
+    if not compiled.kernels:
+        return text
+    import time
+
+    wall = time.perf_counter() - _warmup.STARTED
+    return (
+        f"{text} once compiled; this first run {simulated_s / wall:.1f}x real time"
+        f" ({compiled.seconds:.0f} s of its {wall:.0f} s compiling kernels)"
+    )
 
 
 def _headless(args: argparse.Namespace) -> int:
@@ -255,8 +275,10 @@ def _headless(args: argparse.Namespace) -> int:
         script = Script.from_file(args.input) if args.input is not None else None
         summary = run_headless(args.duration, args.out, script=script)
     except SprayarmError as err:
+        _warmup.finish()
         print(f"sprayarm demo --headless: {err}", file=sys.stderr)
         return BAD_INPUT
+    _warmup.finish()
     print(
         f"live session: {summary['ticks']} ticks at {1 / summary['period_s']:.0f} Hz"
         f" in {summary['wall_s']:.1f} s,"
@@ -389,7 +411,7 @@ def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:
             f" (p10 {layer['p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
             f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %,"
             f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
-            f" {s['realtime_factor_end_to_end']:.0f}x real time end to end"
+            f" {first_run_factor(s['duration_s'], s['realtime_factor_end_to_end'], ' end to end')}"
         )
     outcome.out += _files(folder, files)
     return outcome
