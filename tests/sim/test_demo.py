@@ -27,3 +27,4 @@ def test_cli_demo_prints_a_summary(capsys: object) -> None:
     assert main(["demo"]) == 0
     out = capsys.readouterr().out  # type: ignore[attr-defined]
     assert "tracking error" in out
+    assert "kinematics only: the joint setpoints are taken as the joint positions (no hydraulics" in out

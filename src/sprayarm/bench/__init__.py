@@ -26,7 +26,8 @@ from sprayarm.bench import _machine
 from sprayarm.bench._area import bench_area, bench_wall_model
 from sprayarm.bench._batch import bench_batch
 from sprayarm.bench._common import Outcome, Row
-from sprayarm.bench._loop import bench_closed_loop
+from sprayarm.bench._compile import bench_compile
+from sprayarm.bench._loop import bench_closed_loop, bench_short_scenarios
 from sprayarm.bench._newton import bench_newton
 from sprayarm.bench._pacing import bench_pacing
 from sprayarm.bench._startup import bench_startup
@@ -97,9 +98,11 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
         ),
         ("start-up", lambda: bench_startup(runs=settings.process_runs)),
         ("closed loop", lambda: bench_closed_loop(runs=settings.process_runs)),
+        ("short scenarios", lambda: bench_short_scenarios(runs=settings.process_runs)),
         ("wall model", lambda: bench_wall_model(robot, blocks=settings.step_blocks)),
         ("area end to end", lambda: bench_area(runs=settings.process_runs)),
         ("fixed-period pacing", lambda: bench_pacing(seconds=settings.pacing_s)),
+        ("cold compile", lambda: bench_compile(quick=quick)),
     )
     for name, stage in stages:
         if echo:

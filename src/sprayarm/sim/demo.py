@@ -8,8 +8,13 @@ base, then a 1.5 m stroke along the tunnel at +60 deg. The start pose is found w
 static constraints and Newton-Raphson (paper 3.1); the path is then followed by
 integrating qdot = step(q, xdot, x_ref) at 1 kHz (explicit Euler, the way a controller
 integrates its joint setpoints). The path tables are those of sim.trajectory (ramps at
-both ends). There is no hydraulic plant yet: the joint
-setpoints are taken as the joint positions.
+both ends).
+
+Kinematics only: the integrated joint setpoints are taken as the joint positions; no
+valves, cylinders, pump or servos, no joint speed or pump limits, so nothing saturates
+(the summary shows where a joint would exceed its speed). The same kind of path with the
+hydraulic plant in the closed loop is `sprayarm run scenarios/crown-arc.yaml`, and a live
+session of the controller with the simulated machine `sprayarm demo --headless`.
 """
 
 from __future__ import annotations
@@ -133,6 +138,8 @@ def format_summary(summary: DemoSummary) -> str:
     """The summary as the demo prints it."""
     lines = [
         "sprayarm demo: sc30 along a T10.5-size circular wall, null-space method (paper 3.2)",
+        "  kinematics only: the joint setpoints are taken as the joint positions (no hydraulics,"
+        " no speed limits); the closed loop with the hydraulic plant: sprayarm run scenarios/crown-arc.yaml",
         f"  path: crown arc -60..+60 deg at {ARC_STATION_M} m, then 1.5 m along the tunnel;"
         f" {summary.path_length_m:.2f} m in {summary.duration_s:.0f} s at {summary.control_rate_hz:.0f} Hz",
         f"  stand-off {STAND_OFF_M} m, jet normal to the wall; start pose by Newton-Raphson"
@@ -146,7 +153,7 @@ def format_summary(summary: DemoSummary) -> str:
         "  peak joint speed / limit:",
     ]
     for name, ratio in zip(summary.joint_names, summary.peak_velocity_ratio, strict=True):
-        flag = "  over the limit: saturation handling comes with the hydraulic loop" if ratio > 1 else ""
+        flag = "  over the limit (kinematics only: the closed loop saturates it)" if ratio > 1 else ""
         lines.append(f"    {name:<18} {ratio:6.2f}{flag}")
     lines.append("  joints that left their limits: " + (", ".join(summary.left_limits) or "none"))
     lines.append(f"  resolver step: median {summary.step_time_us_median:.2f} us (called from Python)")
@@ -155,6 +162,9 @@ def format_summary(summary: DemoSummary) -> str:
 
 def main() -> int:
     """`sprayarm demo`."""
+    from sprayarm import _warmup
+
     summary = run_demo()
+    _warmup.finish()  # the first run's compile line ended before the summary
     print(format_summary(summary))
     return 0
