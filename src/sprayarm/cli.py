@@ -261,6 +261,19 @@ def first_run_factor(simulated_s: float, factor: float | None, what: str = "") -
     )
 
 
+def partial_layer(layer: dict[str, Any], summary: dict[str, Any]) -> str:
+    """A note for a layer far below its target (an automatic run that sprayed a strip of
+    the area): the figures are over the whole area, also where no concrete went, and a
+    cell without concrete measures about 0 mm within the scans' noise, some below 0."""
+    target = summary.get("target_thickness_mm") or 0.0
+    if not (target > 0 and layer["mean_mm"] < 0.5 * target):
+        return ""
+    return (
+        f" (the mean is {100 * layer['mean_mm'] / target:.0f} % of the target: the run sprayed part of"
+        " the area, whose unsprayed cells measure about 0 mm within the scans' noise)"
+    )
+
+
 def _headless(args: argparse.Namespace) -> int:
     """`sprayarm demo --headless`: a live session on the wall clock (runtime.session)."""
     from sprayarm.errors import SprayarmError
@@ -409,7 +422,7 @@ def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:
         outcome.out.append(
             f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {layer['mean_mm']:.1f} mm mean"
             f" (p10 {layer['p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
-            f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %,"
+            f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %{partial_layer(layer, s)},"
             f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
             f" {first_run_factor(s['duration_s'], s['realtime_factor_end_to_end'], ' end to end')}"
         )

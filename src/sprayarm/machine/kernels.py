@@ -5,8 +5,8 @@ step, `write` the valve commands after it. For the simulated machine (`sim`), re
 the encoder model (quantisation and noise, hydraulics.kernels.encoder_read_inline) of the
 true joints, and writing advances the hydraulic plant (valves, pump with flow sharing,
 cylinders) by one control period in sub-steps (plant_advance_inline). Both are compiled
-with inline="always" and allocate nothing, so that the fast loop (runtime.loop) composes
-them with the controller step; the CANopen backend puts a bus in their place.
+functions that allocate nothing, called by the fast loop (runtime.loop) beside the
+controller step; the CANopen backend puts a bus in their place.
 """
 
 from __future__ import annotations
@@ -52,14 +52,16 @@ def plant_state(q0: FloatArray) -> PlantState:
     return PlantState(np.array(q0, dtype=np.float64), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
-@nb.njit(inline="always", cache=True)
+# called by the fast loop, not inlined into its Numba IR (that cost compile time on a first
+# run); the loop's error model (numpy: a division by zero gives inf, not an exception)
+@nb.njit(cache=True, error_model="numpy")
 def plant_read_inline(plant, params, noise, q_meas):  # type: ignore[no-untyped-def]
     """The encoders (n,) into q_meas: the true joints quantised, with noise (n,) of
     standard normals drawn beforehand (a seed fixes the run)."""
     encoder_read_inline(plant.q, noise, params.hydraulics, q_meas)
 
 
-@nb.njit(inline="always", cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def plant_write_inline(plant, params, command):  # type: ignore[no-untyped-def]
     """Apply the valve commands (n,) in [-1, 1] for one control period: the plant
     advances by params.dt. Returns the PlantOutcome of the period."""

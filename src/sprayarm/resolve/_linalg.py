@@ -48,7 +48,10 @@ def cholesky_substitute(a, b, k):  # type: ignore[no-untyped-def]
         b[i] = value / a[i, i]
 
 
-@nb.njit(cache=True, inline="always")
+# cholesky_solve and lu_solve are called, not inlined into the kernels' Numba IR: the
+# Newton-Raphson kernel solves in five places, and inlining each cost compile time on a
+# first run (every division is behind a pivot check: no error model to match)
+@nb.njit(cache=True)
 def cholesky_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     """Solve a x = b for a symmetric positive definite (k, k) block of `a`, in place:
     `a` becomes its Cholesky factor and `b` becomes x. False when singular."""
@@ -58,7 +61,7 @@ def cholesky_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     return True
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def lu_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     """Solve a x = b for a square (k, k) block of `a` by Gaussian elimination with partial
     pivoting, in place (b becomes x). Returns False when the matrix is singular to

@@ -296,7 +296,9 @@ def _pivot_columns(matrix: NDArray[np.float64]) -> list[int]:
 NEWTON_HEAD = 7
 
 
-@nb.njit(inline="always", cache=True)
+# called twice by newton_kernel (the step and the line search): a call, not inlined IR,
+# so that it compiles once
+@nb.njit(cache=True)
 def _newton_residual(q, x_target, hold_value, model, params, f, jac6, jac, x):  # type: ignore[no-untyped-def]
     """f = [x(q) - x_target (alpha wrapped); C q + c0] and jac = [J; C]; returns |f|."""
     n = int(model[0])

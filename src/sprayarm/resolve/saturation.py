@@ -50,7 +50,10 @@ def _flow(a, b, sigma, d_extend, d_retract):  # type: ignore[no-untyped-def]
     return total
 
 
-@nb.njit(inline="always", cache=True)
+# called, not inlined into the callers' Numba IR: the controller step has it twice (both
+# methods), and inlining it there cost compile time on a first run; LLVM still inlines
+# the compiled code where it pays (every division is guarded: no error model to match)
+@nb.njit(cache=True)
 def task_scale_bounded(a, b, low, high, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
     """(sigma, mu, limited_by) for qdot = mu (a + sigma b) with low_i <= qdot_i <= high_i
     (low_i <= 0 <= high_i [rad/s, m/s]: the caps, and near a joint's position limit the

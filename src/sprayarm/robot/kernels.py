@@ -120,7 +120,13 @@ def _compose(model, b, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz):
     return r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz
 
 
-@nb.njit(cache=True, inline="always")
+# chain_inline and task_rows_inline are called, not inlined into their callers' Numba IR
+# (inline="always"): every kernel of the chain (the steps, Newton-Raphson, the control
+# loop) calls them, and inlining their IR at each call site cost more compile time than
+# anything else on a first run; LLVM still inlines the compiled code where it pays.
+
+
+@nb.njit(cache=True)
 def chain_inline(q, model, jac6):  # type: ignore[no-untyped-def]
     """Walk the chain. Fills jac6 (6, n) (rows [v; omega] in O, v of the tip origin) and
     returns the tip pose as (r00, r01, ..., r22, px, py, pz)."""
@@ -222,7 +228,7 @@ def chain_inline(q, model, jac6):  # type: ignore[no-untyped-def]
     return r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def task_rows_inline(pose, jac6, x, jac5):  # type: ignore[no-untyped-def]
     """Task coordinates x (5,) and the analytic Jacobian jac5 (5, n) from the tip pose and
     jac6. Returns cos(beta) = hypot(d_y, d_z); the angle rows are undefined at 0."""

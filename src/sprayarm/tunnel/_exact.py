@@ -52,7 +52,9 @@ def _two_diff(a, b):  # type: ignore[no-untyped-def]
     return x, (a - a_virtual) + (b_virtual - b)
 
 
-@nb.njit(cache=True, inline="always")
+# the rare slow path: called, not inlined into the callers' Numba IR (three times in each
+# ray-triangle test), which cost compile time on a first run
+@nb.njit(cache=True)
 def exact_sign_of_products(a, b, c, d):  # type: ignore[no-untyped-def]
     """-1, 0 or +1: the sign of a * b - c * d, exactly."""
     x1, x0 = _two_product(a, b)

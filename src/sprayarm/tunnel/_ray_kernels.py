@@ -23,6 +23,7 @@ closest hit found.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba as nb
 
@@ -196,10 +197,9 @@ def cast_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, 
     return OK
 
 
-@nb.njit(I64(IN2, IN2, F64, IN2, F1, I1, I1), cache=True, parallel=True)
-def cast_all_kernel(origins, directions, t_max, tris, t_out, tri_out, count_out):  # type: ignore[no-untyped-def]
+def _cast_all(origins, directions, t_max, tris, t_out, tri_out, count_out):  # type: ignore[no-untyped-def]
     """Every triangle tested (no grid): the closest hit as cast_kernel, and the number of
-    triangles each ray crosses in (0, t_max)."""
+    triangles each ray crosses in (0, t_max). Compiled by cast_all_kernel."""
     n = origins.shape[0]
     if (
         origins.shape[1] != 3
@@ -225,3 +225,18 @@ def cast_all_kernel(origins, directions, t_max, tris, t_out, tri_out, count_out)
         tri_out[i] = best_tri
         count_out[i] = count
     return OK
+
+
+CAST_ALL_SIGNATURE = I64(IN2, IN2, F64, IN2, F1, I1, I1)
+_CAST_ALL: list[Any] = []  # the compiled _cast_all, once it was needed
+
+
+def cast_all_kernel(
+    origins: Any, directions: Any, t_max: float, tris: Any, t_out: Any, tri_out: Any, count_out: Any
+) -> int:
+    """_cast_all compiled (explicit signature, cached, parallel) at its first call, not at
+    import: only the checks of the grid use it (MeshIndex.cast_all), and a first run of the
+    commands should not compile it."""
+    if not _CAST_ALL:
+        _CAST_ALL.append(nb.njit(CAST_ALL_SIGNATURE, cache=True, parallel=True)(_cast_all))
+    return int(_CAST_ALL[0](origins, directions, t_max, tris, t_out, tri_out, count_out))

@@ -108,7 +108,11 @@ def _cylindrical(grid, x, y, z):  # type: ignore[no-untyped-def]
     return x, math.atan2(dy, dz), math.sqrt(dy * dy + dz * dz)
 
 
-@nb.njit(inline="always", cache=True)
+# _radius, surface_inline and _jet are called, not inlined into their callers' Numba IR:
+# _radius sits five times in surface_inline, which sits in _jet and in the automatic
+# mode of the control loop, and inlining that IR at every call site made most of the
+# compile time of a first run; LLVM still inlines the compiled code where it pays.
+@nb.njit(cache=True)
 def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     """Bilinear r(x, theta) between cell centres; NaN outside the area or next to a cell
     without data. Returns (r, dr/dx, dr/dtheta)."""
@@ -130,7 +134,7 @@ def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     return r, drdu / grid[1], drdv / grid[4]
 
 
-@nb.njit(inline="always", cache=True)
+@nb.njit(cache=True)
 def surface_inline(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
     """Wall point and inward unit normal at (x, theta); False when unknown. The slopes
     are central differences over one cell each way, so that the normal, like the point,
@@ -195,7 +199,7 @@ def _gap(radii, grid, origin, direction, t):  # type: ignore[no-untyped-def]
     return rho - r
 
 
-@nb.njit(inline="always", cache=True)
+@nb.njit(cache=True)
 def _jet(radii, grid, origin, direction, max_range, point, normal):  # type: ignore[no-untyped-def]
     """Distance along the jet `direction` (normalised here) from `origin` to the wall:
     the first t where the radial distance reaches r(x, theta); NaN when unknown (a cell
