@@ -29,7 +29,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     code = main(sys.argv[1:])
 done = _warmup.compiled()
 print(json.dumps({"code": code, "kernels": done.kernels, "compile_s": done.seconds,
-                  "wall_s": time.perf_counter() - started}))
+                  "wall_s": time.perf_counter() - started, "cpu_s": time.process_time()}))
 """
 
 
@@ -92,6 +92,7 @@ def bench_compile(*, quick: bool) -> Outcome:
     warm_total = sum(f["process_s"] for f in warm)
     compiling = sum(f["compile_s"] for f in cold)
     kernels = sum(f["kernels"] for f in cold)
+    cpu = sum(f["cpu_s"] for f in cold)  # the processes' CPU time: less sensitive to other work
     failures = [f"{total:.0f} s > {COMPILE_TARGET_S:.0f} s"] if total > COMPILE_TARGET_S else []
     parts = ", ".join(f"{f['command']} {f['process_s']:.0f} s" for f in cold)
     row = Row(
@@ -100,11 +101,12 @@ def bench_compile(*, quick: bool) -> Outcome:
         f"{total:.0f} s",
         "-",
         f"{total / COMPILE_TARGET_S:.2f}x the target; {total / warm_total:.1f}x the warm runs (10a);"
-        f" {kernels} kernels compiled in {compiling:.0f} s",
+        f" {kernels} kernels compiled in {compiling:.0f} s; {cpu:.0f} s of CPU",
         f"<= {COMPILE_TARGET_S:.0f} s",
         verdict(failures),
         not failures,
-        {"total_s": total, "compile_s": compiling, "kernels": kernels, "cold": cold, "warm": warm},
+        {"total_s": total, "compile_s": compiling, "cpu_s": cpu, "kernels": kernels}
+        | {"cold": cold, "warm": warm},
     )
     anchor = anchor_row(
         "10a", "anchor: the same three commands right after, cache warm", warm_total * 1e9, warm_total * 1e9
