@@ -116,7 +116,12 @@ def _parser() -> argparse.ArgumentParser:
         "--axis", nargs=2, metavar=("Y", "Z"), help="the axis of the cells, e.g. '0 m' '2.89 m'"
     )
     layer.add_argument("--cell", default="0.1 m", help="cell size along the wall (default 0.1 m)")
-    layer.add_argument("--margin", default="0 m", help="cells also this far around the area (default 0 m)")
+    layer.add_argument(
+        "--margin",
+        default="0 m",
+        help="cells also this far around the area (default 0 m); for an area run's own scans its scan"
+        " margin (plan.overlap_m + 0.1 m in its summary.json) reproduces the run's layer",
+    )
     layer.add_argument(
         "--out", type=Path, required=True, help="folder for summary.json, thickness.* (replaced whole)"
     )
