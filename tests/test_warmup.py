@@ -83,5 +83,5 @@ def test_the_real_time_factor_of_a_first_run_counts_its_compiling(monkeypatch: p
     monkeypatch.setattr(_warmup, "compiled", lambda: _warmup.Compiled(12, 40.0, ("a",) * 12))
     monkeypatch.setattr(_warmup, "STARTED", _warmup.time.perf_counter() - 60.0)  # 60 s since import
     text = cli.first_run_factor(30.0, 150.0, " end to end")
-    assert text.startswith("150x real time end to end once compiled; this first run 0.5x real time")
-    assert "(40 s of its 60 s compiling kernels)" in text
+    assert text.startswith("0.5x real time in this first run (40 s of its 60 s compiling kernels")
+    assert "150x" not in text  # the loop's figure would hide the compiling (or count part of it)

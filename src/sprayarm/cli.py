@@ -250,19 +250,18 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
 
 
 def first_run_factor(simulated_s: float, factor: float | None, what: str = "") -> str:
-    """'Nx real time' (of the loop, or `what`); when this process compiled kernels, also
-    the factor of the whole command so far (since `import sprayarm`), with its seconds of
-    compiling: a first run is not as fast as the next ones."""
-    text = f"{factor or 0.0:.0f}x real time{what}"
+    """'Nx real time' (of the loop, or `what`). When this process compiled kernels, that
+    figure would hide them (or count some of them): the factor of the whole command so far
+    (since `import sprayarm`) instead, with its seconds of compiling."""
     compiled = _warmup.compiled()
     if not compiled.kernels:
-        return text
+        return f"{factor or 0.0:.0f}x real time{what}"
     import time
 
     wall = time.perf_counter() - _warmup.STARTED
     return (
-        f"{text} once compiled; this first run {simulated_s / wall:.1f}x real time"
-        f" ({compiled.seconds:.0f} s of its {wall:.0f} s compiling kernels)"
+        f"{simulated_s / wall:.1f}x real time in this first run ({compiled.seconds:.0f} s of its {wall:.0f} s"
+        " compiling kernels, cached for the next runs)"
     )
 
 
