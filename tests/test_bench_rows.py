@@ -33,3 +33,12 @@ def test_the_short_scenario_rows_run_shipped_files() -> None:
     for name in _loop.SHORT_SCENARIOS:
         assert (folder / f"{name}.yaml").is_file()
     assert "SCENARIO_FILE" in _loop.SHORT_CODE
+
+
+def test_a_pass_refuses_a_command_that_failed(tmp_path: Path) -> None:
+    """A command that exits with an error (here: bad options) has no first-run time."""
+    import pytest
+
+    path = Path(sprayarm.__file__).resolve().parents[1]
+    with pytest.raises(RuntimeError, match="demo: exit 2"):
+        _compile._one_pass(path, [("demo", ["demo", "--headless"])])  # no --out: exit 2

@@ -68,9 +68,10 @@ def _one_pass(path: Path, commands: list[tuple[str, list[str]]]) -> list[dict[st
         )
         process_s = time.perf_counter() - started
         lines = done.stdout.strip().splitlines()
-        if done.returncode != 0 or not lines:
-            raise RuntimeError(f"{name}: exit {done.returncode}: {done.stderr.strip()[-400:]}")
-        figures.append({"command": name, "process_s": process_s, **json.loads(lines[-1])})
+        ran = json.loads(lines[-1]) if done.returncode == 0 and lines else {"code": done.returncode}
+        if ran["code"] != 0:  # the command failed: its time would not be a first run's
+            raise RuntimeError(f"{name}: exit {ran['code']}: {done.stderr.strip()[-400:]}")
+        figures.append({"command": name, "process_s": process_s, **ran})
     return figures
 
 
@@ -85,9 +86,8 @@ def bench_compile(*, quick: bool) -> Outcome:
         return Outcome([skipped("10", WHAT, f"no scenarios/ beside the package ({scenarios})")], [], True)
     with tempfile.TemporaryDirectory(prefix="sprayarm-cold-") as folder:
         path = cold_copy(package, Path(folder) / "src")
-        commands = _commands(scenarios, Path(folder) / "out", quick=quick)
-        cold = _one_pass(path, commands)
-        warm = _one_pass(path, commands)
+        cold = _one_pass(path, _commands(scenarios, Path(folder) / "cold", quick=quick))
+        warm = _one_pass(path, _commands(scenarios, Path(folder) / "warm", quick=quick))
     total = sum(f["process_s"] for f in cold)
     warm_total = sum(f["process_s"] for f in warm)
     compiling = sum(f["compile_s"] for f in cold)
