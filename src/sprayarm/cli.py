@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from sprayarm import __version__
+from sprayarm import __version__, _warmup
 
 if TYPE_CHECKING:
     from sprayarm.sim.outdir import OutputFolder
@@ -131,7 +131,12 @@ def _parser() -> argparse.ArgumentParser:
         "--axis", nargs=2, metavar=("Y", "Z"), help="the axis of the cells, e.g. '0 m' '2.89 m'"
     )
     layer.add_argument("--cell", default="0.1 m", help="cell size along the wall (default 0.1 m)")
-    layer.add_argument("--margin", default="0 m", help="cells also this far around the area (default 0 m)")
+    layer.add_argument(
+        "--margin",
+        default="0 m",
+        help="cells also this far around the area (default 0 m); for an area run's own scans its scan"
+        " margin (plan.overlap_m + 0.1 m in its summary.json) reproduces the run's layer",
+    )
     layer.add_argument(
         "--out", type=Path, required=True, help="folder for summary.json, thickness.* (replaced whole)"
     )
@@ -198,11 +203,14 @@ def _guarded(command: str, out: Path, body: Callable[[], _Outcome]) -> int:
     try:
         outcome = body()
     except SprayarmError as err:
+        _warmup.finish()
         print(f"sprayarm {command}: {err}", file=sys.stderr)
         return BAD_INPUT
     except OSError as err:
+        _warmup.finish()
         print(f"sprayarm {command}: {err}; {out} is left as it was", file=sys.stderr)
         return INTERNAL_ERROR
+    _warmup.finish()  # the first run's compile line ended before the results
     for line in outcome.out:
         print(line)
     for line in outcome.err:
@@ -249,13 +257,42 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
         f"{scenario.name}: {s.method}, {s.duration_s:.1f} s,"
         f" max error {s.tracking_error_max_m * 1e3:.2f} mm,"
         f" oil {s.oil_l:.1f} L, peak pump {s.peak_pump_demand_lpm:.0f} L/min,"
-        f" {s.realtime_factor or 0.0:.0f}x real time"
+        f" {first_run_factor(s.duration_s, s.realtime_factor)}"
     )
     outcome.out += _files(folder, files)
     if s.fault is not None:
         outcome.err.append(f"sprayarm run: {scenario.name}: {stopped_message(result.summary)}")
         outcome.code = STOPPED
     return outcome
+
+
+def first_run_factor(simulated_s: float, factor: float | None, what: str = "") -> str:
+    """'Nx real time' (of the loop, or `what`). When this process compiled kernels, that
+    figure would hide them (or count some of them): the factor of the whole command so far
+    (since `import sprayarm`) instead, with its seconds of compiling."""
+    compiled = _warmup.compiled()
+    if not compiled.kernels:
+        return f"{factor or 0.0:.0f}x real time{what}"
+    import time
+
+    wall = time.perf_counter() - _warmup.STARTED
+    return (
+        f"{simulated_s / wall:.1f}x real time in this first run ({compiled.seconds:.0f} s of its {wall:.0f} s"
+        " compiling kernels, cached for the next runs)"
+    )
+
+
+def partial_layer(layer: dict[str, Any], summary: dict[str, Any]) -> str:
+    """A note for a layer far below its target (an automatic run that sprayed a strip of
+    the area): the figures are over the whole area, also where no concrete went, and a
+    cell without concrete measures about 0 mm within the scans' noise, some below 0."""
+    target = summary.get("target_thickness_mm") or 0.0
+    if not (target > 0 and layer["mean_mm"] < 0.5 * target):
+        return ""
+    return (
+        f" (the mean is {100 * layer['mean_mm'] / target:.0f} % of the target: the run sprayed part of"
+        " the area, whose unsprayed cells measure about 0 mm within the scans' noise)"
+    )
 
 
 def _headless(args: argparse.Namespace) -> int:
@@ -281,11 +318,13 @@ def _headless(args: argparse.Namespace) -> int:
             device = open_device(args.device)
         summary = run_headless(args.duration, args.out, script=script, site_file=args.site, device=device)
     except SprayarmError as err:
+        _warmup.finish()
         print(f"sprayarm demo --headless: {err}", file=sys.stderr)
         return BAD_INPUT
     finally:
         if device is not None:
             device.close()
+    _warmup.finish()
     print(
         f"live session: {summary['ticks']} ticks at {1 / summary['period_s']:.0f} Hz"
         f" in {summary['wall_s']:.1f} s,"
@@ -303,8 +342,10 @@ def _replay(args: argparse.Namespace) -> int:
     try:
         summary = replay(args.database, args.out, session_id=args.session)
     except SprayarmError as err:
+        _warmup.finish()
         print(f"sprayarm replay: {err}", file=sys.stderr)
         return BAD_INPUT
+    _warmup.finish()
     print(
         f"replay of session {summary['session']}: {summary['ticks']} ticks, {summary['rows_compared']} of"
         f" {summary['recorded_rows']} telemetry rows compared, max deviation {summary['max_deviation']:.3g}"
@@ -434,9 +475,9 @@ def _run_area(scenario: Scenario, folder: OutputFolder, fmt: str) -> _Outcome:
         outcome.out.append(
             f"{scenario.name}: {s['duration_s']:.1f} s sprayed, layer {layer['mean_mm']:.1f} mm mean"
             f" (p10 {layer['p10_mm']:.1f} mm, target {s['target_thickness_mm']:.0f} mm),"
-            f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %,"
+            f" {100 * layer['within_15pct']:.1f} % of the area within +-15 %{partial_layer(layer, s)},"
             f" rebound {100 * s['rebound_fraction']:.1f} %, {s['concrete_sprayed_m3']:.3f} m3 sprayed,"
-            f" {s['realtime_factor_end_to_end']:.0f}x real time end to end"
+            f" {first_run_factor(s['duration_s'], s['realtime_factor_end_to_end'], ' end to end')}"
         )
     outcome.out += _files(folder, files)
     return outcome

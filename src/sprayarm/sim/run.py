@@ -34,7 +34,7 @@ from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.io.streams import read_stream
 from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
-from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
+from sprayarm.resolve import NullSpaceResolver, constrained_seed, settle_on_constraints, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.controller import LiveController
 from sprayarm.sim.budget import check_budget
@@ -86,13 +86,9 @@ TRACKING_TOLERANCE_M = 0.05
 def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> FloatArray:
     """The start pose moved, nozzle fixed, onto the null-space constraints (eqs. 3, 4, 15)
     before the run, so that the run does not begin with the internal motion that pulls
-    the constraints to zero (kinematic, exact constraint motion at 2 1/s, 30 s)."""
-    exact = NullSpaceResolver(
-        resolver.robot, constraint_motion="exact", gains=np.full(len(resolver.gains), 2.0)
-    )
-    zero = np.zeros(5)
-    for _ in range(3000):
-        q = q + 0.01 * exact.step(q, zero, x_ref=x_ref)
+    the constraints to zero (kinematic, exact constraint motion at 2 1/s, 30 s; one
+    compiled call: resolve.settle_on_constraints)."""
+    q = settle_on_constraints(resolver, q, x_ref, steps=3000, dt=0.01, gain=2.0)
     if resolver.robot.violated_limits(q):
         raise ScenarioError(
             "the start pose on the null-space constraints needs joints beyond their limits:"
