@@ -5,9 +5,13 @@ writes the valve commands (`write(command (n,) in [-1, 1])`) after it; `shutdown
 closes every valve and is idempotent. Backends are named and imported on first use:
 
 - `sim`: the hydraulic plant in process (machine.simulated, machine.kernels), the default.
+- `canopen`: CiA 408 valves and CiA 406 encoders over a CAN bus (machine.canopen, python-can
+  and canopen): the `virtual` interface by default, where simulated nodes driven by the
+  same plant answer in the same process; any python-can interface and channel by name.
 
-The batch runs compose the compiled machine step of `sim` with the controller step in one
-loop (runtime.loop); a backend on a bus plugs in behind the same two calls.
+Both take (hydraulics, q0, *, dt, substeps, seed). The batch runs compose the compiled
+machine step of `sim` with the controller step in one loop (runtime.loop); a backend on a
+bus plugs in behind the same two calls (docs/machine.md).
 """
 
 from __future__ import annotations
@@ -20,7 +24,10 @@ from numpy.typing import NDArray
 from sprayarm.errors import InputError
 
 #: backend name -> "module:class", imported on first use
-BACKENDS = {"sim": "sprayarm.machine.simulated:SimulatedMachine"}
+BACKENDS = {
+    "sim": "sprayarm.machine.simulated:SimulatedMachine",
+    "canopen": "sprayarm.machine.canopen.backend:CanopenMachine",
+}
 
 
 class Machine(Protocol):

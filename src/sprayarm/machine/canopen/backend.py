@@ -1,0 +1,694 @@
+"""The `canopen` machine backend: the arm's valves and encoders over a CAN bus.
+
+`CanopenMachine` is the CANopen master of the arm. Start-up, before any valve is enabled:
+
+1. the EDS files are read and checked (dictionary.load_dictionary);
+2. the bus is opened (python-can interface and channel by name; `virtual` by default,
+   where the simulated nodes of machine.canopen.nodes answer in the same process);
+3. NMT PRE-OPERATIONAL to all; each node's device type 0x1000 is read by SDO and checked
+   (a CiA 408 valve, a CiA 406 encoder of the joint's kind: rotary or linear), the
+   encoders' resolution (0x6001 or 0x6005) against the description's, the valves' RPDO
+   deadline (0x1400 sub 5) and every node's heartbeat time (0x1017) written;
+4. the first heartbeat of every node is awaited (heartbeat consumer, receiver's clock);
+5. NMT OPERATIONAL, the valves told HOLD (RPDO) and the first SYNC sent: every encoder
+   must answer with its position (TPDO1) before the machine is handed out.
+
+A silent node, a wrong device type, a node that never sends its first heartbeat or its
+first position raise InputError naming the node and the object, and the bus is closed.
+
+Each tick, as the `sim` backend: `read()` returns the encoders' positions (n,) [rad, m]
+from the TPDOs of the last SYNC; `write(command)` puts the valve set-points (n,) in [-1, 1]
+into the valves' RPDOs (control word ACTIVE) and sends the SYNC, at which the valves take
+them (synchronous RPDOs) and the encoders sample. The plant therefore sees a command one
+period later than with `sim`: the bus adds exactly one period of delay.
+
+Faults are results, not exceptions: a lost heartbeat (or a first one that never came), an
+EMCY, a valve reporting a fault state, a missing TPDO (the joint reads NaN: never a stale
+value), an encoder alarm, a send error are recorded in `faults` (BusFault); the first one
+latches `fault`, from then on every valve is commanded HOLD (spool centred) until an
+operator's `reset_faults()`. `figures()` gives the bus counts (BusFigures). `shutdown()`
+commands every valve HOLD, then DISABLED, stops the nodes and closes the bus; idempotent.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import struct
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import count
+from pathlib import Path
+from typing import Any
+
+import can
+import canopen
+import numpy as np
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+from numpy.typing import NDArray
+
+from sprayarm import _validate
+from sprayarm.errors import InputError
+from sprayarm.hydraulics import HydraulicParams
+from sprayarm.machine.canopen import profiles
+from sprayarm.machine.canopen.bus import open_bus
+from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
+from sprayarm.machine.canopen.nodes import (
+    NMT_OPERATIONAL,
+    NodeFaults,
+    SimulatedNodes,
+    encoder_device_type,
+    encoder_node_ids,
+    valve_node_ids,
+)
+from sprayarm.machine.canopen.profiles import ValveState
+from sprayarm.machine.kernels import PlantOutcome
+
+FloatArray = NDArray[np.float64]
+#: file extensions can.Logger writes (and can.LogReader reads back)
+LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc")
+_channels = count(1)
+
+
+@dataclass(frozen=True)
+class BusFault:
+    """A fault the backend detected. t_s: on the backend's monotonic clock since start [s]."""
+
+    t_s: float
+    node_id: int  # 0 for the bus itself
+    node: str  # "valve boom_slew", "encoder telescope_1", "bus"
+    kind: str  # heartbeat_lost, heartbeat_never, emcy, valve_fault, pdo_timeout, encoder_alarm, bus_error
+    detail: str
+
+
+@dataclass(frozen=True)
+class BusFigures:
+    """What the backend counted on the bus since its start."""
+
+    frames_sent: int
+    frames_received: int
+    syncs: int
+    rpdos_sent: int
+    tpdos_received: int
+    heartbeats_received: int
+    emergencies: int
+    sdo_timeouts: int
+    pdo_timeouts: int  # TPDOs of a SYNC that had not arrived when read() needed them
+    bus_errors: int  # send errors and error frames
+    faults: int
+
+
+@dataclass
+class _Node:
+    node_id: int
+    label: str
+    kind: str  # "valve" or "encoder"
+    joint: int
+    remote: canopen.RemoteNode
+    tx: PdoLayout
+    rx: PdoLayout | None
+    device_type: int
+    heartbeat_s: float | None = None  # receiver's clock of the last heartbeat
+    heartbeat_state: int | None = None
+    values: tuple[Any, ...] | None = None  # the last TPDO's mapped values
+    sync: int = -1  # the SYNC number the last TPDO answered
+    at_value: int = 0  # where the position (encoder) or status word (valve) is in the TPDO
+    at_flags: int = -1  # where the alarms are (encoder), -1: not mapped
+    alarmed: bool = False  # a fault of the node's own report is recorded
+    stale: bool = False  # a missing TPDO is recorded
+
+
+class _Counter(can.Listener):
+    def __init__(self) -> None:
+        self.received = 0
+        self.error_frames = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.received += 1
+        if msg.is_error_frame:
+            self.error_frames += 1
+
+
+class CanopenMachine:
+    """The arm's CiA 408 valves and CiA 406 encoders over CAN (see the module docstring).
+
+    hydraulics, q0 (n,), dt [s], substeps, seed: as `SimulatedMachine`; they drive the
+    simulated nodes (`simulate`, by default on the `virtual` interface only). interface,
+    channel: python-can's names (a fresh virtual channel by default). can_log: a file that
+    records every frame, its format by its extension (.asc, .blf, .log, .csv, .trc).
+    heartbeat_s: the nodes' producer time; heartbeat_timeout_s: the consumer's (default 3x);
+    rpdo_deadline_s: the valves' RPDO deadline (default 10 periods, at least 20 ms);
+    pdo_timeout_s: how long read() waits for the TPDOs of the last SYNC (default dt)."""
+
+    name = "canopen"
+
+    def __init__(
+        self,
+        hydraulics: HydraulicParams,
+        q0: Any,
+        *,
+        dt: float,
+        substeps: int = 4,
+        seed: int = 0,
+        interface: str = "virtual",
+        channel: str | None = None,
+        simulate: bool | None = None,
+        can_log: str | Path | None = None,
+        valve_eds: str | Path | None = None,
+        encoder_eds: str | Path | None = None,
+        node_faults: NodeFaults | None = None,
+        heartbeat_s: float = 0.05,
+        heartbeat_timeout_s: float | None = None,
+        rpdo_deadline_s: float | None = None,
+        pdo_timeout_s: float | None = None,
+        sdo_timeout_s: float = 0.2,
+        startup_timeout_s: float = 1.0,
+    ) -> None:
+        self.n = hydraulics.n_joints
+        self.hydraulics = hydraulics
+        q_start = _validate.vector("q0", q0, self.n)
+        if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
+            raise InputError(f"dt: {dt!r} is not valid; expected a period in (0, 0.1] s")
+        if not isinstance(interface, str) or interface not in can.interfaces.VALID_INTERFACES:
+            open_bus(interface, "")  # raises InputError listing the valid interfaces
+        for label, value, low, high in (
+            ("heartbeat_s", heartbeat_s, 0.001, 65.0),
+            ("sdo_timeout_s", sdo_timeout_s, 0.001, 10.0),
+            ("startup_timeout_s", startup_timeout_s, 0.001, 60.0),
+        ):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and low <= value <= high):
+                raise InputError(f"{label}: {value!r} is not valid; expected {low} to {high} s")
+        self.dt = float(dt)
+        self.heartbeat_s = float(heartbeat_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s or 3.0 * heartbeat_s)
+        self.rpdo_deadline_s = float(rpdo_deadline_s or max(10 * self.dt, 0.02))
+        self.pdo_timeout_s = float(pdo_timeout_s if pdo_timeout_s is not None else self.dt)
+        if not 0.001 <= self.rpdo_deadline_s <= 65.0:
+            raise InputError(f"rpdo_deadline_s: {rpdo_deadline_s!r} is not valid; expected 0.001 to 65 s")
+        if channel is None:
+            channel = f"sprayarm-{next(_channels)}" if interface == "virtual" else None
+        if channel is None:
+            raise InputError(f"can_channel: none given; the {interface!r} interface needs one (e.g. 'can0')")
+        self.interface = interface
+        self.channel = str(channel)
+        log_path = Path(can_log) if can_log is not None else None
+        if log_path is not None and log_path.suffix.lower() not in LOG_SUFFIXES:
+            valid = ", ".join(LOG_SUFFIXES)
+            raise InputError(f"can_log: {str(log_path)!r}: the extension is not valid; valid: {valid}")
+        simulate = interface == "virtual" if simulate is None else simulate
+        valve_file = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
+        encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
+        names = list(hydraulics.joint_names)
+        dictionaries = [
+            (load_dictionary(valve_file, node_id, "valve"), valve_file, node_id, "valve", joint)
+            for joint, node_id in enumerate(valve_node_ids(self.n))
+        ] + [
+            (load_dictionary(encoder_file, node_id, "encoder"), encoder_file, node_id, "encoder", joint)
+            for joint, node_id in enumerate(encoder_node_ids(self.n))
+        ]
+
+        self.closed = False
+        self.faults: list[BusFault] = []
+        self.fault: str | None = None
+        self._lock = threading.Condition(threading.RLock())
+        self._clock0 = time.monotonic()
+        self._sync = 0  # SYNCs sent
+        self._sent = 0
+        self._rpdos = 0
+        self._tpdos = 0
+        self._heartbeats = 0
+        self._emergencies = 0
+        self._sdo_timeouts = 0
+        self._pdo_timeouts = 0
+        self._send_errors = 0
+        self._reset_pending = False
+        self._monitor_start_s = 0.0
+        self._operational = False
+        self._polling = False  # read() takes the frames from the bus itself (after start-up)
+        self._answered = 0  # nodes whose TPDO answered the last SYNC
+        self._counter = _Counter()
+        self._q = np.full(self.n, np.nan)
+        self.emergencies: list[profiles.Emergency] = []
+        self.nodes_sim: SimulatedNodes | None = None
+        self._log_bus: can.BusABC | None = None
+        self._log_notifier: can.Notifier | None = None
+        self._logger: can.Listener | None = None
+        self.network = canopen.Network()
+        self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
+        self.network.NOTIFIER_CYCLE = 0.02  # the start-up notifier stops within this
+        self.network.listeners.append(self._counter)  # type: ignore[arg-type]  # any can.Listener
+        try:
+            if log_path is not None:
+                self._open_log(log_path)
+            self.network.bus = open_bus(interface, self.channel)
+            self.network.connect()
+            self.nodes: list[_Node] = []
+            for dictionary, file, node_id, kind, joint in dictionaries:
+                remote = self.network.add_node(node_id, dictionary)
+                remote.sdo.RESPONSE_TIMEOUT = float(sdo_timeout_s)
+                remote.sdo.MAX_RETRIES = 0
+                tx = pdo_layout(dictionary, "tx", 1, file=file)
+                rx = pdo_layout(dictionary, "rx", 1, file=file) if kind == "valve" else None
+                expected = (
+                    profiles.VALVE_DEVICE_TYPE
+                    if kind == "valve"
+                    else encoder_device_type(bool(hydraulics.prismatic[joint]))
+                )
+                node = _Node(node_id, f"{kind} {names[joint]}", kind, joint, remote, tx, rx, expected)
+                if kind == "encoder":
+                    node.at_value = tx.objects.index((0x6004, 0))
+                    node.at_flags = tx.objects.index((0x6503, 0)) if (0x6503, 0) in tx.objects else -1
+                else:
+                    node.at_value = tx.objects.index((0x6041, 0))
+                self.nodes.append(node)
+                self.network.subscribe(0x700 + node_id, self._heartbeat_handler(node))
+                self.network.subscribe(0x080 + node_id, self._emcy_handler(node))
+                self.network.subscribe(tx.cob_id, self._tpdo_handler(node))
+            self.valves = [node for node in self.nodes if node.kind == "valve"]
+            self.encoders = [node for node in self.nodes if node.kind == "encoder"]
+            self._rx_layouts = [node.rx for node in self.valves if node.rx is not None]
+            self._rx_structs = [struct.Struct(rx.fmt) for rx in self._rx_layouts]
+            self._rx_at = [
+                (rx.objects.index((0x6040, 0)), rx.objects.index((0x6300, 1))) for rx in self._rx_layouts
+            ]
+            self._steps = np.asarray(hydraulics.encoder_step, dtype=np.float64)
+            if simulate:
+                self.nodes_sim = SimulatedNodes(
+                    hydraulics, q_start, dt=self.dt, substeps=substeps, seed=seed, interface=interface,
+                    channel=self.channel, valve_eds=valve_file, encoder_eds=encoder_file, faults=node_faults,
+                )  # fmt: skip
+                self.nodes_sim.start()
+            self._start_up(float(startup_timeout_s))
+        except BaseException:
+            self._close()
+            raise
+
+    # -- start-up -------------------------------------------------------------------------
+
+    def _open_log(self, path: Path) -> None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._logger = can.Logger(str(path))
+        except (OSError, ValueError) as err:
+            raise InputError(f"can_log: {str(path)!r}: cannot write it: {err}") from err
+        # a passive handle on the same channel sees every frame of every node and of the master
+        self._log_bus = open_bus(self.interface, self.channel)
+        self._log_notifier = can.Notifier(self._log_bus, [self._logger], timeout=0.1)
+
+    def _sdo(self, node: _Node, index: int, subindex: int, name: str) -> int:
+        try:
+            raw = node.remote.sdo.upload(index, subindex)
+        except SdoCommunicationError as err:
+            self._sdo_timeouts += 1
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) does not answer: SDO upload of object "
+                f"0x{index:04X} sub {subindex} ({name}) failed: {err}"
+            ) from err
+        except SdoAbortedError as err:
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) refused SDO upload of object "
+                f"0x{index:04X} sub {subindex} ({name}): {err}"
+            ) from err
+        return int.from_bytes(raw[:4].ljust(4, b"\x00"), "little")
+
+    def _sdo_write(self, node: _Node, index: int, subindex: int, value: int, size: int, name: str) -> None:
+        try:
+            node.remote.sdo.download(index, subindex, value.to_bytes(size, "little"))
+        except SdoCommunicationError as err:
+            self._sdo_timeouts += 1
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) does not answer: SDO download of object "
+                f"0x{index:04X} sub {subindex} ({name}) failed: {err}"
+            ) from err
+        except SdoAbortedError as err:
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) refused object 0x{index:04X} sub {subindex} "
+                f"({name}) = {value}: {err}"
+            ) from err
+
+    def _start_up(self, timeout_s: float) -> None:
+        self._nmt(0x80)  # all nodes PRE-OPERATIONAL
+        for node in self.nodes:
+            found = self._sdo(node, 0x1000, 0, "device type")
+            if found != node.device_type:
+                raise InputError(
+                    f"node 0x{node.node_id:02X} ({node.label}): object 0x1000 (device type) is "
+                    f"0x{found:08X}; expected 0x{node.device_type:08X}"
+                )
+            if node.kind == "encoder":
+                self._check_resolution(node)
+            else:
+                deadline_ms = max(1, round(self.rpdo_deadline_s * 1000))
+                self._sdo_write(node, 0x1400, 5, deadline_ms, 2, "RPDO1 deadline")
+            self._sdo_write(node, 0x1017, 0, max(1, round(self.heartbeat_s * 1000)), 2, "heartbeat time")
+        with self._lock:
+            self._monitor_start_s = time.monotonic()
+        self._lock.acquire()
+        try:
+            end = time.monotonic() + max(timeout_s, 2.0 * self.heartbeat_s + 0.05)
+            while any(node.heartbeat_s is None for node in self.nodes) and time.monotonic() < end:
+                self._lock.wait(timeout=max(end - time.monotonic(), 0.0))
+            silent = [node for node in self.nodes if node.heartbeat_s is None]
+        finally:
+            self._lock.release()
+        if silent:
+            node = silent[0]
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) never sent its first heartbeat "
+                f"(object 0x1017, producer time {self.heartbeat_s * 1000:.0f} ms)"
+            )
+        self._nmt(0x01)  # all nodes OPERATIONAL; the valves stay in INIT (centred) until the first write
+        with self._lock:
+            self._operational = True
+        self._send_sync()
+        self._stop_notifier()
+        self._await(self._sync, timeout_s)
+        with self._lock:
+            missing = [node for node in self.nodes if node.sync != self._sync]
+        if missing:
+            node = missing[0]
+            what = "position (object 0x6004)" if node.kind == "encoder" else "status word (object 0x6041)"
+            raise InputError(
+                f"node 0x{node.node_id:02X} ({node.label}) sent no TPDO1 with its {what} at start-up "
+                f"within {timeout_s} s"
+            )
+
+    def _stop_notifier(self) -> None:
+        """From now on the frames are taken from the bus by read() in the loop's thread."""
+        notifier = self.network.notifier
+        if notifier is not None:
+            notifier.stop(timeout=1.0)
+            self.network.notifier = None
+        with self._lock:
+            self._polling = True
+
+    def _check_resolution(self, node: _Node) -> None:
+        step = float(self._steps[node.joint])
+        if bool(self.hydraulics.prismatic[node.joint]):
+            found_nm = self._sdo(node, 0x6005, 1, "linear measuring step")
+            expected_nm = round(step * 1e9)
+            ok = found_nm == expected_nm
+            detail = f"object 0x6005 sub 1 (measuring step) is {found_nm} nm; expected {expected_nm} nm"
+        else:
+            found = self._sdo(node, 0x6001, 0, "measuring units per revolution")
+            expected = round(2.0 * math.pi / step)
+            ok = found == expected
+            detail = f"object 0x6001 (measuring units per revolution) is {found}; expected {expected}"
+        if not ok:
+            raise InputError(f"node 0x{node.node_id:02X} ({node.label}): {detail} (the joint's encoder_step)")
+
+    def _nmt(self, command: int) -> None:
+        self._send(0x000, bytes([command, 0]))
+
+    # -- the bus --------------------------------------------------------------------------
+
+    def _send(self, cob_id: int, data: bytes) -> bool:
+        try:
+            self.network.send_message(cob_id, data)
+        except (can.CanError, RuntimeError) as err:
+            self._send_errors += 1
+            self._record(0, "bus", "bus_error", f"sending 0x{cob_id:03X} failed: {err}")
+            return False
+        self._sent += 1
+        return True
+
+    def _send_rpdos(self, command: FloatArray, control_word: int) -> None:
+        bus = self.network.bus
+        if bus is None:
+            return
+        full = profiles.SPOOL_FULL_SCALE
+        layouts = zip(self._rx_layouts, self._rx_structs, self._rx_at, command.tolist(), strict=True)
+        for rx, packer, (at_control, at_setpoint), value in layouts:
+            fields = [0] * len(rx.objects)
+            fields[at_control] = control_word
+            fields[at_setpoint] = max(-full, min(full, round(value * full)))
+            data = packer.pack(*fields)
+            message = can.Message(arbitration_id=rx.cob_id, data=data, is_extended_id=False, check=False)
+            try:
+                bus.send(message)
+            except can.CanError as err:
+                self._send_errors += 1
+                self._record(0, "bus", "bus_error", f"sending RPDO 0x{rx.cob_id:03X} failed: {err}")
+                continue
+            self._sent += 1
+            self._rpdos += 1
+
+    def _send_sync(self) -> None:
+        with self._lock:
+            self._sync += 1
+            self._answered = 0
+        self._send(0x080, b"")
+
+    def _complete(self, sync: int) -> bool:
+        return sync == self._sync and self._answered == len(self.nodes)
+
+    def _heartbeat_handler(self, node: _Node) -> Any:
+        def on_heartbeat(can_id: int, data: bytearray, timestamp: float) -> None:
+            with self._lock:
+                node.heartbeat_s = time.monotonic()
+                state = data[0] & 0x7F if data else None
+                if self._operational and state != NMT_OPERATIONAL and node.heartbeat_state == NMT_OPERATIONAL:
+                    detail = f"the node left OPERATIONAL (state {state})"
+                    self._record(node.node_id, node.label, "nmt_state", detail)
+                node.heartbeat_state = state
+                self._heartbeats += 1
+                self._lock.notify_all()
+
+        return on_heartbeat
+
+    def _emcy_handler(self, node: _Node) -> Any:
+        def on_emcy(can_id: int, data: bytearray, timestamp: float) -> None:
+            if len(data) < 3:
+                return
+            code, register = struct.unpack_from("<HB", data)
+            emergency = profiles.decode_emergency(node.node_id, code, register, bytes(data[3:8]))
+            with self._lock:
+                self._emergencies += 1
+                self.emergencies.append(emergency)
+                if not emergency.is_reset:
+                    detail = f"EMCY 0x{code:04X} ({emergency.name}), register 0x{register:02X}"
+                    self._record(node.node_id, node.label, "emcy", detail)
+
+        return on_emcy
+
+    def _tpdo_handler(self, node: _Node) -> Any:
+        unpacker = struct.Struct(node.tx.fmt)
+
+        def on_tpdo(can_id: int, data: bytearray, timestamp: float) -> None:
+            if len(data) != unpacker.size:
+                return
+            values = unpacker.unpack(bytes(data))
+            with self._lock:
+                node.values = values
+                if node.sync != self._sync:
+                    node.sync = self._sync
+                    self._answered += 1
+                self._tpdos += 1
+                if self._answered == len(self.nodes):
+                    self._lock.notify_all()
+
+        return on_tpdo
+
+    def _record(self, node_id: int, label: str, kind: str, detail: str) -> None:
+        fault = BusFault(time.monotonic() - self._clock0, node_id, label, kind, detail)
+        self.faults.append(fault)
+        if self.fault is None:
+            self.fault = kind
+
+    # -- the machine interface ------------------------------------------------------------
+
+    def read(self) -> FloatArray:
+        """The encoders' positions (n,) [rad, m] from the TPDOs of the last SYNC (a copy);
+        a joint whose TPDO has not arrived within pdo_timeout_s reads NaN. Checks the
+        heartbeats and the nodes' reports and records any fault."""
+        with self._lock:
+            if not self.closed:
+                self._await(self._sync, self.pdo_timeout_s)
+            q = self._q
+            for node in self.encoders:
+                values = node.values
+                if node.sync == self._sync and values is not None:
+                    q[node.joint] = values[node.at_value] * self._steps[node.joint]
+                    alarms = int(values[node.at_flags]) if node.at_flags >= 0 else 0
+                    if alarms and not node.alarmed:
+                        node.alarmed = True
+                        detail = f"alarms 0x6503 = 0x{alarms:04X}"
+                        self._record(node.node_id, node.label, "encoder_alarm", detail)
+                else:
+                    q[node.joint] = np.nan
+            for node in self.valves:
+                if node.sync == self._sync and node.values is not None:
+                    state = _valve_state(int(node.values[node.at_value]))
+                    if state is not None and state.is_fault and not node.alarmed:
+                        node.alarmed = True
+                        self._record(node.node_id, node.label, "valve_fault", f"state {state.name}")
+            for node in self.nodes:
+                if node.sync == self._sync or self.closed:
+                    node.stale = False
+                    continue
+                self._pdo_timeouts += 1
+                if not node.stale:
+                    node.stale = True
+                    self._record(node.node_id, node.label, "pdo_timeout", f"no TPDO1 for SYNC {self._sync}")
+            self._check_heartbeats(time.monotonic())
+            return q.copy()
+
+    def _check_heartbeats(self, now: float) -> None:
+        for node in self.nodes:
+            last = node.heartbeat_s
+            if last is None and now - self._monitor_start_s > self.heartbeat_timeout_s:
+                node.heartbeat_s = math.inf  # reported once
+                self._record(node.node_id, node.label, "heartbeat_never", "no heartbeat since start-up")
+            elif last is not None and math.isfinite(last) and now - last > self.heartbeat_timeout_s:
+                node.heartbeat_s = -math.inf  # reported once; a new heartbeat re-arms the consumer
+                self._record(
+                    node.node_id, node.label, "heartbeat_lost",
+                    f"no heartbeat for {(now - last) * 1000:.0f} ms (consumer time "
+                    f"{self.heartbeat_timeout_s * 1000:.0f} ms)",
+                )  # fmt: skip
+
+    def write(self, command: Any) -> PlantOutcome:
+        """Put the valve commands (n,) in [-1, 1] into the valves' RPDOs and send the SYNC.
+        After a fault, or after shutdown, every valve is commanded HOLD (centred). The
+        pump's figures are not on this bus: the outcome's demand and supply are NaN."""
+        checked = _validate.vector("command", command, self.n)
+        if (np.abs(checked) > 1.0).any():
+            raise InputError(f"command: {checked.tolist()} is not valid; expected values in [-1, 1]")
+        if self.closed:
+            return PlantOutcome(math.nan, math.nan)
+        with self._lock:
+            holding = self.fault is not None
+            reset = self._reset_pending
+            self._reset_pending = False
+        if reset:
+            self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD | profiles.CW_RESET_FAULT)
+        elif holding:
+            self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD)
+        else:
+            self._send_rpdos(checked, profiles.CONTROL_ACTIVE)
+        self._send_sync()
+        return PlantOutcome(math.nan, math.nan)
+
+    def reset_faults(self) -> bool:
+        """An operator's fault reset: clears the latched fault when no cause is left (every
+        heartbeat fresh) and sends the valves a rising edge of the reset bit with the next
+        write (they stay in HOLD until commanded ACTIVE again). Returns whether it cleared."""
+        with self._lock:
+            now = time.monotonic()
+            causes = [
+                node for node in self.nodes
+                if node.heartbeat_s is None or not math.isfinite(node.heartbeat_s)
+                or now - node.heartbeat_s > self.heartbeat_timeout_s
+            ]  # fmt: skip
+            if causes:
+                return False
+            for node in self.nodes:
+                node.alarmed = False
+            self.fault = None
+            self._reset_pending = True
+            return True
+
+    def figures(self) -> BusFigures:
+        """The counts since start."""
+        with self._lock:
+            return BusFigures(
+                frames_sent=self._sent,
+                frames_received=self._counter.received,
+                syncs=self._sync,
+                rpdos_sent=self._rpdos,
+                tpdos_received=self._tpdos,
+                heartbeats_received=self._heartbeats,
+                emergencies=self._emergencies,
+                sdo_timeouts=self._sdo_timeouts,
+                pdo_timeouts=self._pdo_timeouts,
+                bus_errors=self._send_errors + self._counter.error_frames,
+                faults=len(self.faults),
+            )
+
+    def valve_states(self) -> Sequence[ValveState | None]:
+        """The valves' DSM states as their last TPDO reported them (None before any)."""
+        with self._lock:
+            states: list[ValveState | None] = []
+            for node in self.valves:
+                if node.values is None:
+                    states.append(None)
+                    continue
+                states.append(_valve_state(int(node.values[node.at_value])))
+            return states
+
+    def shutdown(self) -> None:
+        """Command every valve HOLD, then DISABLED (spools centred), NMT PRE-OPERATIONAL,
+        stop the simulated nodes and close the bus and the log (idempotent)."""
+        if self.closed:
+            return
+        self.closed = True
+        try:
+            if self.network.bus is not None:
+                self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD)
+                self._send_sync()
+                self._send_rpdos(np.zeros(self.n), profiles.CONTROL_DISABLED)
+                self._send_sync()
+                self._await(self._sync, 0.1)
+                self._nmt(0x80)
+        finally:
+            self._close()
+
+    def _await(self, sync: int, timeout_s: float) -> None:
+        """Take the frames received and wait up to timeout_s for every TPDO of SYNC `sync`:
+        after start-up from the bus's queue in the calling thread (no thread hand-over),
+        before it from canopen's notifier."""
+        end = time.monotonic() + timeout_s
+        with self._lock:
+            bus = self.network.bus
+            if not self._polling or bus is None:
+                while not self._complete(sync) and time.monotonic() < end:
+                    self._lock.wait(timeout=max(end - time.monotonic(), 0.0))
+                return
+            notify = self.network.notify
+            while True:
+                message = bus.recv(timeout=0.0)
+                if message is None:
+                    remaining = end - time.monotonic()
+                    if self._complete(sync) or remaining <= 0.0:
+                        return
+                    message = bus.recv(timeout=remaining)
+                    if message is None:
+                        return
+                self._counter.received += 1
+                if message.is_error_frame:
+                    self._counter.error_frames += 1
+                    continue
+                notify(message.arbitration_id, message.data, message.timestamp)
+
+    def _close(self) -> None:
+        self.closed = True
+        if self._log_bus is not None:
+            time.sleep(0.01)  # let the monitor take the last frames
+        with contextlib.suppress(can.CanError, RuntimeError):
+            self.network.disconnect()
+        if self.nodes_sim is not None:
+            self.nodes_sim.stop()
+        if self._log_notifier is not None:
+            self._log_notifier.stop(timeout=1.0)
+            self._log_notifier = None
+        if self._logger is not None:
+            self._logger.stop()
+            self._logger = None
+        if self._log_bus is not None:
+            self._log_bus.shutdown()
+            self._log_bus = None
+
+    def __enter__(self) -> CanopenMachine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()
+
+
+def _valve_state(status_word: int) -> ValveState | None:
+    try:
+        return ValveState(status_word & 0x0F)
+    except ValueError:
+        return None
