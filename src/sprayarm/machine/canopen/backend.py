@@ -118,6 +118,7 @@ class _Node:
     at_flags: int = -1  # where the alarms are (encoder), -1: not mapped
     alarmed: bool = False  # a fault of the node's own report is recorded
     stale: bool = False  # a missing TPDO is recorded
+    booted: bool = False  # its boot-up message was seen
 
 
 class _Counter(can.Listener):
@@ -224,6 +225,7 @@ class CanopenMachine:
         self._pdo_timeouts = 0
         self._send_errors = 0
         self._reset_pending = False
+        self._reset_sync = 0  # valve states reported before this SYNC predate the last reset
         self._monitor_start_s = 0.0
         self._operational = False
         self._polling = False  # read() takes the frames from the bus itself (after start-up)
@@ -248,7 +250,7 @@ class CanopenMachine:
             for dictionary, file, node_id, kind, joint in dictionaries:
                 remote = self.network.add_node(node_id, dictionary)
                 remote.sdo.RESPONSE_TIMEOUT = float(sdo_timeout_s)
-                remote.sdo.MAX_RETRIES = 0
+                remote.sdo.MAX_RETRIES = 1  # one attempt (0 would retry for ever)
                 tx = pdo_layout(dictionary, "tx", 1, file=file)
                 rx = pdo_layout(dictionary, "rx", 1, file=file) if kind == "valve" else None
                 expected = (
@@ -436,7 +438,11 @@ class CanopenMachine:
             self._rpdos += 1
 
     def _send_sync(self) -> None:
+        """The next SYNC. A TPDO counts as the answer to the last SYNC sent before it was
+        taken from the bus, so the frames received so far are taken first."""
         with self._lock:
+            if self._polling:
+                self._await(self._sync, 0.0)
             self._sync += 1
             self._answered = 0
         self._send(0x080, b"")
@@ -446,14 +452,19 @@ class CanopenMachine:
 
     def _heartbeat_handler(self, node: _Node) -> Any:
         def on_heartbeat(can_id: int, data: bytearray, timestamp: float) -> None:
+            state = data[0] & 0x7F if data else None
             with self._lock:
+                self._heartbeats += 1
+                if state == 0:  # a boot-up message: the node starts, it is not a heartbeat
+                    node.booted = True
+                    if self._operational:
+                        self._record(node.node_id, node.label, "nmt_state", "the node booted again")
+                    return
                 node.heartbeat_s = time.monotonic()
-                state = data[0] & 0x7F if data else None
                 if self._operational and state != NMT_OPERATIONAL and node.heartbeat_state == NMT_OPERATIONAL:
                     detail = f"the node left OPERATIONAL (state {state})"
                     self._record(node.node_id, node.label, "nmt_state", detail)
                 node.heartbeat_state = state
-                self._heartbeats += 1
                 self._lock.notify_all()
 
         return on_heartbeat
@@ -519,7 +530,7 @@ class CanopenMachine:
                 else:
                     q[node.joint] = np.nan
             for node in self.valves:
-                if node.sync == self._sync and node.values is not None:
+                if node.sync == self._sync and node.values is not None and self._sync >= self._reset_sync:
                     state = _valve_state(int(node.values[node.at_value]))
                     if state is not None and state.is_fault and not node.alarmed:
                         node.alarmed = True
@@ -588,6 +599,7 @@ class CanopenMachine:
                 node.alarmed = False
             self.fault = None
             self._reset_pending = True
+            self._reset_sync = self._sync + 1  # the SYNC after the reset's RPDOs: the first answer to it
             return True
 
     def figures(self) -> BusFigures:

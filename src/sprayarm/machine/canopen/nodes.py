@@ -125,6 +125,7 @@ class _Valve:
         self.last_rpdo_s: float | None = None  # node clock of the last RPDO
         self.deadline_s = rx.event_timer_ms / 1000.0
         self.syncs = 0
+        self.deaf = False  # drops its RPDOs (fault injection)
         self.every = _every(tx)
         self.values = [0] * len(tx.objects)
         self.at_status = tx.objects.index((0x6041, 0))
@@ -199,6 +200,7 @@ class SimulatedNodes:
         self.sync_count = 0
         self.send_errors = 0
         self._operational: set[int] = set()  # node ids in NMT OPERATIONAL
+        self._muted: set[int] = set()
         self.true_q: list[FloatArray] = []  # the plant's joints at every SYNC, before sampling
         self.record_truth = False
         self._lock = threading.Lock()
@@ -316,6 +318,18 @@ class SimulatedNodes:
         with self._lock:
             self._heartbeat_off.add(node_id)
 
+    def mute(self, node_id: int) -> None:
+        """Node `node_id` falls silent (a broken cable or a crash): no heartbeat, no PDO."""
+        with self._lock:
+            self._heartbeat_off.add(node_id)
+            self._muted.add(node_id)
+
+    def drop_rpdos(self, joint: int) -> None:
+        """The valve of `joint` no longer receives its RPDOs (the controller stops sending
+        to it, seen from the valve)."""
+        with self._lock:
+            self.valves[joint].deaf = True
+
     def valve_fault(self, joint: int, code: int = profiles.EMCY_DEVICE_HARDWARE) -> None:
         """The valve of `joint` detects a device fault (EMCY `code`); it stays pending
         until `clear_valve_fault`."""
@@ -427,7 +441,7 @@ class SimulatedNodes:
         size = valve.rx_struct.size
 
         def on_rpdo(can_id: int, data: bytearray, timestamp: float) -> None:
-            if valve.node_id not in self._operational or len(data) != size:
+            if valve.node_id not in self._operational or len(data) != size or valve.deaf:
                 return
             values = unpack(bytes(data))
             received = (int(values[control_at]), int(values[setpoint_at]))
@@ -449,7 +463,7 @@ class SimulatedNodes:
         if self.record_truth:
             self.true_q.append(self.plant.q.copy())
         plant_read(self.plant, self.params, self._rng.standard_normal(self.n), self._q_meas)
-        operational = self._operational
+        operational = self._operational - self._muted
         qdot = self.plant.qdot.tolist()
         for encoder in self.encoders:
             encoder.syncs += 1

@@ -19,9 +19,11 @@ Outside the fault states the state follows the control word: MHD = 111 ACTIVE, x
 xx1 DISABLED, else INIT. A fault (an RPDO deadline missed, a device fault) goes through
 FAULT_REACTION to FAULT_HOLD (to FAULT_DISABLED from DISABLED or INIT). In a fault state
 the control word can lower the state but never raise it; the fault is left only on a
-rising edge of R with no fault pending, to HOLD (DISABLED, INIT). sprayarm adds one rule
+rising edge of R with no fault pending; the state then follows the control word again
+(at most HOLD, see below). sprayarm adds one rule
 for the machine's safety: after a fault reset the valve enters ACTIVE only after the
-control word has dropped M and set it again, so that a reset alone never opens a valve.
+control word has stopped asking for ACTIVE (MHD = 111) and asked again, so that a reset
+alone never opens a valve.
 """
 
 from __future__ import annotations
@@ -86,11 +88,6 @@ _FAULT_OF = {
     ValveState.DISABLED: ValveState.FAULT_DISABLED,
     ValveState.HOLD: ValveState.FAULT_HOLD,
 }
-_RESET_TO = {
-    ValveState.FAULT_INIT: ValveState.INIT,
-    ValveState.FAULT_DISABLED: ValveState.DISABLED,
-    ValveState.FAULT_HOLD: ValveState.HOLD,
-}
 _LEVEL = (ValveState.INIT, ValveState.DISABLED, ValveState.HOLD, ValveState.ACTIVE)
 
 
@@ -114,7 +111,7 @@ class ValveStateMachine:
         self.state = ValveState.INIT
         self.pending: set[int] = set()  # EMCY codes of faults whose cause is still there
         self._reset_bit = False
-        self._needs_rearm = False  # after a fault reset: M must drop before ACTIVE
+        self._needs_rearm = False  # after a fault reset: ACTIVE must be asked for anew
         self._before_fault = ValveState.INIT
 
     @property
