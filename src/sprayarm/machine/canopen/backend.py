@@ -683,11 +683,11 @@ class CanopenMachine:
         if self.nodes_sim is not None:
             self.nodes_sim.stop()
         if self._log_notifier is not None:
-            self._log_notifier.stop(timeout=1.0)
+            self._log_notifier.stop(timeout=1.0)  # stops the logger too
             self._log_notifier = None
-        if self._logger is not None:
+        elif self._logger is not None:
             self._logger.stop()
-            self._logger = None
+        self._logger = None
         if self._log_bus is not None:
             self._log_bus.shutdown()
             self._log_bus = None
