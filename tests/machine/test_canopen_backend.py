@@ -306,11 +306,13 @@ def test_a_node_that_falls_silent_reads_nan(make_machine: Callable[..., CanopenM
     assert nodes is not None
     tick(machine, 0.2, 10)
     nodes.mute(0x25)  # encoder of telescope_2
-    machine.write(np.zeros(8))
-    q = machine.read()
-    assert np.isnan(q[5]) and np.isfinite(np.delete(q, 5)).all()
-    assert machine.fault == "pdo_timeout" and machine.faults[0].node == "encoder telescope_2"
-    assert machine.figures().pdo_timeouts >= 1
+    for missed in (1, 2, 3):
+        machine.write(np.zeros(8))
+        q = machine.read()
+        assert np.isnan(q[5]) and np.isfinite(np.delete(q, 5)).all()  # never a stale value
+        assert machine.figures().pdo_timeouts == missed
+        assert machine.fault == (None if missed < 3 else "pdo_timeout")  # the third miss in a row
+    assert machine.faults[0].node == "encoder telescope_2" and "3 SYNCs in a row" in machine.faults[0].detail
 
 
 def test_an_encoder_alarm_is_a_fault(make_machine: Callable[..., CanopenMachine]) -> None:

@@ -24,8 +24,9 @@ period later than with `sim`: the bus adds exactly one period of delay.
 
 Faults are results, not exceptions: a lost heartbeat (or a first one that never came), an
 EMCY, a valve reporting a fault state, a missing TPDO (the joint reads NaN: never a stale
-value), an encoder alarm, a send error are recorded in `faults` (BusFault); the first one
-latches `fault`, from then on every valve is commanded HOLD (spool centred) until an
+value), an encoder alarm, a send error are recorded in `faults` (BusFault); a TPDO missing for
+one or two SYNCs reads NaN but is only counted, the third in a row is a fault. The first
+fault latches `fault`, from then on every valve is commanded HOLD (spool centred) until an
 operator's `reset_faults()`. `figures()` gives the bus counts (BusFigures). `shutdown()`
 commands every valve HOLD, then DISABLED, stops the nodes and closes the bus; idempotent.
 """
@@ -117,7 +118,7 @@ class _Node:
     at_value: int = 0  # where the position (encoder) or status word (valve) is in the TPDO
     at_flags: int = -1  # where the alarms are (encoder), -1: not mapped
     alarmed: bool = False  # a fault of the node's own report is recorded
-    stale: bool = False  # a missing TPDO is recorded
+    missed: int = 0  # SYNCs in a row without its TPDO
     booted: bool = False  # its boot-up message was seen
 
 
@@ -141,7 +142,10 @@ class CanopenMachine:
     records every frame, its format by its extension (.asc, .blf, .log, .csv, .trc).
     heartbeat_s: the nodes' producer time; heartbeat_timeout_s: the consumer's (default 3x);
     rpdo_deadline_s: the valves' RPDO deadline (default 10 periods, at least 20 ms);
-    pdo_timeout_s: how long read() waits for the TPDOs of the last SYNC (default dt)."""
+    pdo_timeout_s: how long read() waits for the TPDOs of the last SYNC (default dt); a
+    joint whose TPDO is missing reads NaN, and pdo_misses_allowed + 1 misses in a row of a
+    node are a fault (default: the third).
+    nodes_priority: SCHED_FIFO priority of the simulated nodes' thread (None: default)."""
 
     name = "canopen"
 
@@ -164,8 +168,10 @@ class CanopenMachine:
         heartbeat_timeout_s: float | None = None,
         rpdo_deadline_s: float | None = None,
         pdo_timeout_s: float | None = None,
+        pdo_misses_allowed: int = 2,
         sdo_timeout_s: float = 0.2,
         startup_timeout_s: float = 1.0,
+        nodes_priority: int | None = None,
     ) -> None:
         self.n = hydraulics.n_joints
         self.hydraulics = hydraulics
@@ -186,6 +192,15 @@ class CanopenMachine:
         self.heartbeat_timeout_s = float(heartbeat_timeout_s or 3.0 * heartbeat_s)
         self.rpdo_deadline_s = float(rpdo_deadline_s or max(10 * self.dt, 0.02))
         self.pdo_timeout_s = float(pdo_timeout_s if pdo_timeout_s is not None else self.dt)
+        if (
+            isinstance(pdo_misses_allowed, bool)
+            or not isinstance(pdo_misses_allowed, int)
+            or pdo_misses_allowed < 0
+        ):
+            raise InputError(
+                f"pdo_misses_allowed: {pdo_misses_allowed!r} is not valid; expected an integer >= 0"
+            )
+        self.pdo_misses_allowed = pdo_misses_allowed
         if not 0.001 <= self.rpdo_deadline_s <= 65.0:
             raise InputError(f"rpdo_deadline_s: {rpdo_deadline_s!r} is not valid; expected 0.001 to 65 s")
         if channel is None:
@@ -280,6 +295,7 @@ class CanopenMachine:
                 self.nodes_sim = SimulatedNodes(
                     hydraulics, q_start, dt=self.dt, substeps=substeps, seed=seed, interface=interface,
                     channel=self.channel, valve_eds=valve_file, encoder_eds=encoder_file, faults=node_faults,
+                    realtime_priority=nodes_priority,
                 )  # fmt: skip
                 self.nodes_sim.start()
             self._start_up(float(startup_timeout_s))
@@ -537,12 +553,13 @@ class CanopenMachine:
                         self._record(node.node_id, node.label, "valve_fault", f"state {state.name}")
             for node in self.nodes:
                 if node.sync == self._sync or self.closed:
-                    node.stale = False
+                    node.missed = 0
                     continue
                 self._pdo_timeouts += 1
-                if not node.stale:
-                    node.stale = True
-                    self._record(node.node_id, node.label, "pdo_timeout", f"no TPDO1 for SYNC {self._sync}")
+                node.missed += 1
+                if node.missed == self.pdo_misses_allowed + 1:
+                    detail = f"no TPDO1 for {node.missed} SYNCs in a row (up to SYNC {self._sync})"
+                    self._record(node.node_id, node.label, "pdo_timeout", detail)
             self._check_heartbeats(time.monotonic())
             return q.copy()
 

@@ -27,6 +27,10 @@ from sprayarm.runtime.pacing import Pacer, PacingFigures
 FloatArray = NDArray[np.float64]
 #: the interpreter's switch interval during the loop [s] (the bus threads hand it back soon)
 SWITCH_INTERVAL_S = 1e-4
+#: the loop's SCHED_FIFO priority, and the simulated nodes' just below it: on a busy machine
+#: the nodes must answer within the period as hardware would (docs/machine.md)
+LOOP_PRIORITY = 50
+NODES_PRIORITY = 49
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,7 @@ def paced_run(
     *,
     period_s: float,
     ticks: int,
-    realtime_priority: int | None = 50,
+    realtime_priority: int | None = LOOP_PRIORITY,
     switch_interval_s: float = SWITCH_INTERVAL_S,
 ) -> LoopFigures:
     """Read and write `machine` once per period for `ticks` ticks on the wall clock; the
@@ -121,8 +125,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     for name in args.machine or ["sim", "canopen"]:
         options: dict[str, Any] = {"dt": period_s, "seed": 0}
-        if name == "canopen" and args.can_log:
-            options["can_log"] = args.can_log
+        if name == "canopen":
+            options["nodes_priority"] = NODES_PRIORITY
+            if args.can_log:
+                options["can_log"] = args.can_log
         machine = backend(name)(hydraulics, q0, **options)
         try:
             print(_row(paced_run(machine, period_s=period_s, ticks=ticks)), flush=True)

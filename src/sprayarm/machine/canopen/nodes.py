@@ -28,6 +28,7 @@ nodes that never send their first heartbeat, a wrong device type) and methods at
 from __future__ import annotations
 
 import math
+import os
 import struct
 import threading
 import time
@@ -168,7 +169,9 @@ class SimulatedNodes:
 
     hydraulics, q0 (n,), dt [s], substeps, seed: as `SimulatedMachine` (the plant starts
     at rest at q0, one period of dt per SYNC). Call `start()` to boot the nodes (boot-up
-    messages, then heartbeats) and `stop()` to end; a context manager does both."""
+    messages, then heartbeats) and `stop()` to end; a context manager does both.
+    realtime_priority: run the nodes' thread SCHED_FIFO at this priority (1-99) when the
+    system allows it (`realtime_policy` says what it got); None: the default scheduling."""
 
     def __init__(
         self,
@@ -183,8 +186,15 @@ class SimulatedNodes:
         valve_eds: str | Path | None = None,
         encoder_eds: str | Path | None = None,
         faults: NodeFaults | None = None,
+        realtime_priority: int | None = None,
     ) -> None:
         self.n = hydraulics.n_joints
+        if realtime_priority is not None and not (
+            isinstance(realtime_priority, int) and 1 <= realtime_priority <= 99
+        ):
+            raise InputError(f"realtime_priority: {realtime_priority!r}; valid: None or an integer 1-99")
+        self.realtime_priority = realtime_priority
+        self.realtime_policy = "default"
         q_start = np.array(q0, dtype=np.float64).reshape(-1)
         if q_start.shape != (self.n,) or not np.isfinite(q_start).all():
             raise InputError(f"q0: {np.asarray(q0).tolist()!r} is not valid; expected {self.n} finite values")
@@ -371,6 +381,12 @@ class SimulatedNodes:
     # -- the bus --------------------------------------------------------------------------
 
     def _serve(self) -> None:
+        if self.realtime_priority is not None:
+            try:  # the nodes stand for hardware: let them answer as promptly as the loop runs
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
+                self.realtime_policy = f"SCHED_FIFO {self.realtime_priority}"
+            except (OSError, AttributeError) as err:
+                self.realtime_policy = f"default ({err})"
         next_timer = 0.0
         while not self._stop.is_set():
             try:
