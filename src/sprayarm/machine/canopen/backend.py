@@ -54,7 +54,7 @@ from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.bus import open_bus
+from sprayarm.machine.canopen.bus import BusRecorder, open_bus
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.nodes import (
     NMT_OPERATIONAL,
@@ -145,7 +145,8 @@ class CanopenMachine:
     pdo_timeout_s: how long read() waits for the TPDOs of the last SYNC (default dt); a
     joint whose TPDO is missing reads NaN, and pdo_misses_allowed + 1 misses in a row of a
     node are a fault (default: the third).
-    nodes_priority: SCHED_FIFO priority of the simulated nodes' thread (None: default)."""
+    nodes_priority: SCHED_FIFO priority of the simulated nodes' thread, and one less for the
+    bus recorder's (None: the default scheduling)."""
 
     name = "canopen"
 
@@ -249,16 +250,14 @@ class CanopenMachine:
         self._q = np.full(self.n, np.nan)
         self.emergencies: list[profiles.Emergency] = []
         self.nodes_sim: SimulatedNodes | None = None
-        self._log_bus: can.BusABC | None = None
-        self._log_notifier: can.Notifier | None = None
-        self._logger: can.Listener | None = None
+        self.recorder: BusRecorder | None = None
         self.network = canopen.Network()
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
         self.network.NOTIFIER_CYCLE = 0.02  # the start-up notifier stops within this
         self.network.listeners.append(self._counter)  # type: ignore[arg-type]  # any can.Listener
         try:
             if log_path is not None:
-                self._open_log(log_path)
+                self._open_log(log_path, None if nodes_priority is None else max(nodes_priority - 1, 1))
             self.network.bus = open_bus(interface, self.channel)
             self.network.connect()
             self.nodes: list[_Node] = []
@@ -305,15 +304,9 @@ class CanopenMachine:
 
     # -- start-up -------------------------------------------------------------------------
 
-    def _open_log(self, path: Path) -> None:
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._logger = can.Logger(str(path))
-        except (OSError, ValueError) as err:
-            raise InputError(f"can_log: {str(path)!r}: cannot write it: {err}") from err
+    def _open_log(self, path: Path, priority: int | None) -> None:
         # a passive handle on the same channel sees every frame of every node and of the master
-        self._log_bus = open_bus(self.interface, self.channel)
-        self._log_notifier = can.Notifier(self._log_bus, [self._logger], timeout=0.1)
+        self.recorder = BusRecorder(path, self.interface, self.channel, priority=priority)
 
     def _sdo(self, node: _Node, index: int, subindex: int, name: str) -> int:
         try:
@@ -693,21 +686,12 @@ class CanopenMachine:
 
     def _close(self) -> None:
         self.closed = True
-        if self._log_bus is not None:
-            time.sleep(0.01)  # let the monitor take the last frames
         with contextlib.suppress(can.CanError, RuntimeError):
             self.network.disconnect()
         if self.nodes_sim is not None:
             self.nodes_sim.stop()
-        if self._log_notifier is not None:
-            self._log_notifier.stop(timeout=1.0)  # stops the logger too
-            self._log_notifier = None
-        elif self._logger is not None:
-            self._logger.stop()
-        self._logger = None
-        if self._log_bus is not None:
-            self._log_bus.shutdown()
-            self._log_bus = None
+        if self.recorder is not None:
+            self.recorder.stop()
 
     def __enter__(self) -> CanopenMachine:
         return self

@@ -10,8 +10,11 @@ should a future python-can lay out its virtual bus differently, the plain send i
 
 from __future__ import annotations
 
+import os
 import queue
+import threading
 import time
+from pathlib import Path
 from typing import Any
 
 import can
@@ -67,3 +70,67 @@ def open_bus(interface: str, channel: str, **options: Any) -> can.BusABC:
         return can.Bus(interface=interface, channel=channel, **options)
     except (can.CanError, ValueError, OSError, ImportError) as err:
         raise InputError(f"CAN interface {interface!r} channel {channel!r}: cannot open it: {err}") from err
+
+
+def realtime(priority: int | None) -> str:
+    """Run the calling thread SCHED_FIFO at `priority` (1-99) when the system allows it;
+    returns the policy it got ("SCHED_FIFO 49", "default", or "default (why not)")."""
+    if priority is None:
+        return "default"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError) as err:
+        return f"default ({err})"
+    return f"SCHED_FIFO {priority}"
+
+
+class BusRecorder:
+    """Records every frame on `channel` into `path` with can.Logger (the format by the
+    file's extension), from a handle of its own read by a thread of its own (SCHED_FIFO at
+    `priority` when given: a logger thread preempted while it holds the interpreter would
+    hold up the loop). `stop()` writes the rest and closes the file (idempotent)."""
+
+    def __init__(self, path: Path, interface: str, channel: str, *, priority: int | None = None) -> None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._logger = can.Logger(str(path))
+        except (OSError, ValueError) as err:
+            raise InputError(f"can_log: {str(path)!r}: cannot write it: {err}") from err
+        try:
+            self._bus = open_bus(interface, channel)
+        except InputError:
+            self._logger.stop()
+            raise
+        self.path = path
+        self.frames = 0
+        self._priority = priority
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = threading.Thread(
+            target=self._record, name="canopen-log", daemon=True
+        )
+        self._thread.start()
+
+    def _record(self) -> None:
+        realtime(self._priority)
+        bus, logger = self._bus, self._logger
+        while True:
+            try:
+                message = bus.recv(timeout=0.05)
+            except can.CanError:
+                continue
+            if message is None:
+                if self._stop.is_set():
+                    return
+                continue
+            logger(message)
+            self.frames += 1
+
+    def stop(self) -> None:
+        """Take the frames still queued, then close the file and the handle."""
+        if self._thread is None:
+            return
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self._thread = None
+        self._logger.stop()
+        self._bus.shutdown()

@@ -28,7 +28,6 @@ nodes that never send their first heartbeat, a wrong device type) and methods at
 from __future__ import annotations
 
 import math
-import os
 import struct
 import threading
 import time
@@ -46,7 +45,7 @@ from numpy.typing import NDArray
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import HydraulicParams, pack_hydraulics
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.bus import open_bus
+from sprayarm.machine.canopen.bus import open_bus, realtime
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.profiles import ValveState, ValveStateMachine
 from sprayarm.machine.kernels import PlantParams, plant_read, plant_state, plant_write
@@ -381,12 +380,8 @@ class SimulatedNodes:
     # -- the bus --------------------------------------------------------------------------
 
     def _serve(self) -> None:
-        if self.realtime_priority is not None:
-            try:  # the nodes stand for hardware: let them answer as promptly as the loop runs
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.realtime_priority))
-                self.realtime_policy = f"SCHED_FIFO {self.realtime_priority}"
-            except (OSError, AttributeError) as err:
-                self.realtime_policy = f"default ({err})"
+        # the nodes stand for hardware: with a priority they answer as promptly as the loop runs
+        self.realtime_policy = realtime(self.realtime_priority)
         next_timer = 0.0
         while not self._stop.is_set():
             try:
