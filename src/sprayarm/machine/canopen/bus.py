@@ -24,9 +24,14 @@ from sprayarm.errors import InputError
 
 
 class LightVirtualBus(VirtualBus):
-    """python-can's VirtualBus with a send that copies frames without deepcopy."""
+    """python-can's VirtualBus with a send that copies frames without deepcopy.
+    `fail_sends` (fault injection): every send raises CanOperationError, as a bus-off."""
+
+    fail_sends = False
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.fail_sends:
+            raise can.CanOperationError("bus off (injected)")
         channel = getattr(self, "channel", None)
         own = getattr(self, "queue", None)
         if not isinstance(channel, list) or own is None or not hasattr(self, "channel_id"):
