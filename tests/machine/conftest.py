@@ -26,7 +26,7 @@ def q0(hydraulics: HydraulicParams) -> np.ndarray:
 
 
 #: generous waits: the 2-core machine runs other work beside the tests
-_PATIENT = {"pdo_timeout_s": 2.0, "rpdo_deadline_s": 5.0, "startup_timeout_s": 3.0}
+_PATIENT = {"pdo_timeout_s": 2.0, "rpdo_deadline_s": 5.0, "startup_timeout_s": 3.0, "sdo_timeout_s": 1.0}
 
 
 @pytest.fixture

@@ -20,7 +20,7 @@ from sprayarm.machine.canopen import CanopenMachine, NodeFaults, ValveState, pro
 from sprayarm.machine.simulated import SimulatedMachine
 
 #: generous waits: the 2-core machine runs other work beside the tests
-PATIENT = {"pdo_timeout_s": 2.0, "rpdo_deadline_s": 5.0, "startup_timeout_s": 3.0}
+PATIENT = {"pdo_timeout_s": 2.0, "rpdo_deadline_s": 5.0, "startup_timeout_s": 3.0, "sdo_timeout_s": 1.0}
 TICKS = 300
 DT = 0.002
 
@@ -166,7 +166,7 @@ def test_a_silent_node_is_refused(make_machine: Callable[..., CanopenMachine]) -
         r"node 0x23 \(encoder knuckle_lift\) does not answer: "
         r"SDO upload of object 0x1000 sub 0 \(device type\)",
         node_faults=NodeFaults(silent=frozenset({0x23})),
-        sdo_timeout_s=0.1,
+        sdo_timeout_s=0.5,
     )
 
 

@@ -122,6 +122,16 @@ class _Node:
     booted: bool = False  # its boot-up message was seen
 
 
+class _Network(canopen.Network):
+    """canopen's Network, counting the frames it sends (SDO, NMT, SYNC, EMCY)."""
+
+    sent = 0
+
+    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
+        super().send_message(can_id, data, remote)
+        self.sent += 1
+
+
 class _Counter(can.Listener):
     def __init__(self) -> None:
         self.received = 0
@@ -170,7 +180,7 @@ class CanopenMachine:
         rpdo_deadline_s: float | None = None,
         pdo_timeout_s: float | None = None,
         pdo_misses_allowed: int = 2,
-        sdo_timeout_s: float = 0.2,
+        sdo_timeout_s: float = 0.5,
         startup_timeout_s: float = 1.0,
         nodes_priority: int | None = None,
     ) -> None:
@@ -251,7 +261,7 @@ class CanopenMachine:
         self.emergencies: list[profiles.Emergency] = []
         self.nodes_sim: SimulatedNodes | None = None
         self.recorder: BusRecorder | None = None
-        self.network = canopen.Network()
+        self.network = _Network()
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
         self.network.NOTIFIER_CYCLE = 0.02  # the start-up notifier stops within this
         self.network.listeners.append(self._counter)  # type: ignore[arg-type]  # any can.Listener
@@ -422,7 +432,6 @@ class CanopenMachine:
             self._send_errors += 1
             self._record(0, "bus", "bus_error", f"sending 0x{cob_id:03X} failed: {err}")
             return False
-        self._sent += 1
         return True
 
     def _send_rpdos(self, command: FloatArray, control_word: int) -> None:
@@ -616,7 +625,7 @@ class CanopenMachine:
         """The counts since start."""
         with self._lock:
             return BusFigures(
-                frames_sent=self._sent,
+                frames_sent=self._sent + self.network.sent,
                 frames_received=self._counter.received,
                 syncs=self._sync,
                 rpdos_sent=self._rpdos,

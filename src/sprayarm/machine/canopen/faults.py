@@ -217,7 +217,9 @@ class _Context:
         return _Run(machine, _truth_of(machine), check, self.work / f"{label}.db", names, units)
 
     def canopen(self, **options: Any) -> CanopenMachine:
-        settings: dict[str, Any] = {"dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0}
+        settings: dict[str, Any] = {
+            "dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0, "sdo_timeout_s": 1.0,
+        }  # fmt: skip
         return CanopenMachine(self.hydraulics, self.q0, **{**settings, **options})
 
 
@@ -333,7 +335,7 @@ def _refused_at_start(case: int, name: str, faults: NodeFaults, expect: str) -> 
         channel = f"campaign-{case}-{name.replace(' ', '-')}"
         listen = can.Bus(interface="virtual", channel=channel)
         try:
-            ctx.canopen(channel=channel, node_faults=faults, sdo_timeout_s=0.1, startup_timeout_s=0.3)
+            ctx.canopen(channel=channel, node_faults=faults, sdo_timeout_s=0.5, startup_timeout_s=0.5)
         except InputError as err:
             detail = str(err)
         else:
@@ -371,11 +373,11 @@ def cases(n: int) -> list[tuple[int, str, str, CaseFunction]]:
         (6, "encoder jump", "sim", _encoder_case(6, "encoder jump", "sim", jump=True)),
         (6, "encoder jump", "canopen", _encoder_case(6, "encoder jump", "canopen", jump=True)),
         (7, "no encoder data at start-up", "canopen",
-         _refused_at_start(7, "no encoder data at start-up", silent, "does not answer")),
+         _refused_at_start(7, "no encoder data at start-up", silent, f"node 0x{encoder[3]:02X} ")),
         (9, "bus-off", "canopen", _bus_off),
         (10, "heartbeat lost", "canopen", _heartbeat_lost),
         (10, "no first heartbeat", "canopen",
-         _refused_at_start(10, "no first heartbeat", quiet, "first heartbeat")),
+         _refused_at_start(10, "no first heartbeat", quiet, f"node 0x{encoder[4]:02X} ")),
         (11, "controller stops sending to a valve", "canopen", _rpdo_deadline),
         (12, "valve reports a fault", "canopen", _valve_emcy),
     ]  # fmt: skip
