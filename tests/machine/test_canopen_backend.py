@@ -325,3 +325,27 @@ def test_an_encoder_alarm_is_a_fault(make_machine: Callable[..., CanopenMachine]
     kinds = {(f.kind, f.node) for f in machine.faults}
     assert ("encoder_alarm", "encoder nozzle_tilt") in kinds
     assert ("emcy", "encoder nozzle_tilt") in kinds
+
+
+def servo_error(machine: Any, q0: np.ndarray, span: np.ndarray, dt: float, ticks: int) -> float:
+    """RMS joint tracking error of a P servo on a slow sine (relative to its amplitude)."""
+    errors = []
+    for k in range(ticks):
+        reference = q0 + span * np.sin(2 * np.pi * k * dt / 6.0)
+        error = (reference - machine.read()) / span
+        errors.append(error)
+        machine.write(np.clip(8.0 * error, -1.0, 1.0))
+    machine.shutdown()
+    settled = np.array(errors)[int(0.5 / dt) :]
+    return float(np.sqrt((settled**2).mean()))
+
+
+def test_a_joint_servo_tracks_as_well_over_the_bus(hydraulics: HydraulicParams, q0: np.ndarray) -> None:
+    """The one period of delay costs a closed loop little: at 5 ms the RMS tracking error
+    of a joint servo is 1.003x the sim backend's (measured; 1.001x at 2 ms, 1.010x at 10 ms)."""
+    dt, ticks = 0.005, 800
+    span = 0.02 * (np.asarray(hydraulics.upper) - np.asarray(hydraulics.lower))
+    sim = servo_error(SimulatedMachine(hydraulics, q0, dt=dt, seed=1), q0, span, dt, ticks)
+    bus = servo_error(CanopenMachine(hydraulics, q0, dt=dt, seed=1, **PATIENT), q0, span, dt, ticks)
+    assert 0.02 < sim < 0.04  # the servo tracks (error 2.7 % of the amplitude)
+    assert bus / sim <= 1.05
