@@ -12,9 +12,9 @@ import pytest
 
 import sprayarm
 from sprayarm.hydraulics import HydraulicParams
-from sprayarm.machine.canopen import faults
-from sprayarm.machine.canopen.faults import DT, MOVE, EncoderCheck, FaultRecord
 from sprayarm.machine.simulated import SimulatedMachine
+from sprayarm.sim import faults
+from sprayarm.sim.faults import DT, MOVE, EncoderCheck, FaultRecord
 
 KEYS = {
     "case",

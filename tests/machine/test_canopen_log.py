@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from sprayarm.machine.canopen import CanopenMachine
-from sprayarm.machine.canopen.loop import paced_run, sinusoid_commands
+from sprayarm.sim.bus_loop import paced_run, sinusoid_commands
 
 PERIOD_S = 0.005
 TICKS = 120

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sprayarm.errors import InputError
-from sprayarm.machine.canopen import CanopenMachine, loop
+from sprayarm.machine.canopen import CanopenMachine
+from sprayarm.sim import bus_loop as loop
 
 
 def test_the_command_line_prints_a_row_per_backend(capsys: pytest.CaptureFixture[str]) -> None:

@@ -5,7 +5,7 @@ The commands are slow sinusoids of every valve (amplitude 0.4, periods 2 to 6 s)
 operator's motion would give; the loop measures the machine and the bus, not a
 controller. Run it from the command line:
 
-    python -m sprayarm.machine.canopen.loop --rate 500 --seconds 20 [--machine sim]
+    python -m sprayarm.sim.bus_loop --rate 500 --seconds 20 [--machine sim]
 
 It prints one table row per backend; `paced_run` returns the figures.
 """
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     from sprayarm.machine import backend
     from sprayarm.robot import load_robot
 
-    parser = argparse.ArgumentParser(prog="python -m sprayarm.machine.canopen.loop", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sprayarm.sim.bus_loop", description=__doc__)
     parser.add_argument("--rate", type=float, default=500.0, help="loop rate [Hz], 100 to 500 (default 500)")
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each run [s] (default 10)")
     parser.add_argument("--machine", action="append", choices=("sim", "canopen"), help="backend (repeatable)")
