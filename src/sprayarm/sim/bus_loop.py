@@ -36,7 +36,8 @@ NODES_PRIORITY = 49
 @dataclass(frozen=True)
 class LoopFigures:
     """A paced run of a machine: the pacing figures, the bus counts (None for `sim`),
-    the ticks whose read() gave a NaN joint, and the backend's first fault."""
+    the ticks whose read() gave a NaN joint, and the backend's first fault (kind, node,
+    detail)."""
 
     machine: str
     pacing: PacingFigures
@@ -80,7 +81,9 @@ def paced_run(
     finally:
         sys.setswitchinterval(switch)
     bus = machine.figures() if hasattr(machine, "figures") else None
-    return LoopFigures(machine.name, figures, bus, nan_reads, getattr(machine, "fault", None))
+    faults = getattr(machine, "faults", [])
+    first = f"{faults[0].kind} ({faults[0].node}: {faults[0].detail})" if faults else None
+    return LoopFigures(machine.name, figures, bus, nan_reads, first)
 
 
 def _row(result: LoopFigures) -> str:

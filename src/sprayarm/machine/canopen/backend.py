@@ -151,7 +151,7 @@ class CanopenMachine:
     channel: python-can's names (a fresh virtual channel by default). can_log: a file that
     records every frame, its format by its extension (.asc, .blf, .log, .csv, .trc).
     heartbeat_s: the nodes' producer time; heartbeat_timeout_s: the consumer's (default 3x);
-    rpdo_deadline_s: the valves' RPDO deadline (default 10 periods, at least 20 ms);
+    rpdo_deadline_s: the valves' RPDO deadline (default 10 periods, at least 50 ms);
     pdo_timeout_s: how long read() waits for the TPDOs of the last SYNC (default dt); a
     joint whose TPDO is missing reads NaN, and pdo_misses_allowed + 1 misses in a row of a
     node are a fault (default: the third).
@@ -201,7 +201,7 @@ class CanopenMachine:
         self.dt = float(dt)
         self.heartbeat_s = float(heartbeat_s)
         self.heartbeat_timeout_s = float(heartbeat_timeout_s or 3.0 * heartbeat_s)
-        self.rpdo_deadline_s = float(rpdo_deadline_s or max(10 * self.dt, 0.02))
+        self.rpdo_deadline_s = float(rpdo_deadline_s or max(10 * self.dt, 0.05))
         self.pdo_timeout_s = float(pdo_timeout_s if pdo_timeout_s is not None else self.dt)
         if (
             isinstance(pdo_misses_allowed, bool)
