@@ -10,8 +10,9 @@
    encoders' resolution (0x6001 or 0x6005) against the description's, the valves' RPDO
    deadline (0x1400 sub 5) and every node's heartbeat time (0x1017) written;
 4. the first heartbeat of every node is awaited (heartbeat consumer, receiver's clock);
-5. NMT OPERATIONAL, the valves told HOLD (RPDO) and the first SYNC sent: every encoder
-   must answer with its position (TPDO1) before the machine is handed out.
+5. NMT OPERATIONAL and the first SYNC: every node must answer with its TPDO1 (the
+   encoders with their position) before the machine is handed out. The valves stay in
+   INIT (centred) until the first write.
 
 A silent node, a wrong device type, a node that never sends its first heartbeat or its
 first position raise InputError naming the node and the object, and the bus is closed.
