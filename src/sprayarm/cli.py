@@ -79,6 +79,17 @@ def _parser() -> argparse.ArgumentParser:
         " spacemouse needs pip install 'sprayarm[devices]')",
     )
     demo.add_argument("--site", type=Path, help="a site file of host parameters (docs/parameters.md)")
+    demo.add_argument(
+        "--machine",
+        default="sim",
+        help="the machine backend (with --headless): sim (default) or canopen (the virtual CAN bus)",
+    )
+    demo.add_argument("--can-log", type=Path, help="record the bus traffic (.asc, .blf, .log; canopen)")
+    demo.add_argument(
+        "--rate",
+        type=float,
+        help="[Hz] the control rate (with --headless; default 1000 with sim, 500 with canopen)",
+    )
     replay = command(
         "replay",
         "replay a recorded session through the controller and compare it with its telemetry",
@@ -316,7 +327,13 @@ def _headless(args: argparse.Namespace) -> int:
             from sprayarm.io.devices import open_device
 
             device = open_device(args.device)
-        summary = run_headless(args.duration, args.out, script=script, site_file=args.site, device=device)
+        rate = args.rate if args.rate is not None else (1000.0 if args.machine == "sim" else 500.0)
+        if not (math.isfinite(rate) and 10.0 <= rate <= 10_000.0):
+            raise InputError(f"--rate: {rate!r} Hz is not valid; expected 10 to 10000 Hz")
+        summary = run_headless(
+            args.duration, args.out, script=script, site_file=args.site, device=device, machine=args.machine,
+            can_log=args.can_log, period_s=1.0 / rate,
+        )  # fmt: skip
     except SprayarmError as err:
         _warmup.finish()
         print(f"sprayarm demo --headless: {err}", file=sys.stderr)

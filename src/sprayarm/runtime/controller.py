@@ -276,7 +276,11 @@ class LiveController:
     from (default: the nozzle's at q0), a path (PathTable with its concrete pump per row)
     and constraint_motion of the null-space resolver. patience_s: how long the supervisor
     lets a failed solve or a blocked path pass [s] (default: settle_s in a batch run,
-    PATIENCE_S live)."""
+    PATIENCE_S live). machine: a machine backend on a bus (machine.Machine: read(),
+    write(), shutdown(); e.g. machine.canopen) instead of the simulated plant in the
+    compiled tick: one tick per call, its encoders read before the tick and the valve
+    commands written after it, a joint it cannot read (NaN) holds the arm, and its faults
+    are the supervisor's."""
 
     def __init__(
         self,
@@ -305,6 +309,7 @@ class LiveController:
         constraint_motion: str | None = None,
         unit_config: UnitConfig | None = None,
         patience_s: float | None = None,
+        machine: Any = None,
     ) -> None:
         if not (isinstance(period_s, int | float) and math.isfinite(period_s) and 1e-4 <= period_s <= 0.1):
             raise InputError(f"period_s: {period_s!r} is not valid; expected 0.0001 to 0.1 s")
@@ -336,8 +341,16 @@ class LiveController:
                 )
                 raise InputError(f"start: {np.round(x0, 3).tolist()} is not reachable: {reason}")
             q0 = np.asarray(found.q)
+        self.machine = machine
+        if machine is not None:
+            q0 = machine.read()
+            if not np.isfinite(q0).all():
+                raise InputError(
+                    f"machine {machine.name!r}: the encoders give no start position: {q0.tolist()}"
+                )
         q_start = _validate.vector("q0", q0, n)
         self.q3 = float(q3)
+        self.q_start = q_start.copy()  # the joints at the start [rad, m]
         self.controller = self._compiled_params(self.parameters)
         self.state = ControllerState(q_start.copy(), np.zeros(n))
         self.work = controller_work(n)
@@ -397,6 +410,8 @@ class LiveController:
         self._listeners: list[Callable[[ControllerEvent], None]] = []
         self._concrete = False
         self._lost = 0
+        self._machine_faults = 0  # the machine's fault records taken
+        self._unread = 0  # ticks in a row without every encoder
         self._call_key: tuple[int, ...] = ()
         self._entry: Any = None
         self._take_unit_events(self.output)
@@ -545,6 +560,10 @@ class LiveController:
             "reset": lambda: unit.reset(now),
         }
         reply = calls[action]()
+        if action == "reset" and reply.accepted and self.machine is not None:
+            reset = getattr(self.machine, "reset_faults", None)
+            if reset is not None and not reset():
+                self._emit("machine_fault", "machine", "reset refused by the machine: a cause remains")
         self._emit(
             "button", who, f"{action}: {reply.reason}", data={"action": action, "accepted": reply.accepted}
         )
@@ -697,7 +716,11 @@ class LiveController:
         output = self.unit_output()
         self._follow_mode(output)
         k = self.k
-        k_stop = min(k + (1 if output.stopping else ticks), self.steps)
+        external = self.machine is not None
+        k_stop = min(k + (1 if output.stopping or external else ticks), self.steps)
+        if external:
+            self._read_machine()
+            output = self.output
         motion = output.motion_allowed and self._mode is not Mode.OFF
         unit = loop.UnitCommand(
             float(output.velocity_scale) if motion else 0.0,
@@ -714,10 +737,12 @@ class LiveController:
         end, carried = self._call(
             self.controller, self.state, self.work, self.plant_params, self.plant, self.reference, self.live,
             unit, self.carry, k, k_stop, self.steps, self.settle_ticks, self._noise.rows(k, k_stop), logs,
-            self.logs.row0, self.end_at_path, self.patience_ticks,
+            self.logs.row0, self.end_at_path, self.patience_ticks, external,
         )  # fmt: skip
         self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
+        if external and last > k:
+            self.machine.write(logs.valve_command[self.logs.row(k)])
         row = self.logs.row(last)
         self._after(k, last, row, logs)
         if end and (self.end_at_path or last >= self.steps):
@@ -726,6 +751,44 @@ class LiveController:
         self.k = last
         self._unit_at = None
         return advanced
+
+    def _read_machine(self) -> None:
+        """The machine's encoders into the tick (a joint it cannot read keeps its last value
+        and the valves close: no motion allowed on a guess), and its faults to the unit."""
+        q = self.machine.read()
+        unread = ~np.isfinite(q)
+        if unread.any():
+            self._unread += 1
+            q = np.where(unread, self.plant.q, q)
+            if self._unread == self.patience_ticks + 1 and self.output.fault is None:
+                names = [self.robot.joint_names[i] for i in np.flatnonzero(unread)]
+                self._fault_from("machine", f"no encoder data: {', '.join(names)}")
+        else:
+            self._unread = 0
+        self.plant.q[:] = q
+        faults = list(getattr(self.machine, "faults", ()))
+        for record in faults[self._machine_faults :]:
+            if dataclasses.is_dataclass(record) and not isinstance(record, type):
+                fields = dataclasses.asdict(record)
+            else:
+                fields = record._asdict() if hasattr(record, "_asdict") else {"detail": str(record)}
+            detail = f"{fields.get('node', '')} {fields.get('kind', '')}: {fields.get('detail', '')}".strip()
+            data = {f"fault_{k}" if k in ("t_s", "kind", "detail", "who", "tick") else k: _plain(v)
+                    for k, v in fields.items()}  # fmt: skip
+            self._emit("machine_fault", "machine", detail, data=data)
+        self._machine_faults = len(faults)
+        fault = getattr(self.machine, "fault", None)
+        if fault is not None and self.output.fault is None and not self.output.estop_latched:
+            self._fault_from("machine", str(fault))
+        if unread.any() and self.output.fault is None:  # hold this tick
+            self.output = dataclasses.replace(self.output, motion_allowed=False, velocity_scale=0.0)
+
+    def _fault_from(self, who: str, reason: str) -> None:
+        now = self.now_s
+        self.fault = reason
+        self.unit.set_fault(now, reason)
+        self._emit("fault", who, reason)
+        self._take_unit_events(self._tick_unit())
 
     def _call(self, *args: Any) -> tuple[int, tuple[Any, ...]]:
         """run_loop(*args). Numba's dispatcher types every argument at each call (for these
@@ -810,6 +873,11 @@ class LiveController:
             "held_at_edge_ticks": int(counts[COUNT_HELD]),
             "losses": int(counts[COUNT_LOST]),
         }
+
+    def shutdown(self) -> None:
+        """Close every valve of the machine (idempotent); the simulated plant needs nothing."""
+        if self.machine is not None:
+            self.machine.shutdown()
 
     def time_series(self) -> loop.Logs:
         """The rows of a batch run (keep_logs): views of ticks 0 .. the last logged."""

@@ -177,7 +177,7 @@ def _concrete(reference, live_mode, unit, s, s_before):  # type: ignore[no-untyp
 @nb.njit(cache=True, error_model="numpy")
 def run_loop(  # type: ignore[no-untyped-def]
     controller, state, work, plant_params, plant, reference, live, unit, carry, k_start, k_stop, steps,
-    settle_ticks, noise, logs, row0, end_at_path, patience_ticks,
+    settle_ticks, noise, logs, row0, end_at_path, patience_ticks, external,
 ):  # fmt: skip
     """Ticks k_start .. k_stop - 1 (module docstring) from `carry`; the controller state,
     the live mode's state, the plant and the logs are updated in place. Log row k - row0
@@ -194,7 +194,10 @@ def run_loop(  # type: ignore[no-untyped-def]
     the arm has then held still for settle_ticks ticks. No motion before tick
     settle_ticks. patience_ticks: the ticks of a failed solve or a blocked path that the
     supervisor lets pass (supervise_inline). noise (>= k_stop - k_start, n): this call's
-    standard normals of the encoders."""
+    standard normals of the encoders. external: the machine is outside (a bus): the
+    caller puts its encoders into plant.q before the call (one tick per call) and writes
+    the valve commands of the tick (logs.valve_command) to it after; steps 3 and 5 are
+    then the caller's."""
     n = state.q_set.shape[0]
     q_meas = np.empty(n)
     command = np.empty(n)
@@ -272,7 +275,11 @@ def run_loop(  # type: ignore[no-untyped-def]
                 break
         s_before = s
         # 3. encoders
-        plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
+        if external:
+            for i in range(n):
+                q_meas[i] = plant.q[i]
+        else:
+            plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
         if mode == CARTESIAN:  # the measured nozzle pose: the frame of the mode's next tick
             measured = chain_inline(q_meas, controller.resolver, jac6)
             task_rows_inline(measured, jac6, modes.pose_meas, jac5)
@@ -286,8 +293,9 @@ def run_loop(  # type: ignore[no-untyped-def]
         for i in range(n):
             logs.valve_command[row, i] = command[i]
         # 5. the machine applies the valve commands for one period
-        pumped = plant_write_inline(plant, plant_params, command)
-        demand, supply = pumped.demand, pumped.supply
+        if not external:
+            pumped = plant_write_inline(plant, plant_params, command)
+            demand, supply = pumped.demand, pumped.supply
         # 6. the reference advances by what the arm could follow
         if mode == CARTESIAN:
             advance_cartesian_inline(modes, outcome.advance, dt)

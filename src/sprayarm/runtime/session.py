@@ -14,6 +14,7 @@ go to the protocol as they happen, so that `replay` can feed the session back.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -134,25 +135,57 @@ def run_headless(
     site_file: Path | None = None,
     device: Any = None,
     paced: bool = True,
+    machine: str = "sim",
+    can_log: Path | None = None,
 ) -> dict[str, Any]:
     """Run a live session for duration_s [s] on the wall clock; write out/protocol.sqlite
     and out/summary.json (out is created; it must not hold a protocol already). device:
     an opened input device (io.devices) whose newest sample is the operator's every tick,
     with the Cartesian mode selected and the enable pressed at the start. paced: False
     runs the ticks as fast as they go (a scripted session; the jitter figures then
-    measure nothing). Returns the summary."""
+    measure nothing). machine: the backend ("sim": the plant in the compiled tick;
+    "canopen": valves and encoders over the virtual CAN bus, nodes driven by the plant),
+    can_log: a file of all bus traffic (canopen). Returns the summary."""
     if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and 0.0 < duration_s <= 3600.0):
         raise InputError(f"duration: {duration_s!r} s is not valid; expected 0 to 3600 s")
     out = Path(out)
     database = out / "protocol.sqlite"
     if database.exists():
         raise InputError(f"{database} exists; a session writes a new protocol")
-    LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded before anything else
-    controller = LiveController(period_s=period_s, seed=seed)
-    if site_file is not None:
-        controller = LiveController(
-            period_s=period_s, seed=seed, parameters=controller.parameters.with_site_file(site_file)
-        )
+    probe = LiveController(period_s=period_s, seed=seed)
+    probe.tick()  # the compiled tick loaded before anything else
+    parameters = probe.parameters.with_site_file(site_file) if site_file is not None else probe.parameters
+    backend = None
+    if machine != "sim":
+        from sprayarm.machine import backend as machine_backend
+
+        options: dict[str, Any] = {"can_log": can_log} if can_log is not None else {}
+        if paced:
+            options["nodes_priority"] = REALTIME_PRIORITY - 1
+        backend = machine_backend(machine)(probe.hydraulics, probe.q_start, dt=period_s, seed=seed, **options)
+    elif can_log is not None:
+        raise InputError("can_log: only a machine on a bus has one (machine 'canopen')")
+    try:
+        controller = LiveController(period_s=period_s, seed=seed, parameters=parameters, machine=backend)
+        summary = _session(controller, duration_s, out, database, script, device, paced, period_s, seed)
+    finally:
+        if backend is not None:
+            backend.shutdown()
+    return summary
+
+
+def _session(
+    controller: LiveController,
+    duration_s: float,
+    out: Path,
+    database: Path,
+    script: Script | None,
+    device: Any,
+    paced: bool,
+    period_s: float,
+    seed: int,
+) -> dict[str, Any]:
+    """The session of run_headless on its controller."""
     robot = controller.robot
     if script is None:
         script = (
@@ -168,9 +201,10 @@ def run_headless(
         )
     out.mkdir(parents=True, exist_ok=True)
     units = tuple("m" if p else "rad" for p in robot.prismatic)
+    machine = controller.machine.name if controller.machine is not None else "sim"
     info = SessionInfo(
-        machine="sim", robot=robot.name, period_s=period_s, joint_names=robot.joint_names, joint_units=units,
-        seed=seed, parameters=_parameters_record(controller.parameters),
+        machine=machine, robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
+        joint_units=units, seed=seed, parameters=_parameters_record(controller.parameters),
     )  # fmt: skip
     ticks = round(duration_s / period_s)
     with ProtocolWriter(database, session=info) as writer:
@@ -200,6 +234,12 @@ def run_headless(
         "cpu_share": figures.cpu_share,
         "realtime_policy": figures.realtime_policy,
         **_run_keys(controller),
+        "machine": machine,
+        **(
+            {"bus": dataclasses.asdict(controller.machine.figures())}
+            if controller.machine is not None and hasattr(controller.machine, "figures")
+            else {}
+        ),
         "final_pose": None if last is None else [float(v) for v in last.x],
         "protocol": str(database),
     }
@@ -212,7 +252,6 @@ def _run_keys(controller: LiveController) -> dict[str, Any]:
     output = controller.unit.snapshot()
     return {
         "duration_s": controller.now_s,
-        "machine": "sim",
         "method": controller.parameters.choice("method"),
         "fault": controller.fault,
         "completed": controller.fault is None,
