@@ -47,12 +47,14 @@ from sprayarm.hydraulics.kernels import (
     velocity_capacity_inline,
 )
 from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
+from sprayarm.resolve.limits import limits_step_inline
 from sprayarm.resolve.saturation import task_scale_bounded
 
 FloatArray = NDArray[np.float64]
 
 NULLSPACE = 0
 CONSTRAINED = 1
+LIMITS = 2  # beyond the paper: one QP per tick within the joint and pump limits (resolve.limits)
 
 # fault codes of the supervisor
 FAULT_NONE = 0
@@ -193,6 +195,22 @@ def _nullspace(params, state, work, x_ref, dxds, moving, speed_scale):  # type: 
 
 
 @nb.njit(inline="always", cache=True)
+def _limits(params, state, work, x_ref, dxds, moving, speed_scale):  # type: ignore[no-untyped-def]
+    """resolve.limits at the setpoint; params.resolver holds its settings after the
+    resolver's. A failed solve (task angles undefined) holds, like method 3.1's."""
+    qdot_cmd = work.qdot_cmd
+    status, mu, sigma, limited, _ = limits_step_inline(
+        state.q_set, x_ref, dxds, moving, params.resolver, work.low, work.cap, work.d_extend,
+        work.d_retract, params.pump_limit, params.lower, params.upper, qdot_cmd,
+    )  # fmt: skip
+    for i in range(qdot_cmd.shape[0]):  # the control unit's scale ramps a controlled stop
+        qdot_cmd[i] *= speed_scale
+    failed = 0 if status == 0 else 1
+    advance = speed_scale * sigma * params.dt if moving else 0.0
+    return StepOutcome(sigma, mu, limited, failed, advance)
+
+
+@nb.njit(inline="always", cache=True)
 def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_scale):  # type: ignore[no-untyped-def]
     qdot_cmd, q_new, x_next = work.qdot_cmd, work.q_new, work.x_next
     n = qdot_cmd.shape[0]
@@ -294,6 +312,8 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     flow_for_velocity_inline(q_meas, work.minus, hydraulics, work.d_retract)
     if params.method == NULLSPACE:
         outcome = _nullspace(params, state, work, x_ref, dxds, moving, speed_scale)
+    elif params.method == LIMITS:
+        outcome = _limits(params, state, work, x_ref, dxds, moving, speed_scale)
     else:
         outcome = _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_scale)
     dt = params.dt

@@ -7,13 +7,16 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm.control.kernels import CONSTRAINED, NULLSPACE, ControllerParams
+from sprayarm.control.kernels import CONSTRAINED, LIMITS, NULLSPACE, ControllerParams
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import HydraulicParams, pack_hydraulics
 from sprayarm.resolve import ConstrainedSolver, NullSpaceResolver
+from sprayarm.resolve.limits import LimitsSettings, limits_packed
 from sprayarm.robot import Robot
 
 FloatArray = NDArray[np.float64]
+#: The methods of the controller step by name (scenarios, host parameters, compare).
+METHOD_CODES = {"nullspace": NULLSPACE, "constrained": CONSTRAINED, "limits": LIMITS}
 
 #: The resolved velocity may use this share of each joint's cap and of the pump (the
 #: rest is for the servos' feedback).
@@ -46,15 +49,19 @@ def controller_params(
     hold_value: float,
     servo_gain: float,
     dt: float,
+    limits: LimitsSettings | None = None,
 ) -> ControllerParams:
-    """The parameters of the controller step: method "nullspace" (paper 3.2) or
-    "constrained" (paper 3.1, the held joint at hold_value [m]), the resolver's settings,
-    servo gain K [1/s], the control period dt [s]."""
-    if method not in ("nullspace", "constrained"):
-        raise InputError(f"method: {method!r} is not valid; expected 'nullspace' or 'constrained'")
+    """The parameters of the controller step: method "nullspace" (paper 3.2),
+    "constrained" (paper 3.1, the held joint at hold_value [m]) or "limits" (one QP per
+    tick within the joint and pump limits, resolve.limits, with the settings `limits`,
+    None for the defaults), the resolver's settings, servo gain K [1/s], the control
+    period dt [s]."""
+    if method not in METHOD_CODES:
+        valid = ", ".join(repr(name) for name in METHOD_CODES)
+        raise InputError(f"method: {method!r} is not valid; expected one of {valid}")
     return ControllerParams(
-        method=NULLSPACE if method == "nullspace" else CONSTRAINED,
-        resolver=resolver.packed,
+        method=METHOD_CODES[method],
+        resolver=limits_packed(resolver.packed, limits) if method == "limits" else resolver.packed,
         newton=ConstrainedSolver(robot).packed,
         hold_value=float(hold_value),
         hydraulics=pack_hydraulics(hydraulics),

@@ -338,8 +338,9 @@ _TABLE = (
           "distance along the tunnel between two scans of the measuring run", role="operator"),
     _spec("scan_angle_step_rad", "scan_angle_step", "rad", "deg", (0.5, 180.0), 35.0,
           "angle over the profile between two scans of the measuring run", role="operator"),
-    _choice("method", ("nullspace", "constrained"), "nullspace",
-            "redundancy resolution: null space (paper 3.2) or static constraints (paper 3.1)",
+    _choice("method", ("nullspace", "constrained", "limits"), "nullspace",
+            "redundancy resolution: null space (paper 3.2), static constraints (paper 3.1) or"
+            " limits (a QP per tick within the joint and pump limits, least oil)",
             role="engineer"),
     _spec("max_linear_speed_m_s", "max_linear_speed", "m/s", "m/s", (0.01, 1.0), 0.3,
           "Cartesian mode: nozzle speed at full deflection of one space-mouse axis",

@@ -2,7 +2,7 @@
 
     format: sprayarm-scenario/1
     name: crown-arc
-    method: nullspace            # nullspace (paper 3.2) | constrained (paper 3.1)
+    method: nullspace            # nullspace (paper 3.2) | constrained (paper 3.1) | limits
     control_rate: 1000 Hz
     trajectory:
       kind: arc                  # line | arc | raster | stream | area
@@ -35,7 +35,10 @@ from sprayarm.plan import paths
 from sprayarm.units import parse_quantity
 
 FORMAT = "sprayarm-scenario/1"
-Method = Literal["nullspace", "constrained"]
+Method = Literal["nullspace", "constrained", "limits"]
+#: The redundancy resolutions a scenario may name: the paper's two and the limit- and
+#: flow-aware QP per tick (sprayarm.resolve.limits).
+METHODS: tuple[Method, ...] = ("nullspace", "constrained", "limits")
 
 # -- valid ranges ---------------------------------------------------------------------------
 
@@ -442,8 +445,9 @@ class Scenario:
     source: str = field(default="", repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        if self.method not in ("nullspace", "constrained"):
-            raise ScenarioError(f"method: {self.method!r} is not valid; valid: 'nullspace', 'constrained'")
+        if self.method not in METHODS:
+            valid = ", ".join(repr(m) for m in METHODS)
+            raise ScenarioError(f"method: {self.method!r} is not valid; valid: {valid}")
         if self.constraint_motion not in ("paper", "exact"):
             raise ScenarioError(
                 f"constraint_motion: {self.constraint_motion!r} is not valid; valid: 'paper', 'exact'"
@@ -1045,7 +1049,7 @@ def load_scenario(path: str | Path) -> Scenario:
                 directory=True,
             )
     if "method" in f:
-        values["method"] = reader.choice(f["method"], "method", ("nullspace", "constrained"))
+        values["method"] = reader.choice(f["method"], "method", METHODS)
     if "constraint_motion" in f:
         values["constraint_motion"] = reader.choice(
             f["constraint_motion"], "constraint_motion", ("paper", "exact")
