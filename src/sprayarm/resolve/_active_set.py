@@ -20,7 +20,8 @@ constraint, steps in the primal and dual space, and drops a constraint whose mul
 would turn negative; the objective rises monotonically, so it ends in finitely many
 steps. The Cholesky factor of S = A diag(h)^-1 A^T of the active rows A grows by one row
 per added constraint and is refactored when one is dropped (k <= len(x)). A last solve
-from the final active set ("polish") removes the rounding that the steps accumulated.
+from the final active set ("polish") and one step of iterative refinement remove the
+rounding that the steps accumulated.
 """
 
 from __future__ import annotations
@@ -286,4 +287,23 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
         for q in range(k):
             s += rows[active[q], i] * u[q]
         x[i] = hinv[i] * s
+    # one step of iterative refinement: the multipliers are large (the priority weights),
+    # x their small difference; S du = b_A - A x, x += H^-1 A^T du
+    for q in range(k):
+        b_act[q] = -_slack(rows, rhs, active[q], x)
+    for q in range(k):
+        s = b_act[q]
+        for c in range(q):
+            s -= chol[q, c] * y[c]
+        y[q] = s / chol[q, q]
+    for q in range(k - 1, -1, -1):
+        s = y[q]
+        for c in range(q + 1, k):
+            s -= chol[c, q] * r[c]
+        r[q] = s / chol[q, q]
+    for i in range(nv):
+        s = 0.0
+        for q in range(k):
+            s += rows[active[q], i] * r[q]
+        x[i] += hinv[i] * s
     return OK, steps, k

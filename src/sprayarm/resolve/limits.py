@@ -72,8 +72,8 @@ class LimitsSettings:
     """The weights of the limits method's objective (module docstring)."""
 
     oil_quadratic: float = 1.0  # lambda: weight of the squared flows against the flow sum
-    path_priority: float = 100.0  # M_sigma, per unit of sigma, in units of the pump's supply
-    feedback_priority: float = 1e4  # M_mu
+    path_priority: float = 1e3  # M_sigma, per unit of sigma, in units of the pump's supply
+    feedback_priority: float = 1e5  # M_mu
     limit_zone: float = 0.1  # share of each joint's range at either end where it is pushed away
     limit_gain: float = 2.0  # [1/s]: the velocity away from a limit per unit of depth in the zone
     limit_weight: float = 10.0  # the pull's weight at the limit, in units of dbar_i^2
@@ -249,8 +249,7 @@ def limits_step_inline(  # type: ignore[no-untyped-def]
     limited = -1
     if moving and sigma < 1.0 - 1e-9:
         for q_index in range(k):
-            row = active[q_index]
-            if row >= fixed or row == fixed - 1:  # a facet of the flow, or the pump row
+            if active[q_index] == fixed - 1:  # the pump row (the flow's facets are always active)
                 limited = n
                 break
         if limited < 0:
