@@ -26,6 +26,7 @@ from sprayarm.bench import _machine
 from sprayarm.bench._area import bench_area, bench_wall_model
 from sprayarm.bench._batch import bench_batch
 from sprayarm.bench._common import Outcome, Row
+from sprayarm.bench._limits import bench_limits
 from sprayarm.bench._loop import bench_closed_loop
 from sprayarm.bench._newton import bench_newton
 from sprayarm.bench._pacing import bench_pacing
@@ -77,6 +78,7 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
     passed = True
     stages: tuple[tuple[str, Callable[[], Outcome]], ...] = (
         ("null-space step", lambda: bench_step(robot, blocks=settings.step_blocks)),
+        ("limits step", lambda: bench_limits(robot, blocks=settings.step_blocks)),
         (
             "Newton-Raphson",
             lambda: bench_newton(

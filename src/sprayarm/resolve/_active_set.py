@@ -19,7 +19,7 @@ Starting from the unconstrained minimum -g / h, the dual method adds the most vi
 constraint, steps in the primal and dual space, and drops a constraint whose multiplier
 would turn negative; the objective rises monotonically, so it ends in finitely many
 steps. The Cholesky factor of S = A diag(h)^-1 A^T of the active rows A grows by one row
-per added constraint and is refactored when one is dropped (k <= len(x)). A last solve
+per added constraint and is refactored from S (kept) when one is dropped (k <= len(x)). A last solve
 from the final active set ("polish") and one step of iterative refinement remove the
 rounding that the steps accumulated.
 """
@@ -89,15 +89,12 @@ def _direction(rows, active, k, hinv, chol, p, w, y, r, z):  # type: ignore[no-u
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _refactor(rows, active, k, hinv, chol):  # type: ignore[no-untyped-def]
-    """The Cholesky factor of S of the k active rows, from scratch. False if singular."""
-    nv = hinv.shape[0]
+def _refactor(gram, k, chol):  # type: ignore[no-untyped-def]
+    """The Cholesky factor of S (the k active rows' gram, rows . H^-1 rows) from scratch.
+    False if singular."""
     for a in range(k):
         for b in range(a + 1):
-            s = 0.0
-            ra, rb = active[a], active[b]
-            for i in range(nv):
-                s += rows[ra, i] * hinv[i] * rows[rb, i]
+            s = gram[a, b]
             for c in range(b):
                 s -= chol[a, c] * chol[b, c]
             if a == b:
@@ -107,6 +104,20 @@ def _refactor(rows, active, k, hinv, chol):  # type: ignore[no-untyped-def]
             else:
                 chol[a, b] = s / chol[b, b]
     return True
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _append(active, u, gram, chol, k, p, u_p, w, y, zz, norm):  # type: ignore[no-untyped-def]
+    """Row p joins the k active rows with multiplier u_p: S grows by the column w and the
+    diagonal norm, its factor by the row y and sqrt(zz) (zz = norm - y . y)."""
+    active[k] = p
+    u[k] = u_p
+    for c in range(k):
+        gram[k, c] = w[c]
+        gram[c, k] = w[c]
+        chol[k, c] = y[c]
+    gram[k, k] = norm
+    chol[k, k] = math.sqrt(zz)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -145,12 +156,19 @@ def _add_facet(rows, rhs, n_rows, n_fixed, x, n_joints, d_plus, d_minus):  # typ
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _drop(active, u, k, q):  # type: ignore[no-untyped-def]
+def _drop(active, u, gram, k, q):  # type: ignore[no-untyped-def]
+    """Active row at position q leaves: the list, the multipliers and S close up."""
     nv = u.shape[0]
     active[nv + active[q]] = 0
     for c in range(q, k - 1):
         active[c] = active[c + 1]
         u[c] = u[c + 1]
+    for a in range(q, k - 1):
+        for b in range(k):
+            gram[a, b] = gram[a + 1, b]
+    for b in range(q, k - 1):
+        for a in range(k - 1):
+            gram[a, b] = gram[a, b + 1]
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -160,7 +178,7 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
     """Solve the QP of the module docstring into x (nv,). rows (n_fixed + MAX_FACETS, nv)
     with the first n_fixed filled, rhs likewise; h, g (nv,); d_plus, d_minus (n_joints,)
     the epigraph's coefficients (x[nv - 1] is its variable); work: at least
-    nv * (nv + 7) floats; active: nv + len(rows) integers (the first k: the final
+    nv * (2 nv + 7) floats; active: nv + len(rows) integers (the first k: the final
     active rows; then a flag per row). Rows first..first_end-1, when violated, are added
     before the most violated one (a better order, not a different solution).
     Returns (status, steps, active count)."""
@@ -173,6 +191,7 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
     u = work[5 * nv : 6 * nv]
     b_act = work[6 * nv : 7 * nv]
     chol = work[7 * nv : 7 * nv + nv * nv].reshape((nv, nv))
+    gram = work[7 * nv + nv * nv : 7 * nv + 2 * nv * nv].reshape((nv, nv))
     for i in range(nv):
         hinv[i] = 1.0 / h[i]
         x[i] = -g[i] * hinv[i]
@@ -194,11 +213,7 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
             x[i] += t * z[i]
         for q in range(k):
             u[q] -= t * r[q]
-        active[k] = p
-        u[k] = t
-        for c in range(k):
-            chol[k, c] = y[c]
-        chol[k, k] = math.sqrt(zz)
+        _append(active, u, gram, chol, k, p, t, w, y, zz, norm)
         k += 1
     k_eq = k
     while True:
@@ -240,9 +255,9 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
                 for q in range(k):
                     u[q] -= partial * r[q]
                 u_p += partial
-                _drop(active, u, k, leaving)
+                _drop(active, u, gram, k, leaving)
                 k -= 1
-                if not _refactor(rows, active, k, hinv, chol):
+                if not _refactor(gram, k, chol):
                     return SINGULAR, steps, k
                 continue
             full = -slack / zz
@@ -253,17 +268,13 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
                 u[q] -= t * r[q]
             u_p += t
             if full <= partial:
-                active[k] = p
+                _append(active, u, gram, chol, k, p, u_p, w, y, zz, norm)
                 flags[p] = 1
-                u[k] = u_p
-                for c in range(k):
-                    chol[k, c] = y[c]
-                chol[k, k] = math.sqrt(zz)
                 k += 1
                 break
-            _drop(active, u, k, leaving)
+            _drop(active, u, gram, k, leaving)
             k -= 1
-            if not _refactor(rows, active, k, hinv, chol):
+            if not _refactor(gram, k, chol):
                 return SINGULAR, steps, k
     # polish: S u = b_A + A H^-1 g, x = H^-1 (A^T u - g)
     for q in range(k):

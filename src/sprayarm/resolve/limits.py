@@ -205,7 +205,7 @@ def limits_step_inline(  # type: ignore[no-untyped-def]
     nv = n + 3
     fixed = N_EQ + 2 * n + N_SHARES
     capacity = fixed + MAX_FACETS
-    buffer = np.empty(capacity * (nv + 1) + 3 * nv + 13 * n + 5 + nv * (nv + 7))
+    buffer = np.empty(capacity * (nv + 1) + 3 * nv + 13 * n + 5 + nv * (2 * nv + 7))
     start = 0
     rows = buffer[start : start + capacity * nv].reshape((capacity, nv))
     start += capacity * nv
@@ -227,7 +227,7 @@ def limits_step_inline(  # type: ignore[no-untyped-def]
     start += 5 * n
     x_task = buffer[start : start + 5]
     start += 5
-    work = buffer[start : start + nv * (nv + 7)]
+    work = buffer[start : start + nv * (2 * nv + 7)]
     active = np.empty(nv + capacity, dtype=np.int64)
     for i in range(n):
         qdot[i] = 0.0
