@@ -264,9 +264,10 @@ def test_compare_shows_a_progress_bar_on_a_terminal_only(
     monkeypatch.setenv("COLUMNS", "200")  # the bar is cut to the terminal's width
     compare(tmp_path / "shown", speeds=(0.3,), suite=("crown-arc",))
     shown = terminal.getvalue()
-    # 4 candidates (3 q3 values for the static constraints, 1 null space) and 2 section reaches
-    assert shown.count("\rcompare: [") == 6
-    assert "   6/6 runs, section reach, nullspace" in shown and shown.endswith("\n")
+    # 5 candidates (3 q3 values for the static constraints, 1 null space, 1 limits) and 3
+    # section reaches
+    assert shown.count("\rcompare: [") == 8
+    assert "   8/8 runs, section reach, limits" in shown and shown.endswith("\n")
     assert "[####################]" in shown
     assert capsys.readouterr().out == ""  # nothing on stdout any more
 

@@ -120,7 +120,9 @@ def _parser() -> argparse.ArgumentParser:
     layer.add_argument(
         "--out", type=Path, required=True, help="folder for summary.json, thickness.* (replaced whole)"
     )
-    compare = command("compare", "the paper's comparison of both methods at rising speeds", written)
+    compare = command(
+        "compare", "the redundancy resolutions compared at rising speeds (comparison.md)", written
+    )
     compare.add_argument(
         "--out",
         type=Path,
@@ -128,6 +130,20 @@ def _parser() -> argparse.ArgumentParser:
         help="folder for comparison.md and comparison.json (replaced whole)",
     )
     compare.add_argument("--quick", action="store_true", help="three speeds instead of eight")
+    compare.add_argument(
+        "--scenarios",
+        type=Path,
+        nargs="+",
+        metavar="FILE",
+        help="line, arc or raster scenario files instead of the standard suite",
+    )
+    compare.add_argument(
+        "--methods",
+        nargs="+",
+        metavar="M",
+        choices=("constrained", "nullspace", "limits"),
+        help="the methods to compare: constrained, nullspace, limits (default: all three)",
+    )
     protocol = command("protocol", "export the protocol of a live controller (SQLite) as files", written)
     protocol.add_argument("db", type=Path, help="the protocol database")
     protocol.add_argument("--export", choices=("csv", "json"), required=True, help="one file per table")
@@ -158,7 +174,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "layer":
         return _guarded("layer", args.out, lambda: _layer(args))
     if args.command == "compare":
-        return _guarded("compare", args.out, lambda: _compare(args.out, quick=args.quick))
+        return _guarded(
+            "compare",
+            args.out,
+            lambda: _compare(args.out, quick=args.quick, scenarios=args.scenarios, methods=args.methods),
+        )
     if args.command == "protocol":
         return _guarded("protocol", args.out, lambda: _protocol(args))
     return BAD_INPUT  # pragma: no cover
@@ -330,13 +350,20 @@ def _layer(args: argparse.Namespace) -> _Outcome:
     return _Outcome(out=[line, *_files(folder, files)], err=warnings)
 
 
-def _compare(out: Path, *, quick: bool) -> _Outcome:
-    """`sprayarm compare`: both methods on the suite, comparison.md and .json."""
-    from sprayarm.sim.compare import SPEEDS_M_S, compare
+def _compare(
+    out: Path, *, quick: bool, scenarios: list[Path] | None = None, methods: list[str] | None = None
+) -> _Outcome:
+    """`sprayarm compare`: the methods on the suite (or the scenario files), comparison.md
+    and .json. The files are read and checked before any run."""
+    from sprayarm.sim.compare import METHODS, SPEEDS_M_S, compare, scenario_files
     from sprayarm.sim.outdir import output_folder
 
+    chosen = scenario_files(tuple(scenarios)) if scenarios else None
+    picked = tuple(m for m in METHODS if methods is None or m in methods)
     with output_folder(out) as folder:
-        results = compare(folder.staging, speeds=(0.1, 0.3, 1.0) if quick else SPEEDS_M_S)
+        results = compare(
+            folder.staging, speeds=(0.1, 0.3, 1.0) if quick else SPEEDS_M_S, scenarios=chosen, methods=picked
+        )
     count = len(results["scenarios"])
     return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
 

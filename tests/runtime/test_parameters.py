@@ -79,7 +79,7 @@ def test_the_table_holds_the_parameters_of_the_host_pc() -> None:
     }
     assert required <= set(PARAMETERS)
     assert len({s.key for s in PARAMETERS.values()}) == len(PARAMETERS)  # site-file keys are unique
-    assert PARAMETERS["method"].choices == ("nullspace", "constrained")
+    assert PARAMETERS["method"].choices == ("nullspace", "constrained", "limits")
 
 
 @pytest.mark.parametrize("spec", list(PARAMETERS.values()), ids=lambda s: s.name)
@@ -303,9 +303,9 @@ def test_counts(value: int) -> None:
 @given(st.text(max_size=12))
 def test_choices(value: str) -> None:
     result = engineer(BASE, "method", value)
-    assert result.accepted == (value in ("nullspace", "constrained"))
+    assert result.accepted == (value in ("nullspace", "constrained", "limits"))
     if not result.accepted:
-        assert "method" in result.reason and "one of: nullspace, constrained" in result.reason
+        assert "method" in result.reason and "one of: nullspace, constrained, limits" in result.reason
 
 
 @pytest.mark.parametrize(

@@ -15,9 +15,9 @@ def test_compare_writes_both_files(tmp_path: Path) -> None:
     data = json.loads((tmp_path / "comparison.json").read_text(encoding="utf-8"))
     assert data["scenarios"].keys() == {"crown-arc"}
     methods = data["scenarios"]["crown-arc"]["methods"]
-    assert methods.keys() == {"constrained", "nullspace"}
+    assert methods.keys() == {"constrained", "nullspace", "limits"}
     for m in methods.values():
-        assert m["highest_tracked_speed_m_s"] == 0.3  # 0.3 m/s on the crown is easy for both
+        assert m["highest_tracked_speed_m_s"] == 0.3  # 0.3 m/s on the crown is easy for all
         assert m["oil_per_metre_l"] > 0 and m["peak_pump_demand_lpm"] > 0
         assert m["runs"][0]["tracked"] is True
     assert methods["constrained"]["q3_m"] in Q3_CHOICES_M

@@ -1,15 +1,17 @@
-"""The paper's comparison: static constraints with Newton-Raphson (3.1) against the
-null-space method (3.2), in the closed loop with the hydraulics.
+"""The comparison of the redundancy resolutions: static constraints with Newton-Raphson
+(paper 3.1), the null-space method (paper 3.2) and the limits method (one QP per tick
+within the joint and pump limits, sprayarm.resolve.limits), in the closed loop with the
+hydraulics.
 
-For each scenario of the standard suite (scenarios/: a crown arc, a vertical side-wall
-stroke, a long translation along the tunnel that needs joint 3, a raster on a wall
-patch) and each method, the scenario runs at rising nozzle speeds. A speed counts as
-tracked when the run completes its path with the nozzle within 10 mm and the jet within
-1 deg of the reference and takes at most 5 % longer than at the nominal speed (the
-saturation slows the nozzle when an actuator or the pump runs out). Reported: the
-highest speed tracked, oil per metre of path and peak pump demand at the reference speed,
-and the share of a T10.5 road-tunnel section each method reaches with the jet normal to
-the wall at 1.5 m.
+For each scenario (by default the standard suite in scenarios/: a crown arc, a vertical
+side-wall stroke, a long translation along the tunnel that needs joint 3, a raster on a
+wall patch; or any line, arc or raster scenario files) and each method, the scenario
+runs at rising nozzle speeds. A speed counts as tracked when the run completes its path
+with the nozzle within 10 mm and the jet within 1 deg of the reference and takes at most
+5 % longer than at the nominal speed (the saturation slows the nozzle when an actuator
+or the pump runs out). Reported: the highest speed tracked, oil per metre of path and
+peak pump demand at the reference speed, and the share of a T10.5 road-tunnel section
+each method reaches with the jet normal to the wall at 1.5 m.
 
 The paper says the null-space method gives a large workspace and higher dynamics at
 once; comparison.md reports what the simulation shows, whatever it is.
@@ -21,6 +23,7 @@ import dataclasses
 import math
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +52,9 @@ MAX_ERROR_M = 0.010
 MAX_ANGLE_RAD = math.radians(1.0)
 MAX_SLOWDOWN = 1.05
 FloatArray = NDArray[np.float64]
-METHODS: tuple[Method, ...] = ("constrained", "nullspace")
+METHODS: tuple[Method, ...] = ("constrained", "nullspace", "limits")
+#: the trajectories whose nozzle speed the comparison can vary
+SPEED_KINDS = ("line", "arc", "raster")
 #: telescope 1 values tried for the static constraints (eq. 5: set by hand before the task);
 #: the comparison keeps the one that tracks the highest speed
 Q3_CHOICES_M = (0.3, 0.9, 1.5)
@@ -113,9 +118,10 @@ def section_reach(
     8 m ahead of the base.
 
     "constrained": each wall point solved by Newton-Raphson with eqs. (3)-(5), q3 at one
-    of 0, 0.6, 1.2, 1.85 m, seeded from the neighbouring solution. "nullspace": the
-    nozzle follows the section from the crown to each side with the null-space method
-    (task feedback on) until a joint leaves its limits.
+    of 0, 0.6, 1.2, 1.85 m, seeded from the neighbouring solution. "nullspace" and
+    "limits": the nozzle follows the section from the crown to each side with the method
+    (task feedback on; the limits method within the joint caps and limits) until a joint
+    leaves its limits or the nozzle cannot reach the next point.
     """
     on_wall = section_wall_poses(profile, station_m, 1.5, points)
     above_road = on_wall[:, 2] > 0.3  # the nozzle must stay above the road
@@ -131,14 +137,14 @@ def section_reach(
                         reached[k] = True
                         seed = result.q
     else:
-        resolver = NullSpaceResolver(robot)
+        step = _reach_step(robot, method)
         start = solve_constrained(robot, on_wall[crown], constrained_seed(robot, 0.6), q3=0.6)
         for side in (range(crown, points), range(crown, -1, -1)):
             q = start.q.copy()
             for k in side:
                 target = on_wall[k]
                 for _ in range(100):  # the task feedback pulls the nozzle to the next point
-                    q = q + 0.02 * resolver.step(q, np.zeros(5), x_ref=target)
+                    q = q + 0.02 * step(q, target)
                 error = np.linalg.norm(robot.task(q)[:3] - target[:3])
                 if robot.violated_limits(q) or error > 1e-3 or not above_road[k]:
                     break
@@ -152,26 +158,94 @@ def section_reach(
     }
 
 
+def _reach_step(robot: Robot, method: str) -> Callable[[FloatArray, FloatArray], FloatArray]:
+    """qdot towards a target pose at rest (no path velocity) by the method."""
+    resolver = NullSpaceResolver(robot)
+    if method != "limits":
+        return lambda q, target: resolver.step(q, np.zeros(5), x_ref=target)
+    from sprayarm.control.params import CAP_MARGIN, setpoint_limits
+    from sprayarm.hydraulics import load_hydraulics
+    from sprayarm.hydraulics import reference as hyd
+    from sprayarm.resolve.limits import TickInput, limits_packed, solve_tick
+
+    hydraulics = load_hydraulics(robot)
+    packed = limits_packed(resolver.packed)
+    limits = setpoint_limits(robot)
+    caps = robot.velocity_limits * CAP_MARGIN
+    pump = hydraulics.pump.max_flow_m3s * CAP_MARGIN
+    n = robot.n_joints
+
+    def step(q: FloatArray, target: FloatArray) -> FloatArray:
+        d_extend = hyd.flow_for_velocity(hydraulics, q, np.ones(n))[0]
+        d_retract = hyd.flow_for_velocity(hydraulics, q, -np.ones(n))[0]
+        tick = TickInput(
+            q,
+            target,
+            np.zeros(5),
+            False,
+            -caps,
+            caps,
+            d_extend,
+            d_retract,
+            pump,
+            limits["lower"],
+            limits["upper"],
+        )
+        return solve_tick(packed, tick).qdot
+
+    return step
+
+
+def suite_scenarios(suite: tuple[str, ...] = SUITE) -> list[Scenario]:
+    """The shipped scenarios of the standard suite (scenarios/NAME.yaml)."""
+    folder = scenarios_dir()
+    return [load_scenario(folder / f"{name}.yaml") for name in suite]
+
+
+def scenario_files(paths: tuple[Path, ...]) -> list[Scenario]:
+    """Scenario files for the comparison, read and checked before any run: each must be a
+    line, arc or raster (a nozzle speed to vary), the names unique. Raises ScenarioError
+    naming the file."""
+    scenarios: list[Scenario] = []
+    for path in paths:
+        scenario = load_scenario(path)
+        if scenario.trajectory.kind not in SPEED_KINDS:
+            raise ScenarioError(
+                f"{path}: trajectory: kind {scenario.trajectory.kind!r} has no nozzle speed to vary;"
+                f" compare takes {', '.join(SPEED_KINDS)}"
+            )
+        if any(other.name == scenario.name for other in scenarios):
+            raise ScenarioError(f"{path}: name: {scenario.name!r} is the name of another scenario file too")
+        scenarios.append(scenario)
+    return scenarios
+
+
 def compare(
     out_dir: Path,
     *,
     speeds: tuple[float, ...] = SPEEDS_M_S,
     suite: tuple[str, ...] = SUITE,
+    scenarios: list[Scenario] | None = None,
+    methods: tuple[Method, ...] = METHODS,
     progress: bool | None = None,
 ) -> dict[str, Any]:
     """Run the comparison and write comparison.json and comparison.md into out_dir
-    (created). progress: a progress bar on stderr (None: when stderr is a terminal)."""
+    (created). scenarios: these (scenario_files) instead of the suite; methods: a subset
+    of METHODS; progress: a progress bar on stderr (None: when stderr is a terminal)."""
+    for method in methods:
+        if method not in METHODS:
+            raise ScenarioError(f"methods: {method!r} is not valid; valid: {', '.join(METHODS)}")
     robot = load_robot()
-    folder = scenarios_dir()
+    chosen = scenarios if scenarios is not None else suite_scenarios(suite)
+    candidates_per_scenario = sum(len(Q3_CHOICES_M) if m == "constrained" else 1 for m in methods)
     bar = _ProgressBar(
-        len(suite) * (len(Q3_CHOICES_M) + 1) * len(speeds) + len(METHODS),
+        len(chosen) * candidates_per_scenario * len(speeds) + len(methods),
         sys.stderr.isatty() if progress is None else progress,
     )
     results: dict[str, Any] = {"speeds_m_s": list(speeds), "scenarios": {}, "criteria": _criteria()}
-    for name in suite:
-        base = load_scenario(folder / f"{name}.yaml")
+    for base in chosen:
         entry: dict[str, Any] = {"description": base.description, "methods": {}}
-        for method in METHODS:
+        for method in methods:
             choices = Q3_CHOICES_M if method == "constrained" else (base.q3_start_m,)
             candidates = [
                 _method_entry(robot, dataclasses.replace(base, q3_start_m=q3), method, speeds, bar)
@@ -181,16 +255,23 @@ def compare(
                 candidates,
                 key=lambda c: (c["highest_tracked_speed_m_s"] or 0.0, -(c["oil_per_metre_l"] or 0.0)),
             )
-        results["scenarios"][name] = entry
+        results["scenarios"][base.name] = entry
     results["section_reach"] = {}
-    for method in METHODS:
+    for method in methods:
         results["section_reach"][method] = section_reach(robot, method)
         bar.step(f"section reach, {method}")
     bar.close()
+    results["pump_supply_lpm"] = _pump_supply_lpm(robot)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_summary(results, out_dir / "comparison.json")
     (out_dir / "comparison.md").write_text(format_markdown(results), encoding="utf-8")
     return results
+
+
+def _pump_supply_lpm(robot: Robot) -> float:
+    from sprayarm.hydraulics import load_hydraulics
+
+    return float(load_hydraulics(robot).pump.max_flow_m3s * 60_000.0)
 
 
 class _ProgressBar:
@@ -274,10 +355,23 @@ def _speed(value: float | None) -> str:
     return "none" if value is None else f"{value:g} m/s"
 
 
+def _figure(entry: dict[str, Any], method: str, key: str) -> Any:
+    return entry["methods"][method][key] if method in entry["methods"] else None
+
+
+def _peak_demand_lpm(entry: dict[str, Any], method: str) -> float | None:
+    """The highest pump demand of any run of the method on the scenario [L/min]."""
+    runs = entry["methods"][method]["runs"]
+    peaks = [r["peak_pump_demand_lpm"] for r in runs if r.get("peak_pump_demand_lpm") is not None]
+    return max(peaks, default=None)
+
+
 def format_markdown(results: dict[str, Any]) -> str:
     """comparison.md: one table per figure, then what it shows."""
+    first: dict[str, Any] = next(iter(results["scenarios"].values()), {"methods": {}})
+    methods = list(first["methods"])
     lines = [
-        "# Static constraints (paper 3.1) against the null-space method (paper 3.2)",
+        "# Redundancy resolutions compared: static constraints (paper 3.1), null space (paper 3.2), limits",
         "",
         "Closed loop with the hydraulic plant of the sc30 description. A speed is tracked when",
         "the run completes with the nozzle within 10 mm and the jet within 1 deg of the path and",
@@ -301,40 +395,84 @@ def format_markdown(results: dict[str, Any]) -> str:
     for method, reach in results["section_reach"].items():
         lines.append(f"| {method} | {reach['share'] * 100:.0f} % |")
     lines += ["", "## What the simulation shows", ""]
-    faster = [
-        name
-        for name, e in results["scenarios"].items()
-        if (e["methods"]["nullspace"]["highest_tracked_speed_m_s"] or 0)
-        > (e["methods"]["constrained"]["highest_tracked_speed_m_s"] or 0)
-    ]
-    slower = [
-        name
-        for name, e in results["scenarios"].items()
-        if (e["methods"]["nullspace"]["highest_tracked_speed_m_s"] or 0)
-        < (e["methods"]["constrained"]["highest_tracked_speed_m_s"] or 0)
-    ]
-    count = len(results["scenarios"])
-    lines.append(
-        f"- Dynamics: the null-space method tracks a higher nozzle speed in {len(faster)} of {count}"
-        f" scenarios ({', '.join(faster) or 'none'}), the static constraints in {len(slower)}"
-        f" ({', '.join(slower) or 'none'}); the others are even."
-    )
-    thirstier = [
-        name
-        for name, e in results["scenarios"].items()
-        if None
-        not in (e["methods"]["nullspace"]["oil_per_metre_l"], e["methods"]["constrained"]["oil_per_metre_l"])
-        and e["methods"]["nullspace"]["oil_per_metre_l"] > e["methods"]["constrained"]["oil_per_metre_l"]
-    ]
-    lines.append(
-        f"- Oil: at the reference speed the null-space method uses more oil per metre in {len(thirstier)}"
-        f" of the scenarios both complete ({', '.join(thirstier) or 'none'})."
-    )
+    if {"constrained", "nullspace"} <= set(methods):
+        lines += _paper_findings(results)
+    paper = [m for m in ("constrained", "nullspace") if m in methods]
+    if "limits" in methods and paper:
+        lines += _limits_findings(results, paper)
     reach = results["section_reach"]
     lines.append(
-        f"- Workspace: the null-space method reaches {reach['nullspace']['share'] * 100:.0f} %"
-        f" of the section, the static constraints {reach['constrained']['share'] * 100:.0f} %"
-        " (q3 chosen from 0, 0.6, 1.2, 1.85 m)."
+        "- Workspace: "
+        + ", ".join(f"{method} reaches {r['share'] * 100:.0f} %" for method, r in reach.items())
+        + " of the section (the static constraints with q3 chosen from 0, 0.6, 1.2, 1.85 m)."
     )
     lines.append("")
     return "\n".join(lines)
+
+
+def _paper_findings(results: dict[str, Any]) -> list[str]:
+    scenarios = results["scenarios"]
+
+    def best(entry: dict[str, Any], method: str) -> float:
+        return float(_figure(entry, method, "highest_tracked_speed_m_s") or 0.0)
+
+    faster = [name for name, e in scenarios.items() if best(e, "nullspace") > best(e, "constrained")]
+    slower = [name for name, e in scenarios.items() if best(e, "nullspace") < best(e, "constrained")]
+    thirstier = [
+        name
+        for name, e in scenarios.items()
+        if None
+        not in (_figure(e, "nullspace", "oil_per_metre_l"), _figure(e, "constrained", "oil_per_metre_l"))
+        and _figure(e, "nullspace", "oil_per_metre_l") > _figure(e, "constrained", "oil_per_metre_l")
+    ]
+    count = len(scenarios)
+    return [
+        f"- Dynamics: the null-space method tracks a higher nozzle speed in {len(faster)} of {count}"
+        f" scenarios ({', '.join(faster) or 'none'}), the static constraints in {len(slower)}"
+        f" ({', '.join(slower) or 'none'}); the others are even.",
+        f"- Oil: at the reference speed the null-space method uses more oil per metre in {len(thirstier)}"
+        f" of the scenarios both complete ({', '.join(thirstier) or 'none'}).",
+    ]
+
+
+def _limits_findings(results: dict[str, Any], paper: list[str]) -> list[str]:
+    """The limits method against the better of the paper's methods on each scenario."""
+    scenarios = results["scenarios"]
+    supply = results.get("pump_supply_lpm")
+    slower, thirstier, over = [], [], []
+    for name, entry in scenarios.items():
+        speeds = [float(_figure(entry, m, "highest_tracked_speed_m_s") or 0.0) for m in paper]
+        if float(_figure(entry, "limits", "highest_tracked_speed_m_s") or 0.0) < max(speeds):
+            slower.append(name)
+        oils = [o for o in (_figure(entry, m, "oil_per_metre_l") for m in paper) if o is not None]
+        oil = _figure(entry, "limits", "oil_per_metre_l")
+        if oils and (oil is None or oil > min(oils)):
+            thirstier.append(name)
+        peak = _peak_demand_lpm(entry, "limits")
+        if supply is not None and peak is not None and peak > supply:
+            over.append(name)
+    count = len(scenarios)
+    against = " and ".join(paper)
+    lines = [
+        f"- Limits, speed: tracks at least the higher speed of {against} in {count - len(slower)} of"
+        f" {count} scenarios" + (f" (not in: {', '.join(slower)})." if slower else "."),
+        f"- Limits, oil: at the reference speed at most the lower oil per metre of {against} (where"
+        f" one completes) in {count - len(thirstier)} of {count}"
+        + (f" (not in: {', '.join(thirstier)})." if thirstier else "."),
+    ]
+    if supply is not None:
+        saturating = [
+            f"{name} ({m} {peak:.0f} L/min)"
+            for name, entry in scenarios.items()
+            for m in paper
+            if (peak := _peak_demand_lpm(entry, m)) is not None and peak > supply
+        ]
+        lines.append(
+            f"- Pump: over all speeds the limits method's peak demand stays within the supply of"
+            f" {supply:.0f} L/min in {count - len(over)} of {count} scenarios"
+            + (f" (not in: {', '.join(over)})" if over else "")
+            + "; the paper's methods exceed it in: "
+            + (", ".join(saturating) or "none")
+            + "."
+        )
+    return lines
