@@ -144,6 +144,16 @@ def _parser() -> argparse.ArgumentParser:
         choices=("constrained", "nullspace", "limits"),
         help="the methods to compare: constrained, nullspace, limits (default: all three)",
     )
+    compare.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run the runs as Dask tasks on a LocalCluster of N worker processes (default 1: here)",
+    )
+    compare.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run them on an existing Dask cluster, e.g. tcp://host:8786"
+    )
     protocol = command("protocol", "export the protocol of a live controller (SQLite) as files", written)
     protocol.add_argument("db", type=Path, help="the protocol database")
     protocol.add_argument("--export", choices=("csv", "json"), required=True, help="one file per table")
@@ -177,7 +187,14 @@ def main(argv: list[str] | None = None) -> int:
         return _guarded(
             "compare",
             args.out,
-            lambda: _compare(args.out, quick=args.quick, scenarios=args.scenarios, methods=args.methods),
+            lambda: _compare(
+                args.out,
+                quick=args.quick,
+                scenarios=args.scenarios,
+                methods=args.methods,
+                workers=args.workers,
+                scheduler=args.scheduler,
+            ),
         )
     if args.command == "protocol":
         return _guarded("protocol", args.out, lambda: _protocol(args))
@@ -351,19 +368,25 @@ def _layer(args: argparse.Namespace) -> _Outcome:
 
 
 def _compare(
-    out: Path, *, quick: bool, scenarios: list[Path] | None = None, methods: list[str] | None = None
+    out: Path,
+    *,
+    quick: bool,
+    scenarios: list[Path] | None = None,
+    methods: list[str] | None = None,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> _Outcome:
     """`sprayarm compare`: the methods on the suite (or the scenario files), comparison.md
-    and .json. The files are read and checked before any run."""
+    and .json, the runs here or as Dask tasks. The files are read and checked before any run."""
     from sprayarm.sim.compare import METHODS, SPEEDS_M_S, compare, scenario_files
     from sprayarm.sim.outdir import output_folder
+    from sprayarm.sim.sweep import dask_client
 
     chosen = scenario_files(tuple(scenarios)) if scenarios else None
     picked = tuple(m for m in METHODS if methods is None or m in methods)
-    with output_folder(out) as folder:
-        results = compare(
-            folder.staging, speeds=(0.1, 0.3, 1.0) if quick else SPEEDS_M_S, scenarios=chosen, methods=picked
-        )
+    speeds = (0.1, 0.3, 1.0) if quick else SPEEDS_M_S
+    with dask_client(workers=workers, scheduler=scheduler) as client, output_folder(out) as folder:
+        results = compare(folder.staging, speeds=speeds, scenarios=chosen, methods=picked, client=client)
     count = len(results["scenarios"])
     return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
 

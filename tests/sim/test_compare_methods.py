@@ -104,3 +104,25 @@ def test_limits_keeps_a_fast_path_within_the_pump(tmp_path: Path) -> None:
     assert summary["completed"] and summary["fault"] is None
     assert summary["peak_pump_demand_lpm"] <= 160.0
     assert summary["tracking_error_max_m"] <= 0.010
+
+
+def test_compare_on_a_local_cluster_is_the_serial_comparison(tmp_path: Path) -> None:
+    """The same comparison serially and as Dask tasks on a LocalCluster of 2 worker
+    processes: identical comparison.json."""
+    from sprayarm.sim.sweep import dask_client
+
+    scenarios = scenario_files((_line(tmp_path),))
+    options = {
+        "speeds": (0.3, 1.0),
+        "scenarios": scenarios,
+        "methods": ("nullspace", "limits"),
+        "progress": False,
+    }
+    serial = compare(tmp_path / "serial", **options)  # type: ignore[arg-type]
+    with dask_client(workers=2) as client:
+        assert client is not None and len(client.scheduler_info()["workers"]) == 2
+        parallel = compare(tmp_path / "dask", client=client, **options)  # type: ignore[arg-type]
+    assert parallel == serial
+    assert (tmp_path / "dask" / "comparison.json").read_bytes() == (
+        tmp_path / "serial" / "comparison.json"
+    ).read_bytes()

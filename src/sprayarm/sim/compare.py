@@ -228,10 +228,13 @@ def compare(
     scenarios: list[Scenario] | None = None,
     methods: tuple[Method, ...] = METHODS,
     progress: bool | None = None,
+    client: Any = None,
 ) -> dict[str, Any]:
     """Run the comparison and write comparison.json and comparison.md into out_dir
     (created). scenarios: these (scenario_files) instead of the suite; methods: a subset
-    of METHODS; progress: a progress bar on stderr (None: when stderr is a terminal)."""
+    of METHODS; progress: a progress bar on stderr (None: when stderr is a terminal);
+    client: a distributed.Client whose workers run the runs as tasks (None: one after the
+    other here; the figures are the same)."""
     for method in methods:
         if method not in METHODS:
             raise ScenarioError(f"methods: {method!r} is not valid; valid: {', '.join(METHODS)}")
@@ -243,13 +246,24 @@ def compare(
         sys.stderr.isatty() if progress is None else progress,
     )
     results: dict[str, Any] = {"speeds_m_s": list(speeds), "scenarios": {}, "criteria": _criteria()}
+    plan: list[tuple[str, Method, float]] = []  # (scenario name, method, q3) of each candidate
+    runs: list[tuple[str, Scenario]] = []
+    for base in chosen:
+        for method in methods:
+            for q3 in Q3_CHOICES_M if method == "constrained" else (base.q3_start_m,):
+                plan.append((base.name, method, q3))
+                start = dataclasses.replace(base, q3_start_m=q3)
+                for speed in speeds:
+                    label = f"{base.name} {method} q3 {q3:.2f} m {speed:g} m/s"
+                    runs.append((label, with_speed(start, method, speed)))
+    figures = iter(_execute(runs, robot, bar, client))
     for base in chosen:
         entry: dict[str, Any] = {"description": base.description, "methods": {}}
         for method in methods:
-            choices = Q3_CHOICES_M if method == "constrained" else (base.q3_start_m,)
             candidates = [
-                _method_entry(robot, dataclasses.replace(base, q3_start_m=q3), method, speeds, bar)
-                for q3 in choices
+                _method_figures([next(figures) for _ in speeds], q3)
+                for name, m, q3 in plan
+                if name == base.name and m == method
             ]
             entry["methods"][method] = max(
                 candidates,
@@ -299,47 +313,55 @@ class _ProgressBar:
             print(file=sys.stderr, flush=True)
 
 
-def _method_entry(
-    robot: Robot, base: Scenario, method: Method, speeds: tuple[float, ...], bar: _ProgressBar
-) -> dict[str, Any]:
-    """Runs of one method at every speed, and its figures."""
-    runs: list[dict[str, Any]] = []
-    for speed in speeds:
-        label = f"{base.name} {method} q3 {base.q3_start_m:.2f} m {speed:g} m/s"
-        try:
-            result = run_scenario(with_speed(base, method, speed), robot=robot, progress=False)
-        except ScenarioError as err:  # e.g. this q3 puts the start pose out of reach
-            runs.append({"speed_m_s": speed, "tracked": False, "error": str(err)})
-            bar.step(label)
-            continue
-        s = result.summary  # the serialised figures (result.figures)
-        runs.append(
-            {
-                "speed_m_s": speed,
-                "tracked": tracked(result),
-                "completed": s["completed"],
-                "fault": s["fault"],
-                "tracking_error_max_m": s["tracking_error_max_m"],
-                "angle_error_max_rad": s["angle_error_max_rad"],
-                "path_duration_s": s["path_duration_s"],
-                "nominal_path_duration_s": s["nominal_path_duration_s"],
-                "oil_per_metre_l": s["oil_per_metre_l"],
-                "peak_pump_demand_lpm": s["peak_pump_demand_lpm"],
-                "saturation_time_s": s["saturation_time_s"],
-                "solver_failures": s["solver_failures"],
-            }
-        )
-        bar.step(label)
+def run_figures(scenario: Scenario, robot: Robot | None = None) -> dict[str, Any]:
+    """One run of the comparison (a scenario at one speed and method): its figures as
+    comparison.json keeps them. A pure function of the scenario, so that it runs the same
+    in this process or as a Dask task."""
+    speed = scenario.trajectory.speed_m_s  # type: ignore[union-attr]
+    try:
+        result = run_scenario(scenario, robot=robot, progress=False)
+    except ScenarioError as err:  # e.g. this q3 puts the start pose out of reach
+        return {"speed_m_s": speed, "tracked": False, "error": str(err)}
+    s = result.summary  # the serialised figures (result.figures)
+    keys = ("completed", "fault", "tracking_error_max_m", "angle_error_max_rad", "path_duration_s",
+            "nominal_path_duration_s", "oil_per_metre_l", "peak_pump_demand_lpm", "saturation_time_s",
+            "solver_failures")  # fmt: skip
+    return {"speed_m_s": speed, "tracked": tracked(result), **{key: s[key] for key in keys}}
+
+
+def _method_figures(runs: list[dict[str, Any]], q3_m: float) -> dict[str, Any]:
+    """The figures of one method (at one q3) from its runs at every speed."""
     best = max((r["speed_m_s"] for r in runs if r["tracked"]), default=None)
     reference = next((r for r in runs if r["speed_m_s"] == REFERENCE_SPEED_M_S), runs[0])
     return {
         "highest_tracked_speed_m_s": best,
-        "q3_m": base.q3_start_m,
+        "q3_m": q3_m,
         "oil_per_metre_l": reference.get("oil_per_metre_l"),
         "peak_pump_demand_lpm": reference.get("peak_pump_demand_lpm"),
         "reference_speed_m_s": reference["speed_m_s"],
         "runs": runs,
     }
+
+
+def _execute(
+    runs: list[tuple[str, Scenario]], robot: Robot, bar: _ProgressBar, client: Any
+) -> list[dict[str, Any]]:
+    """run_figures of every (label, scenario), in order: here one after the other, or as
+    tasks of a Dask client (the bar steps as they finish)."""
+    if client is None:
+        figures = []
+        for label, scenario in runs:
+            figures.append(run_figures(scenario, robot))
+            bar.step(label)
+        return figures
+    import distributed
+
+    as_completed: Any = distributed.as_completed  # its API is only partly typed
+    futures = [client.submit(run_figures, scenario, pure=False) for _, scenario in runs]
+    labels = {future.key: label for future, (label, _) in zip(futures, runs, strict=True)}
+    for future in as_completed(futures):
+        bar.step(labels[future.key])
+    return [future.result() for future in futures]
 
 
 def _criteria() -> dict[str, Any]:
