@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.control.params import CAP_MARGIN
 from sprayarm.errors import ScenarioError
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
@@ -483,18 +484,20 @@ def _limits_findings(results: dict[str, Any], paper: list[str]) -> list[str]:
         + (f" (not in: {', '.join(thirstier)})." if thirstier else "."),
     ]
     if supply is not None:
+        # the resolution of each method may use CAP_MARGIN of the supply (control.params)
+        share = supply * CAP_MARGIN * 0.99
         saturating = [
-            f"{name} ({m} {peak:.0f} L/min)"
+            name
             for name, entry in scenarios.items()
-            for m in paper
-            if (peak := _peak_demand_lpm(entry, m)) is not None and peak > supply
+            if any((peak := _peak_demand_lpm(entry, m)) is not None and peak >= share for m in paper)
         ]
+        within = [name for name in saturating if name not in over]
         lines.append(
-            f"- Pump: over all speeds the limits method's peak demand stays within the supply of"
-            f" {supply:.0f} L/min in {count - len(over)} of {count} scenarios"
-            + (f" (not in: {', '.join(over)})" if over else "")
-            + "; the paper's methods exceed it in: "
-            + (", ".join(saturating) or "none")
-            + "."
+            f"- Pump: {' or '.join(paper)} reach the share of the supply the resolution may use"
+            f" ({supply * CAP_MARGIN:.0f} of {supply:.0f} L/min) at some speed in {len(saturating)}"
+            f" of {count}"
+            f" scenarios ({', '.join(saturating) or 'none'}); there the limits method's peak demand over"
+            f" all speeds stays within the supply in {len(within)} of {len(saturating)}"
+            + (f" (not in: {', '.join(over)})." if over else ".")
         )
     return lines
