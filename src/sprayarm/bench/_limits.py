@@ -196,8 +196,9 @@ def bench_limits(robot: Robot, *, blocks: int) -> Outcome:
 def _controller_row(robot: Robot, ticks: list[TickInput], params: Any, blocks: int) -> Row:
     """The whole controller step of a tick with the limits method (resolution, bounds,
     flows, setpoint, servo, valve inverse) from Python: control.kernels.controller_step
-    on a two-row path table through each tick's reference; the setpoint moves on by one
-    tick per call (at most 1.5 mm per call)."""
+    on a two-row path table through each tick's reference, the controller's state put
+    back to the tick's before each call (np.copyto of the setpoint, included in the
+    time), so that every call computes the same tick."""
     n = robot.n_joints
     arg_sets = []
     for t in ticks:
@@ -206,8 +207,14 @@ def _controller_row(robot: Robot, ticks: list[TickInput], params: Any, blocks: i
         state = ControllerState(t.q.copy(), np.zeros(n))
         reference = (path_x, path_dxds, 1.0, 0.0)  # the table, its spacing [s], s
         unit = (True, 1.0, 1)  # moving, speed scale, valves enabled
-        arg_sets.append((params, state, controller_work(n), *reference, *unit, t.q.copy(), np.empty(n)))
-    timing = time_calls(controller_step, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
+        step_args = (params, state, controller_work(n), *reference, *unit, t.q.copy(), np.empty(n))
+        arg_sets.append((step_args, t.q))
+
+    def tick(args: tuple[Any, ...], q_set: FloatArray) -> Any:
+        np.copyto(args[1].q_set, q_set)
+        return controller_step(*args)
+
+    timing = time_calls(tick, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
     return Row(
         "1Lc",
         "controller step with the limits method: control.kernels.controller_step(...) from Python",
