@@ -329,3 +329,23 @@ def test_the_kkt_check_rejects_a_point_that_is_not_optimal() -> None:
         moved = result.qdot + 1e-3 * null
         assert kkt_residual(problem, result.qdot, result.mu, result.sigma) <= 1e-9
         assert kkt_residual(problem, moved, result.mu, result.sigma) > 1e-6
+
+
+def test_controller_params_take_the_limits_method() -> None:
+    """method "limits": code 2, the settings after the resolver's packed array; an
+    unknown method names the valid ones."""
+    from sprayarm.control.kernels import LIMITS
+    from sprayarm.control.params import controller_params
+    from sprayarm.errors import InputError
+
+    robot, hydraulics, *_ = _setup()
+    resolver = NullSpaceResolver(robot)
+    options = {"resolver": resolver, "hold_value": 0.6, "servo_gain": 8.0, "dt": DT}
+    params = controller_params(robot, hydraulics, method="limits", **options)
+    assert params.method == LIMITS
+    np.testing.assert_array_equal(params.resolver, packed())
+    assert not params.resolver.flags.writeable
+    with pytest.raises(
+        InputError, match="'fastest' is not valid; expected one of 'nullspace', 'constrained', 'limits'"
+    ):
+        controller_params(robot, hydraulics, method="fastest", **options)

@@ -102,6 +102,8 @@ def test_limits_keeps_a_fast_path_within_the_pump(tmp_path: Path) -> None:
     result = run_scenario(with_speed(base, "limits", 2.0), progress=False)
     summary = result.summary
     assert summary["completed"] and summary["fault"] is None
+    assert summary["saturation_time_s"] > 0.5  # the limits slowed it down (nominal 0.85 s)
+    assert summary["path_duration_s"] > 1.2 * summary["nominal_path_duration_s"]
     assert summary["peak_pump_demand_lpm"] <= 160.0
     assert summary["tracking_error_max_m"] <= 0.010
 
@@ -126,3 +128,15 @@ def test_compare_on_a_local_cluster_is_the_serial_comparison(tmp_path: Path) -> 
     assert (tmp_path / "dask" / "comparison.json").read_bytes() == (
         tmp_path / "serial" / "comparison.json"
     ).read_bytes()
+
+
+def test_a_scenario_file_may_name_the_limits_method(tmp_path: Path) -> None:
+    """method: limits is read from a file; an unknown method names the valid ones."""
+    path = _line(tmp_path)
+    path.write_text(path.read_text(encoding="utf-8").replace("method: nullspace", "method: limits"))
+    assert load_scenario(path).method == "limits"
+    path.write_text(path.read_text(encoding="utf-8").replace("method: limits", "method: fastest"))
+    with pytest.raises(
+        ScenarioError, match="method: fastest is not valid; valid: nullspace, constrained, limits"
+    ):
+        load_scenario(path)
