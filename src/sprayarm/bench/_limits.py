@@ -5,6 +5,9 @@ a tick with that method (control.kernels.controller_step)."""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable, Sequence
+from itertools import repeat
 from typing import Any
 
 import numpy as np
@@ -19,7 +22,7 @@ from sprayarm.bench._common import (
     verdict,
     well_conditioned_configurations,
 )
-from sprayarm.bench._timing import format_time, time_calls
+from sprayarm.bench._timing import Timing, format_time, summarise, time_calls
 from sprayarm.control.kernels import ControllerState, controller_step, controller_work
 from sprayarm.control.params import controller_params
 from sprayarm.control.reference import velocity_bounds
@@ -39,6 +42,23 @@ REFERENCE_TOLERANCE = 1e-7
 #: daqp solves the split form with a proximal term of its own: a looser agreement
 DAQP_TOLERANCE = 1e-5
 DT = 1e-3
+
+
+def cpu_time_calls(
+    call: Callable[..., Any], arg_sets: Sequence[tuple[Any, ...]], *, blocks: int, calls: int
+) -> Timing:
+    """Like time_calls, on this thread's CPU clock (time.thread_time_ns): the time the
+    calls ran, without the time the thread waited for a core on a shared machine."""
+    for args in arg_sets[:100]:
+        call(*args)
+    samples = []
+    for k in range(blocks):
+        args = arg_sets[k % len(arg_sets)]
+        start = time.thread_time_ns()
+        for _ in repeat(None, calls):
+            call(*args)
+        samples.append((time.thread_time_ns() - start) / calls)
+    return summarise(samples)
 
 
 def _ticks(robot: Robot, count: int) -> list[TickInput]:
@@ -123,6 +143,9 @@ def bench_limits(robot: Robot, *, blocks: int) -> Outcome:
         return reference.limits_step(robot, tick, task_feedback_gain=gain).qdot
 
     ours = time_calls(limits_step_kernel, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
+    ours_cpu = cpu_time_calls(limits_step_kernel, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
+    states = [(t.q, np.zeros(5)) for t in ticks]
+    step_cpu = cpu_time_calls(resolver.step, states, blocks=blocks, calls=CALLS_PER_BLOCK * 5)
     numpy_time = time_calls(numpy_step, [(t,) for t in ticks], blocks=max(blocks // 10, 5))
     figures: dict[str, Any] = {
         "median_ns": ours.median_ns,
@@ -134,8 +157,15 @@ def bench_limits(robot: Robot, *, blocks: int) -> Outcome:
         "steps_median": float(np.median(steps)),
         "steps_max": int(max(steps)),
         "ratio_numpy": numpy_time.median_ns / ours.median_ns,
+        "cpu_median_ns": ours_cpu.median_ns,
+        "cpu_p90_ns": ours_cpu.p90_ns,
+        "nullspace_step_cpu_median_ns": step_cpu.median_ns,
     }
-    versus = [f"{figures['ratio_numpy']:.0f}x faster than NumPy reference"]
+    versus = [
+        f"CPU time {format_time(ours_cpu.median_ns)} median, {format_time(ours_cpu.p90_ns)} p90"
+        f" ({ours_cpu.median_ns / step_cpu.median_ns:.1f}x row 1's step on the same clock)",
+        f"{figures['ratio_numpy']:.0f}x faster than NumPy reference",
+    ]
     failures = []
     if ours.median_ns > LIMITS_TARGET_NS:
         failures.append(f"{format_time(ours.median_ns)} > {format_time(LIMITS_TARGET_NS)}")
@@ -215,16 +245,23 @@ def _controller_row(robot: Robot, ticks: list[TickInput], params: Any, blocks: i
         return controller_step(*args)
 
     timing = time_calls(tick, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
+    cpu = cpu_time_calls(tick, arg_sets, blocks=blocks, calls=CALLS_PER_BLOCK)
     return Row(
         "1Lc",
         "controller step with the limits method: control.kernels.controller_step(...) from Python",
         format_time(timing.median_ns),
         format_time(timing.p90_ns),
-        "-",
+        f"CPU time {format_time(cpu.median_ns)} median, {format_time(cpu.p90_ns)} p90",
         f"<= {format_time(LIMITS_TARGET_NS)}",
         verdict([f"{format_time(timing.median_ns)} > {format_time(LIMITS_TARGET_NS)}"])
         if timing.median_ns > LIMITS_TARGET_NS
         else "met",
         timing.median_ns <= LIMITS_TARGET_NS,
-        {"median_ns": timing.median_ns, "p90_ns": timing.p90_ns, "blocks": timing.samples},
+        {
+            "median_ns": timing.median_ns,
+            "p90_ns": timing.p90_ns,
+            "blocks": timing.samples,
+            "cpu_median_ns": cpu.median_ns,
+            "cpu_p90_ns": cpu.p90_ns,
+        },
     )
