@@ -140,3 +140,17 @@ def test_a_scenario_file_may_name_the_limits_method(tmp_path: Path) -> None:
         ScenarioError, match="method: fastest is not valid; valid: nullspace, constrained, limits"
     ):
         load_scenario(path)
+
+
+def test_a_scheduler_that_does_not_answer_is_bad_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """--scheduler naming an address where no Dask scheduler listens: exit 2 after the
+    connection's 10 s timeout, naming the address, before any run; --workers 0 likewise."""
+    out = tmp_path / "out"
+    line = str(_line(tmp_path))
+    assert main(["compare", "--scenarios", line, "--scheduler", "tcp://127.0.0.1:9", "--out", str(out)]) == 2
+    assert "scheduler: 'tcp://127.0.0.1:9': no Dask scheduler answered there" in capsys.readouterr().err
+    assert main(["compare", "--scenarios", line, "--workers", "0", "--out", str(out)]) == 2
+    assert "workers: 0 is not valid" in capsys.readouterr().err
+    assert not out.exists()
