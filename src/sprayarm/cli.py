@@ -105,6 +105,13 @@ def _parser() -> argparse.ArgumentParser:
     run = command("run", "run a scenario file in the closed loop", f"{EXIT_CODES}\n{_OUT_KEPT}")
     run.add_argument("scenario", type=Path, help="a scenario YAML file (see scenarios/)")
     run.add_argument(
+        "--machine",
+        choices=("sim", "canopen"),
+        default="sim",
+        help="the machine backend: sim (the plant in process, default) or canopen (the virtual CAN bus)",
+    )
+    run.add_argument("--can-log", type=Path, help="record the bus traffic (.asc, .blf, .log; canopen)")
+    run.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -119,6 +126,12 @@ def _parser() -> argparse.ArgumentParser:
     written = (
         exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT) + "\n--out is left as it was unless the exit code is 0."
     )
+    faults = command(
+        "faults",
+        "the fault campaign of safety.md over the machine backends: the safe state, how fast, the protocol",
+        written,
+    )
+    faults.add_argument("--out", type=Path, required=True, help="folder for faults.md and faults.json")
     layer = command(
         "layer",
         "the layer between two scans of the wall (LAS, PLY or CSV), before and after spraying",
@@ -212,8 +225,12 @@ def main(argv: list[str] | None = None) -> int:
         return demo()
     if args.command == "replay":
         return _replay(args)
+    if args.command == "faults":
+        return _guarded("faults", args.out, lambda: _faults(args.out))
     if args.command == "run":
-        return _guarded("run", args.out, lambda: _run(args.scenario, args.out, args.format))
+        return _guarded(
+            "run", args.out, lambda: _run(args.scenario, args.out, args.format, args.machine, args.can_log)
+        )
     if args.command == "layer":
         return _guarded("layer", args.out, lambda: _layer(args))
     if args.command == "compare":
@@ -279,8 +296,11 @@ def stopped_message(summary: dict[str, Any]) -> str:
     )
 
 
-def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
+def _run(
+    scenario_path: Path, out: Path, fmt: str, machine: str = "sim", can_log: Path | None = None
+) -> _Outcome:
     """`sprayarm run`: a programmed path, or an area or automatic run (_run_area)."""
+    from sprayarm.errors import InputError
     from sprayarm.sim.budget import check_budget
     from sprayarm.sim.outdir import output_folder
     from sprayarm.sim.output import check_writers, write_run
@@ -290,12 +310,16 @@ def _run(scenario_path: Path, out: Path, fmt: str) -> _Outcome:
     check_budget(scenario)  # refused before any work when too large
     area = isinstance(scenario.trajectory, AreaPath | AutomaticPath)
     check_writers(fmt=fmt, point_clouds=area)
+    if (machine != "sim" or can_log is not None) and area:
+        raise InputError("--machine canopen runs programmed and space-mouse scenarios, not area runs (yet)")
+    if can_log is not None and machine == "sim":
+        raise InputError("--can-log: only a machine on a bus has one (--machine canopen)")
     with output_folder(out) as folder:
         if area:
             return _run_area(scenario, folder, fmt)
         from sprayarm.sim.run import run_scenario
 
-        result = run_scenario(scenario)
+        result = run_scenario(scenario, machine=machine, can_log=can_log)
         files = write_run(result, folder.staging, fmt=fmt)
     s = result.figures
     if s is None:  # pragma: no cover - run_scenario always figures its run
@@ -494,6 +518,20 @@ def _compare(
         results = compare(folder.staging, speeds=speeds, scenarios=chosen, methods=picked, client=client)
     count = len(results["scenarios"])
     return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
+
+
+def _faults(out: Path) -> _Outcome:
+    """`sprayarm faults`: the fault campaign (sim.faults), faults.md and faults.json."""
+    from sprayarm.sim.faults import run_campaign
+    from sprayarm.sim.outdir import output_folder
+
+    with output_folder(out) as folder:
+        records = run_campaign(folder.staging)
+    passed = sum(1 for r in records if r.passed)
+    outcome = _Outcome(out=[f"{passed} of {len(records)} fault cases passed; {folder.path / 'faults.md'}"])
+    if passed != len(records):
+        outcome.code = STOPPED
+    return outcome
 
 
 def _protocol(args: argparse.Namespace) -> _Outcome:

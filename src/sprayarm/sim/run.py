@@ -134,6 +134,8 @@ def run_scenario(
     pump: NDArray[np.bool_] | None = None,
     live: LiveInput | None = None,
     chunk_ticks: int = CHUNK_TICKS,
+    machine: str = "sim",
+    can_log: Any = None,
 ) -> RunResult:
     """Run the scenario; see the module docstring. path: follow this path table instead
     of the scenario's trajectory; pump (N,): the path's concrete pump per row (e.g. of an
@@ -141,7 +143,9 @@ def run_scenario(
     instead of a path (a space-mouse scenario builds its own). The run ends with a fault
     of the supervisor, or when the path (the stream) is done and the arm has held still.
     chunk_ticks: the most ticks per compiled call (1: tick by tick, as a live session;
-    the run is the same)."""
+    the run is the same). machine: the backend ("sim": the plant in the compiled tick;
+    "canopen": the valves and encoders over the virtual CAN bus, one tick per call, as
+    fast as the bus answers), can_log: a file of the bus traffic (canopen)."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     if path is None and live is None:
         check_budget(scenario, robot=robot)
@@ -149,7 +153,6 @@ def run_scenario(
     dt = 1.0 / scenario.control_rate_hz
     if live is None and path is None and isinstance(scenario.trajectory, StreamPath):
         live = cartesian_input(scenario.trajectory, dt)
-    live_run = live is not None
     if live is not None:
         table = _live_table(live)  # the start pose over the stream's duration
     elif path is not None:
@@ -176,12 +179,44 @@ def run_scenario(
         }
     else:
         options = {"path": table, "pump": pump}
-    controller = LiveController(
-        robot=robot, q0=q0, q3=scenario.q3_start_m, method=scenario.method, period_s=dt, seed=scenario.seed,
-        plant_substeps=int(scenario.plant_substeps), servo_gain=scenario.servo_gain,
-        settle_s=scenario.settle_s, steps=steps, end_at_path=True, keep_logs=True,
-        constraint_motion=scenario.constraint_motion, **options,
-    )  # fmt: skip
+    backend = None
+    if machine != "sim":
+        from sprayarm.machine import backend as machine_backend
+
+        bus = {"can_log": can_log} if can_log is not None else {}
+        backend = machine_backend(machine)(
+            hydraulics, q0, dt=dt, substeps=int(scenario.plant_substeps), seed=scenario.seed, **bus
+        )
+    try:
+        controller = LiveController(
+            robot=robot, q0=q0, q3=scenario.q3_start_m, method=scenario.method, period_s=dt,
+            seed=scenario.seed, plant_substeps=int(scenario.plant_substeps), servo_gain=scenario.servo_gain,
+            settle_s=scenario.settle_s, steps=steps, end_at_path=True, keep_logs=True,
+            constraint_motion=scenario.constraint_motion, machine=backend, **options,
+        )  # fmt: skip
+        return _run(
+            controller, scenario, table, live, robot, hydraulics, steps, settle, dt, progress, chunk_ticks
+        )
+    finally:
+        if backend is not None:
+            backend.shutdown()
+
+
+def _run(
+    controller: LiveController,
+    scenario: Scenario,
+    table: PathTable,
+    live: LiveInput | None,
+    robot: Robot,
+    hydraulics: Any,
+    steps: int,
+    settle: int,
+    dt: float,
+    progress: bool | None,
+    chunk_ticks: int,
+) -> RunResult:
+    """The run of run_scenario on its controller."""
+    live_run = live is not None
     controller.logs.make_room(0, min(steps, round(table.duration_s / dt * 1.1) + 2 * settle + CHUNK_TICKS))
     if live is not None:  # the operator's stream on the controller's clock, from the end of settling
         stream = live.stream

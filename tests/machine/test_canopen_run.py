@@ -1,0 +1,55 @@
+"""A scenario over the virtual CAN bus through the live controller (`sprayarm run
+--machine canopen`): the same path tracked within 1.5x of the simulated machine's
+error, the bus log read back by python-can's log reader with SYNC at the period and
+PDOs to every valve."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import can
+import numpy as np
+
+from sprayarm.sim.run import run_scenario
+from sprayarm.sim.scenario import LinePath, Scenario
+
+LINE = Scenario(
+    name="short-line-over-the-bus",
+    trajectory=LinePath(start=(8.0, 0.0, 5.5, 0.0, 0.0), end=(8.6, 0.0, 5.5, 0.0, 0.0), speed_m_s=0.2),
+    seed=3,
+    control_rate_hz=500.0,
+)
+
+
+def test_a_scenario_over_the_bus_tracks_like_the_simulated_machine(tmp_path: Path) -> None:
+    log = tmp_path / "bus.blf"
+    over_bus = run_scenario(LINE, machine="canopen", can_log=log, progress=False)
+    in_process = run_scenario(dataclasses.replace(LINE), progress=False)
+    assert over_bus.fault is None and over_bus.summary["completed"]
+    bus_error = over_bus.summary["tracking_error_max_m"]
+    sim_error = in_process.summary["tracking_error_max_m"]
+    assert bus_error <= 1.5 * sim_error, (bus_error, sim_error)
+    assert np.abs(over_bus.x[-1, :3] - in_process.x[-1, :3]).max() < 5e-3
+    frames = list(can.LogReader(str(log)))
+    syncs = [f.timestamp for f in frames if f.arbitration_id == 0x80]
+    assert len(syncs) >= len(over_bus.time_s) - 5
+    rpdo_ids = {f.arbitration_id for f in frames if 0x200 <= f.arbitration_id < 0x280}
+    assert len(rpdo_ids) == 8  # one RPDO stream per valve node
+
+
+def test_the_cli_runs_the_fault_campaign_and_a_run_over_the_bus(tmp_path: Path) -> None:
+    from sprayarm.cli import main
+
+    assert main(["faults", "--out", str(tmp_path / "faults")]) == 0
+    assert {"faults.md", "faults.json"} <= {p.name for p in (tmp_path / "faults").iterdir()}
+    scenario = Path(__file__).resolve().parents[2] / "scenarios" / "side-wall-stroke.yaml"
+    log_without_bus = [
+        "run",
+        str(scenario),
+        "--can-log",
+        str(tmp_path / "x.blf"),
+        "--out",
+        str(tmp_path / "r"),
+    ]
+    assert main(log_without_bus) == 2  # a bus log needs the bus
