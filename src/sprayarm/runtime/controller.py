@@ -412,6 +412,7 @@ class LiveController:
         self._lost = 0
         self._machine_faults = 0  # the machine's fault records taken
         self._unread = 0  # ticks in a row without every encoder
+        self._encoders = self.plant.q.copy()  # the machine's encoders of this tick
         self._call_key: tuple[int, ...] = ()
         self._entry: Any = None
         self._take_unit_events(self.output)
@@ -718,10 +719,9 @@ class LiveController:
         k = self.k
         external = self.machine is not None
         k_stop = min(k + (1 if output.stopping or external else ticks), self.steps)
-        if external:
-            self._read_machine()
-            output = self.output
-        motion = output.motion_allowed and self._mode is not Mode.OFF
+        hold = self._read_machine() if external else False
+        output = self.output
+        motion = output.motion_allowed and self._mode is not Mode.OFF and not hold
         unit = loop.UnitCommand(
             float(output.velocity_scale) if motion else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
@@ -737,7 +737,7 @@ class LiveController:
         end, carried = self._call(
             self.controller, self.state, self.work, self.plant_params, self.plant, self.reference, self.live,
             unit, self.carry, k, k_stop, self.steps, self.settle_ticks, self._noise.rows(k, k_stop), logs,
-            self.logs.row0, self.end_at_path, self.patience_ticks, external,
+            self.logs.row0, self.end_at_path, self.patience_ticks, external, self._encoders,
         )  # fmt: skip
         self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
@@ -752,20 +752,23 @@ class LiveController:
         self._unit_at = None
         return advanced
 
-    def _read_machine(self) -> None:
-        """The machine's encoders into the tick (a joint it cannot read keeps its last value
-        and the valves close: no motion allowed on a guess), and its faults to the unit."""
+    def _read_machine(self) -> bool:
+        """The machine's encoders into the tick, its faults to the unit; True when a joint
+        could not be read (it keeps its last value and this tick holds: no motion on a
+        guess)."""
         q = self.machine.read()
         unread = ~np.isfinite(q)
         if unread.any():
             self._unread += 1
-            q = np.where(unread, self.plant.q, q)
+            q = np.where(unread, self._encoders, q)
             if self._unread == self.patience_ticks + 1 and self.output.fault is None:
                 names = [self.robot.joint_names[i] for i in np.flatnonzero(unread)]
                 self._fault_from("machine", f"no encoder data: {', '.join(names)}")
         else:
             self._unread = 0
-        self.plant.q[:] = q
+        self._encoders[:] = q
+        simulated = getattr(getattr(self.machine, "nodes_sim", None), "plant", None)
+        self.plant.q[:] = simulated.q if simulated is not None else q  # logged and judged
         faults = list(getattr(self.machine, "faults", ()))
         for record in faults[self._machine_faults :]:
             if dataclasses.is_dataclass(record) and not isinstance(record, type):
@@ -780,8 +783,7 @@ class LiveController:
         fault = getattr(self.machine, "fault", None)
         if fault is not None and self.output.fault is None and not self.output.estop_latched:
             self._fault_from("machine", str(fault))
-        if unread.any() and self.output.fault is None:  # hold this tick
-            self.output = dataclasses.replace(self.output, motion_allowed=False, velocity_scale=0.0)
+        return bool(unread.any())  # hold this tick
 
     def _fault_from(self, who: str, reason: str) -> None:
         now = self.now_s

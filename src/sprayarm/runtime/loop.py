@@ -177,7 +177,7 @@ def _concrete(reference, live_mode, unit, s, s_before):  # type: ignore[no-untyp
 @nb.njit(cache=True, error_model="numpy")
 def run_loop(  # type: ignore[no-untyped-def]
     controller, state, work, plant_params, plant, reference, live, unit, carry, k_start, k_stop, steps,
-    settle_ticks, noise, logs, row0, end_at_path, patience_ticks, external,
+    settle_ticks, noise, logs, row0, end_at_path, patience_ticks, external, encoders,
 ):  # fmt: skip
     """Ticks k_start .. k_stop - 1 (module docstring) from `carry`; the controller state,
     the live mode's state, the plant and the logs are updated in place. Log row k - row0
@@ -195,9 +195,10 @@ def run_loop(  # type: ignore[no-untyped-def]
     settle_ticks. patience_ticks: the ticks of a failed solve or a blocked path that the
     supervisor lets pass (supervise_inline). noise (>= k_stop - k_start, n): this call's
     standard normals of the encoders. external: the machine is outside (a bus): the
-    caller puts its encoders into plant.q before the call (one tick per call) and writes
-    the valve commands of the tick (logs.valve_command) to it after; steps 3 and 5 are
-    then the caller's."""
+    caller gives its encoders (n,) in `encoders` before the call (one tick per call), and
+    in plant.q the joints as they are logged and judged (the simulation's truth where
+    the machine is simulated, else the encoders), and writes the valve commands of the
+    tick (logs.valve_command) to the machine after; steps 3 and 5 are then the caller's."""
     n = state.q_set.shape[0]
     q_meas = np.empty(n)
     command = np.empty(n)
@@ -277,7 +278,7 @@ def run_loop(  # type: ignore[no-untyped-def]
         # 3. encoders
         if external:
             for i in range(n):
-                q_meas[i] = plant.q[i]
+                q_meas[i] = encoders[i]
         else:
             plant_read_inline(plant, plant_params, noise[k - k_start], q_meas)
         if mode == CARTESIAN:  # the measured nozzle pose: the frame of the mode's next tick
