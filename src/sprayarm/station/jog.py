@@ -1,0 +1,98 @@
+"""The on-screen jog pad and the keyboard: one button per axis and direction, the keys
+that hold them, and the deflection (6,) the held buttons make together.
+
+    key   button   axis (Cartesian mode, vehicle frame)
+    W/S   +x / -x  along the tunnel, forward / back
+    A/D   +y / -y  left / right
+    R/F   +z / -z  up / down
+    J/L   +rx/-rx  jet turns about x (roll of the nozzle head)
+    I/K   +ry/-ry  jet tilts about y
+    U/O   +rz/-rz  jet turns about z
+
+A key held in the page holds its button (the page's keyboard script presses the button
+the way a pointer does), so keys and pad are one input: the button's hold messages
+(HOLD_HZ) reach the server, which submits the sum of the buttons held (each deflected by
+the jog speed, in [0, 1]) to the controller. A button whose hold messages stop for
+RELEASE_S counts as released: a released key, a closed tab or a lost connection.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Hold messages per second of a held jog button.
+HOLD_HZ = 30.0
+#: A button without a hold message for this long is released [s] (2.5 hold periods).
+RELEASE_S = 2.5 / HOLD_HZ
+
+
+class JogButton(NamedTuple):
+    """One button of the jog pad: its label, the key that holds it, axis 0-5, sign."""
+
+    label: str
+    key: str
+    axis: int
+    sign: float
+
+
+JOG_BUTTONS: tuple[JogButton, ...] = tuple(
+    JogButton(f"{'+' if sign > 0 else '-'}{axis_name} [{key}]", key, axis, sign)
+    for axis, axis_name, keys in (
+        (0, "x", "WS"),
+        (1, "y", "AD"),
+        (2, "z", "RF"),
+        (3, "rx", "JL"),
+        (4, "ry", "IK"),
+        (5, "rz", "UO"),
+    )
+    for key, sign in zip(keys, (1.0, -1.0), strict=True)
+)
+
+
+def deflection(held: set[str] | frozenset[str], speed: float) -> FloatArray:
+    """The six deflections (6,) in [-1, 1] of the buttons held (by label) at speed in
+    [0, 1]: opposite buttons cancel."""
+    axes = np.zeros(6)
+    for button in JOG_BUTTONS:
+        if button.label in held:
+            axes[button.axis] += button.sign
+    return np.clip(axes, -1.0, 1.0) * float(np.clip(speed, 0.0, 1.0))
+
+
+def keyboard_script() -> str:
+    """HTML whose script makes the page's keys hold the jog buttons (installed once per
+    page; keys typed into a text field are left alone; leaving the page releases all)."""
+    keys = {button.key.lower(): button.label for button in JOG_BUTTONS}
+    code = (
+        "(function(){if(window.__sprayarmKeys)return;window.__sprayarmKeys=1;"
+        f"var map={json.dumps(keys)};var down={{}};"
+        "function btn(l){var b=document.querySelectorAll('button');"
+        "for(var i=0;i<b.length;i++){if(b[i].textContent.trim()===l)return b[i];}return null;}"
+        "function fire(l,kind){var b=btn(l);if(!b)return;"
+        "b.dispatchEvent(new PointerEvent(kind,{bubbles:true,button:0,pointerId:77,isPrimary:true}));}"
+        "function typing(e){var t=e.target;return t&&(t.tagName==='INPUT'||t.tagName==='TEXTAREA');}"
+        "window.addEventListener('keydown',function(e){var l=map[e.key.toLowerCase()];"
+        "if(!l||typing(e)||e.repeat||down[l])return;down[l]=1;window.__sprayarmLastKey=performance.now();"
+        "fire(l,'pointerdown');});"
+        "window.addEventListener('keyup',function(e){var l=map[e.key.toLowerCase()];"
+        "if(!l||!down[l])return;delete down[l];fire(l,'pointerup');});"
+        "window.addEventListener('blur',function(){for(var l in down){fire(l,'pointerup');}down={};});"
+        "})()"
+    )
+    return f'<img src="data:," alt="" style="display:none" onerror="{_attribute(code)}">'
+
+
+def _attribute(text: str) -> str:
+    return text.replace("&", "&amp;").replace('"', "&quot;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+def keys_markdown() -> str:
+    """The key table for the page."""
+    rows = [f"| {b.key} | {b.label.split(' ')[0]} |" for b in JOG_BUTTONS]
+    return "| key | jog |\n|---|---|\n" + "\n".join(rows)

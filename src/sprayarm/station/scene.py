@@ -1,0 +1,198 @@
+"""What the station draws: the arm as its URDF's visuals, posed from the joint values; the
+tunnel's rough rock wall as a triangle mesh; the road; the jet from the nozzle to the wall.
+
+`ArmModel` reads the URDF's links, their <visual> boxes and cylinders and the joints
+between them (the kinematic joints take the controller's q, the others stay at 0) and
+gives the pose of every link in frame O: T_O_link = T_O_parent @ origin @ motion(q).
+Its tip agrees with Robot.forward (tests/station/test_scene.py).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import DescriptionError
+from sprayarm.robot import Robot
+from sprayarm.robot.urdf import read_urdf_joints, rpy_matrix
+from sprayarm.tunnel import Alignment, RockWall, Roughness, WallMesh, circular_profile
+
+FloatArray = NDArray[np.float64]
+
+#: The station's tunnel: the check profile of the reference robot (a circle 10.5 m wide,
+#: its centre 2.2 m above the road), rough as the scenarios' default rock.
+TUNNEL_DIAMETER_M = 10.5
+TUNNEL_CENTRE_HEIGHT_M = 2.2
+TUNNEL_STATIONS_M = (-6.0, 24.0)
+WALL_MESH_SPACING_M = 0.25
+#: The jet is drawn to the wall, at most this far [m].
+JET_REACH_M = 8.0
+
+
+class Visual(NamedTuple):
+    """One <visual> of a link: its pose in the link (4, 4), shape "box" (size (3,) [m]) or
+    "cylinder" (radius, length [m], along z), colour (r, g, b) in [0, 1]."""
+
+    link: str
+    origin: FloatArray
+    shape: str
+    size: tuple[float, ...]
+    colour: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class _Joint:
+    parent: str
+    child: str
+    origin: FloatArray  # (4, 4)
+    axis: FloatArray  # (3,)
+    prismatic: bool
+    index: int  # into q, -1 for a joint the controller does not move
+
+
+def _origin(node: ET.Element | None) -> FloatArray:
+    transform = np.eye(4)
+    if node is not None:
+        xyz = [float(v) for v in node.get("xyz", "0 0 0").split()]
+        rpy = [float(v) for v in node.get("rpy", "0 0 0").split()]
+        transform[:3, :3] = rpy_matrix(*rpy)
+        transform[:3, 3] = xyz
+    return transform
+
+
+def _visuals(file: Path) -> list[Visual]:
+    root = ET.parse(file).getroot()
+    colours: dict[str, tuple[float, float, float]] = {}
+    for material in root.iter("material"):
+        colour = material.find("color")
+        if material.get("name") and colour is not None:
+            r, g, b, *_ = (float(v) for v in colour.get("rgba", "0.6 0.6 0.6 1").split())
+            colours[str(material.get("name"))] = (r, g, b)
+    found = []
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            geometry = visual.find("geometry")
+            material = visual.find("material")
+            colour = colours.get(material.get("name", "") if material is not None else "", (0.6, 0.6, 0.6))
+            box = geometry.find("box") if geometry is not None else None
+            cylinder = geometry.find("cylinder") if geometry is not None else None
+            if box is not None:
+                size = tuple(float(v) for v in box.get("size", "0.1 0.1 0.1").split())
+                found.append(Visual(str(link.get("name")), _origin(visual.find("origin")), "box", size, colour))
+            elif cylinder is not None:
+                size = (float(cylinder.get("radius", "0.05")), float(cylinder.get("length", "0.1")))
+                found.append(
+                    Visual(str(link.get("name")), _origin(visual.find("origin")), "cylinder", size, colour)
+                )
+    return found
+
+
+def _motion(axis: FloatArray, value: float, prismatic: bool) -> FloatArray:
+    """The joint's own motion (4, 4) by value [rad] or [m] along/about the unit axis."""
+    transform = np.eye(4)
+    if prismatic:
+        transform[:3, 3] = axis * value
+        return transform
+    x, y, z = axis
+    c, s = math.cos(value), math.sin(value)
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    transform[:3, :3] = np.eye(3) + s * k + (1.0 - c) * (k @ k)  # Rodrigues
+    return transform
+
+
+class ArmModel:
+    """The arm's links and visuals from the robot's URDF (module docstring)."""
+
+    def __init__(self, robot: Robot) -> None:
+        name, links, joints = read_urdf_joints(robot.urdf_path)
+        index = {joint: i for i, joint in enumerate(robot.joint_names)}
+        self.links: tuple[str, ...] = tuple(links)
+        children = {j.child for j in joints}
+        roots = [link for link in links if link not in children]
+        if len(roots) != 1:
+            raise DescriptionError(robot.urdf_path, "<link>", f"expected one root link, found {roots}")
+        self.root = roots[0]
+        by_child = {
+            j.child: _Joint(
+                j.parent, j.child, np.asarray(j.origin), np.asarray(j.axis), j.type == "prismatic",
+                index.get(j.name, -1),
+            )
+            for j in joints
+        }  # fmt: skip
+        order: list[str] = []
+        pending = [self.root]
+        while pending:  # parents before children
+            link = pending.pop(0)
+            order.append(link)
+            pending += [j.child for j in joints if j.parent == link]
+        self._order = tuple(order)
+        self._joints = by_child
+        self.visuals: tuple[Visual, ...] = tuple(_visuals(robot.urdf_path))
+        self.robot_name = name
+        self.tip_link = robot.chain.tip_link
+
+    def link_poses(self, q: Any) -> dict[str, FloatArray]:
+        """Pose T_O_link (4, 4) of every link for joint values q (n,) [rad, m]."""
+        values = np.asarray(q, dtype=np.float64)
+        poses = {self.root: np.eye(4)}
+        for link in self._order[1:]:
+            joint = self._joints[link]
+            value = float(values[joint.index]) if joint.index >= 0 else 0.0
+            poses[link] = poses[joint.parent] @ joint.origin @ _motion(joint.axis, value, joint.prismatic)
+        return poses
+
+
+def tunnel_wall() -> RockWall:
+    """The station's rock wall (TUNNEL_* above)."""
+    return RockWall(
+        circular_profile(TUNNEL_DIAMETER_M, TUNNEL_CENTRE_HEIGHT_M, name="station check profile"),
+        alignment=Alignment(*TUNNEL_STATIONS_M),
+        roughness=Roughness(rms_m=0.08, mean_m=0.05, correlation_length_m=1.0, seed=7),
+        mesh_spacing_m=WALL_MESH_SPACING_M,
+    )
+
+
+def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:
+    """A grey per vertex (V, 3) in [0, 1], lighter where the rock stands out (overbreak
+    darker), so the roughness reads without lights."""
+    vertices = mesh.vertices
+    relative = vertices[:, 1:] - wall.pole
+    radius = np.hypot(relative[:, 0], relative[:, 1])
+    design = TUNNEL_DIAMETER_M / 2.0
+    shade = np.clip(0.55 + (design - radius) * 1.5, 0.25, 0.85)
+    return np.repeat(shade[:, None], 3, axis=1) * np.array([1.0, 0.97, 0.92])
+
+
+def jet_segment(wall: RockWall, tip_pose: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+    """The jet from the nozzle tip along its z axis: (start (3,), the hit on the wall (3,)
+    or None when it hits nothing within JET_REACH_M)."""
+    origin = tip_pose[:3, 3].copy()
+    direction = tip_pose[:3, 2].copy()
+    hits = wall.cast(origin[None, :], direction[None, :], max_distance_m=JET_REACH_M)
+    point = hits.points[0]
+    return origin, (point.copy() if np.all(np.isfinite(point)) else None)
+
+
+def wxyz(rotation: FloatArray) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z) of a rotation matrix (3, 3)."""
+    m = rotation
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0.0:
+        s = math.sqrt(trace + 1.0) * 2.0
+        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2.0
+        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2.0
+        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2.0
+        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    return (float(w), float(x), float(y), float(z))
