@@ -30,7 +30,7 @@ FloatArray = NDArray[np.float64]
 TUNNEL_DIAMETER_M = 10.5
 TUNNEL_CENTRE_HEIGHT_M = 2.2
 TUNNEL_STATIONS_M = (-6.0, 24.0)
-WALL_MESH_SPACING_M = 0.25
+WALL_MESH_SPACING_M = 0.35
 #: The jet is drawn to the wall, at most this far [m].
 JET_REACH_M = 8.0
 

@@ -153,7 +153,7 @@ class Station:
     @property
     def running(self) -> bool:
         """The controller thread ticks."""
-        return self._thread is not None and self._thread.is_alive() and self._ready.is_set()
+        return self._thread is not None and self._thread.is_alive() and self.frame is not None
 
     # -- requests from the page (any thread) ------------------------------------------
 
@@ -319,9 +319,9 @@ class Station:
             switch = sys.getswitchinterval()
             sys.setswitchinterval(SWITCH_INTERVAL_S)
             try:
-                self._ready.set()
                 self._loop(link, writer, pacer)
             finally:
+                self._ready.set()
                 sys.setswitchinterval(switch)
                 self.figures = figures = pacer.figures()
                 self.status = "stopped"
@@ -359,6 +359,8 @@ class Station:
                 if link.controller.k % TELEMETRY_EVERY == 1:
                     writer.telemetry(_row(telemetry, tick.lateness_s))
                 self.frame = Frame(link.controller.k, telemetry, unit, tick.lateness_s, self._last_sent)
+                if not self._ready.is_set():
+                    self._ready.set()  # the first frame is there
             while commands:  # nobody waits in vain
                 command = commands.popleft()
                 command.reply = Reply(False, "the station stopped")

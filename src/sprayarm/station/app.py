@@ -1,0 +1,78 @@
+"""Start the station: the live controller, its page on a viser server, until Ctrl-C.
+
+    run_station(host="127.0.0.1", port=8080, out=Path("station-out"), token=None, replay=None)
+
+prints the page's address, serves until SIGINT or SIGTERM, then ends the session (the
+protocol is closed with its figures) and returns 0; a bad argument raises InputError
+before anything starts (a host other than loopback without a token, a protocol that
+exists already).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+
+from sprayarm.errors import InputError
+from sprayarm.station.server import Station, StationConfig
+
+
+def serve(config: StationConfig) -> tuple[Station, object, object]:
+    """Start the station and its page; returns (station, page, viser server). The page is
+    served at once, the controller comes up in the background."""
+    import viser
+
+    from sprayarm.station.page import Page
+
+    station = Station(config)
+    server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
+    page = Page(station, server)
+    station.start()
+    page.start()
+    return station, page, server
+
+
+def run_station(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    out: Path | str = Path("station-out"),
+    token: str | None = None,
+    replay: Path | str | None = None,
+) -> int:
+    """The station until Ctrl-C (module docstring); replay: a protocol database to
+    replay instead of a live controller."""
+    if replay is not None:
+        raise InputError("replay: not available yet in this station; run it without --replay")
+    config = StationConfig(host=host, port=port, out=Path(out), token=token)
+    station, page, server = serve(config)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    actual_port = server.get_port()  # type: ignore[attr-defined]
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    print(f"sprayarm station: http://{shown}:{actual_port}  (protocol: {station.database}; Ctrl-C ends)", flush=True)
+    try:
+        while not stop.wait(0.5):
+            if station.error is not None:
+                print(f"sprayarm station: {station.error}", flush=True)
+                break
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        page.stop()  # type: ignore[attr-defined]
+        station.stop()
+        server.stop()  # type: ignore[attr-defined]
+    figures = station.figures
+    if figures is not None:
+        print(
+            f"sprayarm station: ended after {figures.ticks} ticks; tick lateness p99"
+            f" {figures.jitter_p99_s * 1e6:.0f} us, max {figures.jitter_max_s * 1e6:.0f} us,"
+            f" {figures.overruns} overruns",
+            flush=True,
+        )
+    return 1 if station.error is not None else 0

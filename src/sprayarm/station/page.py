@@ -1,0 +1,467 @@
+"""The station's page, drawn by viser: the scene (tunnel, road, vehicle, the arm, the jet),
+the control unit with its lamps, the jog pad and keys, the access panel of each page,
+the host parameters, live plots and the protocol with its export.
+
+Every button sends a request to the Station, which judges it (station.access) and hands
+it to the controller; the reply shows on the page that asked. A publisher thread draws
+the newest Frame at SCENE_HZ (latest value wins: a slow page skips states, it never
+queues them), the plots at PLOT_HZ and the protocol table when it grows.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import tempfile
+import threading
+import time
+import zipfile
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+import viser.uplot
+
+from sprayarm.runtime.protocol import ProtocolReader, export
+from sprayarm.station import jog
+from sprayarm.station.adapter import MODE_BUTTONS, Reply
+from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wall_colours, wxyz
+from sprayarm.station.server import Frame, Station
+
+#: Scene and control-unit updates per second to every page.
+SCENE_HZ = 30.0
+#: Plot updates per second (each carries PLOT_WINDOW_S of history).
+PLOT_HZ = 4.0
+PLOT_WINDOW_S = 20.0
+#: Protocol lines in the page's table.
+TABLE_LINES = 12
+M3S_TO_LPM = 60_000.0
+_LAMPS = (
+    ("mode_off", "OFF"),
+    ("mode_manual", "MANUAL"),
+    ("mode_cartesian", "CARTESIAN"),
+    ("mode_automatic", "AUTOMATIC"),
+    ("mode_programmed", "PROGRAMMED"),
+    ("enable", "ENABLE"),
+    ("pump", "PUMP"),
+    ("measuring", "MEASURING"),
+    ("estop", "E-STOP"),
+    ("fault", "FAULT"),
+)
+#: The carrier under the arm's base: (name, colour, size (3,) [m], centre (3,) [m]).
+_VEHICLE = (
+    ("body", (60, 60, 64), (6.0, 2.6, 1.2), (-2.6, 0.0, 0.6)),
+    ("cab", (200, 160, 30), (1.6, 2.4, 1.4), (-4.6, 0.0, 1.9)),
+)
+_LAMP_COLOURS = {"estop": "#d62828", "fault": "#d62828", "pump": "#1c7ed6"}
+
+
+def lamps_html(lamps: frozenset[str], fault: str | None) -> str:
+    """The lamp row: one span per lamp, id lamp-NAME, data-on 1 or 0 (the fault's name
+    in the fault lamp)."""
+    spans = []
+    for name, text in _LAMPS:
+        on = name in lamps or (name == "fault" and fault is not None)
+        colour = _LAMP_COLOURS.get(name, "#2f9e44") if on else "#dee2e6"
+        label = f"FAULT: {html.escape(fault)}" if name == "fault" and fault is not None else text
+        spans.append(
+            f'<span id="lamp-{name}" data-on="{int(on)}" style="display:inline-block;margin:2px;'
+            f"padding:2px 6px;border-radius:4px;font:11px sans-serif;background:{colour};"
+            f'color:{"#fff" if on else "#868e96"}">{label}</span>'
+        )
+    return '<div id="sprayarm-lamps">' + "".join(spans) + "</div>"
+
+
+class Page:
+    """The page of one Station on one viser server (module docstring). `start()` starts
+    the publisher; `stop()` ends it."""
+
+    def __init__(self, station: Station, server: viser.ViserServer) -> None:
+        self.station, self.server = station, server
+        self._replies: dict[int, viser.GuiMarkdownHandle] = {}
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames_sent = 0  # scene updates drawn (for the rate figures)
+        self.last_frame_k = -1
+        self.publish_errors = 0  # updates that raised (retried by the next one)
+        self.last_publish_error: str | None = None
+        self._lamps_shown = ""
+        self._last_status = self._last_plot = 0.0
+        self._table_count = -1
+        self._history: deque[tuple[float, np.ndarray, float, float, float]] = deque(
+            maxlen=int(PLOT_WINDOW_S * SCENE_HZ)
+        )
+        self._arm: ArmModel | None = None
+        self._link_frames: dict[str, Any] = {}
+        self._build_scene()
+        self._build_gui()
+        server.on_client_connect(self._on_connect)
+        server.on_client_disconnect(self._on_disconnect)
+
+    # -- scene ------------------------------------------------------------------------
+
+    def _build_scene(self) -> None:
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        self.wall = wall = tunnel_wall()
+        mesh = wall.mesh
+        shade = wall_colours(mesh, wall)
+        grey = tuple(int(v) for v in (np.mean(shade, axis=0) * 200))
+        scene.add_mesh_simple(
+            "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
+            color=grey, side="double", flat_shading=True, cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
+        scene.add_box(
+            "/tunnel/road", color=(70, 70, 74), dimensions=(face - start, 9.0, 0.05),
+            position=((face + start) / 2, 0.0, -0.03), cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        for name, colour, size, centre in _VEHICLE:
+            scene.add_box(
+                f"/vehicle/{name}", color=colour, dimensions=size, position=centre, cast_shadow=False,
+                receive_shadow=False,
+            )  # fmt: skip
+        self._jet = scene.add_line_segments(
+            "/jet/line", np.zeros((1, 2, 3), dtype=np.float32), colors=(120, 200, 255), thickness=0.05,
+            visible=False,
+        )  # fmt: skip
+        self._footprint = scene.add_icosphere(
+            "/jet/footprint", radius=0.25, color=(60, 150, 255), visible=False, scale=(1.0, 1.0, 0.3),
+            cast_shadow=False, receive_shadow=False,
+        )
+        self.server.initial_camera.position = (-4.0, -4.0, 4.5)
+        self.server.initial_camera.look_at = (8.0, 0.5, 4.5)
+
+    def _build_arm(self) -> None:
+        """The arm's links and visuals, once the controller (and its robot) is there."""
+        link = self.station.link
+        if link is None or self._arm is not None:
+            return
+        self._arm = arm = ArmModel(link.controller.robot)
+        with self._plots_tab:
+            self._build_plots(self.server.gui, link.controller.robot.joint_names)
+        scene = self.server.scene
+        for name in arm.links:
+            self._link_frames[name] = scene.add_frame(f"/arm/{name}", show_axes=False)
+        for i, visual in enumerate(arm.visuals):
+            colour = tuple(int(255 * c) for c in visual.colour)
+            position, rotation = visual.origin[:3, 3], wxyz(visual.origin[:3, :3])
+            path = f"/arm/{visual.link}/visual_{i}"
+            if visual.shape == "box":
+                scene.add_box(
+                    path, color=colour, dimensions=visual.size, position=position, wxyz=rotation,
+                    cast_shadow=False, receive_shadow=False,
+                )  # fmt: skip
+            else:
+                scene.add_cylinder(
+                    path, radius=visual.size[0], height=visual.size[1], color=colour, position=position,
+                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
+                )  # fmt: skip
+
+    def _draw(self, frame: Frame) -> None:
+        arm = self._arm
+        if arm is None:
+            return
+        poses = arm.link_poses(frame.telemetry.q)
+        with self.server.atomic():
+            for name, handle in self._link_frames.items():
+                pose = poses[name]
+                handle.position = pose[:3, 3]
+                handle.wxyz = wxyz(pose[:3, :3])
+            start, hit = jet_segment(self.wall, poses[arm.tip_link])
+            spraying = frame.unit.pump_on and hit is not None
+            if spraying and hit is not None:
+                self._jet.points = np.array([[start, hit]], dtype=np.float32)
+                self._footprint.position = hit
+            self._jet.visible = spraying
+            self._footprint.visible = spraying
+        self.frames_sent += 1
+        self.last_frame_k = frame.k
+
+    # -- gui --------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        gui.configure_theme(control_width="large")
+        self._status = gui.add_markdown("**sprayarm station**: starting", order=0)
+        self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
+        gui.add_html(jog.keyboard_script(), order=2)
+        tabs = gui.add_tab_group(order=3)
+        with tabs.add_tab("Control unit"):
+            self._mode_buttons: dict[str, viser.GuiButtonHandle] = {}
+            for mode in MODE_BUTTONS:
+                button = gui.add_button(mode.capitalize(), hint=f"select the {mode} mode")
+                self._on_press(button, f"mode_{mode}")
+                self._mode_buttons[mode] = button
+            self._on_press(gui.add_button("Mode off"), "mode_off")
+            self._on_press(gui.add_button("Enable", hint="press the enabling device"), "press_enable")
+            self._on_press(gui.add_button("Release enable"), "release_enable")
+            self._on_press(gui.add_button("Pump on", color="blue"), "pump_on")
+            self._on_press(gui.add_button("Pump off"), "pump_off")
+            self._on_press(gui.add_button("Start measuring"), "start_measuring")
+            self._on_press(gui.add_button("E-STOP", color="red"), "emergency_stop")
+            self._on_press(gui.add_button("Reset", hint="clears an e-stop or a fault; restarts nothing"), "reset")
+        with tabs.add_tab("Jog"):
+            speed = gui.add_slider("Jog speed", min=0.05, max=1.0, step=0.05, initial_value=self.station.jog_speed)
+
+            @speed.on_update
+            def _(_: Any) -> None:
+                self.station.jog_speed = float(speed.value)
+
+            for button in jog.JOG_BUTTONS:
+                self._on_jog(gui.add_button(button.label), button.label)
+            gui.add_markdown("Keys hold the jog buttons while the page has the focus:\n\n" + jog.keys_markdown())
+        with tabs.add_tab("Host"):
+            self._build_parameters(gui)
+        self._plots_tab = tabs.add_tab("Plots")  # filled once the robot is known
+        with tabs.add_tab("Protocol"):
+            self._table = gui.add_markdown("no events yet")
+            for fmt in ("csv", "json"):
+                self._on_export(gui.add_button(f"Export {fmt.upper()}"), fmt)
+
+    def _build_parameters(self, gui: viser.GuiApi) -> None:
+        self._parameter_table = gui.add_markdown("the parameters show once the controller runs")
+        names = [spec for spec in _parameter_names()]
+        self._parameter_name = gui.add_dropdown("Parameter", names, initial_value=names[0])
+        self._parameter_value = gui.add_text("Value", "1.5 m", hint='a number and its unit: "1.8 m", "0.2 m/s"')
+        apply = gui.add_button("Apply parameter")
+
+        @apply.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id is None:
+                return
+            reply = self.station.set_parameter(
+                event.client_id, str(self._parameter_name.value), str(self._parameter_value.value)
+            )
+            self._reply(event.client_id, reply, "parameter")
+            self._refresh_parameters()
+
+    def _build_plots(self, gui: viser.GuiApi, joint_names: tuple[str, ...]) -> None:
+        empty = np.zeros(1)
+        names = [(f"q{i + 1} {name}", _PALETTE[i % len(_PALETTE)]) for i, name in enumerate(joint_names)]
+        self._plot_joints = gui.add_uplot(
+            data=(empty, *[empty for _ in names]),
+            series=(viser.uplot.Series(label="t [s]"), *[viser.uplot.Series(label=n, stroke=c) for n, c in names]),
+            title="joint positions [rad, m]", aspect=1.6,
+        )  # fmt: skip
+        self._plot_flows = gui.add_uplot(
+            data=(empty, empty, empty),
+            series=(
+                viser.uplot.Series(label="t [s]"),
+                viser.uplot.Series(label="arm flow [L/min]", stroke="#1c7ed6"),
+                viser.uplot.Series(label="pump limit [L/min]", stroke="#d62828"),
+            ),
+            title="flows against the pump limit", aspect=1.6,
+        )  # fmt: skip
+        self._plot_error = gui.add_uplot(
+            data=(empty, empty),
+            series=(viser.uplot.Series(label="t [s]"), viser.uplot.Series(label="error [mm]", stroke="#2f9e44")),
+            title="tracking error", aspect=1.6,
+        )  # fmt: skip
+        self._limiting = gui.add_markdown("limiting: -")
+
+    def _on_press(self, button: viser.GuiButtonHandle, action: str) -> None:
+        @button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id is not None:
+                self._reply(event.client_id, self.station.press(event.client_id, action), action)
+
+    def _on_jog(self, button: viser.GuiButtonHandle, label: str) -> None:
+        @button.on_hold(callback_hz=jog.HOLD_HZ)
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id is None:
+                return
+            reply = self.station.jog(event.client_id, label)
+            if not reply.accepted:
+                self._reply(event.client_id, reply, "jog")
+
+    def _on_export(self, button: viser.GuiButtonHandle, fmt: str) -> None:
+        @button.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is None:
+                return
+            data = export_zip(self.station.database, fmt)
+            event.client.send_file_download(f"protocol-{fmt}.zip", data)
+            self._reply(event.client.client_id, Reply(True, f"protocol exported as {fmt.upper()}"), "export")
+
+    def _reply(self, client_id: int, reply: Reply, what: str) -> None:
+        handle = self._replies.get(client_id)
+        if handle is not None:
+            mark = "accepted" if reply.accepted else "**refused**"
+            handle.content = f"{what}: {mark}: {html.escape(reply.reason)}"
+
+    # -- each page's own panel ----------------------------------------------------------
+
+    def _on_connect(self, client: viser.ClientHandle) -> None:
+        station = self.station
+        station.connect(client.client_id)
+        gui = client.gui
+        with gui.add_folder("Access", order=-1):
+            role = gui.add_markdown(f"role: **viewer** ({client.client_id})")
+            key = gui.add_text("Access key", "", visible=station.access.needs_key)
+            reply = gui.add_markdown("", order=None)
+            self._replies[client.client_id] = reply
+            for name in ("viewer", "operator", "engineer"):
+                button = gui.add_button(f"Role {name}")
+
+                def login(_: viser.GuiEvent, name: str = name) -> None:
+                    answer = station.login(client.client_id, name, str(key.value))
+                    if answer.accepted:
+                        role.content = f"role: **{name}** ({client.client_id})"
+                    reply.content = ("" if answer.accepted else "**refused**: ") + html.escape(answer.reason)
+
+                button.on_click(login)
+            release = gui.add_button("Release motion")
+
+            @release.on_click
+            def _(_: viser.GuiEvent) -> None:
+                answer = station.release_motion(client.client_id)
+                reply.content = html.escape(answer.reason)
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        self._replies.pop(client.client_id, None)
+        self.station.disconnect(client.client_id)
+
+    # -- the publisher ------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start drawing."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._publish, name="sprayarm-page", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop drawing (idempotent)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _publish(self) -> None:
+        period = 1.0 / SCENE_HZ
+        next_at = time.monotonic()
+        while not self._stop.is_set():
+            next_at += period
+            try:
+                self._publish_once(time.monotonic())
+            except Exception as err:  # a failed update is retried by the next one
+                self.publish_errors += 1
+                self.last_publish_error = repr(err)
+            delay = next_at - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_at = time.monotonic()
+
+    def _publish_once(self, now: float) -> None:
+        frame = self.station.frame
+        if frame is None:
+            self._status.content = self._starting_text()
+            return
+        if self._arm is None:
+            self._build_arm()
+            self._refresh_parameters()
+        if frame.k != self.last_frame_k:
+            self._draw(frame)
+            self._remember(frame)
+        lamps = lamps_html(frame.unit.lamps, frame.unit.fault)
+        if lamps != self._lamps_shown:
+            self._lamps_shown = lamps
+            self._lamps.content = lamps
+            for mode, button in self._mode_buttons.items():
+                button.color = "green" if f"mode_{mode}" in frame.unit.lamps else None
+        if now - self._last_status >= 0.25:
+            self._last_status = now
+            self._status.content = self._status_text(frame)
+        if now - self._last_plot >= 1.0 / PLOT_HZ:
+            self._last_plot = now
+            self._plot()
+        if self.station.protocol_count != self._table_count:
+            self._table_count = self.station.protocol_count
+            self._table.content = self._table_text()
+
+    def _starting_text(self) -> str:
+        waited = time.monotonic() - self.station.started_at
+        return f"**sprayarm station**: {html.escape(self.station.status)} ({waited:.0f} s)"
+
+    def _status_text(self, frame: Frame) -> str:
+        unit, telemetry = frame.unit, frame.telemetry
+        x = telemetry.x
+        return (
+            f"**sprayarm station** t = {telemetry.t_s:.1f} s, mode **{unit.mode}** ({unit.state}),"
+            f" motion held by **{html.escape(self.station.access.holder_text())}**  \n"
+            f"nozzle x {x[0]:.3f} m, y {x[1]:.3f} m, z {x[2]:.3f} m;"
+            f" tick {frame.k} (late by {frame.lateness_s * 1e6:.0f} us)"
+        )
+
+    def _remember(self, frame: Frame) -> None:
+        telemetry = frame.telemetry
+        self._history.append(
+            (
+                telemetry.t_s,
+                telemetry.q,
+                float(np.sum(np.abs(telemetry.flows_m3s))) * M3S_TO_LPM,
+                telemetry.tracking_error_m * 1e3,
+                float(telemetry.limited_by),
+            )
+        )
+
+    def _plot(self) -> None:
+        if not self._history:
+            return
+        rows = list(self._history)
+        t = np.array([r[0] for r in rows])
+        q = np.array([r[1] for r in rows])
+        flows = np.array([r[2] for r in rows])
+        link = self.station.link
+        limit_lpm = float(link.parameters["pump_limit_m3s"]) * M3S_TO_LPM if link is not None else np.nan  # type: ignore[arg-type]
+        self._plot_joints.data = (t, *q.T)
+        self._plot_flows.data = (t, flows, np.full_like(t, limit_lpm))
+        self._plot_error.data = (t, np.array([r[3] for r in rows]))
+        limited = int(rows[-1][4])
+        names = self.station.link.controller.robot.joint_names if link is not None else ()
+        text = "none" if limited < 0 else ("the pump" if limited >= len(names) else names[limited])
+        self._limiting.content = f"limiting: **{text}**"
+
+    def _table_text(self) -> str:
+        lines = self.station.protocol_lines(TABLE_LINES)
+        rows = [
+            f"| {line.t_s:.3f} | {line.kind} | {html.escape(line.who)} | {html.escape(line.detail)[:90]} |"
+            for line in reversed(lines)
+        ]
+        return f"{self.station.protocol_count} events, newest first\n\n| t [s] | kind | who | detail |\n|---|---|---|---|\n" + "\n".join(rows)
+
+    def _refresh_parameters(self) -> None:
+        link = self.station.link
+        if link is None:
+            return
+        rows = [
+            f"| {r.name} | {r.value} | {r.unit or '-'} | {html.escape(r.range)} | {r.role} |"
+            for r in link.parameter_rows()
+        ]
+        self._parameter_table.content = "| parameter | value | unit | range | role |\n|---|---|---|---|---|\n" + "\n".join(rows)
+
+
+def export_zip(database: Path, fmt: str) -> bytes:
+    """The protocol's tables (runtime.protocol.export) as one zip file."""
+    with tempfile.TemporaryDirectory() as folder:
+        reader = ProtocolReader(database)
+        try:
+            paths = export(reader, folder, fmt=fmt)
+        finally:
+            reader.close()
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+            for path in paths.values():
+                archive.write(path, Path(path).name)
+    return buffer.getvalue()
+
+
+def _parameter_names() -> list[str]:
+    from sprayarm.runtime.parameters import PARAMETERS
+
+    return list(PARAMETERS)
+
+
+_PALETTE = ("#e03131", "#f08c00", "#2f9e44", "#1c7ed6", "#7048e8", "#c2255c", "#0c8599", "#5c940d")

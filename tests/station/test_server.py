@@ -1,0 +1,181 @@
+"""The station's server side without a browser: the requests of pages with their roles,
+through the access rules to the live controller paced in its thread, and the protocol."""
+
+from __future__ import annotations
+
+import sqlite3
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sprayarm.errors import InputError
+from sprayarm.station import Frame, Station, StationConfig
+from sprayarm.station.jog import HOLD_HZ, RELEASE_S
+
+VIEWER, OPERATOR, SECOND, ENGINEER = 1, 2, 3, 4
+
+
+@pytest.fixture(scope="module")
+def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Station]:
+    out = tmp_path_factory.mktemp("station")
+    station = Station(StationConfig(out=out))
+    station.start()
+    assert station.wait_ready(300.0), station.error
+    for client in (VIEWER, OPERATOR, SECOND, ENGINEER):
+        station.connect(client)
+    assert station.login(OPERATOR, "operator").accepted
+    assert station.login(SECOND, "operator").accepted
+    assert station.login(ENGINEER, "engineer").accepted
+    yield station
+    station.stop()
+
+
+@pytest.fixture(autouse=True)
+def released(station: Station) -> Iterator[None]:
+    """Each test starts with motion free and leaves it free."""
+    yield
+    for client in (OPERATOR, SECOND, ENGINEER):
+        station.release_motion(client)
+
+
+def hold(station: Station, client: int, label: str, seconds: float) -> None:
+    """Hold a jog button: its hold messages at HOLD_HZ for `seconds`."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        station.jog(client, label)
+        time.sleep(1.0 / HOLD_HZ)
+
+
+def fresh(station: Station) -> Frame:
+    """A frame of a tick after this call (a reply comes before its tick's frame)."""
+    first = station.frame
+    assert first is not None
+    while (frame := station.frame) is not None and frame.k < first.k + 2:
+        time.sleep(0.001)
+    assert frame is not None
+    return frame
+
+
+def nozzle(station: Station) -> np.ndarray:
+    return fresh(station).telemetry.x.copy()
+
+
+def settle(station: Station, seconds: float = 0.5) -> None:
+    time.sleep(seconds)
+
+
+def test_a_viewer_cannot_move_the_arm_and_the_refusal_is_logged(station: Station) -> None:
+    before = nozzle(station)
+    for action in ("mode_cartesian", "press_enable", "pump_on", "reset"):
+        reply = station.press(VIEWER, action)
+        assert not reply.accepted and "role viewer" in reply.reason
+    assert not station.jog(VIEWER, "+x [W]").accepted
+    assert not station.set_parameter(VIEWER, "stand_off_m", "1.2 m").accepted
+    settle(station, 0.3)
+    assert np.abs(nozzle(station)[:3] - before[:3]).max() < 5e-3  # encoder noise only
+    refused = [line for line in station.protocol_lines(50) if line.kind == "access_refused"]
+    assert any("mode_cartesian" in line.detail and line.who == f"viewer {VIEWER}" for line in refused)
+
+
+def test_a_mode_button_lights_its_lamp_only_in_that_mode(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted
+    frame = fresh(station)
+    assert frame.unit.mode == "cartesian"
+    assert "mode_cartesian" in frame.unit.lamps
+    assert not {"mode_manual", "mode_automatic", "mode_off"} & frame.unit.lamps
+
+
+def test_a_jog_moves_the_arm_and_a_released_button_stops_it(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted
+    assert station.press(OPERATOR, "press_enable").accepted
+    before = nozzle(station)
+    hold(station, OPERATOR, "+x [W]", 1.0)
+    moved = nozzle(station) - before
+    assert moved[0] > 0.05, moved  # along the tunnel, forward
+    settle(station, RELEASE_S + 0.5)  # released, and the mode's stop ramp
+    still = nozzle(station)
+    settle(station, 0.3)
+    assert np.abs(nozzle(station)[:3] - still[:3]).max() < 5e-3
+
+
+def test_a_second_operator_is_told_who_holds_motion(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted  # holds motion
+    reply = station.press(SECOND, "press_enable")
+    assert not reply.accepted and f"held by operator {OPERATOR}" in reply.reason
+    assert not station.jog(SECOND, "+y [A]").accepted
+    assert station.press(SECOND, "pump_off").accepted  # stopping needs no hold
+    assert station.release_motion(OPERATOR).accepted
+    assert station.press(SECOND, "mode_cartesian").accepted
+    assert station.release_motion(SECOND).accepted
+
+
+def test_estop_stops_the_arm_and_reset_does_not_restart_it(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted
+    assert station.press(OPERATOR, "press_enable").accepted
+    hold(station, OPERATOR, "-y [D]", 0.4)
+    assert station.press(VIEWER, "emergency_stop").accepted  # any page may stop the arm
+    frame = fresh(station)
+    assert frame.unit.estop_latched and "estop" in frame.unit.lamps
+    settle(station, 0.3)  # the valves' own stopping
+    stopped = nozzle(station)
+    hold(station, OPERATOR, "-y [D]", 0.4)  # jogging on: no motion
+    assert np.abs(nozzle(station)[:3] - stopped[:3]).max() < 5e-3
+    assert station.press(OPERATOR, "reset").accepted
+    after_reset = nozzle(station)
+    hold(station, OPERATOR, "-y [D]", 0.4)  # still nothing: mode OFF, enable disarmed
+    frame = fresh(station)
+    assert frame.unit.mode == "off" and not frame.unit.motion_allowed
+    assert np.abs(nozzle(station)[:3] - after_reset[:3]).max() < 5e-3
+
+
+def test_parameters_go_through_the_checks_and_need_an_engineer(station: Station) -> None:
+    reply = station.set_parameter(ENGINEER, "stand_off_m", "9 m")
+    assert not reply.accepted and "stand_off_m" in reply.reason and "3" in reply.reason
+    reply = station.set_parameter(OPERATOR, "stand_off_m", "1.2 m")
+    assert not reply.accepted and "needs engineer" in reply.reason
+    assert station.set_parameter(ENGINEER, "stand_off_m", "1.8 m").accepted
+    assert station.link is not None and station.link.parameters["stand_off_m"] == pytest.approx(1.8)
+    kinds = {line.kind for line in station.protocol_lines(100)}
+    assert {"parameter_refused", "parameter_change"} <= kinds
+
+
+def test_a_closed_page_releases_motion_and_its_jog(station: Station) -> None:
+    page = 9
+    station.connect(page)
+    assert station.login(page, "operator").accepted
+    assert station.press(page, "mode_cartesian").accepted
+    assert station.press(page, "press_enable").accepted
+    hold(station, page, "+z [R]", 0.3)
+    station.disconnect(page)
+    settle(station, 0.6)
+    frame = fresh(station)
+    assert not frame.unit.motion_allowed  # the enable went with the page
+    assert station.access.holder is None
+    assert any(line.kind == "input_lost" for line in station.protocol_lines(100))
+
+
+def test_the_protocol_database_holds_the_requests(station: Station) -> None:
+    time.sleep(0.5)  # events are committed within 50 ms of their arrival
+    db = sqlite3.connect(station.database)
+    try:
+        kinds = {row[0] for row in db.execute("SELECT kind FROM events")}
+        rows = db.execute("SELECT count(*) FROM telemetry").fetchone()[0]
+    finally:
+        db.close()
+    assert {"access_refused", "button", "mode_changed", "estop", "login"} <= kinds
+    assert rows > 50
+
+
+def test_a_host_reachable_from_other_machines_needs_a_token(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="--token"):
+        Station(StationConfig(host="0.0.0.0", out=tmp_path / "a"))
+    Station(StationConfig(host="0.0.0.0", out=tmp_path / "b", token="a-long-key"))  # accepted
+
+
+def test_an_existing_protocol_is_not_overwritten(tmp_path: Path) -> None:
+    (tmp_path / "protocol.sqlite").write_bytes(b"")
+    with pytest.raises(InputError, match="exists"):
+        Station(StationConfig(out=tmp_path))
