@@ -41,12 +41,12 @@ def released(station: Station) -> Iterator[None]:
         station.release_motion(client)
 
 
-def hold(station: Station, client: int, label: str, seconds: float) -> None:
-    """Hold a jog button: its hold messages at HOLD_HZ for `seconds`."""
+def hold(station: Station, client: int, label: str, seconds: float, rate_hz: float = HOLD_HZ) -> None:
+    """Hold a jog button: its hold messages at rate_hz for `seconds`."""
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         station.jog(client, label)
-        time.sleep(1.0 / HOLD_HZ)
+        time.sleep(1.0 / rate_hz)
 
 
 def fresh(station: Station) -> Frame:
@@ -99,6 +99,21 @@ def test_a_jog_moves_the_arm_and_a_released_button_stops_it(station: Station) ->
     still = nozzle(station)
     settle(station, 0.3)
     assert np.abs(nozzle(station)[:3] - still[:3]).max() < 5e-3
+
+
+def test_a_slow_page_jogs_smoothly_and_letting_go_stops_at_once(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted
+    assert station.press(OPERATOR, "press_enable").accepted
+    before = nozzle(station)
+    hold(station, OPERATOR, "+z [R]", 1.5, rate_hz=6.0)  # a page drawing 6 frames a second
+    moved = nozzle(station) - before
+    assert moved[2] > 0.12, moved  # 0.5 of 0.3 m/s for 1.5 s, less the ramps
+    station.jog_release(OPERATOR, "+z [R]")
+    frame = fresh(station)
+    assert not np.any(frame.jog)  # released at once, not after RELEASE_S
+    hold(station, OPERATOR, "-z [F]", 0.3)
+    time.sleep(RELEASE_S + 0.05)  # a page that stalls: its jog is gone
+    assert not np.any(fresh(station).jog)
 
 
 def test_a_second_operator_is_told_who_holds_motion(station: Station) -> None:

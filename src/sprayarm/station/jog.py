@@ -11,9 +11,12 @@ that hold them, and the deflection (6,) the held buttons make together.
 
 A key held in the page holds its button (the page's keyboard script presses the button
 the way a pointer does), so keys and pad are one input: the button's hold messages
-(HOLD_HZ) reach the server, which submits the sum of the buttons held (each deflected by
-the jog speed, in [0, 1]) to the controller. A button whose hold messages stop for
-RELEASE_S counts as released: a released key, a closed tab or a lost connection.
+(HOLD_HZ, fewer from a page that draws slowly) reach the server, which submits the sum of
+the buttons held (each deflected by the jog speed, in [0, 1]) to the controller, a fresh
+sample every 10 ms while one is held. Letting a button go clicks it, which releases it
+at once; a button whose hold messages stop for RELEASE_S counts as released too: a
+closed tab, a lost connection, a page that stalls. Without samples the controller's
+watchdog stops the arm whatever the station does.
 """
 
 from __future__ import annotations
@@ -28,8 +31,9 @@ FloatArray = NDArray[np.float64]
 
 #: Hold messages per second of a held jog button.
 HOLD_HZ = 30.0
-#: A button without a hold message for this long is released [s] (2.5 hold periods).
-RELEASE_S = 2.5 / HOLD_HZ
+#: A button without a hold message for this long is released [s]: a page that stalls for
+#: longer loses its jog.
+RELEASE_S = 0.25
 
 
 class JogButton(NamedTuple):
@@ -80,9 +84,10 @@ def keyboard_script() -> str:
         "window.addEventListener('keydown',function(e){var l=map[e.key.toLowerCase()];"
         "if(!l||typing(e)||e.repeat||down[l])return;down[l]=1;window.__sprayarmLastKey=performance.now();"
         "fire(l,'pointerdown');});"
+        "function up(l){fire(l,'pointerup');var b=btn(l);if(b)b.click();}"
         "window.addEventListener('keyup',function(e){var l=map[e.key.toLowerCase()];"
-        "if(!l||!down[l])return;delete down[l];fire(l,'pointerup');});"
-        "window.addEventListener('blur',function(){for(var l in down){fire(l,'pointerup');}down={};});"
+        "if(!l||!down[l])return;delete down[l];up(l);});"
+        "window.addEventListener('blur',function(){for(var l in down){up(l);}down={};});"
         "})()"
     )
     return f'<img src="data:," alt="" style="display:none" onerror="{_attribute(code)}">'

@@ -105,13 +105,14 @@ class Page:
     def _build_scene(self) -> None:
         scene = self.server.scene
         scene.set_up_direction("+z")
+        scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost a second pass
         self.wall = wall = tunnel_wall()
         mesh = wall.mesh
         shade = wall_colours(mesh, wall)
         grey = tuple(int(v) for v in (np.mean(shade, axis=0) * 200))
         scene.add_mesh_simple(
             "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
-            color=grey, side="double", flat_shading=True, cast_shadow=False, receive_shadow=False,
+            color=grey, side="front", flat_shading=True, cast_shadow=False, receive_shadow=False, material="toon3",
         )  # fmt: skip
         start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
         scene.add_box(
@@ -188,6 +189,17 @@ class Page:
         self._status = gui.add_markdown("**sprayarm station**: starting", order=0)
         self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
         gui.add_html(jog.keyboard_script(), order=2)
+        with gui.add_folder("Jog", order=2.5):  # always mounted: the keys hold its buttons
+            speed = gui.add_slider("Jog speed", min=0.05, max=1.0, step=0.05, initial_value=self.station.jog_speed)
+
+            @speed.on_update
+            def _(_: Any) -> None:
+                self.station.jog_speed = float(speed.value)
+
+            for button in jog.JOG_BUTTONS:
+                self._on_jog(gui.add_button(button.label), button.label)
+            with gui.add_folder("Keys", expand_by_default=False):
+                gui.add_markdown("Keys hold the jog buttons while the page has the focus:\n\n" + jog.keys_markdown())
         tabs = gui.add_tab_group(order=3)
         with tabs.add_tab("Control unit"):
             self._mode_buttons: dict[str, viser.GuiButtonHandle] = {}
@@ -203,16 +215,6 @@ class Page:
             self._on_press(gui.add_button("Start measuring"), "start_measuring")
             self._on_press(gui.add_button("E-STOP", color="red"), "emergency_stop")
             self._on_press(gui.add_button("Reset", hint="clears an e-stop or a fault; restarts nothing"), "reset")
-        with tabs.add_tab("Jog"):
-            speed = gui.add_slider("Jog speed", min=0.05, max=1.0, step=0.05, initial_value=self.station.jog_speed)
-
-            @speed.on_update
-            def _(_: Any) -> None:
-                self.station.jog_speed = float(speed.value)
-
-            for button in jog.JOG_BUTTONS:
-                self._on_jog(gui.add_button(button.label), button.label)
-            gui.add_markdown("Keys hold the jog buttons while the page has the focus:\n\n" + jog.keys_markdown())
         with tabs.add_tab("Host"):
             self._build_parameters(gui)
         self._plots_tab = tabs.add_tab("Plots")  # filled once the robot is known
@@ -276,6 +278,11 @@ class Page:
             reply = self.station.jog(event.client_id, label)
             if not reply.accepted:
                 self._reply(event.client_id, reply, "jog")
+
+        @button.on_click  # letting the button go clicks it
+        def _(event: viser.GuiEvent) -> None:
+            if event.client_id is not None:
+                self.station.jog_release(event.client_id, label)
 
     def _on_export(self, button: viser.GuiButtonHandle, fmt: str) -> None:
         @button.on_click

@@ -41,6 +41,9 @@ FloatArray = NDArray[np.float64]
 #: Telemetry rows to the protocol: one every this many ticks (100 Hz at 1 kHz).
 TELEMETRY_EVERY = 10
 M3S_TO_LPM = 60_000.0
+#: While a jog button is held, a fresh sample to the controller every this many ticks
+#: (its watchdog judges the station; the station judges the page by jog.RELEASE_S).
+SAMPLE_EVERY = 10
 #: The longest a request waits for the controller's reply [s].
 REPLY_TIMEOUT_S = 2.0
 #: Protocol lines the page can show.
@@ -225,8 +228,13 @@ class Station:
             self._jog_holder = client_id
             self._held[label] = time.monotonic()
             self._update_jog()
-            self._jog_seq += 1  # every hold message is a fresh sample for the watchdog
         return Reply(True, "jog")
+
+    def jog_release(self, client_id: int, label: str) -> None:
+        """A jog button let go (its click, or the key's release): released at once."""
+        with self._lock:
+            if self._jog_holder == client_id and self._held.pop(label, None) is not None:
+                self._update_jog()
 
     def _check(self, client_id: int, request: str) -> tuple[Verdict, str, str]:
         with self._lock:
@@ -343,15 +351,18 @@ class Station:
                 tick = pacer.wait()
                 while commands:
                     self._execute(link, commands.popleft())
-                if link.controller.k % TELEMETRY_EVERY == 0:
+                refresh = link.controller.k % SAMPLE_EVERY == 0
+                if refresh:
                     self._expire_jog(time.monotonic())
-                if self._jog_seq != submitted:
+                if self._jog_seq != submitted:  # a button pressed or released: at once
                     with self._lock:
                         submitted, axes = self._jog_seq, self._jog_axes
                     if not np.any(self._last_sent) and np.any(axes):
                         link.submit(np.zeros(6))  # the pad was at rest before this press
                     link.submit(axes)
                     self._last_sent = axes
+                elif refresh and np.any(self._last_sent):
+                    link.submit(self._last_sent)  # still held: a fresh sample for the watchdog
                 telemetry = link.tick()
                 unit = link.unit_view()
                 for event in link.unit_events():

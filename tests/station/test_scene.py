@@ -1,0 +1,70 @@
+"""What the station draws: the arm's links from its URDF, the jet, the lamps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sprayarm.robot import load_robot
+from sprayarm.station.page import lamps_html
+from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wxyz
+
+
+@pytest.fixture(scope="module")
+def robot():  # type: ignore[no-untyped-def]
+    return load_robot()
+
+
+def test_the_tip_link_sits_where_the_kinematics_put_it(robot) -> None:  # type: ignore[no-untyped-def]
+    arm = ArmModel(robot)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = rng.uniform(robot.lower, robot.upper)
+        poses = arm.link_poses(q)
+        np.testing.assert_allclose(poses[arm.tip_link], robot.forward(q), atol=1e-12)
+    assert set(poses) == set(arm.links)
+    assert {v.link for v in arm.visuals} <= set(arm.links) and len(arm.visuals) >= 8
+
+
+def quaternion_matrix(w: float, x: float, y: float, z: float) -> np.ndarray:
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def test_quaternions_round_trip(robot) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.uniform(robot.lower, robot.upper)
+        rotation = robot.forward(q)[:3, :3]
+        w, x, y, z = wxyz(rotation)
+        assert w * w + x * x + y * y + z * z == pytest.approx(1.0, abs=1e-12)
+        np.testing.assert_allclose(quaternion_matrix(w, x, y, z), rotation, atol=1e-12)
+    for turn in (np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])):
+        np.testing.assert_allclose(quaternion_matrix(*wxyz(turn)), turn, atol=1e-12)  # half turns
+
+
+def test_the_jet_ends_on_the_wall(robot) -> None:  # type: ignore[no-untyped-def]
+    wall = tunnel_wall()
+    tip = np.eye(4)
+    tip[:3, 3] = (8.0, 0.0, 5.5)  # the start pose: jet straight up under the crown
+    start, hit = jet_segment(wall, tip)
+    assert hit is not None
+    np.testing.assert_allclose(hit[:2], start[:2], atol=1e-9)
+    crown = 2.2 + 5.25  # the design crown; the rock lies within a few rms of it
+    assert abs(hit[2] - crown) < 0.5
+    tip[:3, 2] = (0.0, 0.0, -1.0)
+    tip[:3, 3] = (8.0, 0.0, 50.0)  # far outside, pointing away from the wall's reach
+    assert jet_segment(wall, tip)[1] is None
+
+
+def test_a_lamp_is_lit_only_when_named() -> None:
+    text = lamps_html(frozenset({"mode_cartesian", "enable"}), None)
+    assert 'id="lamp-mode_cartesian" data-on="1"' in text and 'id="lamp-enable" data-on="1"' in text
+    assert 'id="lamp-mode_manual" data-on="0"' in text and 'id="lamp-fault" data-on="0"' in text
+    faulted = lamps_html(frozenset({"fault"}), "following error <joint 2>")
+    assert 'id="lamp-fault" data-on="1"' in faulted and "FAULT: following error &lt;joint 2&gt;" in faulted
