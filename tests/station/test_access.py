@@ -73,7 +73,9 @@ def test_one_operator_holds_motion_until_released_or_gone() -> None:
     st.lists(
         st.tuples(
             st.integers(1, 3),
-            st.sampled_from(["login_viewer", "login_operator", "login_engineer", "release", "disconnect", *ACTIONS, "jog"]),
+            st.sampled_from(
+                ["login_viewer", "login_operator", "login_engineer", "release", "disconnect", *ACTIONS, "jog"]
+            ),
         ),
         max_size=40,
     )

@@ -35,6 +35,14 @@ ARGS = [
     "--disable-sync",
 ]
 WAIT_MS = 60_000
+#: marks the host panel's value field (the text field after the parameter's name)
+MARK_VALUE_FIELD = """() => {
+  const inputs = [...document.querySelectorAll('input')].filter((i) => i.type === 'text');
+  const name = inputs.findIndex((i) => i.value === 'stand_off_m');
+  if (name < 0 || name + 1 >= inputs.length) return false;
+  inputs[name + 1].setAttribute('data-test', 'parameter-value');
+  return true;
+}"""
 
 
 def free_port() -> int:
@@ -216,11 +224,12 @@ def test_a_parameter_out_of_range_is_refused(browser: Any, served: Served) -> No
     try:
         click(engineer, "Role engineer")
         reply_text(engineer, "role: engineer")
-        engineer.get_by_role("tab", name="Host").dispatch_event("click")
-        field = engineer.get_by_label("Value", exact=True)
-        field.fill("9 m")
-        field.press("Enter")
-        time.sleep(0.5)  # the field's value reaches the server
+        engineer.wait_for_function(MARK_VALUE_FIELD, polling=200)  # the panel's fields are drawn
+        field = engineer.locator('[data-test="parameter-value"]')
+        field.fill("9 m", force=True)
+        deadline = time.monotonic() + 20.0
+        while served.page._parameter_value.value != "9 m" and time.monotonic() < deadline:
+            time.sleep(0.1)  # the field's value reaches the server
         click(engineer, "Apply parameter")
         reply_text(engineer, "refused")
         assert served.station.link.parameters["stand_off_m"] != pytest.approx(9.0)

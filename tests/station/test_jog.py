@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from sprayarm.station.jog import JOG_BUTTONS, RELEASE_S, HOLD_HZ, deflection, keyboard_script, keys_markdown
+from sprayarm.station.jog import HOLD_HZ, JOG_BUTTONS, RELEASE_S, deflection, keyboard_script, keys_markdown
 
 
 def test_every_axis_has_two_buttons_and_every_key_one() -> None:
-    assert sorted((b.axis, b.sign) for b in JOG_BUTTONS) == sorted((a, s) for a in range(6) for s in (1.0, -1.0))
+    assert sorted((b.axis, b.sign) for b in JOG_BUTTONS) == sorted(
+        (a, s) for a in range(6) for s in (1.0, -1.0)
+    )
     keys = [b.key for b in JOG_BUTTONS]
     assert len(set(keys)) == len(keys) == 12
 
 
 def test_held_buttons_add_up_and_opposites_cancel() -> None:
     labels = {b.label: b for b in JOG_BUTTONS}
-    plus_x, minus_x = (next(name for name, b in labels.items() if b.axis == 0 and b.sign == s) for s in (1.0, -1.0))
+    plus_x, minus_x = (
+        next(name for name, b in labels.items() if b.axis == 0 and b.sign == s) for s in (1.0, -1.0)
+    )
     plus_z = next(name for name, b in labels.items() if b.axis == 2 and b.sign == 1.0)
     np.testing.assert_array_equal(deflection({plus_x, plus_z}, 0.5), [0.5, 0, 0.5, 0, 0, 0])
     np.testing.assert_array_equal(deflection({plus_x, minus_x}, 1.0), np.zeros(6))

@@ -58,7 +58,7 @@ def test_the_jet_ends_on_the_wall(robot) -> None:  # type: ignore[no-untyped-def
     crown = 2.2 + 5.25  # the design crown; the rock lies within a few rms of it
     assert abs(hit[2] - crown) < 0.5
     tip[:3, 2] = (0.0, 0.0, -1.0)
-    tip[:3, 3] = (8.0, 0.0, 50.0)  # far outside, pointing away from the wall's reach
+    tip[:3, 3] = (8.0, 0.0, 50.0)  # far above the crown: beyond the jet's reach
     assert jet_segment(wall, tip)[1] is None
 
 

@@ -24,9 +24,8 @@ from sprayarm.errors import InputError
 
 Role = Literal["viewer", "operator", "engineer"]
 ROLES: tuple[Role, ...] = ("viewer", "operator", "engineer")
-#: requests that stop something: any role (e-stop) or any operator, no hold needed
-STOPPING = frozenset({"emergency_stop", "release_enable", "pump_off", "stop_measuring"})
-#: the least role of each request; a request not named here needs "operator" and the hold
+#: the least role of each request, which needs no motion hold (the stopping requests, the
+#: parameters, the export); a request not named here needs "operator" and the hold
 LEAST_ROLE: dict[str, Role] = {
     "emergency_stop": "viewer",
     "release_enable": "operator",
@@ -106,9 +105,13 @@ class Access:
         if role not in ROLES:
             return Verdict(False, f"role {role!r} is not valid; expected one of {', '.join(ROLES)}")
         client = self._clients.setdefault(client_id, _Client())
-        if role != "viewer" and self._token is not None:
-            if not hmac.compare_digest(str(key).encode(), self._token.encode()):
-                return Verdict(False, f"role {role}: wrong access key")
+        token = self._token
+        if (
+            role != "viewer"
+            and token is not None
+            and not hmac.compare_digest(str(key).encode(), token.encode())
+        ):
+            return Verdict(False, f"role {role}: wrong access key")
         client.role = role  # type: ignore[assignment]
         client.name = f"{role} {client_id}"
         if role == "viewer":

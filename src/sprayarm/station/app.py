@@ -55,7 +55,10 @@ def run_station(
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     actual_port = server.get_port()  # type: ignore[attr-defined]
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-    print(f"sprayarm station: http://{shown}:{actual_port}  (protocol: {station.database}; Ctrl-C ends)", flush=True)
+    print(
+        f"sprayarm station: http://{shown}:{actual_port}  (protocol: {station.database}; Ctrl-C ends)",
+        flush=True,
+    )
     try:
         while not stop.wait(0.5):
             if station.error is not None:

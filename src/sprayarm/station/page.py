@@ -109,10 +109,11 @@ class Page:
         self.wall = wall = tunnel_wall()
         mesh = wall.mesh
         shade = wall_colours(mesh, wall)
-        grey = tuple(int(v) for v in (np.mean(shade, axis=0) * 200))
+        red, green, blue = (int(v) for v in (np.mean(shade, axis=0) * 200))
         scene.add_mesh_simple(
             "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
-            color=grey, side="front", flat_shading=True, cast_shadow=False, receive_shadow=False, material="toon3",
+            color=(red, green, blue), side="front", flat_shading=True, material="toon3", cast_shadow=False,
+            receive_shadow=False,
         )  # fmt: skip
         start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
         scene.add_box(
@@ -129,8 +130,13 @@ class Page:
             visible=False,
         )  # fmt: skip
         self._footprint = scene.add_icosphere(
-            "/jet/footprint", radius=0.25, color=(60, 150, 255), visible=False, scale=(1.0, 1.0, 0.3),
-            cast_shadow=False, receive_shadow=False,
+            "/jet/footprint",
+            radius=0.25,
+            color=(60, 150, 255),
+            visible=False,
+            scale=(1.0, 1.0, 0.3),
+            cast_shadow=False,
+            receive_shadow=False,
         )
         self.server.initial_camera.position = (-4.0, -4.0, 4.5)
         self.server.initial_camera.look_at = (8.0, 0.5, 4.5)
@@ -147,17 +153,18 @@ class Page:
         for name in arm.links:
             self._link_frames[name] = scene.add_frame(f"/arm/{name}", show_axes=False)
         for i, visual in enumerate(arm.visuals):
-            colour = tuple(int(255 * c) for c in visual.colour)
+            r, g, b = (int(255 * c) for c in visual.colour)
             position, rotation = visual.origin[:3, 3], wxyz(visual.origin[:3, :3])
             path = f"/arm/{visual.link}/visual_{i}"
             if visual.shape == "box":
+                width, depth, height = visual.size
                 scene.add_box(
-                    path, color=colour, dimensions=visual.size, position=position, wxyz=rotation,
-                    cast_shadow=False, receive_shadow=False,
+                    path, color=(r, g, b), dimensions=(width, depth, height), position=position,
+                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
                 )  # fmt: skip
             else:
                 scene.add_cylinder(
-                    path, radius=visual.size[0], height=visual.size[1], color=colour, position=position,
+                    path, radius=visual.size[0], height=visual.size[1], color=(r, g, b), position=position,
                     wxyz=rotation, cast_shadow=False, receive_shadow=False,
                 )  # fmt: skip
 
@@ -190,18 +197,21 @@ class Page:
         self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
         gui.add_html(jog.keyboard_script(), order=2)
         with gui.add_folder("Jog", order=2.5):  # always mounted: the keys hold its buttons
-            speed = gui.add_slider("Jog speed", min=0.05, max=1.0, step=0.05, initial_value=self.station.jog_speed)
+            speed = gui.add_slider(
+                "Jog speed", min=0.05, max=1.0, step=0.05, initial_value=self.station.jog_speed
+            )
 
             @speed.on_update
             def _(_: Any) -> None:
                 self.station.jog_speed = float(speed.value)
 
-            for button in jog.JOG_BUTTONS:
-                self._on_jog(gui.add_button(button.label), button.label)
+            for pad in jog.JOG_BUTTONS:
+                self._on_jog(gui.add_button(pad.label), pad.label)
             with gui.add_folder("Keys", expand_by_default=False):
-                gui.add_markdown("Keys hold the jog buttons while the page has the focus:\n\n" + jog.keys_markdown())
-        tabs = gui.add_tab_group(order=3)
-        with tabs.add_tab("Control unit"):
+                gui.add_markdown(
+                    "Keys hold the jog buttons while the page has the focus:\n\n" + jog.keys_markdown()
+                )
+        with gui.add_folder("Control unit", order=2.2):
             self._mode_buttons: dict[str, viser.GuiButtonHandle] = {}
             for mode in MODE_BUTTONS:
                 button = gui.add_button(mode.capitalize(), hint=f"select the {mode} mode")
@@ -214,11 +224,13 @@ class Page:
             self._on_press(gui.add_button("Pump off"), "pump_off")
             self._on_press(gui.add_button("Start measuring"), "start_measuring")
             self._on_press(gui.add_button("E-STOP", color="red"), "emergency_stop")
-            self._on_press(gui.add_button("Reset", hint="clears an e-stop or a fault; restarts nothing"), "reset")
-        with tabs.add_tab("Host"):
+            self._on_press(
+                gui.add_button("Reset", hint="clears an e-stop or a fault; restarts nothing"), "reset"
+            )
+        with gui.add_folder("Host parameters", order=3):
             self._build_parameters(gui)
-        self._plots_tab = tabs.add_tab("Plots")  # filled once the robot is known
-        with tabs.add_tab("Protocol"):
+        self._plots_tab = gui.add_folder("Plots", order=4, expand_by_default=False)  # once the robot is known
+        with gui.add_folder("Protocol", order=5, expand_by_default=False):
             self._table = gui.add_markdown("no events yet")
             for fmt in ("csv", "json"):
                 self._on_export(gui.add_button(f"Export {fmt.upper()}"), fmt)
@@ -227,11 +239,13 @@ class Page:
         self._parameter_table = gui.add_markdown("the parameters show once the controller runs")
         names = [spec for spec in _parameter_names()]
         self._parameter_name = gui.add_dropdown("Parameter", names, initial_value=names[0])
-        self._parameter_value = gui.add_text("Value", "1.5 m", hint='a number and its unit: "1.8 m", "0.2 m/s"')
+        self._parameter_value = gui.add_text(
+            "Value", "1.5 m", hint='a number and its unit: "1.8 m", "0.2 m/s"'
+        )
         apply = gui.add_button("Apply parameter")
 
         @apply.on_click
-        def _(event: viser.GuiEvent) -> None:
+        def _(event: viser.GuiEvent[Any]) -> None:
             if event.client_id is None:
                 return
             reply = self.station.set_parameter(
@@ -245,7 +259,9 @@ class Page:
         names = [(f"q{i + 1} {name}", _PALETTE[i % len(_PALETTE)]) for i, name in enumerate(joint_names)]
         self._plot_joints = gui.add_uplot(
             data=(empty, *[empty for _ in names]),
-            series=(viser.uplot.Series(label="t [s]"), *[viser.uplot.Series(label=n, stroke=c) for n, c in names]),
+            series=(
+                viser.uplot.Series(label="t [s]"), *[viser.uplot.Series(label=n, stroke=c) for n, c in names]
+            ),
             title="joint positions [rad, m]", aspect=1.6,
         )  # fmt: skip
         self._plot_flows = gui.add_uplot(
@@ -259,20 +275,22 @@ class Page:
         )  # fmt: skip
         self._plot_error = gui.add_uplot(
             data=(empty, empty),
-            series=(viser.uplot.Series(label="t [s]"), viser.uplot.Series(label="error [mm]", stroke="#2f9e44")),
+            series=(
+                viser.uplot.Series(label="t [s]"), viser.uplot.Series(label="error [mm]", stroke="#2f9e44")
+            ),
             title="tracking error", aspect=1.6,
         )  # fmt: skip
         self._limiting = gui.add_markdown("limiting: -")
 
     def _on_press(self, button: viser.GuiButtonHandle, action: str) -> None:
         @button.on_click
-        def _(event: viser.GuiEvent) -> None:
+        def _(event: viser.GuiEvent[Any]) -> None:
             if event.client_id is not None:
                 self._reply(event.client_id, self.station.press(event.client_id, action), action)
 
     def _on_jog(self, button: viser.GuiButtonHandle, label: str) -> None:
         @button.on_hold(callback_hz=jog.HOLD_HZ)
-        def _(event: viser.GuiEvent) -> None:
+        def _(event: viser.GuiEvent[Any]) -> None:
             if event.client_id is None:
                 return
             reply = self.station.jog(event.client_id, label)
@@ -280,13 +298,13 @@ class Page:
                 self._reply(event.client_id, reply, "jog")
 
         @button.on_click  # letting the button go clicks it
-        def _(event: viser.GuiEvent) -> None:
+        def _(event: viser.GuiEvent[Any]) -> None:
             if event.client_id is not None:
                 self.station.jog_release(event.client_id, label)
 
     def _on_export(self, button: viser.GuiButtonHandle, fmt: str) -> None:
         @button.on_click
-        def _(event: viser.GuiEvent) -> None:
+        def _(event: viser.GuiEvent[Any]) -> None:
             if event.client is None:
                 return
             data = export_zip(self.station.database, fmt)
@@ -313,7 +331,7 @@ class Page:
             for name in ("viewer", "operator", "engineer"):
                 button = gui.add_button(f"Role {name}")
 
-                def login(_: viser.GuiEvent, name: str = name) -> None:
+                def login(_: viser.GuiEvent[Any], name: str = name) -> None:
                     answer = station.login(client.client_id, name, str(key.value))
                     if answer.accepted:
                         role.content = f"role: **{name}** ({client.client_id})"
@@ -323,7 +341,7 @@ class Page:
             release = gui.add_button("Release motion")
 
             @release.on_click
-            def _(_: viser.GuiEvent) -> None:
+            def _(_: viser.GuiEvent[Any]) -> None:
                 answer = station.release_motion(client.client_id)
                 reply.content = html.escape(answer.reason)
 
@@ -427,7 +445,7 @@ class Page:
         self._plot_flows.data = (t, flows, np.full_like(t, limit_lpm))
         self._plot_error.data = (t, np.array([r[3] for r in rows]))
         limited = int(rows[-1][4])
-        names = self.station.link.controller.robot.joint_names if link is not None else ()
+        names = link.controller.robot.joint_names if link is not None else ()
         text = "none" if limited < 0 else ("the pump" if limited >= len(names) else names[limited])
         self._limiting.content = f"limiting: **{text}**"
 
@@ -437,7 +455,8 @@ class Page:
             f"| {line.t_s:.3f} | {line.kind} | {html.escape(line.who)} | {html.escape(line.detail)[:90]} |"
             for line in reversed(lines)
         ]
-        return f"{self.station.protocol_count} events, newest first\n\n| t [s] | kind | who | detail |\n|---|---|---|---|\n" + "\n".join(rows)
+        head = f"{self.station.protocol_count} events, newest first\n\n"
+        return head + "| t [s] | kind | who | detail |\n|---|---|---|---|\n" + "\n".join(rows)
 
     def _refresh_parameters(self) -> None:
         link = self.station.link
@@ -447,7 +466,8 @@ class Page:
             f"| {r.name} | {r.value} | {r.unit or '-'} | {html.escape(r.range)} | {r.role} |"
             for r in link.parameter_rows()
         ]
-        self._parameter_table.content = "| parameter | value | unit | range | role |\n|---|---|---|---|---|\n" + "\n".join(rows)
+        head = "| parameter | value | unit | range | role |\n|---|---|---|---|---|\n"
+        self._parameter_table.content = head + "\n".join(rows)
 
 
 def export_zip(database: Path, fmt: str) -> bytes:

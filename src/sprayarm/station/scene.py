@@ -70,26 +70,25 @@ def _visuals(file: Path) -> list[Visual]:
     root = ET.parse(file).getroot()
     colours: dict[str, tuple[float, float, float]] = {}
     for material in root.iter("material"):
-        colour = material.find("color")
-        if material.get("name") and colour is not None:
-            r, g, b, *_ = (float(v) for v in colour.get("rgba", "0.6 0.6 0.6 1").split())
+        rgba = material.find("color")
+        if material.get("name") and rgba is not None:
+            r, g, b, *_ = (float(v) for v in rgba.get("rgba", "0.6 0.6 0.6 1").split())
             colours[str(material.get("name"))] = (r, g, b)
     found = []
     for link in root.findall("link"):
-        for visual in link.findall("visual"):
-            geometry = visual.find("geometry")
-            material = visual.find("material")
-            colour = colours.get(material.get("name", "") if material is not None else "", (0.6, 0.6, 0.6))
+        for node in link.findall("visual"):
+            geometry = node.find("geometry")
+            paint = node.find("material")
+            colour = colours.get(paint.get("name", "") if paint is not None else "", (0.6, 0.6, 0.6))
             box = geometry.find("box") if geometry is not None else None
             cylinder = geometry.find("cylinder") if geometry is not None else None
+            name, origin = str(link.get("name")), _origin(node.find("origin"))
             if box is not None:
                 size = tuple(float(v) for v in box.get("size", "0.1 0.1 0.1").split())
-                found.append(Visual(str(link.get("name")), _origin(visual.find("origin")), "box", size, colour))
+                found.append(Visual(name, origin, "box", size, colour))
             elif cylinder is not None:
                 size = (float(cylinder.get("radius", "0.05")), float(cylinder.get("length", "0.1")))
-                found.append(
-                    Visual(str(link.get("name")), _origin(visual.find("origin")), "cylinder", size, colour)
-                )
+                found.append(Visual(name, origin, "cylinder", size, colour))
     return found
 
 
@@ -166,7 +165,8 @@ def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:
     radius = np.hypot(relative[:, 0], relative[:, 1])
     design = TUNNEL_DIAMETER_M / 2.0
     shade = np.clip(0.55 + (design - radius) * 1.5, 0.25, 0.85)
-    return np.repeat(shade[:, None], 3, axis=1) * np.array([1.0, 0.97, 0.92])
+    colours: FloatArray = np.repeat(shade[:, None], 3, axis=1) * np.array([1.0, 0.97, 0.92])
+    return colours
 
 
 def jet_segment(wall: RockWall, tip_pose: FloatArray) -> tuple[FloatArray, FloatArray | None]:

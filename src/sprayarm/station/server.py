@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.runtime.controller import LiveController, Telemetry
-from sprayarm.runtime.pacing import PacingFigures, Pacer
+from sprayarm.runtime.pacing import Pacer, PacingFigures
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
 from sprayarm.station import jog
