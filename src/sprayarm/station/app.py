@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import time
 from pathlib import Path
 from types import FrameType
 
@@ -70,6 +71,12 @@ def run_station(
         page.stop()  # type: ignore[attr-defined]
         station.stop()
         server.stop()  # type: ignore[attr-defined]
+    elapsed = time.monotonic() - page.started_at  # type: ignore[attr-defined]
+    print(
+        f"sprayarm station: {page.frames_sent} scene updates in {elapsed:.1f} s"  # type: ignore[attr-defined]
+        f" ({page.frames_sent / elapsed:.1f} per second), {page.publish_errors} failed",  # type: ignore[attr-defined]
+        flush=True,
+    )
     figures = station.figures
     if figures is not None:
         print(

@@ -32,6 +32,8 @@ from sprayarm.station.server import Frame, Station
 
 #: Scene and control-unit updates per second to every page.
 SCENE_HZ = 30.0
+#: Joint changes below this [rad, m] leave the drawn arm as it is.
+STILL = 1e-6
 #: Plot updates per second (each carries PLOT_WINDOW_S of history).
 PLOT_HZ = 4.0
 PLOT_WINDOW_S = 20.0
@@ -84,12 +86,14 @@ class Page:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames_sent = 0  # scene updates drawn (for the rate figures)
+        self.started_at = time.monotonic()
         self.last_frame_k = -1
         self.publish_errors = 0  # updates that raised (retried by the next one)
         self.last_publish_error: str | None = None
         self._lamps_shown = ""
         self._last_status = self._last_plot = 0.0
         self._table_count = -1
+        self._drawn: Frame | None = None  # the frame the scene shows
         self._history: deque[tuple[float, np.ndarray, float, float, float]] = deque(
             maxlen=int(PLOT_WINDOW_S * SCENE_HZ)
         )
@@ -185,6 +189,11 @@ class Page:
                 self._footprint.position = hit
             self._jet.visible = spraying
             self._footprint.visible = spraying
+            x = frame.telemetry.x
+            self._pose.content = (
+                f'<span id="sprayarm-pose" data-k="{frame.k}" data-x="{x[0]:.5f}" data-y="{x[1]:.5f}"'
+                f' data-z="{x[2]:.5f}"></span>'
+            )
         self.frames_sent += 1
         self.last_frame_k = frame.k
 
@@ -195,6 +204,7 @@ class Page:
         gui.configure_theme(control_width="large")
         self._status = gui.add_markdown("**sprayarm station**: starting", order=0)
         self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
+        self._pose = gui.add_html("", order=1.5)  # the nozzle's position with each scene update
         gui.add_html(jog.keyboard_script(), order=2)
         with gui.add_folder("Jog", order=2.5):  # always mounted: the keys hold its buttons
             speed = gui.add_slider(
@@ -354,6 +364,7 @@ class Page:
     def start(self) -> None:
         """Start drawing."""
         if self._thread is None:
+            self.started_at = time.monotonic()
             self._thread = threading.Thread(target=self._publish, name="sprayarm-page", daemon=True)
             self._thread.start()
 
@@ -388,8 +399,13 @@ class Page:
             self._build_arm()
             self._refresh_parameters()
         if frame.k != self.last_frame_k:
-            self._draw(frame)
             self._remember(frame)
+            drawn = self._drawn
+            if drawn is None or drawn.unit.pump_on != frame.unit.pump_on or not np.allclose(
+                drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL
+            ):
+                self._draw(frame)  # an arm at rest is not drawn again: the GIL stays with the tick
+                self._drawn = frame
         lamps = lamps_html(frame.unit.lamps, frame.unit.fault)
         if lamps != self._lamps_shown:
             self._lamps_shown = lamps
