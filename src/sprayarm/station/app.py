@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from sprayarm.errors import InputError
 from sprayarm.station.server import Station, StationConfig
 
 
@@ -42,10 +41,10 @@ def run_station(
     token: str | None = None,
     replay: Path | str | None = None,
 ) -> int:
-    """The station until Ctrl-C (module docstring); replay: a protocol database to
-    replay instead of a live controller."""
+    """The station until Ctrl-C (module docstring); replay: a protocol database whose
+    newest session with telemetry is replayed instead of a live controller."""
     if replay is not None:
-        raise InputError("replay: not available yet in this station; run it without --replay")
+        return _replay(host, port, Path(replay), token)
     config = StationConfig(host=host, port=port, out=Path(out), token=token)
     station, page, server = serve(config)
     stop = threading.Event()
@@ -86,3 +85,45 @@ def run_station(
             flush=True,
         )
     return 1 if station.error is not None else 0
+
+
+def _until_signal() -> None:
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _replay(host: str, port: int, database: Path, token: str | None) -> int:
+    """Serve the replay of the newest recorded session of `database` until Ctrl-C."""
+    import viser
+
+    from sprayarm.station.access import Access
+    from sprayarm.station.replay import ReplayPage, load_recording
+
+    Access(host=host, token=token)  # the same rule for the address as the live station
+    recording = load_recording(database)
+    server = viser.ViserServer(host=host, port=port, verbose=False)
+    page = ReplayPage(recording, server)
+    page.start()
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    print(
+        f"sprayarm station: replay of {database} (session {recording.session_id},"
+        f" {recording.t_s[-1] - recording.t_s[0]:.1f} s) at http://{shown}:{server.get_port()}"
+        "  (Ctrl-C ends)",
+        flush=True,
+    )
+    try:
+        _until_signal()
+    finally:
+        page.stop()
+        server.stop()
+    return 0

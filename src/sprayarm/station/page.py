@@ -27,8 +27,8 @@ import viser.uplot
 from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
-from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wall_colours, wxyz
 from sprayarm.station.server import Frame, Station
+from sprayarm.station.view import TunnelView
 
 #: Scene and control-unit updates per second to every page.
 SCENE_HZ = 30.0
@@ -51,11 +51,6 @@ _LAMPS = (
     ("measuring", "MEASURING"),
     ("estop", "E-STOP"),
     ("fault", "FAULT"),
-)
-#: The carrier under the arm's base: (name, colour, size (3,) [m], centre (3,) [m]).
-_VEHICLE = (
-    ("body", (60, 60, 64), (6.0, 2.6, 1.2), (-2.6, 0.0, 0.6)),
-    ("cab", (200, 160, 30), (1.6, 2.4, 1.4), (-4.6, 0.0, 1.9)),
 )
 _LAMP_COLOURS = {"estop": "#d62828", "fault": "#d62828", "pump": "#1c7ed6"}
 
@@ -97,98 +92,25 @@ class Page:
         self._history: deque[tuple[float, np.ndarray, float, float, float]] = deque(
             maxlen=int(PLOT_WINDOW_S * SCENE_HZ)
         )
-        self._arm: ArmModel | None = None
-        self._link_frames: dict[str, Any] = {}
-        self._build_scene()
+        self.view = TunnelView(server)
         self._build_gui()
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
 
     # -- scene ------------------------------------------------------------------------
 
-    def _build_scene(self) -> None:
-        scene = self.server.scene
-        scene.set_up_direction("+z")
-        scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost a second pass
-        self.wall = wall = tunnel_wall()
-        mesh = wall.mesh
-        shade = wall_colours(mesh, wall)
-        red, green, blue = (int(v) for v in (np.mean(shade, axis=0) * 200))
-        scene.add_mesh_simple(
-            "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
-            color=(red, green, blue), side="front", flat_shading=True, material="toon3", cast_shadow=False,
-            receive_shadow=False,
-        )  # fmt: skip
-        start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
-        scene.add_box(
-            "/tunnel/road", color=(70, 70, 74), dimensions=(face - start, 9.0, 0.05),
-            position=((face + start) / 2, 0.0, -0.03), cast_shadow=False, receive_shadow=False,
-        )  # fmt: skip
-        for name, colour, size, centre in _VEHICLE:
-            scene.add_box(
-                f"/vehicle/{name}", color=colour, dimensions=size, position=centre, cast_shadow=False,
-                receive_shadow=False,
-            )  # fmt: skip
-        self._jet = scene.add_line_segments(
-            "/jet/line", np.zeros((1, 2, 3), dtype=np.float32), colors=(120, 200, 255), thickness=0.05,
-            visible=False,
-        )  # fmt: skip
-        self._footprint = scene.add_icosphere(
-            "/jet/footprint",
-            radius=0.25,
-            color=(60, 150, 255),
-            visible=False,
-            scale=(1.0, 1.0, 0.3),
-            cast_shadow=False,
-            receive_shadow=False,
-        )
-        self.server.initial_camera.position = (-4.0, -4.0, 4.5)
-        self.server.initial_camera.look_at = (8.0, 0.5, 4.5)
-
     def _build_arm(self) -> None:
-        """The arm's links and visuals, once the controller (and its robot) is there."""
+        """The arm and the plots, once the controller (and its robot) is there."""
         link = self.station.link
-        if link is None or self._arm is not None:
+        if link is None or self.view.arm is not None:
             return
-        self._arm = arm = ArmModel(link.controller.robot)
+        self.view.add_arm(link.controller.robot)
         with self._plots_tab:
             self._build_plots(self.server.gui, link.controller.robot.joint_names)
-        scene = self.server.scene
-        for name in arm.links:
-            self._link_frames[name] = scene.add_frame(f"/arm/{name}", show_axes=False)
-        for i, visual in enumerate(arm.visuals):
-            r, g, b = (int(255 * c) for c in visual.colour)
-            position, rotation = visual.origin[:3, 3], wxyz(visual.origin[:3, :3])
-            path = f"/arm/{visual.link}/visual_{i}"
-            if visual.shape == "box":
-                width, depth, height = visual.size
-                scene.add_box(
-                    path, color=(r, g, b), dimensions=(width, depth, height), position=position,
-                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
-                )  # fmt: skip
-            else:
-                scene.add_cylinder(
-                    path, radius=visual.size[0], height=visual.size[1], color=(r, g, b), position=position,
-                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
-                )  # fmt: skip
 
     def _draw(self, frame: Frame) -> None:
-        arm = self._arm
-        if arm is None:
-            return
-        poses = arm.link_poses(frame.telemetry.q)
         with self.server.atomic():
-            for name, handle in self._link_frames.items():
-                pose = poses[name]
-                handle.position = pose[:3, 3]
-                handle.wxyz = wxyz(pose[:3, :3])
-            start, hit = jet_segment(self.wall, poses[arm.tip_link])
-            spraying = frame.unit.pump_on and hit is not None
-            if spraying and hit is not None:
-                self._jet.points = np.array([[start, hit]], dtype=np.float32)
-                self._footprint.position = hit
-            self._jet.visible = spraying
-            self._footprint.visible = spraying
+            self.view.draw(frame.telemetry.q, spraying=frame.unit.pump_on)
             x = frame.telemetry.x
             self._pose.content = (
                 f'<span id="sprayarm-pose" data-k="{frame.k}" data-x="{x[0]:.5f}" data-y="{x[1]:.5f}"'
@@ -395,14 +317,16 @@ class Page:
         if frame is None:
             self._status.content = self._starting_text()
             return
-        if self._arm is None:
+        if self.view.arm is None:
             self._build_arm()
             self._refresh_parameters()
         if frame.k != self.last_frame_k:
             self._remember(frame)
             drawn = self._drawn
-            if drawn is None or drawn.unit.pump_on != frame.unit.pump_on or not np.allclose(
-                drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL
+            if (
+                drawn is None
+                or drawn.unit.pump_on != frame.unit.pump_on
+                or not np.allclose(drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL)
             ):
                 self._draw(frame)  # an arm at rest is not drawn again: the GIL stays with the tick
                 self._drawn = frame

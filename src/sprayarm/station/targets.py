@@ -60,7 +60,9 @@ _LATENCY = """(key) => { window.__latency = new Promise((resolve) => {
     if (d > 0.0005) { obs.disconnect(); resolve(performance.now() - t0); }
   });
   obs.observe(document.body, {subtree: true, childList: true, attributes: true});
-  const down = (e) => { if (e.key === key) { t0 = e.timeStamp; window.removeEventListener('keydown', down, true); } };
+  const down = (e) => {
+    if (e.key === key) { t0 = e.timeStamp; window.removeEventListener('keydown', down, true); }
+  };
   window.addEventListener('keydown', down, true);
   setTimeout(() => { obs.disconnect(); resolve(-1); }, 10000);
 }); return 0; }"""
@@ -173,7 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = [
         ("page served after the start [s]", figures.get("page_served_s"), "<= 10"),
         ("scene updates shown by the page [1/s]", figures.get("scene_updates_per_s_in_page"), ">= 30"),
-        ("keypress to the arm moving in the page, median [ms]", figures.get("input_to_screen_median_ms"), "<= 50"),
+        (
+            "keypress to the arm moving in the page, median [ms]",
+            figures.get("input_to_screen_median_ms"),
+            "<= 50",
+        ),
         ("station process, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
         ("tick lateness p99 with a browser [us]", figures.get("jitter_p99_us"), ""),
         ("tick lateness max [us]", figures.get("jitter_max_us"), ""),

@@ -1,0 +1,103 @@
+"""The 3D scene of the station's pages: the tunnel's rock wall, the road, the carrier, the
+arm posed from its joint values and the jet to the wall while the pump runs (scene.py
+computes, this module draws on a viser server)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import viser
+
+from sprayarm.robot import Robot
+from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wall_colours, wxyz
+
+#: The carrier under the arm's base: (name, colour, size (3,) [m], centre (3,) [m]).
+_VEHICLE = (
+    ("body", (60, 60, 64), (6.0, 2.6, 1.2), (-2.6, 0.0, 0.6)),
+    ("cab", (200, 160, 30), (1.6, 2.4, 1.4), (-4.6, 0.0, 1.9)),
+)
+
+
+class TunnelView:
+    """The scene on one viser server: the tunnel at once, the arm with `add_arm`, then
+    `draw(q, spraying=...)` for each state shown (call it inside server.atomic())."""
+
+    def __init__(self, server: viser.ViserServer) -> None:
+        self.server = server
+        self.arm: ArmModel | None = None
+        self._link_frames: dict[str, Any] = {}
+        scene = server.scene
+        scene.set_up_direction("+z")
+        scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost a second pass
+        self.wall = wall = tunnel_wall()
+        mesh = wall.mesh
+        shade = wall_colours(mesh, wall)
+        red, green, blue = (int(v) for v in (np.mean(shade, axis=0) * 200))
+        scene.add_mesh_simple(
+            "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
+            color=(red, green, blue), side="front", flat_shading=True, material="toon3", cast_shadow=False,
+            receive_shadow=False,
+        )  # fmt: skip
+        start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
+        scene.add_box(
+            "/tunnel/road", color=(70, 70, 74), dimensions=(face - start, 9.0, 0.05),
+            position=((face + start) / 2, 0.0, -0.03), cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        for name, colour, size, centre in _VEHICLE:
+            scene.add_box(
+                f"/vehicle/{name}", color=colour, dimensions=size, position=centre, cast_shadow=False,
+                receive_shadow=False,
+            )  # fmt: skip
+        self._jet = scene.add_line_segments(
+            "/jet/line", np.zeros((1, 2, 3), dtype=np.float32), colors=(120, 200, 255), thickness=0.05,
+            visible=False,
+        )  # fmt: skip
+        self._footprint = scene.add_icosphere(
+            "/jet/footprint", radius=0.25, color=(60, 150, 255), visible=False, scale=(1.0, 1.0, 0.3),
+            cast_shadow=False, receive_shadow=False,
+        )  # fmt: skip
+        server.initial_camera.position = (-4.0, -4.0, 4.5)
+        server.initial_camera.look_at = (8.0, 0.5, 4.5)
+
+    def add_arm(self, robot: Robot) -> None:
+        """The arm's links and their visuals (once)."""
+        if self.arm is not None:
+            return
+        self.arm = arm = ArmModel(robot)
+        scene = self.server.scene
+        for name in arm.links:
+            self._link_frames[name] = scene.add_frame(f"/arm/{name}", show_axes=False)
+        for i, visual in enumerate(arm.visuals):
+            r, g, b = (int(255 * c) for c in visual.colour)
+            position, rotation = visual.origin[:3, 3], wxyz(visual.origin[:3, :3])
+            path = f"/arm/{visual.link}/visual_{i}"
+            if visual.shape == "box":
+                width, depth, height = visual.size
+                scene.add_box(
+                    path, color=(r, g, b), dimensions=(width, depth, height), position=position,
+                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
+                )  # fmt: skip
+            else:
+                scene.add_cylinder(
+                    path, radius=visual.size[0], height=visual.size[1], color=(r, g, b), position=position,
+                    wxyz=rotation, cast_shadow=False, receive_shadow=False,
+                )  # fmt: skip
+
+    def draw(self, q: Any, *, spraying: bool) -> None:
+        """Pose the arm at joint values q (n,) [rad, m]; the jet while spraying."""
+        arm = self.arm
+        if arm is None:
+            return
+        poses = arm.link_poses(q)
+        for name, handle in self._link_frames.items():
+            pose = poses[name]
+            handle.position = pose[:3, 3]
+            handle.wxyz = wxyz(pose[:3, :3])
+        start, hit = jet_segment(self.wall, poses[arm.tip_link])
+        shown = spraying and hit is not None
+        if shown and hit is not None:
+            self._jet.points = np.array([[start, hit]], dtype=np.float32)
+            self._footprint.position = hit
+        self._jet.visible = shown
+        self._footprint.visible = shown
