@@ -6,6 +6,7 @@ from __future__ import annotations
 import sqlite3
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -172,6 +173,24 @@ def test_a_closed_page_releases_motion_and_its_jog(station: Station) -> None:
     assert any(line.kind == "input_lost" for line in station.protocol_lines(100))
 
 
+def test_a_training_attempt_is_scored_and_logged(station: Station) -> None:
+    assert not station.start_training(VIEWER, "forward").accepted
+    assert not station.start_training(OPERATOR, "no such exercise").accepted
+    assert station.start_training(OPERATOR, "forward").accepted
+    run = station.training
+    assert run is not None
+    frame = fresh(station)
+    for step in range(150):  # the nozzle on the target for 1.5 s (frames as the page sees them)
+        telemetry = replace(frame.telemetry, t_s=run.start_s + 0.01 * step, x=np.r_[run.target_m, 0.0, 0.0])
+        score = station.training_step(frame._replace(telemetry=telemetry))
+        if score is not None:
+            break
+    assert score is not None and score.completed and score.points > 0
+    assert station.training is None and station.attempts[-1] is score
+    logged = [line for line in station.protocol_lines(100) if line.kind == "training"]
+    assert logged and "forward: reached" in logged[-1].detail
+
+
 def test_the_protocol_database_holds_the_requests(station: Station) -> None:
     time.sleep(0.5)  # events are committed within 50 ms of their arrival
     db = sqlite3.connect(station.database)
@@ -180,7 +199,13 @@ def test_the_protocol_database_holds_the_requests(station: Station) -> None:
         rows = db.execute("SELECT count(*) FROM telemetry").fetchone()[0]
     finally:
         db.close()
-    assert {"access_refused", "button", "mode_changed", "estop", "login"} <= kinds
+    assert {"access_refused", "button", "mode_changed", "estop", "login", "training"} <= kinds
+    db = sqlite3.connect(station.database)
+    try:
+        (data,) = db.execute("SELECT data FROM events WHERE kind = 'training'").fetchone()
+    finally:
+        db.close()
+    assert '"points"' in data and '"completed": true' in data
     assert rows > 50
 
 

@@ -28,6 +28,7 @@ from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
 from sprayarm.station.server import Frame, Station
+from sprayarm.station.training import EXERCISES
 from sprayarm.station.view import TunnelView
 
 #: Scene and control-unit updates per second to every page.
@@ -89,6 +90,7 @@ class Page:
         self._last_status = self._last_plot = 0.0
         self._table_count = -1
         self._drawn: Frame | None = None  # the frame the scene shows
+        self._training_text = ""
         self._history: deque[tuple[float, np.ndarray, float, float, float]] = deque(
             maxlen=int(PLOT_WINDOW_S * SCENE_HZ)
         )
@@ -159,6 +161,18 @@ class Page:
             self._on_press(
                 gui.add_button("Reset", hint="clears an e-stop or a fault; restarts nothing"), "reset"
             )
+        with gui.add_folder("Training", order=2.8, expand_by_default=False):
+            names = list(EXERCISES)
+            self._exercise = gui.add_dropdown("Exercise", names, initial_value=names[0])
+            start = gui.add_button("Start exercise")
+            self._training = gui.add_markdown("no attempt yet")
+
+            @start.on_click
+            def _(event: viser.GuiEvent[Any]) -> None:
+                if event.client_id is not None:
+                    reply = self.station.start_training(event.client_id, str(self._exercise.value))
+                    self._reply(event.client_id, reply, "training")
+
         with gui.add_folder("Host parameters", order=3):
             self._build_parameters(gui)
         self._plots_tab = gui.add_folder("Plots", order=4, expand_by_default=False)  # once the robot is known
@@ -336,15 +350,39 @@ class Page:
             self._lamps.content = lamps
             for mode, button in self._mode_buttons.items():
                 button.color = "green" if f"mode_{mode}" in frame.unit.lamps else None
+        self.station.training_step(frame)
         if now - self._last_status >= 0.25:
             self._last_status = now
             self._status.content = self._status_text(frame)
+            self._show_training(frame)
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._last_plot = now
             self._plot()
         if self.station.protocol_count != self._table_count:
             self._table_count = self.station.protocol_count
             self._table.content = self._table_text()
+
+    def _show_training(self, frame: Frame) -> None:
+        run = self.station.training
+        self.view.show_target(None if run is None else run.target_m)
+        lines = []
+        if run is not None:
+            distance = float(np.linalg.norm(frame.telemetry.x[:3] - run.target_m))
+            elapsed = frame.telemetry.t_s - run.start_s
+            lines.append(
+                f"**{run.exercise.name}** by {html.escape(run.who)}: {distance * 1e3:.0f} mm to the target,"
+                f" {elapsed:.0f} of {run.exercise.time_limit_s:.0f} s\n"
+            )
+        if self.station.attempts:
+            lines.append("| exercise | who | result | points | time [s] |\n|---|---|---|---|---|")
+            lines += [
+                f"| {a.exercise} | {html.escape(a.who)} | {html.escape(a.reason)} | {a.points:.0f}"
+                f" | {a.time_s:.1f} |"
+                for a in reversed(self.station.attempts[-10:])
+            ]
+        text = "\n".join(lines) or "no attempt yet"
+        if text != self._training_text:
+            self._training.content = self._training_text = text
 
     def _starting_text(self) -> str:
         waited = time.monotonic() - self.station.started_at

@@ -36,6 +36,7 @@ from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
 from sprayarm.station import jog
 from sprayarm.station.access import Access, Verdict
 from sprayarm.station.adapter import ACTIONS, ControllerLink, Reply, UnitView
+from sprayarm.station.training import EXERCISES, Score, TrainingRun
 
 FloatArray = NDArray[np.float64]
 #: Telemetry rows to the protocol: one every this many ticks (100 Hz at 1 kHz).
@@ -127,6 +128,8 @@ class Station:
         self._jog_axes = np.zeros(6)
         self._last_sent = np.zeros(6)  # the deflection the controller has (controller thread)
         self.jog_speed = 0.5
+        self.training: TrainingRun | None = None  # the attempt under way
+        self.attempts: list[Score] = []  # the attempts of this session, oldest first
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread: threading.Thread | None = None
@@ -235,6 +238,40 @@ class Station:
         with self._lock:
             if self._jog_holder == client_id and self._held.pop(label, None) is not None:
                 self._update_jog()
+
+    # -- training ---------------------------------------------------------------------
+
+    def start_training(self, client_id: int, name: str) -> Reply:
+        """Start an exercise (station.training) from the nozzle's position now."""
+        if name not in EXERCISES:
+            return Reply(False, f"exercise {name!r} is not known; valid: {', '.join(EXERCISES)}")
+        verdict, who, _ = self._check(client_id, "training")
+        if not verdict.allowed:
+            return Reply(False, verdict.reason)
+        frame = self.frame
+        if frame is None:
+            return Reply(False, "the controller is starting")
+        exercise = EXERCISES[name]
+        with self._lock:
+            self.training = TrainingRun(exercise, who, frame.telemetry.t_s, frame.telemetry.x[:3])
+        self._event("training_start", who, f"{name}: {exercise.description}", exercise=name)
+        return Reply(True, f"{name}: {exercise.description}")
+
+    def training_step(self, frame: Frame) -> Score | None:
+        """Judge the attempt under way on a frame; its score when it ends (logged)."""
+        run = self.training
+        if run is None:
+            return None
+        telemetry = frame.telemetry
+        score = run.update(telemetry.t_s, telemetry.x[:3], telemetry.fault)
+        if score is None:
+            return None
+        with self._lock:
+            self.training = None
+            self.attempts.append(score)
+        detail = f"{score.exercise}: {score.reason}, {score.points:.0f} points in {score.time_s:.1f} s"
+        self._event("training", score.who, detail, **score.fields())
+        return score
 
     def _check(self, client_id: int, request: str) -> tuple[Verdict, str, str]:
         with self._lock:

@@ -57,6 +57,10 @@ class TunnelView:
             "/jet/footprint", radius=0.25, color=(60, 150, 255), visible=False, scale=(1.0, 1.0, 0.3),
             cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
+        self._target = scene.add_icosphere(
+            "/training/target", radius=0.04, color=(230, 40, 200), visible=False, cast_shadow=False,
+            receive_shadow=False,
+        )  # fmt: skip
         server.initial_camera.position = (-4.0, -4.0, 4.5)
         server.initial_camera.look_at = (8.0, 0.5, 4.5)
 
@@ -83,6 +87,15 @@ class TunnelView:
                     path, radius=visual.size[0], height=visual.size[1], color=(r, g, b), position=position,
                     wxyz=rotation, cast_shadow=False, receive_shadow=False,
                 )  # fmt: skip
+
+    def show_target(self, target_m: Any) -> None:
+        """A training target (3,) [m], or None to hide it."""
+        if target_m is None:
+            if self._target.visible:
+                self._target.visible = False
+            return
+        self._target.position = np.asarray(target_m, dtype=np.float64)
+        self._target.visible = True
 
     def draw(self, q: Any, *, spraying: bool) -> None:
         """Pose the arm at joint values q (n,) [rad, m]; the jet while spraying."""
