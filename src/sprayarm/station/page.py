@@ -16,7 +16,6 @@ import tempfile
 import threading
 import time
 import zipfile
-from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -91,9 +90,8 @@ class Page:
         self._table_count = -1
         self._drawn: Frame | None = None  # the frame the scene shows
         self._training_text = ""
-        self._history: deque[tuple[float, np.ndarray, float, float, float]] = deque(
-            maxlen=int(PLOT_WINDOW_S * SCENE_HZ)
-        )
+        self._ring: np.ndarray | None = None  # the plots' history: t, flow, error, limiting, q (n)
+        self._rows = 0
         self.view = TunnelView(server)
         self._build_gui()
         server.on_client_connect(self._on_connect)
@@ -399,31 +397,30 @@ class Page:
         )
 
     def _remember(self, frame: Frame) -> None:
+        """One row of the plots' history (a ring of PLOT_WINDOW_S at SCENE_HZ)."""
         telemetry = frame.telemetry
-        self._history.append(
-            (
-                telemetry.t_s,
-                telemetry.q,
-                float(np.sum(np.abs(telemetry.flows_m3s))) * M3S_TO_LPM,
-                telemetry.tracking_error_m * 1e3,
-                float(telemetry.limited_by),
-            )
-        )
+        n = telemetry.q.shape[0]
+        if self._ring is None or self._ring.shape[1] != 4 + n:
+            self._ring, self._rows = np.full((int(PLOT_WINDOW_S * SCENE_HZ), 4 + n), np.nan), 0
+        row = self._ring[self._rows % self._ring.shape[0]]
+        row[0], row[1] = telemetry.t_s, float(np.sum(np.abs(telemetry.flows_m3s))) * M3S_TO_LPM
+        row[2], row[3], row[4:] = telemetry.tracking_error_m * 1e3, telemetry.limited_by, telemetry.q
+        self._rows += 1
 
     def _plot(self) -> None:
-        if not self._history:
-            return
-        rows = list(self._history)
-        t = np.array([r[0] for r in rows])
-        q = np.array([r[1] for r in rows])
-        flows = np.array([r[2] for r in rows])
+        ring = self._ring
         link = self.station.link
-        limit_lpm = float(link.parameters["pump_limit_m3s"]) * M3S_TO_LPM if link is not None else np.nan  # type: ignore[arg-type]
-        self._plot_joints.data = (t, *q.T)
-        self._plot_flows.data = (t, flows, np.full_like(t, limit_lpm))
-        self._plot_error.data = (t, np.array([r[3] for r in rows]))
-        limited = int(rows[-1][4])
-        names = link.controller.robot.joint_names if link is not None else ()
+        if ring is None or link is None or not self._rows:
+            return
+        size = ring.shape[0]
+        rows = ring[: self._rows] if self._rows <= size else np.roll(ring, -(self._rows % size), axis=0)
+        t = rows[:, 0]
+        limit_lpm = float(link.parameters["pump_limit_m3s"]) * M3S_TO_LPM  # type: ignore[arg-type]
+        self._plot_joints.data = (t, *rows[:, 4:].T)
+        self._plot_flows.data = (t, rows[:, 1], np.full_like(t, limit_lpm))
+        self._plot_error.data = (t, rows[:, 2])
+        limited = int(rows[-1, 3]) if np.isfinite(rows[-1, 3]) else -1
+        names = link.controller.robot.joint_names
         text = "none" if limited < 0 else ("the pump" if limited >= len(names) else names[limited])
         self._limiting.content = f"limiting: **{text}**"
 
