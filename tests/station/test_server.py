@@ -117,6 +117,18 @@ def test_a_slow_page_jogs_smoothly_and_letting_go_stops_at_once(station: Station
     assert not np.any(fresh(station).jog)
 
 
+def test_a_page_silent_for_a_while_jogs_again_with_the_same_button(station: Station) -> None:
+    assert station.press(OPERATOR, "mode_cartesian").accepted
+    assert station.press(OPERATOR, "press_enable").accepted
+    hold(station, OPERATOR, "-x [S]", 0.3)
+    time.sleep(RELEASE_S + 0.3)  # silent: released by the engine, still held on the page
+    assert not np.any(fresh(station).jog)
+    before = nozzle(station)
+    hold(station, OPERATOR, "-x [S]", 0.8)
+    assert nozzle(station)[0] - before[0] < -0.03  # moving back again
+    station.jog_release(OPERATOR, "-x [S]")
+
+
 def test_a_second_operator_is_told_who_holds_motion(station: Station) -> None:
     assert station.press(OPERATOR, "mode_cartesian").accepted  # holds motion
     reply = station.press(SECOND, "press_enable")

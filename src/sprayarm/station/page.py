@@ -104,9 +104,9 @@ class Page:
         link = self.station.link
         if link is None or self.view.arm is not None:
             return
-        self.view.add_arm(link.controller.robot)
+        self.view.add_arm(link.robot)
         with self._plots_tab:
-            self._build_plots(self.server.gui, link.controller.robot.joint_names)
+            self._build_plots(self.server.gui, link.robot.joint_names)
 
     def _draw(self, frame: Frame) -> None:
         with self.server.atomic():
@@ -420,7 +420,7 @@ class Page:
         self._plot_flows.data = (t, rows[:, 1], np.full_like(t, limit_lpm))
         self._plot_error.data = (t, rows[:, 2])
         limited = int(rows[-1, 3]) if np.isfinite(rows[-1, 3]) else -1
-        names = link.controller.robot.joint_names
+        names = link.robot.joint_names
         text = "none" if limited < 0 else ("the pump" if limited >= len(names) else names[limited])
         self._limiting.content = f"limiting: **{text}**"
 

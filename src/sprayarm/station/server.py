@@ -1,24 +1,22 @@
-"""The station's server side: one live controller paced at its period in a thread of its
-own, the page's requests judged by the access rules and queued for the controller, and
-the newest state for the page (latest value wins).
+"""The station's server side: the live controller paced at its period in a process of
+its own (station.engine), the page's requests judged by the access rules and sent to it,
+and the newest state for the page (latest value wins).
 
-    page (viser callbacks, any thread) --access--> command queue --+
-                                                                   v
-    controller thread: pacer.wait() -> commands -> jog sample -> tick -> protocol
-                                                                   |
-    page publisher (station.page, SCENE_HZ) <---- newest Frame ----+
+    page (viser callbacks, any thread) --access--> pipe --> controller process
+    page publisher (station.page, SCENE_HZ) <-- shared memory: the newest Frame
 
-The controller thread never waits for the page: a request waits in the queue (at most one
-tick) and its caller waits for the reply; the page reads the newest `Frame` whenever it
-draws. The controller is built inside the thread (the first run compiles its kernels, for
-minutes), so the page is served at once and shows that it is starting.
+The controller never waits for the page: a request waits in the pipe (at most one tick)
+and its caller waits for the reply; the page reads the newest `Frame` whenever it draws.
+In a process of its own the controller's ticks do not wait for the interpreter lock of
+the page's threads. It is built there (the first run compiles its kernels, for minutes),
+so the page is served at once and shows that it is starting.
 """
 
 from __future__ import annotations
 
 import collections
-import math
-import sys
+import itertools
+import multiprocessing
 import threading
 import time
 from dataclasses import dataclass
@@ -29,22 +27,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.runtime.controller import LiveController, Telemetry
-from sprayarm.runtime.pacing import Pacer, PacingFigures
-from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
-from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
-from sprayarm.station import jog
+from sprayarm.robot import Robot
+from sprayarm.runtime.controller import Telemetry
+from sprayarm.runtime.pacing import PacingFigures
+from sprayarm.runtime.parameters import HostParameters, ParameterRow
+from sprayarm.station import engine, jog
 from sprayarm.station.access import Access, Verdict
-from sprayarm.station.adapter import ACTIONS, ControllerLink, Reply, UnitView
+from sprayarm.station.adapter import ACTIONS, Reply, UnitView
 from sprayarm.station.training import EXERCISES, Score, TrainingRun
 
 FloatArray = NDArray[np.float64]
-#: Telemetry rows to the protocol: one every this many ticks (100 Hz at 1 kHz).
-TELEMETRY_EVERY = 10
-M3S_TO_LPM = 60_000.0
-#: While a jog button is held, a fresh sample to the controller every this many ticks
-#: (its watchdog judges the station; the station judges the page by jog.RELEASE_S).
-SAMPLE_EVERY = 10
 #: The longest a request waits for the controller's reply [s].
 REPLY_TIMEOUT_S = 2.0
 #: Protocol lines the page can show.
@@ -111,22 +103,27 @@ class Station:
         self.database = Path(config.out) / "protocol.sqlite"
         if self.database.exists():
             raise InputError(f"{self.database} exists; a station session writes a new protocol")
-        self.link: ControllerLink | None = None
-        self.frame: Frame | None = None
+        self.link: RemoteLink | None = None
+        self.robot: Robot | None = None
         self.status = "starting: loading the controller's compiled kernels (the first run compiles them)"
         self.error: str | None = None
         self.figures: PacingFigures | None = None
         self.protocol_count = 0  # protocol lines so far (the page refreshes when it grows)
         self._lines: collections.deque[ProtocolLine] = collections.deque(maxlen=PROTOCOL_LINES)
-        self._early: list[tuple[float, str, str, str]] = []  # events before the writer opens
-        self._writer: ProtocolWriter | None = None
-        self._commands: collections.deque[_Command] = collections.deque()
+        self._early: list[tuple[float, str, str, str]] = []  # events before the engine runs
+        self._waiting: dict[int, _Command] = {}  # requests by id, until their reply
+        self._ids = itertools.count(1)
+        self._conn: Any = None  # the pipe to the engine
+        self._send_lock = threading.Lock()
+        self._process: Any = None
+        self._layout: engine.FrameLayout | None = None
+        self._shared: FloatArray | None = None  # the newest frame (engine.FrameLayout)
+        self._jogs: FloatArray | None = None  # the page's jog for the engine (engine.JOG_SLOTS)
+        self._fault: str | None = None
         self._lock = threading.Lock()  # access rules, jog state, protocol lines
         self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
         self._jog_holder: int | None = None
-        self._jog_seq = 0
         self._jog_axes = np.zeros(6)
-        self._last_sent = np.zeros(6)  # the deflection the controller has (controller thread)
         self.jog_speed = 0.5
         self.training: TrainingRun | None = None  # the attempt under way
         self.attempts: list[Score] = []  # the attempts of this session, oldest first
@@ -138,27 +135,34 @@ class Station:
     # -- life -------------------------------------------------------------------------
 
     def start(self) -> None:
-        """Start the controller thread (it builds the controller, then paces it)."""
+        """Start the controller process and the thread that takes its messages."""
         if self._thread is not None:
             return
         Path(self.config.out).mkdir(parents=True, exist_ok=True)
-        self._thread = threading.Thread(target=self._run, name="sprayarm-controller", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="sprayarm-engine-pipe", daemon=True)
         self._thread.start()
 
     def wait_ready(self, timeout_s: float) -> bool:
         """Wait until the controller ticks (or failed: `error`); True when it ticks."""
-        self._ready.wait(timeout_s)
-        return self.link is not None and self.error is None
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and self.error is None:
+            if self.link is not None and self.frame is not None:
+                return True
+            time.sleep(0.01)
+        return False
 
     def stop(self) -> None:
-        """End the session: stop the controller thread, close the protocol."""
+        """End the session: the engine closes the protocol with its figures (idempotent)."""
         self._stop.set()
+        self._send(("stop",))
         if self._thread is not None:
-            self._thread.join(timeout=10.0)
+            self._thread.join(timeout=30.0)
+        if self._process is not None and self._process.is_alive():
+            self._process.terminate()
 
     @property
     def running(self) -> bool:
-        """The controller thread ticks."""
+        """The controller ticks."""
         return self._thread is not None and self._thread.is_alive() and self.frame is not None
 
     # -- requests from the page (any thread) ------------------------------------------
@@ -229,7 +233,10 @@ class Station:
             if self._jog_holder not in (None, client_id):
                 self._held.clear()
             self._jog_holder = client_id
-            self._held[label] = time.monotonic()
+            now = time.monotonic()
+            self._held[label] = now
+            for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
+                del self._held[stale]  # a button whose hold messages stopped
             self._update_jog()
         return Reply(True, "jog")
 
@@ -287,33 +294,43 @@ class Station:
         if not self.running:
             return Reply(False, f"the controller does not run: {self.error or 'stopped'}")
         command.done = threading.Event()
-        self._commands.append(command)
+        ident = next(self._ids)
+        if wait:
+            with self._lock:
+                self._waiting[ident] = command
+        if command.kind == "action":
+            message: tuple[Any, ...] = ("action", ident, command.who, command.role, command.action)
+        else:
+            message = ("parameter", ident, command.who, command.role, command.name, command.value)
+        if not self._send(message):
+            return Reply(False, "the controller does not run")
         if not wait:
-            return Reply(True, "queued")
+            return Reply(True, "sent")
         if not command.done.wait(REPLY_TIMEOUT_S) or command.reply is None:
+            with self._lock:
+                self._waiting.pop(ident, None)
             return Reply(False, "the controller did not answer in time")
         return command.reply
 
     # -- jog state (under self._lock) --------------------------------------------------
 
     def _update_jog(self) -> None:
+        """The held buttons' deflection and the newest hold time to the engine."""
+        jogs = self._jogs
         axes = jog.deflection(set(self._held), self.jog_speed)
+        if jogs is None:
+            return
+        jogs[1] = max(self._held.values(), default=0.0)
         if not np.array_equal(axes, self._jog_axes):
             self._jog_axes = axes
-            self._jog_seq += 1
+            jogs[0] += 1.0  # odd while writing (the engine reads even ones only)
+            jogs[2:8] = axes
+            jogs[0] += 1.0
 
     def _release_jog_of(self, client_id: int) -> None:
         with self._lock:
             if self._jog_holder == client_id:
                 self._held.clear()
-                self._update_jog()
-
-    def _expire_jog(self, now: float) -> None:
-        with self._lock:
-            gone = [label for label, t in self._held.items() if now - t > jog.RELEASE_S]
-            for label in gone:
-                del self._held[label]
-            if gone:
                 self._update_jog()
 
     # -- protocol ---------------------------------------------------------------------
@@ -323,129 +340,138 @@ class Station:
         with self._lock:
             self._lines.append(ProtocolLine(t_s, kind, who, detail))
             self.protocol_count += 1
-            writer = self._writer
-            if writer is None:
+            if self.link is None:
                 self._early.append((t_s, kind, who, detail))
                 return
-        writer.event(t_s, kind, who=who, detail=detail, **fields)
+        self._send(("event", kind, who, detail, fields))  # the engine writes the protocol
 
     def protocol_lines(self, count: int) -> list[ProtocolLine]:
         """The newest `count` protocol lines, newest last."""
         with self._lock:
             return list(self._lines)[-count:]
 
-    # -- the controller thread ----------------------------------------------------------
+    # -- the controller process (station.engine) and its pipe ---------------------------
 
     def _run(self) -> None:
-        try:
-            controller = LiveController(period_s=self.config.period_s, seed=self.config.seed)
-            controller.tick()  # the compiled tick loaded before the clock runs
-            controller = LiveController(period_s=self.config.period_s, seed=self.config.seed)
-        except Exception as err:  # shown on the page; the thread ends
-            self.error = self.status = f"the controller could not start: {err}"
-            self._ready.set()
-            raise
-        robot = controller.robot
-        info = SessionInfo(
-            machine="sim", robot=robot.name, period_s=self.config.period_s, joint_names=robot.joint_names,
-            joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=self.config.seed,
-            site="station",
-        )  # fmt: skip
-        link = ControllerLink(controller)
-        with ProtocolWriter(self.database, session=info) as writer:
-            with self._lock:
-                self._writer = writer
-                early, self._early = self._early, []
-            for t_s, kind, who, detail in early:
-                writer.event(t_s, kind, who=who, detail=detail)
-            self.link = link
-            self.status = "running"
-            pacer = Pacer(self.config.period_s, realtime_priority=REALTIME_PRIORITY)
-            switch = sys.getswitchinterval()
-            sys.setswitchinterval(SWITCH_INTERVAL_S)
-            try:
-                self._loop(link, writer, pacer)
-            finally:
-                self._ready.set()
-                sys.setswitchinterval(switch)
-                self.figures = figures = pacer.figures()
-                self.status = "stopped"
-                writer.close(
-                    t_s=link.now_s,
-                    figures=SessionFigures(
-                        ticks=figures.ticks, overruns=figures.overruns, jitter_p50_s=figures.jitter_p50_s,
-                        jitter_p99_s=figures.jitter_p99_s, jitter_max_s=figures.jitter_max_s,
-                    ),
-                )  # fmt: skip
-                with self._lock:
-                    self._writer = None
+        """Start the engine, then take its messages until it ends."""
+        from sprayarm.robot import load_robot
 
-    def _loop(self, link: ControllerLink, writer: ProtocolWriter, pacer: Pacer) -> None:
-        submitted = self._jog_seq
-        commands = self._commands
-        with pacer:
-            while not self._stop.is_set():
-                tick = pacer.wait()
-                while commands:
-                    self._execute(link, commands.popleft())
-                refresh = link.controller.k % SAMPLE_EVERY == 0
-                if refresh:
-                    self._expire_jog(time.monotonic())
-                if self._jog_seq != submitted:  # a button pressed or released: at once
-                    with self._lock:
-                        submitted, axes = self._jog_seq, self._jog_axes
-                    if not np.any(self._last_sent) and np.any(axes):
-                        link.submit(np.zeros(6))  # the pad was at rest before this press
-                    link.submit(axes)
-                    self._last_sent = axes
-                elif refresh and np.any(self._last_sent):
-                    link.submit(self._last_sent)  # still held: a fresh sample for the watchdog
-                telemetry = link.tick()
-                unit = link.unit_view()
-                for event in link.unit_events():
-                    self._event(event.name, "control unit", event.detail)
-                if link.controller.k % TELEMETRY_EVERY == 1:
-                    writer.telemetry(_row(telemetry, tick.lateness_s))
-                self.frame = Frame(link.controller.k, telemetry, unit, tick.lateness_s, self._last_sent)
-                if not self._ready.is_set():
-                    self._ready.set()  # the first frame is there
-            while commands:  # nobody waits in vain
-                command = commands.popleft()
+        context = multiprocessing.get_context("spawn")  # no fork of the page's threads
+        robot = load_robot()
+        self.robot = robot
+        self._layout = engine.FrameLayout(robot.n_joints)
+        frame = context.RawArray("d", self._layout.size)
+        jogs = context.RawArray("d", engine.JOG_SLOTS)
+        self._shared, self._jogs = (
+            np.frombuffer(frame, dtype=np.float64),
+            np.frombuffer(jogs, dtype=np.float64),
+        )
+        ours, theirs = context.Pipe()
+        self._conn = ours
+        process = context.Process(
+            target=engine.run_engine, name="sprayarm-controller", daemon=True,
+            args=(theirs, frame, jogs, str(self.database), self.config.period_s, self.config.seed),
+        )  # fmt: skip
+        process.start()
+        theirs.close()
+        self._process = process
+        try:
+            while True:
+                try:
+                    message = ours.recv()
+                except (EOFError, OSError):
+                    break
+                if not self._take(message, robot):
+                    break
+        finally:
+            if self.error is None and self.link is None:
+                self.error = self.status = "the controller process ended before it ran"
+            self.status = "stopped" if self.error is None else self.status
+            self._ready.set()
+            with self._lock:
+                waiting, self._waiting = self._waiting, {}
+            for command in waiting.values():
                 command.reply = Reply(False, "the station stopped")
                 if command.done is not None:
                     command.done.set()
+            process.join(timeout=10.0)
 
-    def _execute(self, link: ControllerLink, command: _Command) -> None:
-        if command.kind == "action":
-            reply = link.request(command.action, who=command.who)
-            self._event(
-                "button", command.who, f"{command.action}: {'accepted' if reply.accepted else 'refused'}:"
-                f" {reply.reason}", action=command.action, accepted=reply.accepted,
-            )  # fmt: skip
-        else:
-            reply = link.set_parameter(command.name, command.value, who=command.who, role=command.role)
-            kind = "parameter_change" if reply.accepted else "parameter_refused"
-            self._event(kind, command.who, reply.reason, name=command.name, value=str(command.value))
-        command.reply = reply
-        if command.done is not None:
-            command.done.set()
+    def _take(self, message: tuple[Any, ...], robot: Robot) -> bool:
+        """One message of the engine; False when it ends."""
+        kind = message[0]
+        if kind == "ready":
+            self.link = RemoteLink(self, robot, message[1])
+            with self._lock:
+                early, self._early = self._early, []
+            for _, event, who, detail in early:
+                self._send(("event", event, who, detail, {}))
+            self.status = "running"
+        elif kind == "event":
+            _, t_s, event, who, detail = message
+            with self._lock:
+                self._lines.append(ProtocolLine(t_s, event, who, detail))
+                self.protocol_count += 1
+        elif kind == "fault":
+            self._fault = message[1]
+        elif kind == "reply":
+            _, ident, accepted, reason, parameters = message
+            if parameters is not None and self.link is not None:
+                self.link.parameters = parameters
+            with self._lock:
+                command = self._waiting.pop(ident, None)
+            if command is not None:
+                command.reply = Reply(bool(accepted), str(reason))
+                if command.done is not None:
+                    command.done.set()
+        elif kind == "figures":
+            self.figures = message[1]
+            return False
+        elif kind == "error":
+            self.error = self.status = message[1]
+            return False
+        return True
+
+    @property
+    def frame(self) -> Frame | None:
+        """The newest tick (latest value wins), None before the first."""
+        layout, shared = self._layout, self._shared
+        if layout is None or shared is None:
+            return None
+        copy = layout.read(shared)
+        if copy is None:
+            return None
+        if not self._ready.is_set():
+            self._ready.set()
+        unit = engine.unit_of(copy, self._fault)
+        telemetry = engine.telemetry_of(copy, layout, unit.mode, unit.fault)
+        return Frame(int(copy[1]), telemetry, unit, float(copy[3]), copy[layout.jog].copy())
+
+    def _send(self, message: tuple[Any, ...]) -> bool:
+        conn = self._conn
+        if conn is None:
+            return False
+        try:
+            with self._send_lock:
+                conn.send(message)
+        except (OSError, ValueError):
+            return False
+        return True
+
+
+class RemoteLink:
+    """The parent's view of the engine's controller: the robot, the host parameters in
+    force (sent by the engine after each accepted change), its clock."""
+
+    def __init__(self, station: Station, robot: Robot, parameters: HostParameters) -> None:
+        self._station, self.robot, self.parameters = station, robot, parameters
+
+    @property
+    def now_s(self) -> float:
+        frame = self._station.frame
+        return frame.telemetry.t_s if frame is not None else 0.0
+
+    def parameter_rows(self) -> tuple[ParameterRow, ...]:
+        return self.parameters.as_rows()
 
 
 _JOG_LABELS = frozenset(button.label for button in jog.JOG_BUTTONS)
-
-
-def _row(telemetry: Telemetry, lateness_s: float) -> TelemetryRow:
-    return TelemetryRow(
-        t_s=telemetry.t_s,
-        mode=telemetry.mode,
-        q=telemetry.q,
-        q_set=telemetry.q_set,
-        valve_command=telemetry.valve_command,
-        flow_lpm=telemetry.flows_m3s * M3S_TO_LPM,
-        pump_demand_lpm=telemetry.pump_demand_m3s * M3S_TO_LPM,
-        tracking_error_m=telemetry.tracking_error_m,
-        angle_error_rad=telemetry.angle_error_rad,
-        limited_by=telemetry.limited_by,
-        fault=telemetry.fault,
-        jitter_s=lateness_s if math.isfinite(lateness_s) else 0.0,
-    )

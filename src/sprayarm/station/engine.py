@@ -1,0 +1,251 @@
+"""The station's controller in a process of its own: the live controller paced at its
+period with the protocol writer beside it, as in a headless session, so that the page's
+threads (viser's event loop, the publisher, the callbacks) never hold the interpreter
+lock a tick waits for.
+
+    parent (station.server)                      child (run_engine)
+    commands  --- pipe: (id, kind, ...) --->     executed between two ticks, replies back
+    jog       --- shared: seqlock, axes (6), the time of the last hold message
+    frame     <-- shared: seqlock, the newest tick's telemetry and control unit
+    events    <-- pipe: ("event", t, kind, who, detail); the child writes the protocol
+
+The child judges the page's jog by the time of its last hold message (CLOCK_MONOTONIC,
+one clock for both processes): older than jog.RELEASE_S is released, so a parent that
+hangs stops the arm too; without samples the controller's watchdog stops it anyway. A
+closed pipe (the parent gone) ends the child's session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import signal
+import sys
+import time
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.control import Lamp, Mode, UnitState
+from sprayarm.runtime.controller import LiveController, Telemetry
+from sprayarm.runtime.pacing import Pacer
+from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
+from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
+from sprayarm.station import jog
+from sprayarm.station.adapter import ControllerLink, UnitView
+
+FloatArray = NDArray[np.float64]
+TELEMETRY_EVERY = 10  # telemetry rows to the protocol: one every this many ticks
+SAMPLE_EVERY = 10  # while a jog button is held, a fresh sample every this many ticks
+M3S_TO_LPM = 60_000.0
+MODES = (*(mode.value for mode in Mode), "programmed")
+STATES = tuple(state.value for state in UnitState)
+LAMPS = tuple(lamp.value for lamp in Lamp)
+JOG_SLOTS = 9  # seq, last hold [monotonic s], axes (6), spare
+
+
+class FrameLayout:
+    """Offsets of the shared frame for n joints: seq, k, t, lateness, pump demand,
+    tracking error, angle error, limited_by, mode, state, lamps (bits), motion allowed,
+    pump, measuring, e-stop, fault (1 with one), q, q_set, valve command, flows (n each),
+    x, x_ref (5 each), jog (6)."""
+
+    SCALARS = 16
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        base = self.SCALARS
+        self.q = slice(base, base + n)
+        self.q_set = slice(base + n, base + 2 * n)
+        self.valve = slice(base + 2 * n, base + 3 * n)
+        self.flows = slice(base + 3 * n, base + 4 * n)
+        self.x = slice(base + 4 * n, base + 4 * n + 5)
+        self.x_ref = slice(base + 4 * n + 5, base + 4 * n + 10)
+        self.jog = slice(base + 4 * n + 10, base + 4 * n + 16)
+        self.size = base + 4 * n + 16
+
+    def write(
+        self,
+        buffer: FloatArray,
+        k: int,
+        telemetry: Telemetry,
+        unit: UnitView,
+        lateness: float,
+        axes: FloatArray,
+    ) -> None:
+        """The tick into the buffer under its seqlock (odd while writing)."""
+        mode = MODES.index(unit.mode) if unit.mode in MODES else 0
+        state = STATES.index(unit.state) if unit.state in STATES else 0
+        lamps = sum(1 << LAMPS.index(lamp) for lamp in unit.lamps if lamp in LAMPS)
+        flags = (
+            unit.motion_allowed,
+            unit.pump_on,
+            unit.measuring,
+            unit.estop_latched,
+            unit.fault is not None,
+        )
+        buffer[0] += 1.0
+        buffer[1:11] = (
+            k, telemetry.t_s, lateness, telemetry.pump_demand_m3s, telemetry.tracking_error_m,
+            telemetry.angle_error_rad, telemetry.limited_by, mode, state, lamps,
+        )  # fmt: skip
+        buffer[11:16] = flags
+        buffer[self.q], buffer[self.q_set] = telemetry.q, telemetry.q_set
+        buffer[self.valve], buffer[self.flows] = telemetry.valve_command, telemetry.flows_m3s
+        buffer[self.x], buffer[self.x_ref], buffer[self.jog] = telemetry.x, telemetry.x_ref, axes
+        buffer[0] += 1.0
+
+    def read(self, buffer: FloatArray) -> FloatArray | None:
+        """A consistent copy of the buffer, or None before the first tick."""
+        for _ in range(1000):
+            seq = buffer[0]
+            copy = np.array(buffer)
+            if seq == buffer[0] and int(seq) % 2 == 0:
+                return copy if seq > 0 else None
+        return None
+
+
+def unit_of(copy: FloatArray, fault: str | None) -> UnitView:
+    """The control unit of a frame copy (the fault's name comes by the pipe)."""
+    bits = int(copy[10])
+    return UnitView(
+        mode=MODES[int(copy[8])], state=STATES[int(copy[9])],
+        lamps=frozenset(lamp for i, lamp in enumerate(LAMPS) if bits >> i & 1),
+        motion_allowed=bool(copy[11]), pump_on=bool(copy[12]), measuring=bool(copy[13]),
+        estop_latched=bool(copy[14]), fault=fault if copy[15] else None,
+    )  # fmt: skip
+
+
+def telemetry_of(copy: FloatArray, layout: FrameLayout, mode: str, fault: str | None) -> Telemetry:
+    """The telemetry of a frame copy."""
+    return Telemetry(
+        t_s=float(copy[2]), mode=mode, q=copy[layout.q].copy(), q_set=copy[layout.q_set].copy(),
+        valve_command=copy[layout.valve].copy(), flows_m3s=copy[layout.flows].copy(),
+        pump_demand_m3s=float(copy[4]), tracking_error_m=float(copy[5]), angle_error_rad=float(copy[6]),
+        limited_by=int(copy[7]), fault=fault, x=copy[layout.x].copy(), x_ref=copy[layout.x_ref].copy(),
+    )  # fmt: skip
+
+
+def run_engine(
+    conn: Connection, frame: Any, jog_state: Any, database: str, period_s: float, seed: int
+) -> None:
+    """The child's main: build the controller, tell the parent, pace the ticks until told
+    to stop or the parent is gone, close the protocol, send the figures. Ctrl-C in the
+    terminal reaches the whole process group: the parent decides, the engine ignores it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded first
+        controller = LiveController(period_s=period_s, seed=seed)
+    except Exception as err:
+        conn.send(("error", f"the controller could not start: {err}"))
+        return
+    robot = controller.robot
+    link = ControllerLink(controller)
+    layout = FrameLayout(robot.n_joints)
+    shared = np.frombuffer(frame, dtype=np.float64)
+    jogs = np.frombuffer(jog_state, dtype=np.float64)
+    info = SessionInfo(
+        machine="sim", robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
+        joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=seed, site="station",
+    )  # fmt: skip
+    with ProtocolWriter(database, session=info) as writer:
+        conn.send(("ready", link.parameters))
+        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
+        switch = sys.getswitchinterval()
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        try:
+            _loop(conn, link, writer, pacer, layout, shared, jogs)
+        finally:
+            sys.setswitchinterval(switch)
+            figures = pacer.figures()
+            writer.close(
+                t_s=link.now_s,
+                figures=SessionFigures(
+                    ticks=figures.ticks, overruns=figures.overruns, jitter_p50_s=figures.jitter_p50_s,
+                    jitter_p99_s=figures.jitter_p99_s, jitter_max_s=figures.jitter_max_s,
+                ),
+            )  # fmt: skip
+            with contextlib.suppress(OSError):  # the parent may be gone
+                conn.send(("figures", figures))
+
+
+def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer: Pacer, layout: FrameLayout,
+          shared: FloatArray, jogs: FloatArray) -> None:  # fmt: skip
+    last_sent = np.zeros(6)  # the deflection the controller has
+    page_axes = np.zeros(6)  # the deflection of the page's held buttons
+    seen_seq = 0.0
+    fault: str | None = None
+    with pacer:
+        while True:
+            tick = pacer.wait()
+            try:
+                while conn.poll():
+                    message = conn.recv()
+                    if message[0] == "stop":
+                        return
+                    _execute(conn, link, writer, message)
+            except (EOFError, OSError):
+                return  # the parent is gone
+            k = link.controller.k
+            seq = jogs[0]
+            changed = seq != seen_seq and int(seq) % 2 == 0
+            if changed:  # the page's buttons changed: at once
+                seen_seq, page_axes = seq, jogs[2:8].copy()
+            if changed or k % SAMPLE_EVERY == 0:
+                fresh = time.monotonic() - jogs[1] <= jog.RELEASE_S  # else the page went silent
+                wanted = page_axes if fresh else np.zeros(6)
+                if not np.array_equal(wanted, last_sent):
+                    if not np.any(last_sent) and np.any(wanted):
+                        link.submit(np.zeros(6))  # the pad was at rest before this press
+                    link.submit(wanted)
+                    last_sent = wanted
+                elif np.any(last_sent):
+                    link.submit(last_sent)  # still held: a fresh sample for the watchdog
+            telemetry = link.tick()
+            unit = link.unit_view()
+            for event in link.unit_events():
+                writer.event(event.t_s, event.name, who="control unit", detail=event.detail)
+                conn.send(("event", event.t_s, event.name, "control unit", event.detail))
+            if unit.fault != fault:
+                fault = unit.fault
+                conn.send(("fault", fault))
+            if k % TELEMETRY_EVERY == 0:
+                writer.telemetry(_row(telemetry, tick.lateness_s))
+            layout.write(shared, k + 1, telemetry, unit, tick.lateness_s, last_sent)
+
+
+def _execute(
+    conn: Connection, link: ControllerLink, writer: ProtocolWriter, message: tuple[Any, ...]
+) -> None:
+    kind = message[0]
+    if kind == "event":  # an event of the parent's (access, logins): into the protocol
+        _, kind_name, who, detail, fields = message
+        writer.event(link.now_s, kind_name, who=who, detail=detail, **fields)
+        return
+    ident, who, role = message[1], message[2], message[3]
+    if kind == "action":
+        action = message[4]
+        reply = link.request(action, who=who)
+        detail = f"{action}: {'accepted' if reply.accepted else 'refused'}: {reply.reason}"
+        writer.event(link.now_s, "button", who=who, detail=detail, action=action, accepted=reply.accepted)
+        conn.send(("event", link.now_s, "button", who, detail))
+        conn.send(("reply", ident, reply.accepted, reply.reason, None))
+    else:
+        name, value = message[4], message[5]
+        reply = link.set_parameter(name, value, who=who, role=role)
+        event = "parameter_change" if reply.accepted else "parameter_refused"
+        writer.event(link.now_s, event, who=who, detail=reply.reason, name=name, value=str(value))
+        conn.send(("event", link.now_s, event, who, reply.reason))
+        conn.send(("reply", ident, reply.accepted, reply.reason, link.parameters if reply.accepted else None))
+
+
+def _row(telemetry: Telemetry, lateness_s: float) -> TelemetryRow:
+    return TelemetryRow(
+        t_s=telemetry.t_s, mode=telemetry.mode, q=telemetry.q, q_set=telemetry.q_set,
+        valve_command=telemetry.valve_command, flow_lpm=telemetry.flows_m3s * M3S_TO_LPM,
+        pump_demand_lpm=telemetry.pump_demand_m3s * M3S_TO_LPM, tracking_error_m=telemetry.tracking_error_m,
+        angle_error_rad=telemetry.angle_error_rad, limited_by=telemetry.limited_by, fault=telemetry.fault,
+        jitter_s=lateness_s if math.isfinite(lateness_s) else 0.0,
+    )  # fmt: skip
