@@ -90,8 +90,8 @@ class StationConfig:
 
 
 class Station:
-    """The live controller, its thread and the rules of the page's requests (module
-    docstring). `start()` starts the controller thread; `stop()` ends the session and
+    """The live controller, its process and the rules of the page's requests (module
+    docstring). `start()` starts the controller's process; `stop()` ends the session and
     closes the protocol (idempotent). The page (station.page) calls `press`, `jog`,
     `set_parameter`, `login`, and reads `frame`, `protocol_lines`, `status`."""
 

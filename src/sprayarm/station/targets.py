@@ -75,10 +75,24 @@ def _free_port() -> int:
 
 
 def _peak_rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
+    """The peak resident memory [MB] of a process and its children (the controller's
+    process), summed: an upper bound of the station's use at any one time."""
+    pids = [pid]
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:  # its parent
+            pids.append(int(stat.parent.name))
+    total = 0.0
+    for each in pids:
+        try:
+            lines = Path(f"/proc/{each}/status").read_text().splitlines()
+        except OSError:
+            continue
+        total += sum(int(line.split()[1]) for line in lines if line.startswith("VmHWM:")) / 1024.0
+    return total
 
 
 def measure(seconds: float, out: Path) -> dict[str, Any]:
@@ -180,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             figures.get("input_to_screen_median_ms"),
             "<= 50",
         ),
-        ("station process, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
+        ("station processes, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
         ("tick lateness p99 with a browser [us]", figures.get("jitter_p99_us"), ""),
         ("tick lateness max [us]", figures.get("jitter_max_us"), ""),
         ("overruns / ticks", f"{figures.get('overruns')} / {figures.get('ticks')}", ""),
