@@ -42,7 +42,8 @@ ALLOWED: dict[str, set[str]] = {
 #: sim/ knows every domain layer and runtime/; bench/ also sim/; the CLI also bench/
 ALLOWED["sim"] = set(ALLOWED)  # every layer above and the public face
 ALLOWED["bench"] = ALLOWED["sim"] | {"sim"}
-ALLOWED["cli"] = ALLOWED["bench"] | {"bench"}
+ALLOWED["station"] = ALLOWED["runtime"] | {"runtime"}
+ALLOWED["cli"] = ALLOWED["bench"] | {"bench", "station"}
 
 
 def layer_of(module: str) -> str | None:

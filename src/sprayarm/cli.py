@@ -61,11 +61,21 @@ def _parser() -> argparse.ArgumentParser:
 
     demo = command(
         "demo",
-        "demo: follow a path along a tunnel wall (null-space method); with --headless a live session on"
-        " the wall clock with the simulated machine and a scripted operator, its protocol in SQLite",
+        "demo: the operator station in the browser (http://127.0.0.1:8080): the live controller with the"
+        " simulated machine, until Ctrl-C; with --headless a live session on the wall clock with a scripted"
+        " operator or an input device, its protocol in SQLite",
         exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT),
     )
     demo.add_argument("--headless", action="store_true", help="a live session without a station")
+    demo.add_argument(
+        "--kinematics", action="store_true", help="the kinematics demo: a path along a wall, no hydraulics"
+    )
+    demo.add_argument("--host", default="127.0.0.1", help="the station's address (default 127.0.0.1)")
+    demo.add_argument("--port", type=int, default=8080, help="the station's port (default 8080)")
+    demo.add_argument("--token", help="the access key; needed to bind any address but 127.0.0.1")
+    demo.add_argument(
+        "--replay", type=Path, help="a protocol database: the station replays its newest session"
+    )
     demo.add_argument("--duration", type=float, default=10.0, help="[s] of the live session (default 10)")
     demo.add_argument(
         "--out", type=Path, help="folder for protocol.sqlite and summary.json (with --headless)"
@@ -220,9 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "demo":
         if args.headless:
             return _headless(args)
-        from sprayarm.sim.demo import main as demo
+        if args.kinematics:
+            from sprayarm.sim.demo import main as demo
 
-        return demo()
+            return demo()
+        return _station(args)
     if args.command == "replay":
         return _replay(args)
     if args.command == "faults":
@@ -410,6 +422,24 @@ def _headless(args: argparse.Namespace) -> int:
         f" {summary['overruns']} overruns; protocol {summary['protocol']}"
     )
     return DONE
+
+
+def _station(args: argparse.Namespace) -> int:
+    """`sprayarm demo`: the operator station in the browser until Ctrl-C (sprayarm.station)."""
+    import datetime
+
+    from sprayarm.errors import SprayarmError
+    from sprayarm.station.app import run_station
+
+    out = args.out
+    if out is None:
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out = Path("runs") / f"station-{stamp}"
+    try:
+        return run_station(args.host, args.port, out, args.token, args.replay)
+    except SprayarmError as err:
+        print(f"sprayarm demo: {err}", file=sys.stderr)
+        return BAD_INPUT
 
 
 def _replay(args: argparse.Namespace) -> int:

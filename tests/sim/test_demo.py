@@ -23,8 +23,8 @@ def test_demo_follows_the_wall_path() -> None:
 
 
 def test_cli_demo_prints_a_summary(capsys: object) -> None:
-    """`sprayarm demo` exits 0 and prints the tracking error."""
-    assert main(["demo"]) == 0
+    """`sprayarm demo --kinematics` exits 0 and prints the tracking error."""
+    assert main(["demo", "--kinematics"]) == 0
     out = capsys.readouterr().out  # type: ignore[attr-defined]
     assert "tracking error" in out
     assert "kinematics only: the joint setpoints are taken as the joint positions (no hydraulics" in out

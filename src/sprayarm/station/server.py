@@ -1,0 +1,477 @@
+"""The station's server side: the live controller paced at its period in a process of
+its own (station.engine), the page's requests judged by the access rules and sent to it,
+and the newest state for the page (latest value wins).
+
+    page (viser callbacks, any thread) --access--> pipe --> controller process
+    page publisher (station.page, SCENE_HZ) <-- shared memory: the newest Frame
+
+The controller never waits for the page: a request waits in the pipe (at most one tick)
+and its caller waits for the reply; the page reads the newest `Frame` whenever it draws.
+In a process of its own the controller's ticks do not wait for the interpreter lock of
+the page's threads. It is built there (the first run compiles its kernels, for minutes),
+so the page is served at once and shows that it is starting.
+"""
+
+from __future__ import annotations
+
+import collections
+import itertools
+import multiprocessing
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sprayarm.errors import InputError
+from sprayarm.robot import Robot
+from sprayarm.runtime.controller import Telemetry
+from sprayarm.runtime.pacing import PacingFigures
+from sprayarm.runtime.parameters import HostParameters, ParameterRow
+from sprayarm.station import engine, jog
+from sprayarm.station.access import Access, Verdict
+from sprayarm.station.adapter import ACTIONS, Reply, UnitView
+from sprayarm.station.training import EXERCISES, Score, TrainingRun
+
+FloatArray = NDArray[np.float64]
+#: The longest a request waits for the controller's reply [s].
+REPLY_TIMEOUT_S = 2.0
+#: Protocol lines the page can show.
+PROTOCOL_LINES = 500
+
+
+class Frame(NamedTuple):
+    """The newest state for the page: tick number, telemetry, the control unit, how late
+    the tick started [s] and the jog deflection last submitted (6,)."""
+
+    k: int
+    telemetry: Telemetry
+    unit: UnitView
+    lateness_s: float
+    jog: FloatArray
+
+
+class ProtocolLine(NamedTuple):
+    """One protocol event as the page lists it."""
+
+    t_s: float
+    kind: str
+    who: str
+    detail: str
+
+
+@dataclass
+class _Command:
+    kind: str  # "action" or "parameter"
+    who: str
+    role: str
+    action: str = ""
+    name: str = ""
+    value: object = None
+    reply: Reply | None = None
+    done: threading.Event | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class StationConfig:
+    """host, port: where the page is served; out: the folder of the protocol
+    (out/protocol.sqlite); token: the access key (module station.access); period_s:
+    the control period [s]; seed: of the simulated machine."""
+
+    host: str = "127.0.0.1"
+    port: int = 8080
+    out: Path = Path("station-out")
+    token: str | None = None
+    period_s: float = 1e-3
+    seed: int = 0
+
+
+class Station:
+    """The live controller, its process and the rules of the page's requests (module
+    docstring). `start()` starts the controller's process; `stop()` ends the session and
+    closes the protocol (idempotent). The page (station.page) calls `press`, `jog`,
+    `set_parameter`, `login`, and reads `frame`, `protocol_lines`, `status`."""
+
+    def __init__(self, config: StationConfig) -> None:
+        if not (isinstance(config.port, int) and 0 <= config.port <= 65535):
+            raise InputError(f"port: {config.port!r} is not valid; expected 0 to 65535")
+        self.config = config
+        self.access = Access(host=config.host, token=config.token)
+        self.database = Path(config.out) / "protocol.sqlite"
+        if self.database.exists():
+            raise InputError(f"{self.database} exists; a station session writes a new protocol")
+        self.link: RemoteLink | None = None
+        self.robot: Robot | None = None
+        self.status = "starting: loading the controller's compiled kernels (the first run compiles them)"
+        self.error: str | None = None
+        self.figures: PacingFigures | None = None
+        self.protocol_count = 0  # protocol lines so far (the page refreshes when it grows)
+        self._lines: collections.deque[ProtocolLine] = collections.deque(maxlen=PROTOCOL_LINES)
+        self._early: list[tuple[float, str, str, str]] = []  # events before the engine runs
+        self._waiting: dict[int, _Command] = {}  # requests by id, until their reply
+        self._ids = itertools.count(1)
+        self._conn: Any = None  # the pipe to the engine
+        self._send_lock = threading.Lock()
+        self._process: Any = None
+        self._layout: engine.FrameLayout | None = None
+        self._shared: FloatArray | None = None  # the newest frame (engine.FrameLayout)
+        self._jogs: FloatArray | None = None  # the page's jog for the engine (engine.JOG_SLOTS)
+        self._fault: str | None = None
+        self._lock = threading.Lock()  # access rules, jog state, protocol lines
+        self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
+        self._jog_holder: int | None = None
+        self._jog_axes = np.zeros(6)
+        self.jog_speed = 0.5
+        self.training: TrainingRun | None = None  # the attempt under way
+        self.attempts: list[Score] = []  # the attempts of this session, oldest first
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.started_at = time.monotonic()
+
+    # -- life -------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the controller process and the thread that takes its messages."""
+        if self._thread is not None:
+            return
+        Path(self.config.out).mkdir(parents=True, exist_ok=True)
+        self._thread = threading.Thread(target=self._run, name="sprayarm-engine-pipe", daemon=True)
+        self._thread.start()
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """Wait until the controller ticks (or failed: `error`); True when it ticks."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and self.error is None:
+            if self.link is not None and self.frame is not None:
+                return True
+            time.sleep(0.01)
+        return False
+
+    def stop(self) -> None:
+        """End the session: the engine closes the protocol with its figures (idempotent)."""
+        self._stop.set()
+        self._send(("stop",))
+        if self._thread is not None:
+            self._thread.join(timeout=30.0)
+        if self._process is not None and self._process.is_alive():
+            self._process.terminate()
+
+    @property
+    def running(self) -> bool:
+        """The controller ticks."""
+        return self._thread is not None and self._thread.is_alive() and self.frame is not None
+
+    # -- requests from the page (any thread) ------------------------------------------
+
+    def login(self, client_id: int, role: str, key: str = "") -> Reply:
+        """Take a role (station.access)."""
+        with self._lock:
+            before = self.access.who(client_id)
+            verdict = self.access.login(client_id, role, key)
+        if not verdict.allowed:
+            self._event("access_refused", before, f"login as {role}: {verdict.reason}")
+        else:
+            self._event("login", self.access.who(client_id), verdict.reason)
+            self._release_jog_of(client_id)
+        return Reply(verdict.allowed, verdict.reason)
+
+    def connect(self, client_id: int) -> None:
+        """A page opened."""
+        with self._lock:
+            self.access.connect(client_id)
+
+    def disconnect(self, client_id: int) -> None:
+        """A page closed: its jog buttons and its motion hold are released."""
+        with self._lock:
+            who = self.access.who(client_id)
+            held = self.access.disconnect(client_id)
+        self._release_jog_of(client_id)
+        if held:
+            self._event("input_lost", who, "page closed: motion released")
+            self._queue(_Command("action", who, "operator", action="release_enable"), wait=False)
+
+    def release_motion(self, client_id: int) -> Reply:
+        """Give the motion hold back (the enable is released with it)."""
+        with self._lock:
+            who = self.access.who(client_id)
+            held = self.access.release(client_id)
+        if not held:
+            return Reply(False, "this page does not hold motion")
+        self._release_jog_of(client_id)
+        self._queue(_Command("action", who, "operator", action="release_enable"), wait=False)
+        return Reply(True, "motion released")
+
+    def press(self, client_id: int, action: str) -> Reply:
+        """A button of the control unit (adapter.ACTIONS), judged by the access rules."""
+        if action not in ACTIONS:
+            raise InputError(f"action {action!r} is not valid; expected one of {', '.join(ACTIONS)}")
+        verdict, who, role = self._check(client_id, action)
+        if not verdict.allowed:
+            return Reply(False, verdict.reason)
+        return self._queue(_Command("action", who, role, action=action), wait=True)
+
+    def set_parameter(self, client_id: int, name: str, value: object) -> Reply:
+        """Change a host parameter (engineer), through the controller's checks."""
+        verdict, who, role = self._check(client_id, "parameter")
+        if not verdict.allowed:
+            return Reply(False, verdict.reason)
+        return self._queue(_Command("parameter", who, role, name=name, value=value), wait=True)
+
+    def jog(self, client_id: int, label: str) -> Reply:
+        """A hold message of a jog button (station.jog): the button counts as held for
+        jog.RELEASE_S more."""
+        if label not in _JOG_LABELS:
+            raise InputError(f"jog button {label!r} is not valid; expected one of {sorted(_JOG_LABELS)}")
+        verdict, _, _ = self._check(client_id, "jog")
+        if not verdict.allowed:
+            return Reply(False, verdict.reason)
+        with self._lock:
+            if self._jog_holder not in (None, client_id):
+                self._held.clear()
+            self._jog_holder = client_id
+            now = time.monotonic()
+            self._held[label] = now
+            for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
+                del self._held[stale]  # a button whose hold messages stopped
+            self._update_jog()
+        return Reply(True, "jog")
+
+    def jog_release(self, client_id: int, label: str) -> None:
+        """A jog button let go (its click, or the key's release): released at once."""
+        with self._lock:
+            if self._jog_holder == client_id and self._held.pop(label, None) is not None:
+                self._update_jog()
+
+    # -- training ---------------------------------------------------------------------
+
+    def start_training(self, client_id: int, name: str) -> Reply:
+        """Start an exercise (station.training) from the nozzle's position now."""
+        if name not in EXERCISES:
+            return Reply(False, f"exercise {name!r} is not known; valid: {', '.join(EXERCISES)}")
+        verdict, who, _ = self._check(client_id, "training")
+        if not verdict.allowed:
+            return Reply(False, verdict.reason)
+        frame = self.frame
+        if frame is None:
+            return Reply(False, "the controller is starting")
+        exercise = EXERCISES[name]
+        with self._lock:
+            self.training = TrainingRun(exercise, who, frame.telemetry.t_s, frame.telemetry.x[:3])
+        self._event("training_start", who, f"{name}: {exercise.description}", exercise=name)
+        return Reply(True, f"{name}: {exercise.description}")
+
+    def training_step(self, frame: Frame) -> Score | None:
+        """Judge the attempt under way on a frame; its score when it ends (logged)."""
+        run = self.training
+        if run is None:
+            return None
+        telemetry = frame.telemetry
+        score = run.update(telemetry.t_s, telemetry.x[:3], telemetry.fault)
+        if score is None:
+            return None
+        with self._lock:
+            self.training = None
+            self.attempts.append(score)
+        detail = f"{score.exercise}: {score.reason}, {score.points:.0f} points in {score.time_s:.1f} s"
+        self._event("training", score.who, detail, **score.fields())
+        return score
+
+    def _check(self, client_id: int, request: str) -> tuple[Verdict, str, str]:
+        with self._lock:
+            verdict = self.access.check(client_id, request)
+            who, role = self.access.who(client_id), self.access.role(client_id)
+        if not verdict.allowed:
+            self._event("access_refused", who, verdict.reason)
+        return verdict, who, role
+
+    def _queue(self, command: _Command, *, wait: bool) -> Reply:
+        if self.link is None:
+            return Reply(False, "the controller is starting: " + self.status)
+        if not self.running:
+            return Reply(False, f"the controller does not run: {self.error or 'stopped'}")
+        command.done = threading.Event()
+        ident = next(self._ids)
+        if wait:
+            with self._lock:
+                self._waiting[ident] = command
+        if command.kind == "action":
+            message: tuple[Any, ...] = ("action", ident, command.who, command.role, command.action)
+        else:
+            message = ("parameter", ident, command.who, command.role, command.name, command.value)
+        if not self._send(message):
+            return Reply(False, "the controller does not run")
+        if not wait:
+            return Reply(True, "sent")
+        if not command.done.wait(REPLY_TIMEOUT_S) or command.reply is None:
+            with self._lock:
+                self._waiting.pop(ident, None)
+            return Reply(False, "the controller did not answer in time")
+        return command.reply
+
+    # -- jog state (under self._lock) --------------------------------------------------
+
+    def _update_jog(self) -> None:
+        """The held buttons' deflection and the newest hold time to the engine."""
+        jogs = self._jogs
+        axes = jog.deflection(set(self._held), self.jog_speed)
+        if jogs is None:
+            return
+        jogs[1] = max(self._held.values(), default=0.0)
+        if not np.array_equal(axes, self._jog_axes):
+            self._jog_axes = axes
+            jogs[0] += 1.0  # odd while writing (the engine reads even ones only)
+            jogs[2:8] = axes
+            jogs[0] += 1.0
+
+    def _release_jog_of(self, client_id: int) -> None:
+        with self._lock:
+            if self._jog_holder == client_id:
+                self._held.clear()
+                self._update_jog()
+
+    # -- protocol ---------------------------------------------------------------------
+
+    def _event(self, kind: str, who: str, detail: str, **fields: Any) -> None:
+        t_s = self.link.now_s if self.link is not None else 0.0
+        with self._lock:
+            self._lines.append(ProtocolLine(t_s, kind, who, detail))
+            self.protocol_count += 1
+            if self.link is None:
+                self._early.append((t_s, kind, who, detail))
+                return
+        self._send(("event", kind, who, detail, fields))  # the engine writes the protocol
+
+    def protocol_lines(self, count: int) -> list[ProtocolLine]:
+        """The newest `count` protocol lines, newest last."""
+        with self._lock:
+            return list(self._lines)[-count:]
+
+    # -- the controller process (station.engine) and its pipe ---------------------------
+
+    def _run(self) -> None:
+        """Start the engine, then take its messages until it ends."""
+        from sprayarm.robot import load_robot
+
+        context = multiprocessing.get_context("spawn")  # no fork of the page's threads
+        robot = load_robot()
+        self.robot = robot
+        self._layout = engine.FrameLayout(robot.n_joints)
+        frame = context.RawArray("d", self._layout.size)
+        jogs = context.RawArray("d", engine.JOG_SLOTS)
+        self._shared, self._jogs = (
+            np.frombuffer(frame, dtype=np.float64),
+            np.frombuffer(jogs, dtype=np.float64),
+        )
+        ours, theirs = context.Pipe()
+        self._conn = ours
+        process = context.Process(
+            target=engine.run_engine, name="sprayarm-controller", daemon=True,
+            args=(theirs, frame, jogs, str(self.database), self.config.period_s, self.config.seed),
+        )  # fmt: skip
+        process.start()
+        theirs.close()
+        self._process = process
+        try:
+            while True:
+                try:
+                    message = ours.recv()
+                except (EOFError, OSError):
+                    break
+                if not self._take(message, robot):
+                    break
+        finally:
+            if self.error is None and self.link is None:
+                self.error = self.status = "the controller process ended before it ran"
+            self.status = "stopped" if self.error is None else self.status
+            self._ready.set()
+            with self._lock:
+                waiting, self._waiting = self._waiting, {}
+            for command in waiting.values():
+                command.reply = Reply(False, "the station stopped")
+                if command.done is not None:
+                    command.done.set()
+            process.join(timeout=10.0)
+
+    def _take(self, message: tuple[Any, ...], robot: Robot) -> bool:
+        """One message of the engine; False when it ends."""
+        kind = message[0]
+        if kind == "ready":
+            self.link = RemoteLink(self, robot, message[1])
+            with self._lock:
+                early, self._early = self._early, []
+            for _, event, who, detail in early:
+                self._send(("event", event, who, detail, {}))
+            self.status = "running"
+        elif kind == "event":
+            _, t_s, event, who, detail = message
+            with self._lock:
+                self._lines.append(ProtocolLine(t_s, event, who, detail))
+                self.protocol_count += 1
+        elif kind == "fault":
+            self._fault = message[1]
+        elif kind == "reply":
+            _, ident, accepted, reason, parameters = message
+            if parameters is not None and self.link is not None:
+                self.link.parameters = parameters
+            with self._lock:
+                command = self._waiting.pop(ident, None)
+            if command is not None:
+                command.reply = Reply(bool(accepted), str(reason))
+                if command.done is not None:
+                    command.done.set()
+        elif kind == "figures":
+            self.figures = message[1]
+            return False
+        elif kind == "error":
+            self.error = self.status = message[1]
+            return False
+        return True
+
+    @property
+    def frame(self) -> Frame | None:
+        """The newest tick (latest value wins), None before the first."""
+        layout, shared = self._layout, self._shared
+        if layout is None or shared is None:
+            return None
+        copy = layout.read(shared)
+        if copy is None:
+            return None
+        if not self._ready.is_set():
+            self._ready.set()
+        unit = engine.unit_of(copy, self._fault)
+        telemetry = engine.telemetry_of(copy, layout, unit.mode, unit.fault)
+        return Frame(int(copy[1]), telemetry, unit, float(copy[3]), copy[layout.jog].copy())
+
+    def _send(self, message: tuple[Any, ...]) -> bool:
+        conn = self._conn
+        if conn is None:
+            return False
+        try:
+            with self._send_lock:
+                conn.send(message)
+        except (OSError, ValueError):
+            return False
+        return True
+
+
+class RemoteLink:
+    """The parent's view of the engine's controller: the robot, the host parameters in
+    force (sent by the engine after each accepted change), its clock."""
+
+    def __init__(self, station: Station, robot: Robot, parameters: HostParameters) -> None:
+        self._station, self.robot, self.parameters = station, robot, parameters
+
+    @property
+    def now_s(self) -> float:
+        frame = self._station.frame
+        return frame.telemetry.t_s if frame is not None else 0.0
+
+    def parameter_rows(self) -> tuple[ParameterRow, ...]:
+        return self.parameters.as_rows()
+
+
+_JOG_LABELS = frozenset(button.label for button in jog.JOG_BUTTONS)
