@@ -64,12 +64,12 @@ def run_station(
             if station.error is not None:
                 print(f"sprayarm station: {station.error}", flush=True)
                 break
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    finally:  # a second Ctrl-C while the session ends changes nothing: it ends cleanly
         page.stop()  # type: ignore[attr-defined]
         station.stop()
         server.stop()  # type: ignore[attr-defined]
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     elapsed = time.monotonic() - page.started_at  # type: ignore[attr-defined]
     print(
         f"sprayarm station: {page.frames_sent} scene updates in {elapsed:.1f} s"  # type: ignore[attr-defined]
