@@ -22,18 +22,30 @@ LINE = Scenario(
 )
 
 
-def test_a_scenario_over_the_bus_tracks_like_the_simulated_machine(tmp_path: Path) -> None:
-    log = tmp_path / "bus.blf"
-    over_bus = run_scenario(LINE, machine="canopen", can_log=log, progress=False)
+def test_a_scenario_over_the_bus_tracks_like_the_simulated_machine() -> None:
+    """Measured on a warm process: a first run compiles the nodes' and the loop's kernels
+    while the bus runs, and the ticks whose encoders come late then hold (safe, but not
+    what the comparison is about)."""
+    run_scenario(dataclasses.replace(LINE, control_rate_hz=200.0), machine="canopen", progress=False)
+    over_bus = run_scenario(LINE, machine="canopen", progress=False)
     in_process = run_scenario(dataclasses.replace(LINE), progress=False)
     assert over_bus.fault is None and over_bus.summary["completed"]
     bus_error = over_bus.summary["tracking_error_max_m"]
     sim_error = in_process.summary["tracking_error_max_m"]
     assert bus_error <= 1.5 * sim_error, (bus_error, sim_error)
     assert np.abs(over_bus.x[-1, :3] - in_process.x[-1, :3]).max() < 5e-3
+
+
+def test_the_bus_log_of_a_run_reads_back(tmp_path: Path) -> None:
+    """Recording every frame costs the loop's thread 10-20 us a frame (docs/machine.md):
+    the recorded run goes at 200 Hz."""
+    log = tmp_path / "bus.blf"
+    slow = dataclasses.replace(LINE, control_rate_hz=200.0)
+    run = run_scenario(slow, machine="canopen", can_log=log, progress=False)
+    assert run.fault is None
     frames = list(can.LogReader(str(log)))
     syncs = [f.timestamp for f in frames if f.arbitration_id == 0x80]
-    assert len(syncs) >= len(over_bus.time_s) - 5
+    assert len(syncs) >= len(run.time_s) - 5
     rpdo_ids = {f.arbitration_id for f in frames if 0x200 <= f.arbitration_id < 0x280}
     assert len(rpdo_ids) == 8  # one RPDO stream per valve node
 
