@@ -20,25 +20,9 @@ import numpy as np
 from sprayarm.control import Mode
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
-from sprayarm.runtime.controller import LiveController, Telemetry
+from sprayarm.runtime.controller import ACTIONS, LiveController, Telemetry
 from sprayarm.runtime.parameters import HostParameters, ParameterChange, ParameterRow
 
-#: The control unit's buttons, by the names the controller's `request` takes.
-ACTIONS = (
-    "mode_off",
-    "mode_manual",
-    "mode_cartesian",
-    "mode_automatic",
-    "mode_programmed",
-    "press_enable",
-    "release_enable",
-    "pump_on",
-    "pump_off",
-    "start_measuring",
-    "stop_measuring",
-    "emergency_stop",
-    "reset",
-)
 #: The modes with a button, in the control unit's order.
 MODE_BUTTONS = ("manual", "cartesian", "automatic", "programmed")
 

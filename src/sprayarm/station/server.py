@@ -28,12 +28,12 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.robot import Robot
-from sprayarm.runtime.controller import Telemetry
+from sprayarm.runtime.controller import ACTIONS, Telemetry
 from sprayarm.runtime.pacing import PacingFigures
 from sprayarm.runtime.parameters import HostParameters, ParameterRow
 from sprayarm.station import engine, jog
 from sprayarm.station.access import Access, Verdict
-from sprayarm.station.adapter import ACTIONS, Reply, UnitView
+from sprayarm.station.adapter import Reply, UnitView
 from sprayarm.station.training import EXERCISES, Score, TrainingRun
 
 FloatArray = NDArray[np.float64]
