@@ -817,12 +817,22 @@ class LiveController:
             self.unit.set_fault(t, self.fault)
             self._emit("fault", "supervisor", self.fault, t_s=t, data={"code": code})
         first = self.logs.row(k)
-        flowing = logs.pump_on[first : row + 1] > 0.5
+        if row - first <= 1:  # a live tick: two rows, without NumPy's per-call cost
+            for index in range(row - first + 1):
+                on = bool(logs.pump_on[first + index] > 0.5)
+                if on != self._concrete:
+                    self._emit(
+                        "spray_pass", "controller", "start" if on else "end", t_s=(k + index) * self.dt
+                    )
+                    self._concrete = on
+            flowing = logs.pump_on[0:0] > 0.5  # done
+        else:
+            flowing = logs.pump_on[first : row + 1] > 0.5
         if flowing.size and (flowing[-1] != self._concrete or (flowing != flowing[-1]).any()):
             changes = np.flatnonzero(np.diff(np.concatenate([[self._concrete], flowing]).astype(np.int8)))
-            for index in changes:
-                on = bool(flowing[index])
-                self._emit("spray_pass", "controller", "start" if on else "end", t_s=(k + index) * self.dt)
+            for change in changes.tolist():
+                on = bool(flowing[change])
+                self._emit("spray_pass", "controller", "start" if on else "end", t_s=(k + change) * self.dt)
             self._concrete = bool(flowing[-1])
         lost = int(self.live.state.counts[COUNT_LOST])
         if lost > self._lost and self.live.mode != PROGRAMMED:
