@@ -43,6 +43,8 @@ from sprayarm.sim.scenario import Scenario, StreamPath, scenario_to_mapping
 FloatArray = NDArray[np.float64]
 M3S_TO_LPM = 60_000.0
 CHUNK_TICKS = 5_000
+#: How long a batch run over a bus waits for a tick's encoders [s].
+BUS_WAIT_S = 0.03  # below the valves' RPDO deadline (50 ms at least)
 PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
 
 
@@ -183,7 +185,11 @@ def run_scenario(
     if machine != "sim":
         from sprayarm.machine import backend as machine_backend
 
-        bus = {"can_log": can_log} if can_log is not None else {}
+        # a batch run is not paced: each tick waits for its encoders (up to BUS_WAIT_S), so
+        # that a busy machine slows the run instead of holding ticks that came late
+        bus: dict[str, Any] = {"pdo_timeout_s": BUS_WAIT_S}
+        if can_log is not None:
+            bus["can_log"] = can_log
         backend = machine_backend(machine)(
             hydraulics, q0, dt=dt, substeps=int(scenario.plant_substeps), seed=scenario.seed, **bus
         )
