@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sprayarm.errors import InputError
 from sprayarm.plan.paths import line
 from sprayarm.runtime.controller import ACTIONS, LiveController
 
@@ -128,10 +129,17 @@ def test_every_request_is_an_event_and_bad_input_is_refused() -> None:
     assert len(buttons) == len(ACTIONS) + 1
     kinds = {e.kind for e in seen}
     assert {"mode_change", "estop", "fault_reset"} <= kinds
-    with pytest.raises(Exception, match="levers"):
+    with pytest.raises(InputError, match="levers"):
         c.submit_levers([0.0] * 3)
-    with pytest.raises(Exception, match="ticks"):
+    with pytest.raises(InputError, match="ticks"):
         c.run(0)
+
+
+def test_every_scenario_event_is_a_button_of_the_controller() -> None:
+    """sim.run hands a scenario's events to `request` by their names."""
+    from sprayarm.sim.scenario import ACTIONS as SCENARIO_ACTIONS
+
+    assert set(SCENARIO_ACTIONS) <= set(ACTIONS)
 
 
 def test_a_path_entered_away_from_its_start_is_approached_first() -> None:

@@ -53,6 +53,21 @@ def _slack(rows, rhs, p, x):  # type: ignore[no-untyped-def]
     return s
 
 
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _cho_solve(chol, k, b, y, out):  # type: ignore[no-untyped-def]
+    """S out = b for the k active rows, S = L L^T (chol): L y = b, then L^T out = y."""
+    for q in range(k):
+        s = b[q]
+        for c in range(q):
+            s -= chol[q, c] * y[c]
+        y[q] = s / chol[q, q]
+    for q in range(k - 1, -1, -1):
+        s = y[q]
+        for c in range(q + 1, k):
+            s -= chol[c, q] * out[c]
+        out[q] = s / chol[q, q]
+
+
 @nb.njit(cache=True, error_model="numpy")
 def _direction(rows, active, k, hinv, chol, p, w, y, r, z):  # type: ignore[no-untyped-def]
     """For adding row p to the k active rows: w = A H^-1 a_p, y = L^-1 w, r = S^-1 w and
@@ -64,16 +79,7 @@ def _direction(rows, active, k, hinv, chol, p, w, y, r, z):  # type: ignore[no-u
         for i in range(nv):
             s += rows[row, i] * hinv[i] * rows[p, i]
         w[q] = s
-    for q in range(k):  # L y = w
-        s = w[q]
-        for c in range(q):
-            s -= chol[q, c] * y[c]
-        y[q] = s / chol[q, q]
-    for q in range(k - 1, -1, -1):  # L^T r = y
-        s = y[q]
-        for c in range(q + 1, k):
-            s -= chol[c, q] * r[c]
-        r[q] = s / chol[q, q]
+    _cho_solve(chol, k, w, y, r)
     for i in range(nv):
         s = rows[p, i]
         for q in range(k):
@@ -283,16 +289,7 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
         for i in range(nv):
             s += rows[row, i] * hinv[i] * g[i]
         b_act[q] = s
-    for q in range(k):
-        s = b_act[q]
-        for c in range(q):
-            s -= chol[q, c] * y[c]
-        y[q] = s / chol[q, q]
-    for q in range(k - 1, -1, -1):
-        s = y[q]
-        for c in range(q + 1, k):
-            s -= chol[c, q] * u[c]
-        u[q] = s / chol[q, q]
+    _cho_solve(chol, k, b_act, y, u)
     for i in range(nv):
         s = -g[i]
         for q in range(k):
@@ -302,16 +299,7 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
     # x their small difference; S du = b_A - A x, x += H^-1 A^T du
     for q in range(k):
         b_act[q] = -_slack(rows, rhs, active[q], x)
-    for q in range(k):
-        s = b_act[q]
-        for c in range(q):
-            s -= chol[q, c] * y[c]
-        y[q] = s / chol[q, q]
-    for q in range(k - 1, -1, -1):
-        s = y[q]
-        for c in range(q + 1, k):
-            s -= chol[c, q] * r[c]
-        r[q] = s / chol[q, q]
+    _cho_solve(chol, k, b_act, y, r)
     for i in range(nv):
         s = 0.0
         for q in range(k):

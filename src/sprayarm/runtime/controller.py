@@ -29,13 +29,13 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
-from sprayarm.control import ControlUnit, Mode, UnitConfig, UnitOutput
+from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
 from sprayarm.control.kernels import FAULT_NAMES, ControllerParams, ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
@@ -46,6 +46,7 @@ from sprayarm.control.mode_kernels import (
     COUNT_NEXT_SAMPLE,
     COUNT_REJECTED,
     COUNT_STALE,
+    COUNTS,
     MANUAL,
     PROGRAMMED,
     AutomaticParams,
@@ -65,6 +66,7 @@ from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.machine.kernels import PlantParams, plant_state
 from sprayarm.plan.paths import PathTable
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
+from sprayarm.resolve.nullspace import ConstraintMotion
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime import loop
 from sprayarm.runtime.figures import RunningFigures
@@ -152,13 +154,6 @@ class ControllerEvent:
     data: dict[str, Any] = field(default_factory=dict)
 
 
-class Reply(NamedTuple):
-    """The answer to a request."""
-
-    accepted: bool
-    reason: str
-
-
 class _Noise:
     """Encoder noise in blocks of NOISE_BLOCK rows drawn in order from the seed, so that
     tick k gets the same draw however the run is cut into calls."""
@@ -220,7 +215,7 @@ class _Buffer:
         counts[COUNT_NEXT_SAMPLE] -= first
         self.count = kept
 
-    def newest_before(self, now: float) -> int:
+    def first_after(self, now: float) -> int:
         """The index of the first sample after now (the watchdog's next one)."""
         return int(np.searchsorted(self.stream.time_s[: self.count], now + 1e-12, side="right"))
 
@@ -306,7 +301,7 @@ class LiveController:
         input_timeout_s: float | None = None,
         path: PathTable | None = None,
         pump: Any = None,
-        constraint_motion: str | None = None,
+        constraint_motion: ConstraintMotion | None = None,
         unit_config: UnitConfig | None = None,
         patience_s: float | None = None,
         machine: Any = None,
@@ -386,7 +381,7 @@ class LiveController:
         self.live = LiveInput(
             PROGRAMMED, self._axes.stream, self._cartesian, self._automatic, state, self._manual
         )
-        self._input_counts = np.zeros(7, dtype=np.int64)  # summed over the modes' states
+        self._input_counts = np.zeros(COUNTS, dtype=np.int64)  # summed over the modes' states
         self.unit = ControlUnit(
             scan_valid=lambda: self._automatic.radii.size > 1, path_loaded=lambda: self._path is not None,
             config=unit_config,
@@ -421,16 +416,11 @@ class LiveController:
 
     def _compiled_params(self, parameters: HostParameters) -> ControllerParams:
         robot = self.robot
-        gains = np.asarray(parameters.vector("nullspace_gains_per_s"), dtype=np.float64)
-        weights = np.asarray(parameters.vector("oil_weights"), dtype=np.float64)
-        kwargs: dict[str, Any] = {
-            "gains": gains,
-            "weights": weights,
-            "task_gain": parameters.number("task_feedback_gain_per_s"),
-        }
-        if self._constraint_motion is not None:
-            kwargs["constraint_motion"] = self._constraint_motion
-        resolver = _resolver(robot, kwargs)
+        resolver = NullSpaceResolver(
+            robot, parameters.vector("oil_weights"), parameters.vector("nullspace_gains_per_s"),
+            constraint_motion=self._constraint_motion or "paper",
+            task_feedback_gain=parameters.number("task_feedback_gain_per_s"),
+        )  # fmt: skip
         servo = self._servo_gain if self._servo_gain is not None else parameters.number("servo_gain_per_s")
         params = controller_params(
             robot, self.hydraulics, method=parameters.choice("method"), resolver=resolver, hold_value=self.q3,
@@ -527,7 +517,7 @@ class LiveController:
     def _counts_of(self, buffer: _Buffer) -> Any:
         mode = self.live.mode
         active = (mode == MANUAL) == (buffer is self._levers) and mode != PROGRAMMED
-        return self.live.state.counts if active else np.zeros(7, dtype=np.int64)
+        return self.live.state.counts if active else np.zeros(COUNTS, dtype=np.int64)
 
     def _record_input(self, device: str, values: FloatArray) -> None:
         if self._listeners:
@@ -677,8 +667,7 @@ class LiveController:
             return
         self._mode = output.mode
         mode = _COMPILED_MODE[output.mode]
-        counts = self.live.state.counts
-        self._input_counts[: len(counts)] += counts
+        self._input_counts += self.live.state.counts
         row = self.logs.row(self.k)
         x_now = self.logs.arrays.x[row].copy() if self.k > 0 else self.robot.task(self.plant.q)
         first = self.k == 0
@@ -686,7 +675,7 @@ class LiveController:
         if not first:
             state.pose_meas[:] = x_now
             buffer = self._levers if mode == MANUAL else self._axes
-            state.counts[COUNT_NEXT_SAMPLE] = max(buffer.newest_before(self.now_s) - 1, 0)
+            state.counts[COUNT_NEXT_SAMPLE] = max(buffer.first_after(self.now_s) - 1, 0)
             if mode == AUTOMATIC:
                 self._enter_wall(state, x_now)
         stream = self._levers.stream if mode == MANUAL else self._axes.stream
@@ -874,10 +863,21 @@ class LiveController:
         self._feed(self.ended if self.ended else self.k + 1)
         return self.sums.figures()
 
+    def unit_final(self) -> dict[str, Any]:
+        """The control unit's state now, as a run's summary reports it."""
+        out = self.unit.snapshot()
+        return {
+            "mode": out.mode.value,
+            "pump_on": out.pump_on,
+            "estop_latched": out.estop_latched,
+            "motion_allowed": out.motion_allowed,
+            "fault": out.fault,
+        }
+
     def input_counts(self) -> dict[str, int]:
         """The operator input's counts over the session: ticks with a rejected sample, with
         no fresh command, held at the edge of the scan; losses of the input."""
-        counts = self._input_counts[: len(self.live.state.counts)] + self.live.state.counts
+        counts = self._input_counts + self.live.state.counts
         return {
             "samples": self._axes.count + self._levers.count,
             "rejected_ticks": int(counts[COUNT_REJECTED]),
@@ -919,14 +919,6 @@ def _with_approach(path: loop.PathReference, x_now: FloatArray) -> loop.PathRefe
     return loop.PathReference(
         np.vstack([x[:-1], path.x]), np.vstack([dxds[:-1], path.dxds]), path.ds,
         np.concatenate([np.zeros(rows - 1), path.pump]),
-    )  # fmt: skip
-
-
-def _resolver(robot: Robot, kwargs: dict[str, Any]) -> NullSpaceResolver:
-    """The null-space resolver with the host parameters' gains and weights."""
-    return NullSpaceResolver(
-        robot, kwargs["weights"], kwargs["gains"], constraint_motion=kwargs.get("constraint_motion", "paper"),
-        task_feedback_gain=float(kwargs["task_gain"]),
     )  # fmt: skip
 
 

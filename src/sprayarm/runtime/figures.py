@@ -1,6 +1,6 @@
 """The figures of a run accumulated over its logs chunk by chunk, so that a live session
-of any length and a batch run are measured by the same sums (sim.run.summarise takes
-them over a batch run's whole logs; the live controller over its window as it moves).
+of any length and a batch run are measured by the same sums (sim.run.summarise adds a
+batch run's whole logs at once; the live controller its window as it moves).
 """
 
 from __future__ import annotations
@@ -58,7 +58,8 @@ class RunningFigures:
         self.peak_demand = max(self.peak_demand, float(logs.pump_demand_m3s[part].max()))
         self.starved_rows += int((logs.supply_factor[part] < 0.999).sum())
         self.failures += int(logs.solver_failed[part].sum())
-        self.concrete_rows += int((logs.pump_on[part] > 0.5).sum())
+        if logs.pump_on is not None:  # a RunResult without the tick's pump state
+            self.concrete_rows += int((logs.pump_on[part] > 0.5).sum())
         q = logs.q[part] if self._q_last is None else np.vstack([self._q_last, logs.q[part]])
         x_ref = logs.x_ref[part, :3]
         if self._x_ref_last is not None:

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
+from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.runtime.pacing import Pacer
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
@@ -34,7 +35,6 @@ from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInf
 FloatArray = NDArray[np.float64]
 #: Telemetry rows per second at 1 kHz: one every this many ticks.
 TELEMETRY_EVERY = 10
-M3S_TO_LPM = 60_000.0
 #: The built-in operator's space mouse: (from [s], the six deflections).
 BUILT_IN_AXES: tuple[tuple[float, tuple[float, ...]], ...] = (
     (0.0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
@@ -249,7 +249,6 @@ def _session(
 
 def _run_keys(controller: LiveController) -> dict[str, Any]:
     """The keys of `sprayarm run`'s summary that a live session has."""
-    output = controller.unit.snapshot()
     return {
         "duration_s": controller.now_s,
         "method": controller.parameters.choice("method"),
@@ -257,13 +256,7 @@ def _run_keys(controller: LiveController) -> dict[str, Any]:
         "completed": controller.fault is None,
         **controller.figures(),
         "input": controller.input_counts(),
-        "unit_final": {
-            "mode": output.mode.value,
-            "pump_on": output.pump_on,
-            "estop_latched": output.estop_latched,
-            "motion_allowed": output.motion_allowed,
-            "fault": output.fault,
-        },
+        "unit_final": controller.unit_final(),
         "events": len(controller.events),
     }
 

@@ -17,8 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
+from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.sim.report import write_report
-from sprayarm.sim.run import M3S_TO_LPM, RunResult
+from sprayarm.sim.run import RunResult
 
 if TYPE_CHECKING:
     from sprayarm.sim.area_run import AreaRun

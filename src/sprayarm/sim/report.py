@@ -14,7 +14,8 @@ from numpy.typing import NDArray
 
 from sprayarm.io.thickness_map import ZONE_TABLE_CSS
 from sprayarm.robot.model import load_robot
-from sprayarm.sim.run import M3S_TO_LPM, RunResult
+from sprayarm.runtime.figures import M3S_TO_LPM
+from sprayarm.sim.run import RunResult
 
 REPORT_POINTS = 4000  # samples per trace in report.html
 LIMIT_POINTS = 2 * REPORT_POINTS  # at most this many steps of the limiting joint, else sampled as the rest

@@ -9,7 +9,6 @@ with the time series and the summary. The same scenario and seed give the same r
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import time
 from dataclasses import dataclass
@@ -37,11 +36,11 @@ from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_fro
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, settle_on_constraints, solve_constrained
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.controller import LiveController
+from sprayarm.runtime.figures import RunningFigures
 from sprayarm.sim.budget import check_budget
 from sprayarm.sim.scenario import Scenario, StreamPath, scenario_to_mapping
 
 FloatArray = NDArray[np.float64]
-M3S_TO_LPM = 60_000.0
 CHUNK_TICKS = 5_000
 #: How long a batch run over a bus waits for a tick's encoders [s].
 BUS_WAIT_S = 0.03  # below the valves' RPDO deadline (50 ms at least)
@@ -111,20 +110,6 @@ def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
             f" {', '.join(result.violated_limits)}"
         )
     return np.asarray(result.q)
-
-
-#: The scenario's events as the control unit's buttons (runtime.controller.ACTIONS).
-_ACTIONS = {
-    "emergency_stop": "emergency_stop",
-    "reset": "reset",
-    "press_enable": "press_enable",
-    "release_enable": "release_enable",
-    "pump_on": "pump_on",
-    "pump_off": "pump_off",
-    "mode_off": "mode_off",
-    "mode_cartesian": "mode_cartesian",
-    "mode_manual": "mode_manual",
-}
 
 
 def run_scenario(
@@ -245,7 +230,6 @@ def _run(
     unit_events = tuple(
         (e.t_s, str(e.data["unit_event"]), e.detail) for e in controller.events if "unit_event" in e.data
     )
-    final = controller.unit.snapshot()
     result = RunResult(
         scenario=scenario,
         joint_names=robot.joint_names,
@@ -262,13 +246,7 @@ def _run(
         fault=fault,
         path_description=table.description,
         unit_events=unit_events,
-        unit_final={
-            "mode": final.mode.value,
-            "pump_on": final.pump_on,
-            "estop_latched": final.estop_latched,
-            "motion_allowed": final.motion_allowed,
-            "fault": final.fault,
-        },
+        unit_final=controller.unit_final(),
         # views of the logs (their rows are contiguous; the logs are at most 1.5 times the
         # run): copying them doubled a long run's peak memory
         q=logged.q[cut],
@@ -306,7 +284,7 @@ def _drive(
         k = controller.k
         now = controller.now_s
         while following < len(events) and events[following].at_s <= now + 1e-12:
-            controller.request(_ACTIONS[events[following].action], who="scenario")
+            controller.request(events[following].action, who="scenario")  # a button of ACTIONS
             following += 1
         stop = k + chunk_ticks
         if following < len(events):
@@ -403,8 +381,10 @@ def summarise(
         completed = bool(len(result.path_s) and not on_path[-1] and result.fault is None and within)
     started = result.path_s > 0
     slowed = (result.sigma * result.mu < 0.999) & on_path & started
-    oil_m3 = float(np.abs(result.flows_m3s).sum() * dt)
     path_time = float((started & on_path).sum() * dt) + (dt if completed else 0.0)
+    sums = RunningFigures(dt, result.joint_names, paper_weights, result.pump_limit_m3s)  # as a live session's
+    sums.add(result, 0, len(result.time_s))
+    measured = sums.figures(length_m)
     return RunFigures(
         scenario=dict(scenario_to_mapping(result.scenario)),
         method=result.scenario.method,
@@ -419,26 +399,21 @@ def summarise(
         ),
         completed=completed,
         fault=result.fault,
-        tracking_error_max_m=float(result.position_error_m.max()),
-        tracking_error_rms_m=float(math.sqrt(np.mean(result.position_error_m**2))),
-        angle_error_max_rad=float(result.angle_error_rad.max()),
-        oil_l=oil_m3 * 1000.0,
-        oil_per_metre_l=oil_m3 * 1000.0 / length_m if length_m > 0 else None,
+        tracking_error_max_m=measured["tracking_error_max_m"],
+        tracking_error_rms_m=measured["tracking_error_rms_m"],
+        angle_error_max_rad=measured["angle_error_max_rad"],
+        oil_l=measured["oil_l"],
+        oil_per_metre_l=measured["oil_per_metre_l"],
         # paper eq. (11) summed over time: sum_t sum_i w_i |qdot_i| dt, w_i = sqrt(W_ii)
-        oil_paper_units=float(
-            (np.abs(np.diff(result.q, axis=0)) * paper_weights).sum() if len(result.q) > 1 else 0.0
-        ),
-        peak_pump_demand_lpm=float(result.pump_demand_m3s.max() * M3S_TO_LPM),
-        pump_limit_lpm=result.pump_limit_m3s * M3S_TO_LPM,
-        pump_starved_time_s=float((result.supply_factor < 0.999).sum() * dt),
+        oil_paper_units=measured["oil_paper_units"],
+        peak_pump_demand_lpm=measured["peak_pump_demand_lpm"],
+        pump_limit_lpm=measured["pump_limit_lpm"],
+        pump_starved_time_s=measured["pump_starved_time_s"],
         saturation_time_s=float(slowed.sum() * dt),
-        solver_failures=int(result.solver_failed.sum()),
+        solver_failures=measured["solver_failures"],
         realtime_factor=duration / wall_s if wall_s > 0 else None,
         input=result.live_input,
         wall_time_s=wall_s,
-        concrete_time_s=float(result.pump_on.sum() * dt) if result.pump_on is not None else 0.0,
-        joint_oil_l={
-            name: float(np.abs(result.flows_m3s[:, i]).sum() * dt * 1000.0)
-            for i, name in enumerate(result.joint_names)
-        },
+        concrete_time_s=measured["concrete_time_s"],
+        joint_oil_l=measured["joint_oil_l"],
     )
