@@ -76,7 +76,10 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--replay", type=Path, help="a protocol database: the station replays its newest session"
     )
-    demo.add_argument("--duration", type=float, default=10.0, help="[s] of the live session (default 10)")
+    demo.add_argument(
+        "--duration", type=float, default=None,
+        help="[s] of the live session (default: the built-in operator's session, 27 s)",
+    )  # fmt: skip
     demo.add_argument(
         "--out", type=Path, help="folder for protocol.sqlite and summary.json (with --headless)"
     )
@@ -382,7 +385,7 @@ def partial_layer(layer: dict[str, Any], summary: dict[str, Any]) -> str:
 def _headless(args: argparse.Namespace) -> int:
     """`sprayarm demo --headless`: a live session on the wall clock (runtime.session)."""
     from sprayarm.errors import SprayarmError
-    from sprayarm.runtime.session import Script, run_headless
+    from sprayarm.runtime.session import BUILT_IN_DURATION_S, Script, run_headless
 
     if args.out is None:
         print(
@@ -403,8 +406,9 @@ def _headless(args: argparse.Namespace) -> int:
         rate = args.rate if args.rate is not None else (1000.0 if args.machine == "sim" else 500.0)
         if not (math.isfinite(rate) and 10.0 <= rate <= 10_000.0):
             raise InputError(f"--rate: {rate!r} Hz is not valid; expected 10 to 10000 Hz")
+        duration = args.duration if args.duration is not None else BUILT_IN_DURATION_S
         summary = run_headless(
-            args.duration, args.out, script=script, site_file=args.site, device=device, machine=args.machine,
+            duration, args.out, script=script, site_file=args.site, device=device, machine=args.machine,
             can_log=args.can_log, period_s=1.0 / rate,
         )  # fmt: skip
     except SprayarmError as err:

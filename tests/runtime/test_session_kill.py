@@ -1,6 +1,7 @@
 """A whole live session killed with SIGKILL in its middle leaves a protocol that passes
 SQLite's integrity check, holds every event up to its last committed telemetry, in the
-order of an uninterrupted session, and replays to its last row; a finished session
+order of an uninterrupted session, and replays to its last row; a finished session (the
+built-in operator's, with its measuring run and the automatic mode on the measured wall)
 replays to 0 deviation."""
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from sprayarm.runtime.replay import replay
-from sprayarm.runtime.session import run_headless
+from sprayarm.runtime.session import BUILT_IN_DURATION_S, run_headless
 
 EVENT_COLUMNS = "kind, who, t_s, detail, old_value, new_value"
 KILL_AFTER_S = 7.0  # session time of the newest committed telemetry row at the kill: manual mode
@@ -42,16 +43,23 @@ def newest_row_s(path: Path) -> float:
 def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The same built-in session, not killed (ticked as fast as it goes: the same ticks)."""
     out = tmp_path_factory.mktemp("reference")
-    run_headless(12.0, out, paced=False)
+    run_headless(BUILT_IN_DURATION_S, out, paced=False)
     return out / "protocol.sqlite"
 
 
 def test_a_finished_session_replays_exactly(reference: Path, tmp_path: Path) -> None:
     summary = replay(reference, tmp_path / "replay")
     assert summary["reproduced"] and summary["max_deviation"] == 0.0
-    assert summary["rows_compared"] == summary["recorded_rows"] == 1200
+    assert summary["rows_compared"] == summary["recorded_rows"] == round(BUILT_IN_DURATION_S * 100)
     kinds = {kind for kind, *_ in events(reference)}
     assert {"mode_change", "button", "parameter_change", "spray_pass", "session_end"} <= kinds
+    assert {"measuring_started", "scan_started", "scan", "measuring_stopped"} <= kinds
+    with sqlite3.connect(reference) as db:
+        (scan,) = db.execute("SELECT detail, data FROM events WHERE kind = 'scan'").fetchall()
+        modes = [new for (new,) in db.execute("SELECT new_value FROM events WHERE kind = 'mode_change'")]
+        automatic = db.execute("SELECT count(*) FROM telemetry WHERE mode = 'automatic'").fetchone()[0]
+    assert '"completed": true' in scan[1] and "measurements valid" in scan[0]
+    assert modes[-1] == "automatic" and automatic > 400  # 5 s of the automatic mode, at 100 Hz
 
 
 def test_a_session_killed_in_its_middle_keeps_its_protocol(reference: Path, tmp_path: Path) -> None:

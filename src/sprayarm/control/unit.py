@@ -136,12 +136,13 @@ class ControlUnit:
         self._data.measuring = True
         return self._accept(EventName.MEASURING_STARTED, "scan program started")
 
-    def stop_measuring(self, now: float) -> Reply:
-        """Stop the scan program (always accepted)."""
+    def stop_measuring(self, now: float, detail: str = "by the operator") -> Reply:
+        """Stop the scan program (always accepted); detail: why (the operator, or the
+        controller when the program has finished or cannot run)."""
         self._advance(now)
         if self._data.measuring:
             self._data.measuring = False
-            self._data.log(EventName.MEASURING_STOPPED, "by the operator")
+            self._data.log(EventName.MEASURING_STOPPED, str(detail))
         return Reply(True, "not measuring")
 
     def emergency_stop(self, now: float) -> Reply:

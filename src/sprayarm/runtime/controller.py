@@ -13,7 +13,10 @@ arrives; `submit_script` hands over a script's samples with their receiver times
 scenario's stream, a replay). The compiled watchdog reads them on that one clock, so a
 sample submitted at tick k and a scripted sample stamped k dt are the same input.
 Buttons: `request(action)`, under the control unit's rules. Host parameters:
-`set_parameter`, checked (runtime.parameters) and effective from the next tick.
+`set_parameter`, checked (runtime.parameters) and effective from the next tick. With a
+site (the tunnel as the scanner sees it), `start_measuring` runs the measuring run of
+runtime.measuring: the scan program as a path, the scans, the wall model that the
+automatic mode then follows.
 
 `run(ticks)` advances up to `ticks` ticks in one compiled call; it stops early at a fault
 and at the end of a batch run, and steps one tick per call while the control unit ramps
@@ -29,7 +32,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,10 +57,12 @@ from sprayarm.control.mode_kernels import (
     InputStream,
     LiveInput,
     ManualParams,
+    automatic_params,
     cartesian_params,
     manual_params,
     mode_state,
     no_wall,
+    wall_pose,
 )
 from sprayarm.control.params import BRAKING_TIME_S, controller_params
 from sprayarm.errors import InputError
@@ -71,6 +76,14 @@ from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime import loop
 from sprayarm.runtime.figures import RunningFigures
 from sprayarm.runtime.parameters import ChangeResult, HostParameters, ParameterChange
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
+
+    from sprayarm.runtime.measuring import MeasuringPlan, ScannerThread, Site
+    from sprayarm.tunnel.measuring import ScanCloud
+    from sprayarm.tunnel.scanner import Scan
+    from sprayarm.tunnel.wall_model import WallModel
 
 FloatArray = NDArray[np.float64]
 #: Input samples a live buffer holds between two compactions.
@@ -86,6 +99,12 @@ PATIENCE_S = 0.5
 APPROACH_SPEED_M_S = 0.1
 APPROACH_TURN_RAD_S = 0.2
 APPROACH_WITHIN = 1e-3
+#: The spacing of an approach's path to a pose [s of nominal time].
+APPROACH_DS_S = 0.01
+#: The automatic mode entered this close outside the scanned area starts at its edge [m].
+ENTRY_TOLERANCE_M = 0.05
+#: Fixed-point steps that find the wall point of the nozzle at most (_enter_wall).
+ENTRY_STEPS = 20
 #: No tick limit (a live controller runs until it is stopped).
 FOREVER = 2**62
 #: The buttons of the control unit, by the name `request` takes.
@@ -275,7 +294,9 @@ class LiveController:
     write(), shutdown(); e.g. machine.canopen) instead of the simulated plant in the
     compiled tick: one tick per call, its encoders read before the tick and the valve
     commands written after it, a joint it cannot read (NaN) holds the arm, and its faults
-    are the supervisor's."""
+    are the supervisor's. site: the tunnel as the machine's scanner sees it
+    (runtime.measuring.Site), for the measuring run; without one `start_measuring` is
+    refused."""
 
     def __init__(
         self,
@@ -305,6 +326,7 @@ class LiveController:
         unit_config: UnitConfig | None = None,
         patience_s: float | None = None,
         machine: Any = None,
+        site: Site | None = None,
     ) -> None:
         if not (isinstance(period_s, int | float) and math.isfinite(period_s) and 1e-4 <= period_s <= 0.1):
             raise InputError(f"period_s: {period_s!r} is not valid; expected 0.0001 to 0.1 s")
@@ -410,6 +432,13 @@ class LiveController:
         self._encoders = self.plant.q.copy()  # the machine's encoders of this tick
         self._call_key: tuple[int, ...] = ()
         self._entry: Any = None
+        self.site = site
+        self._scanner: ScannerThread | None = None
+        self._measuring: _Measuring | None = None
+        self._override = ""  # "measuring", "approach": a path stands in for the mode (_follow_mode)
+        self._approach: loop.PathReference | None = None
+        self.wall_model: WallModel | None = None  # of the last measuring run
+        self.scan_cloud: ScanCloud | None = None  # its readings
         self._take_unit_events(self.output)
 
     # -- settings ---------------------------------------------------------------------
@@ -534,6 +563,11 @@ class LiveController:
         now = self.now_s
         if self._unit_at != now:  # the unit learns the arm's speed at this tick first
             self._take_unit_events(self._tick_unit())
+        if action == "start_measuring" and self.site is None:
+            reason = "no scanner: this controller has no site to measure"
+            self._emit("button", who, f"{action} refused: {reason}",
+                       data={"action": action, "accepted": False})  # fmt: skip
+            return Reply(False, reason)
         unit = self.unit
         calls: dict[str, Callable[[], Any]] = {
             "mode_off": lambda: unit.select_mode(Mode.OFF, now),
@@ -551,6 +585,8 @@ class LiveController:
             "reset": lambda: unit.reset(now),
         }
         reply = calls[action]()
+        if action == "start_measuring" and reply.accepted and self._measuring is None:
+            self._start_measuring()
         if action == "reset" and reply.accepted and self.machine is not None:
             reset = getattr(self.machine, "reset_faults", None)
             if reset is not None and not reset():
@@ -662,11 +698,19 @@ class LiveController:
         return self.output
 
     def _follow_mode(self, output: UnitOutput) -> None:
-        """The compiled mode of the unit's mode; entering a mode starts it at the arm's pose."""
-        if output.mode is self._mode:
+        """The compiled mode of the unit's mode; entering a mode starts it at the arm's
+        pose. A path stands in for the mode while a measuring run runs, and while the
+        automatic mode's approach does: entered with the nozzle off the stand-off pose of
+        its wall point (the rock is rough, the pose measured), the nozzle is taken there
+        first, rest to rest (APPROACH_SPEED_M_S, APPROACH_TURN_RAD_S), then the mode starts."""
+        if self._approach is not None and (output.mode is not Mode.AUTOMATIC or self.carry.done_ticks > 0):
+            self._approach = None  # arrived, or another mode
+        override = "measuring" if self._measuring is not None else "approach" if self._approach else ""
+        if output.mode is self._mode and override == self._override:
             return
         self._mode = output.mode
-        mode = _COMPILED_MODE[output.mode]
+        self._override = override
+        mode = PROGRAMMED if override else _COMPILED_MODE[output.mode]
         self._input_counts += self.live.state.counts
         row = self.logs.row(self.k)
         x_now = self.logs.arrays.x[row].copy() if self.k > 0 else self.robot.task(self.plant.q)
@@ -678,10 +722,21 @@ class LiveController:
             state.counts[COUNT_NEXT_SAMPLE] = max(buffer.first_after(self.now_s) - 1, 0)
             if mode == AUTOMATIC:
                 self._enter_wall(state, x_now)
+                pose = np.empty(5)
+                if wall_pose(self._automatic, state.wall[0], state.wall[1], pose):
+                    at_pose = loop.PathReference(
+                        np.vstack([pose] * 3), np.zeros((3, 5)), APPROACH_DS_S, np.zeros(3)
+                    )
+                    approach = _with_approach(at_pose, x_now)
+                    if len(approach.x) > 3:  # farther than APPROACH_WITHIN
+                        self._approach, self._override, mode = approach, "approach", PROGRAMMED
         stream = self._levers.stream if mode == MANUAL else self._axes.stream
         self.live = self.live._replace(mode=mode, state=state, stream=stream)
         self._lost = int(state.counts[COUNT_LOST])
-        if output.mode is Mode.PROGRAMMED and self._path is not None:
+        if self._override:  # measuring: held until the run's path is planned
+            self.reference = self._approach if self._approach is not None else self._stand_in(x_now)
+            self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
+        elif output.mode is Mode.PROGRAMMED and self._path is not None:
             self.reference = self._path if first else _with_approach(self._path, x_now)
             if not first:
                 self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
@@ -690,11 +745,127 @@ class LiveController:
             self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
 
     def _enter_wall(self, state: Any, x_now: FloatArray) -> None:
-        """The automatic mode entered live: the wall point where the jet of the nozzle now
-        meets the wall model (its station along the tunnel, its angle over the profile)."""
-        grid = self._automatic.grid
-        state.wall[0] = state.wall_next[0] = float(x_now[0])
-        state.wall[1] = state.wall_next[1] = float(math.atan2(x_now[2] - grid[7], x_now[1] - grid[6]))
+        """The automatic mode entered live: the wall point (station along the tunnel, angle
+        over the profile: 0 at the crown, positive towards +y, as RockWall.angles_of) whose
+        stand-off pose on the wall model is where the nozzle is, found by fixed-point
+        steps from the nozzle's own station and angle about the axis. Within
+        ENTRY_TOLERANCE_M outside the scanned area (a nozzle at the end of a measuring run)
+        it is the nearest point inside; farther out the mode holds there (it does not
+        start off the scan)."""
+        params = self._automatic
+        grid = params.grid  # packed: station from, step, cells, angle from, step, cells, centre y, z
+
+        def angle_of(x: FloatArray) -> float:
+            return math.atan2(x[1] - grid[6], x[2] - grid[7])
+
+        radius = max(math.hypot(x_now[1] - grid[6], x_now[2] - grid[7]), 1.0)
+        station, angle = float(x_now[0]), angle_of(x_now)
+        pose = np.empty(5)
+        for _ in range(ENTRY_STEPS):
+            station = _into(station, grid[0:3], ENTRY_TOLERANCE_M)
+            angle = _into(angle, grid[3:6], ENTRY_TOLERANCE_M / radius)
+            if not wall_pose(params, station, angle, pose):
+                break  # off the scan
+            d_station, d_angle = float(x_now[0] - pose[0]), angle_of(x_now) - angle_of(pose)
+            if abs(d_station) < 1e-7 and abs(d_angle) < 1e-7 / radius:
+                break
+            station, angle = station + d_station, angle + d_angle
+        state.wall[0] = state.wall_next[0] = _into(station, grid[0:3], ENTRY_TOLERANCE_M)
+        state.wall[1] = state.wall_next[1] = _into(angle, grid[3:6], ENTRY_TOLERANCE_M / radius)
+
+    # -- the measuring run ----------------------------------------------------------------
+
+    def _start_measuring(self) -> None:
+        """The unit accepted start_measuring: plan the run on the scanner's thread (the
+        arm held meanwhile); the plan is taken PLAN_DELAY_S later (runtime.measuring)."""
+        from sprayarm.runtime import measuring
+
+        if self._scanner is None:
+            self._scanner = measuring.ScannerThread()
+        if self.site is None:  # request refuses start_measuring without one
+            return
+        row = self.logs.row(self.k)
+        x_now = self.logs.arrays.x[row].copy() if self.k > 0 else self.robot.task(self.plant.q)
+        self._measuring = _Measuring(
+            self._scanner.plan(self.robot, self.site, x_now, self.parameters, self.q3),
+            self.k + max(1, round(measuring.PLAN_DELAY_S / self.dt)),
+            self.parameters.count("measurements_per_scan"),
+        )
+
+    def _measuring_before(self, run: _Measuring, output: UnitOutput) -> None:
+        """Before a tick of a measuring run: its end when the unit stopped measuring (the
+        operator, an e-stop, a fault); the plan or the wall model when due."""
+        from sprayarm.runtime import measuring
+
+        if not output.measuring:
+            done = len(run.scans)
+            total = len(run.plan.scan_s) if run.plan is not None else 0
+            self._end_measuring(f"measuring stopped after {done} of {total} scans: no new wall model",
+                                {"completed": False, "scans": done})  # fmt: skip
+            return
+        if self.k < run.due:
+            return
+        if run.plan is None:
+            try:
+                plan = run.planning.result()
+            except InputError as err:
+                self._end_measuring(str(err), {"completed": False, "scans": 0})
+                return
+            run.plan = plan
+            concrete = np.zeros(len(plan.x))
+            self.reference = loop.PathReference(plan.x, plan.dxds, measuring.PATH_DS_S, concrete)
+            self.carry = loop.initial_carry()._replace(demand=self.carry.demand, supply=self.carry.supply)
+            grid = plan.grid
+            self._emit("scan_started", "scanner", f"scan program of {plan.poses} poses over stations"
+                       f" {grid.station_from_m:.2f}..{grid.station_to_m:.2f} m, angles"
+                       f" {math.degrees(grid.angle_from_rad):.0f}..{math.degrees(grid.angle_to_rad):.0f}"
+                       f" deg; {plan.unreachable} poses out of reach",
+                       data={"poses": plan.poses, "unreachable_poses": plan.unreachable,
+                             "path_s": float(len(plan.x) - 1) * measuring.PATH_DS_S})  # fmt: skip
+        elif run.fit is not None:
+            result = run.fit.result()
+            model = result.model
+            self.wall_model, self.scan_cloud = model, result.cloud
+            number = self.parameters.number
+            self.set_wall(
+                automatic_params(model, stand_off_m=number("stand_off_m"),
+                                 max_speed_m_s=number("automatic_max_speed_m_s"), deadband=number("deadband"))
+            )  # fmt: skip
+            figures = result.figures
+            detail = (
+                f"{figures['scans']} scans, {figures['valid_measurements']} of {figures['measurements']}"
+                f" measurements valid; the wall model covers {figures['coverage']:.0%} of the area"
+            )
+            self._end_measuring(detail, {"completed": True, **figures})
+
+    def _measuring_after(
+        self, run: _Measuring, plan: MeasuringPlan, last: int, row: int, logs: loop.Logs
+    ) -> None:
+        """After a tick on the run's path: a scan for each pose the path passed, from where
+        the arm is; after the last, the fit (taken FIT_DELAY_S later)."""
+        from sprayarm.runtime import measuring
+
+        if run.fit is not None or self._scanner is None or self.site is None:
+            return
+        scan_s = plan.scan_s
+        while run.next_scan < len(scan_s) and self.carry.s >= scan_s[run.next_scan] - 1e-9:
+            q_true = logs.q[row]
+            q_measured = self._encoders if self.machine is not None else q_true
+            scan = self._scanner.scan(self.robot, self.site, q_true, q_measured, last * self.dt, run.beams)
+            run.scans.append(scan)
+            run.next_scan += 1
+        if run.next_scan == len(scan_s):
+            run.fit = self._scanner.fit(run.scans, self.site, plan, run.beams)
+            run.due = last + max(1, round(measuring.FIT_DELAY_S / self.dt))
+
+    def _end_measuring(self, detail: str, data: dict[str, Any]) -> None:
+        """The run ends: a `scan` event, the unit's measuring off, the unit's mode again
+        from the arm's pose."""
+        self._measuring = None
+        self._emit("scan", "scanner", detail, data=data)
+        if self.output.measuring:
+            self.unit.stop_measuring(self.now_s, "scan program finished" if data["completed"] else detail)
+            self._take_unit_events(self._tick_unit())
 
     def run(self, ticks: int) -> int:
         """Advance up to `ticks` ticks in one compiled call (module docstring); returns the
@@ -704,10 +875,14 @@ class LiveController:
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise InputError(f"ticks: {ticks!r} is not valid; expected a whole number of at least 1")
         output = self.unit_output()
+        if self._measuring is not None:
+            self._measuring_before(self._measuring, output)
+            output = self.output
         self._follow_mode(output)
         k = self.k
         external = self.machine is not None
-        k_stop = min(k + (1 if output.stopping or external else ticks), self.steps)
+        one = output.stopping or external or bool(self._override)
+        k_stop = min(k + (1 if one else ticks), self.steps)
         hold = self._read_machine() if external else False
         output = self.output
         motion = output.motion_allowed and self._mode is not Mode.OFF and not hold
@@ -734,6 +909,8 @@ class LiveController:
             self.machine.write(logs.valve_command[self.logs.row(k)])
         row = self.logs.row(last)
         self._after(k, last, row, logs)
+        if self._measuring is not None and self._measuring.plan is not None:
+            self._measuring_after(self._measuring, self._measuring.plan, last, row, logs)
         if end and (self.end_at_path or last >= self.steps):
             self.ended = end  # a batch run ends at its path's end, at a fault, or at its last tick
         advanced = last - k
@@ -887,7 +1064,10 @@ class LiveController:
         }
 
     def shutdown(self) -> None:
-        """Close every valve of the machine (idempotent); the simulated plant needs nothing."""
+        """Close every valve of the machine (idempotent; the simulated plant needs nothing)
+        and stop the scanner's thread."""
+        if self._scanner is not None:
+            self._scanner.shutdown()
         if self.machine is not None:
             self.machine.shutdown()
 
@@ -920,6 +1100,28 @@ def _with_approach(path: loop.PathReference, x_now: FloatArray) -> loop.PathRefe
         np.vstack([x[:-1], path.x]), np.vstack([dxds[:-1], path.dxds]), path.ds,
         np.concatenate([np.zeros(rows - 1), path.pump]),
     )  # fmt: skip
+
+
+@dataclass
+class _Measuring:
+    """A measuring run under way (runtime.measuring): planning until `plan` is taken at
+    tick `due`, then scanning along its path, then fitting until `fit` is taken at `due`."""
+
+    planning: Future[MeasuringPlan]
+    due: int
+    beams: int
+    plan: MeasuringPlan | None = None
+    next_scan: int = 0
+    scans: list[Future[Scan]] = field(default_factory=list)
+    fit: Future[Any] | None = None
+
+
+def _into(value: float, axis: FloatArray, tolerance: float) -> float:
+    """value moved inside the cells of one grid axis (first edge, step, cells) when it
+    lies within tolerance outside them, else as it is."""
+    first, step, cells = float(axis[0]), float(axis[1]), float(axis[2])
+    low, high = first + 1e-9 * step, first + step * cells - 1e-9 * step
+    return min(max(value, low), high) if low - tolerance <= value <= high + tolerance else value
 
 
 def _plain(value: object) -> object:

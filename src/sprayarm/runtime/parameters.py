@@ -338,6 +338,11 @@ _TABLE = (
           "distance along the tunnel between two scans of the measuring run", role="operator"),
     _spec("scan_angle_step_rad", "scan_angle_step", "rad", "deg", (0.5, 180.0), 35.0,
           "angle over the profile between two scans of the measuring run", role="operator"),
+    _spec("scan_length_m", "scan_length", "m", "m", (0.1, 20.0), 1.0,
+          "length along the tunnel of the area a measuring run scans, centred where the jet"
+          " meets the wall", role="operator"),
+    _spec("scan_width_rad", "scan_width", "rad", "deg", (1.0, 180.0), 40.0,
+          "width over the profile of the area a measuring run scans", role="operator"),
     _choice("method", ("nullspace", "constrained", "limits"), "nullspace",
             "redundancy resolution: null space (paper 3.2), static constraints (paper 3.1) or"
             " limits (a QP per tick within the joint and pump limits, least oil)",

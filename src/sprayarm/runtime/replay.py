@@ -23,6 +23,7 @@ from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.robot import load_robot
 from sprayarm.runtime.controller import LiveController
+from sprayarm.runtime.measuring import CHECK_SITE, Site
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.runtime.protocol import ProtocolReader, Session, TelemetryRecord
 from sprayarm.runtime.session import TELEMETRY_EVERY, apply_action, telemetry_row
@@ -69,7 +70,10 @@ def replay(database: str | Path, out: str | Path, *, session_id: int | None = No
     except InputError as err:
         raise InputError(f"{database}: session {session.id} parameters: {err}") from None
     dt = float(session.period_s)
-    controller = LiveController(robot=robot, period_s=dt, seed=int(session.seed), parameters=parameters)
+    site = Site.check_tunnel(robot, seed=int(session.seed)) if session.site == CHECK_SITE else None
+    controller = LiveController(
+        robot=robot, period_s=dt, seed=int(session.seed), parameters=parameters, site=site
+    )
     by_tick = {round(row.t_s / dt): row for row in recorded}
     last = max(by_tick, default=-1)
     ticks = last + 1

@@ -1,6 +1,7 @@
-"""A live session without a station: the controller with the simulated machine, paced on
-the wall clock, driven by a scripted operator or an input device, with the protocol of
-the session in SQLite (`sprayarm demo --headless`).
+"""A live session without a station: the controller with the simulated machine in the
+check tunnel (runtime.measuring), paced on the wall clock, driven by a scripted operator
+or an input device, with the protocol of the session in SQLite (`sprayarm demo
+--headless`).
 
 Per tick: wait for the tick's deadline (runtime.pacing), hand the controller the
 operator's buttons, parameter changes and samples that are due (the script's, or the
@@ -28,6 +29,7 @@ from numpy.typing import NDArray
 from sprayarm.errors import InputError
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.figures import M3S_TO_LPM
+from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import Pacer
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
@@ -42,6 +44,13 @@ BUILT_IN_AXES: tuple[tuple[float, tuple[float, ...]], ...] = (
     (2.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
     (3.5, (0.0, -0.5, 0.0, 0.0, 0.0, 0.0)),
     (5.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+)
+#: ... and in the automatic mode after the measuring run: along the wall, down it, stop.
+BUILT_IN_WALL_AXES: tuple[tuple[float, tuple[float, ...]], ...] = (
+    (21.5, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    (22.2, (-0.6, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    (24.2, (0.0, 0.5, 0.0, 0.0, 0.0, 0.0)),
+    (26.0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)),
 )
 #: The built-in operator's levers in the manual mode: (from [s], one per joint).
 BUILT_IN_LEVERS: tuple[tuple[float, tuple[float, ...]], ...] = (
@@ -62,7 +71,19 @@ BUILT_IN_ACTIONS: tuple[tuple[float, str, Any], ...] = (
     (9.0, "request", "release_enable"),
     (9.2, "request", "mode_cartesian"),
     (9.4, "request", "press_enable"),
+    (10.0, "request", "release_enable"),
+    (10.1, "parameter", ("scan_width_rad", "30 deg")),
+    (10.5, "request", "start_measuring"),
+    (10.6, "request", "press_enable"),  # the measuring run: about 10 s
+    (21.5, "request", "release_enable"),
+    (21.7, "request", "mode_automatic"),
+    (21.9, "request", "press_enable"),
+    (22.5, "request", "pump_on"),
+    (25.5, "request", "pump_off"),
+    (26.5, "request", "release_enable"),
 )
+#: The built-in operator's session lasts this long [s] (the default of --duration).
+BUILT_IN_DURATION_S = 27.0
 #: The pacer asks for this SCHED_FIFO priority (kept as "default" where it is refused).
 REALTIME_PRIORITY = 50
 #: The interpreter's switch interval during a session [s]: the protocol writer's thread
@@ -98,9 +119,13 @@ class Script:
     def built_in(cls, duration_s: float, n_joints: int = 8) -> Script:
         """The built-in operator over duration_s [s]: the Cartesian mode along the tunnel
         and across it, the pump on for a spray pass, a speed cap lowered, the manual mode
-        with one lever, and back to the Cartesian mode."""
+        with one lever, back to the Cartesian mode, a measuring run of the wall where the
+        jet points (30 deg wide), and the automatic mode along the measured wall with the
+        pump on."""
         times, samples = _sampled(BUILT_IN_AXES, 0.0, min(duration_s, 6.3))  # until in manual
-        late_times, late = _sampled(BUILT_IN_AXES[:1], 9.1, duration_s)  # before back in Cartesian
+        late_times, late = _sampled(BUILT_IN_AXES[:1], 9.1, min(duration_s, 21.5))  # neutral from Cartesian
+        wall_times, wall = _sampled(BUILT_IN_WALL_AXES, 21.5, duration_s)
+        late_times, late = np.concatenate([late_times, wall_times]), np.vstack([late, wall])
         lever_times, levers = _sampled(BUILT_IN_LEVERS, 6.0, min(duration_s, 9.3))
         if n_joints != 8:
             levers = np.zeros((len(lever_times), n_joints))
@@ -154,6 +179,7 @@ def run_headless(
         raise InputError(f"{database} exists; a session writes a new protocol")
     probe = LiveController(period_s=period_s, seed=seed)
     probe.tick()  # the compiled tick loaded before anything else
+    site = Site.check_tunnel(probe.robot, seed=seed)
     parameters = probe.parameters.with_site_file(site_file) if site_file is not None else probe.parameters
     backend = None
     if machine != "sim":
@@ -165,11 +191,16 @@ def run_headless(
         backend = machine_backend(machine)(probe.hydraulics, probe.q_start, dt=period_s, seed=seed, **options)
     elif can_log is not None:
         raise InputError("can_log: only a machine on a bus has one (machine 'canopen')")
+    controller = None
     try:
-        controller = LiveController(period_s=period_s, seed=seed, parameters=parameters, machine=backend)
+        controller = LiveController(
+            robot=probe.robot, period_s=period_s, seed=seed, parameters=parameters, machine=backend, site=site
+        )
         summary = _session(controller, duration_s, out, database, script, device, paced, period_s, seed)
     finally:
-        if backend is not None:
+        if controller is not None:
+            controller.shutdown()  # the valves closed, the scanner's thread stopped
+        elif backend is not None:
             backend.shutdown()
     return summary
 
@@ -205,6 +236,7 @@ def _session(
     info = SessionInfo(
         machine=machine, robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
         joint_units=units, seed=seed, parameters=_parameters_record(controller.parameters),
+        site=controller.site.name if controller.site is not None else "",
     )  # fmt: skip
     ticks = round(duration_s / period_s)
     with ProtocolWriter(database, session=info) as writer:
@@ -258,6 +290,7 @@ def _run_keys(controller: LiveController) -> dict[str, Any]:
         "input": controller.input_counts(),
         "unit_final": controller.unit_final(),
         "events": len(controller.events),
+        "scans": [e.data for e in controller.events if e.kind == "scan"],
     }
 
 

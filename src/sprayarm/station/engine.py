@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 
 from sprayarm.control import Lamp, Mode, UnitState
 from sprayarm.runtime.controller import LiveController, Telemetry
+from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import Pacer
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
@@ -137,7 +138,9 @@ def run_engine(
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded first
-        controller = LiveController(period_s=period_s, seed=seed)
+        probe = LiveController(period_s=period_s, seed=seed)
+        site = Site.check_tunnel(probe.robot, seed=seed)
+        controller = LiveController(robot=probe.robot, period_s=period_s, seed=seed, site=site)
     except Exception as err:
         conn.send(("error", f"the controller could not start: {err}"))
         return
@@ -148,7 +151,7 @@ def run_engine(
     jogs = np.frombuffer(jog_state, dtype=np.float64)
     info = SessionInfo(
         machine="sim", robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
-        joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=seed, site="station",
+        joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=seed, site=site.name,
     )  # fmt: skip
     with ProtocolWriter(database, session=info) as writer:
         conn.send(("ready", link.parameters))

@@ -21,16 +21,11 @@ from numpy.typing import NDArray
 from sprayarm.errors import DescriptionError
 from sprayarm.robot import Robot
 from sprayarm.robot.urdf import read_urdf_joints, rpy_matrix
-from sprayarm.tunnel import Alignment, RockWall, Roughness, WallMesh, circular_profile
+from sprayarm.runtime.measuring import TUNNEL_DIAMETER_M, check_wall
+from sprayarm.tunnel import RockWall, WallMesh
 
 FloatArray = NDArray[np.float64]
 
-#: The station's tunnel: the check profile of the reference robot (a circle 10.5 m wide,
-#: its centre 2.2 m above the road), rough as the scenarios' default rock.
-TUNNEL_DIAMETER_M = 10.5
-TUNNEL_CENTRE_HEIGHT_M = 2.2
-TUNNEL_STATIONS_M = (-6.0, 24.0)
-WALL_MESH_SPACING_M = 0.35
 #: The jet is drawn to the wall, at most this far [m].
 JET_REACH_M = 8.0
 
@@ -148,13 +143,9 @@ class ArmModel:
 
 
 def tunnel_wall() -> RockWall:
-    """The station's rock wall (TUNNEL_* above)."""
-    return RockWall(
-        circular_profile(TUNNEL_DIAMETER_M, TUNNEL_CENTRE_HEIGHT_M, name="station check profile"),
-        alignment=Alignment(*TUNNEL_STATIONS_M),
-        roughness=Roughness(rms_m=0.08, mean_m=0.05, correlation_length_m=1.0, seed=7),
-        mesh_spacing_m=WALL_MESH_SPACING_M,
-    )
+    """The station's rock wall: the live controller's check tunnel (runtime.measuring),
+    the wall its scanner measures."""
+    return check_wall()
 
 
 def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:

@@ -175,22 +175,41 @@ def _cast_grid(o, d, t_max, tris, grid, cell_start, cell_items):  # type: ignore
     return best, best_tri
 
 
+@nb.njit(cache=True)
+def _cast_shapes_ok(origins, directions, tris, grid, t_out, tri_out):  # type: ignore[no-untyped-def]
+    n = origins.shape[0]
+    return (
+        origins.shape[1] == 3
+        and directions.shape[0] == n
+        and directions.shape[1] == 3
+        and t_out.shape[0] == n
+        and tri_out.shape[0] == n
+        and tris.shape[1] == 9
+        and grid.shape[0] == GRID_STRIDE
+    )
+
+
 @nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, parallel=True)
 def cast_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, t_out, tri_out):  # type: ignore[no-untyped-def]
     """Closest hit of N rays (origins, directions (N, 3)) in (0, t_max): t in units of
     each direction's length (inf for none) and the triangle index (-1 for none)."""
-    n = origins.shape[0]
-    if (
-        origins.shape[1] != 3
-        or directions.shape[0] != n
-        or directions.shape[1] != 3
-        or t_out.shape[0] != n
-        or tri_out.shape[0] != n
-        or tris.shape[1] != 9
-        or grid.shape[0] != GRID_STRIDE
-    ):
+    if not _cast_shapes_ok(origins, directions, tris, grid, t_out, tri_out):
         return BAD_SHAPE
-    for i in nb.prange(n):
+    for i in nb.prange(origins.shape[0]):
+        t, tri = _cast_grid(origins[i], directions[i], t_max, tris, grid, cell_start, cell_items)
+        t_out[i] = t
+        tri_out[i] = tri
+    return OK
+
+
+@nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, nogil=True)
+def cast_serial_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, t_out, tri_out):  # type: ignore[no-untyped-def]
+    """cast_kernel on the calling thread alone, without the interpreter lock: for a
+    thread beside a real-time loop (the live scanner), where a parallel launch would
+    compete with the loop for the cores."""
+    if not _cast_shapes_ok(origins, directions, tris, grid, t_out, tri_out):
+        return BAD_SHAPE
+    for i in range(origins.shape[0]):
         t, tri = _cast_grid(origins[i], directions[i], t_max, tris, grid, cell_start, cell_items)
         t_out[i] = t
         tri_out[i] = tri

@@ -280,6 +280,10 @@ class Scan(NamedTuple):
     causes: NDArray[np.int8]  # (beams,) RETURN, NO_TARGET, DUST, WINDOW_BLOCKED, WINDOW_ECHO
 
 
+#: More beams than this are cast on all cores (by default; LaserScanner.scan).
+PARALLEL_BEAMS = 4096
+
+
 class LaserScanner:
     """A scanner (spec) on its mount, with its own random stream (seed): successive
     scans draw new noise, the same seed gives the same scans."""
@@ -299,14 +303,18 @@ class LaserScanner:
         mesh, inf where nothing lies within the reach."""
         return self._cast(target, pose)[0]
 
-    def _cast(self, target: MeshIndex, pose: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+    def _cast(
+        self, target: MeshIndex, pose: FloatArray, *, parallel: bool | None = None
+    ) -> tuple[FloatArray, NDArray[np.int64]]:
         """(distances as true_ranges, the triangle hit by each beam or -1)."""
         beams = len(self._directions)
         origins = np.ascontiguousarray(np.broadcast_to(pose[:3, 3], (beams, 3)))
         directions = np.ascontiguousarray(self._directions @ pose[:3, :3].T)
         t = np.empty(beams)
         tri = np.empty(beams, dtype=np.int64)
-        _ray_kernels.cast_kernel(
+        threads = beams > PARALLEL_BEAMS if parallel is None else parallel
+        kernel = _ray_kernels.cast_kernel if threads else _ray_kernels.cast_serial_kernel
+        kernel(
             origins,
             directions,
             self.spec.reach_m,
@@ -319,14 +327,26 @@ class LaserScanner:
         )
         return t, tri
 
-    def scan(self, target: MeshIndex, pose: Any, *, time_s: float = 0.0, dark: Any = None) -> Scan:
+    def scan(
+        self,
+        target: MeshIndex,
+        pose: Any,
+        *,
+        time_s: float = 0.0,
+        dark: Any = None,
+        parallel: bool | None = None,
+    ) -> Scan:
         """One scan of the mesh from the scanner pose T_O_scanner (4, 4). dark: None or a
-        boolean mask over the mesh's triangles, True where the rock returns no light."""
+        boolean mask over the mesh's triangles, True where the rock returns no light.
+        parallel: True casts the beams on all cores, False on the calling thread alone
+        without holding the interpreter lock (a scanner thread beside the real-time loop),
+        None (default) on all cores only for more than PARALLEL_BEAMS beams (a parallel
+        launch costs more than a scan of a few hundred beams); the scan is the same."""
         pose = np.asarray(pose, dtype=np.float64)
         if pose.shape != (4, 4) or not np.isfinite(pose).all():
             raise InputError(f"pose: shape {pose.shape}; expected a finite (4, 4) T_O_scanner")
         spec = self.spec
-        truth, triangles = self._cast(target, pose)
+        truth, triangles = self._cast(target, pose, parallel=parallel)
         beams = len(truth)
         rng = self._rng
         causes = np.where(np.isfinite(truth), RETURN, NO_TARGET).astype(np.int8)
