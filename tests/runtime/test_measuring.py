@@ -120,12 +120,7 @@ def test_a_measuring_run_gives_the_automatic_mode_the_measured_wall(site: Site) 
     # cell's centre (the rock is 80 mm rms rough, the cells 0.1 m, the ranges 5 mm noisy)
     model = controller.wall_model
     grid = model.grid
-    stations = grid.station_from_m + (np.arange(grid.station_cells) + 0.5) * (
-        (grid.station_to_m - grid.station_from_m) / grid.station_cells
-    )
-    angles = grid.angle_from_rad + (np.arange(grid.angle_cells) + 0.5) * (
-        (grid.angle_to_rad - grid.angle_from_rad) / grid.angle_cells
-    )
+    stations, angles = grid.cell_centres()
     x, a = np.meshgrid(stations, angles, indexing="ij")
     origins = np.column_stack([x.ravel(), np.full(x.size, grid.centre_y_m), np.full(x.size, grid.centre_z_m)])
     directions = np.column_stack([np.zeros(x.size), np.sin(a.ravel()), np.cos(a.ravel())])

@@ -68,3 +68,24 @@ def test_a_lamp_is_lit_only_when_named() -> None:
     assert 'id="lamp-mode_manual" data-on="0"' in text and 'id="lamp-fault" data-on="0"' in text
     faulted = lamps_html(frozenset({"fault"}), "following error <joint 2>")
     assert 'id="lamp-fault" data-on="1"' in faulted and "FAULT: following error &lt;joint 2&gt;" in faulted
+
+
+def test_the_wall_model_mesh_lies_on_the_model_and_skips_unknown_cells() -> None:
+    from sprayarm.station.scene import model_mesh
+    from sprayarm.tunnel.wall_model import WallGrid, WallModel
+
+    grid = WallGrid(7.0, 7.4, 4, -0.2, 0.2, 5, centre_y_m=0.5, centre_z_m=3.0)
+    radius = np.full((4, 5), 5.0) + 0.01 * np.arange(5)  # a little farther out to +y
+    radius[1, 2] = np.nan  # a cell without data
+    model = WallModel(grid, radius, np.ones((4, 5), dtype=np.int64), np.zeros((4, 5)))
+    vertices, faces = model_mesh(model)
+    assert len(vertices) == 19  # one a known cell
+    distance = np.hypot(vertices[:, 1] - 0.5, vertices[:, 2] - 3.0)
+    assert np.allclose(distance, radius[np.isfinite(radius)])
+    # 3 x 4 squares of neighbours, 4 of them touch the unknown cell: two triangles each of the rest
+    assert len(faces) == 2 * (3 * 4 - 4) and faces.max() < len(vertices)
+    # every triangle faces the axis, where the arm is
+    a, b, c = (vertices[faces[:, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    inward = np.column_stack([np.zeros(len(a)), 0.5 - a[:, 1], 3.0 - a[:, 2]])
+    assert (np.einsum("ij,ij->i", normal, inward) > 0).all()

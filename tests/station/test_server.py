@@ -203,6 +203,37 @@ def test_a_training_attempt_is_scored_and_logged(station: Station) -> None:
     assert logged and "forward: reached" in logged[-1].detail
 
 
+def test_a_measuring_run_shows_its_points_and_wall_model_and_allows_the_automatic_mode(
+    station: Station,
+) -> None:
+    """Start measuring at the control unit: the scan program runs in the engine, the
+    points and the model's mesh reach the scene, and the automatic mode is accepted."""
+    for name, value in (("scan_length_m", "0.3 m"), ("scan_width_rad", "10 deg")):
+        assert station.set_parameter(ENGINEER, name, value).accepted
+    for action in ("reset", "mode_cartesian"):
+        station.press(OPERATOR, action)
+    settle(station, 0.5)
+    assert not station.press(OPERATOR, "mode_automatic").accepted  # no scan yet
+    settle(station, 0.3)
+    assert station.press(OPERATOR, "start_measuring").accepted
+    assert station.press(OPERATOR, "press_enable").accepted
+    deadline = time.monotonic() + 60.0
+    while station.scans == 0 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert station.scans == 1 and station.scan is not None
+    points, vertices, faces = station.scan
+    assert len(points) > 1000 and len(faces) > 0 and faces.max() < len(vertices)
+    kinds = [line.kind for line in station.protocol_lines(200)]
+    assert "scan_started" in kinds and "scan" in kinds
+    station.press(OPERATOR, "release_enable")
+    settle(station, 0.5)
+    assert station.press(OPERATOR, "mode_automatic").accepted
+    settle(station, 1.0)
+    assert fresh(station).unit.mode == "automatic"
+    station.press(OPERATOR, "mode_cartesian")
+    settle(station, 0.5)
+
+
 def test_the_protocol_database_holds_the_requests(station: Station) -> None:
     time.sleep(0.5)  # events are committed within 50 ms of their arrival
     db = sqlite3.connect(station.database)
@@ -211,7 +242,7 @@ def test_the_protocol_database_holds_the_requests(station: Station) -> None:
         rows = db.execute("SELECT count(*) FROM telemetry").fetchone()[0]
     finally:
         db.close()
-    assert {"access_refused", "button", "mode_changed", "estop", "login", "training"} <= kinds
+    assert {"access_refused", "button", "mode_change", "estop", "login", "training"} <= kinds
     db = sqlite3.connect(station.database)
     try:
         (data,) = db.execute("SELECT data FROM events WHERE kind = 'training'").fetchone()

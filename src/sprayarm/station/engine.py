@@ -8,6 +8,11 @@ lock a tick waits for.
     jog       --- shared: seqlock, axes (6), the time of the last hold message
     frame     <-- shared: seqlock, the newest tick's telemetry and control unit
     events    <-- pipe: ("event", t, kind, who, detail); the child writes the protocol
+    scans     <-- pipe: ("scan", points (M, 3), model vertices (V, 3), faces (F, 3))
+
+Every event of the controller (buttons, mode changes, parameter changes, faults, scans,
+spray passes) and every input sample go to the protocol through a listener of the
+controller, as in a headless session, so a station's session replays too.
 
 The child judges the page's jog by the time of its last hold message (CLOCK_MONOTONIC,
 one clock for both processes): older than jog.RELEASE_S is released, so a parent that
@@ -29,17 +34,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.control import Lamp, Mode, UnitState
-from sprayarm.runtime.controller import LiveController, Telemetry
+from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import Pacer
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
 from sprayarm.station import jog
 from sprayarm.station.adapter import ControllerLink, UnitView
+from sprayarm.station.scene import model_mesh
 
 FloatArray = NDArray[np.float64]
 TELEMETRY_EVERY = 10  # telemetry rows to the protocol: one every this many ticks
 SAMPLE_EVERY = 10  # while a jog button is held, a fresh sample every this many ticks
+SCAN_POINTS_EVERY = 2  # every this many measured points of a scan go to the scene
 M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
 STATES = tuple(state.value for state in UnitState)
@@ -146,6 +153,8 @@ def run_engine(
         return
     robot = controller.robot
     link = ControllerLink(controller)
+    pending: list[ControllerEvent] = []
+    controller.add_listener(pending.append)  # taken after each call, in the order they came
     layout = FrameLayout(robot.n_joints)
     shared = np.frombuffer(frame, dtype=np.float64)
     jogs = np.frombuffer(jog_state, dtype=np.float64)
@@ -159,7 +168,7 @@ def run_engine(
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
-            _loop(conn, link, writer, pacer, layout, shared, jogs)
+            _loop(conn, link, writer, pacer, layout, shared, jogs, pending)
         finally:
             sys.setswitchinterval(switch)
             figures = pacer.figures()
@@ -175,7 +184,7 @@ def run_engine(
 
 
 def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer: Pacer, layout: FrameLayout,
-          shared: FloatArray, jogs: FloatArray) -> None:  # fmt: skip
+          shared: FloatArray, jogs: FloatArray, pending: list[ControllerEvent]) -> None:  # fmt: skip
     last_sent = np.zeros(6)  # the deflection the controller has
     page_axes = np.zeros(6)  # the deflection of the page's held buttons
     seen_seq = 0.0
@@ -189,6 +198,7 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
                     if message[0] == "stop":
                         return
                     _execute(conn, link, writer, message)
+                    _forward(conn, writer, link, pending)
             except (EOFError, OSError):
                 return  # the parent is gone
             k = link.controller.k
@@ -208,9 +218,8 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
                     link.submit(last_sent)  # still held: a fresh sample for the watchdog
             telemetry = link.tick()
             unit = link.unit_view()
-            for event in link.unit_events():
-                writer.event(event.t_s, event.name, who="control unit", detail=event.detail)
-                conn.send(("event", event.t_s, event.name, "control unit", event.detail))
+            if pending:
+                _forward(conn, writer, link, pending)
             if unit.fault != fault:
                 fault = unit.fault
                 conn.send(("fault", fault))
@@ -228,20 +237,37 @@ def _execute(
         writer.event(link.now_s, kind_name, who=who, detail=detail, **fields)
         return
     ident, who, role = message[1], message[2], message[3]
-    if kind == "action":
-        action = message[4]
-        reply = link.request(action, who=who)
-        detail = f"{action}: {'accepted' if reply.accepted else 'refused'}: {reply.reason}"
-        writer.event(link.now_s, "button", who=who, detail=detail, action=action, accepted=reply.accepted)
-        conn.send(("event", link.now_s, "button", who, detail))
+    if kind == "action":  # the controller records the button (its listener, _forward)
+        reply = link.request(message[4], who=who)
         conn.send(("reply", ident, reply.accepted, reply.reason, None))
     else:
-        name, value = message[4], message[5]
-        reply = link.set_parameter(name, value, who=who, role=role)
-        event = "parameter_change" if reply.accepted else "parameter_refused"
-        writer.event(link.now_s, event, who=who, detail=reply.reason, name=name, value=str(value))
-        conn.send(("event", link.now_s, event, who, reply.reason))
+        reply = link.set_parameter(message[4], message[5], who=who, role=role)
         conn.send(("reply", ident, reply.accepted, reply.reason, link.parameters if reply.accepted else None))
+
+
+def _forward(
+    conn: Connection, writer: ProtocolWriter, link: ControllerLink, pending: list[ControllerEvent]
+) -> None:
+    """The controller's events since the last call into the protocol and to the parent
+    (input samples into the protocol only); a finished measuring run's points and wall
+    model to the parent's scene."""
+    events = pending[:]
+    pending.clear()
+    for event in events:
+        if event.kind == "input":
+            writer.input(event.t_s, event.tick, event.detail, event.data["values"])
+            continue
+        writer.event(
+            event.t_s, event.kind, who=event.who, detail=event.detail, old_value=event.old_value,
+            new_value=event.new_value, tick=event.tick, **event.data,
+        )  # fmt: skip
+        conn.send(("event", event.t_s, event.kind, event.who, event.detail))
+        controller = link.controller
+        if event.kind == "scan" and event.data.get("completed") and controller.scan_cloud is not None:
+            points = controller.scan_cloud.valid_points()[::SCAN_POINTS_EVERY].astype(np.float32)
+            model = controller.wall_model
+            vertices, faces = model_mesh(model) if model is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
+            conn.send(("scan", points, vertices.astype(np.float32), faces.astype(np.uint32)))
 
 
 def _row(telemetry: Telemetry, lateness_s: float) -> TelemetryRow:

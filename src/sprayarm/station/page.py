@@ -88,6 +88,7 @@ class Page:
         self._lamps_shown = ""
         self._last_status = self._last_plot = 0.0
         self._table_count = -1
+        self._scans_shown = 0  # the measuring runs the scene shows (Station.scans)
         self._drawn: Frame | None = None  # the frame the scene shows
         self._training_text = ""
         self._ring: np.ndarray | None = None  # the plots' history: t, flow, error, limiting, q (n)
@@ -356,6 +357,11 @@ class Page:
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._last_plot = now
             self._plot()
+        scan = self.station.scan
+        if scan is not None and self.station.scans != self._scans_shown:
+            self._scans_shown = self.station.scans
+            with self.server.atomic():
+                self.view.show_scan(scan.points, scan.vertices, scan.faces)
         if self.station.protocol_count != self._table_count:
             self._table_count = self.station.protocol_count
             self._table.content = self._table_text()

@@ -23,6 +23,7 @@ from sprayarm.robot import Robot
 from sprayarm.robot.urdf import read_urdf_joints, rpy_matrix
 from sprayarm.runtime.measuring import TUNNEL_DIAMETER_M, check_wall
 from sprayarm.tunnel import RockWall, WallMesh
+from sprayarm.tunnel.wall_model import WallModel
 
 FloatArray = NDArray[np.float64]
 
@@ -146,6 +147,29 @@ def tunnel_wall() -> RockWall:
     """The station's rock wall: the live controller's check tunnel (runtime.measuring),
     the wall its scanner measures."""
     return check_wall()
+
+
+def model_mesh(model: WallModel) -> tuple[FloatArray, NDArray[np.int64]]:
+    """The wall model as a triangle mesh: a vertex at the centre of every cell with data
+    (station, and the cell's radius at its angle about the axis), two triangles for every
+    square of four such neighbours; (vertices (V, 3) [m] in frame O, faces (F, 3), their
+    normals towards the axis)."""
+    grid = model.grid
+    stations, angles = grid.cell_centres()
+    radius = np.asarray(model.radius_m, dtype=np.float64)
+    known = np.isfinite(radius)
+    index = np.full(radius.shape, -1, dtype=np.int64)
+    index[known] = np.arange(int(known.sum()))
+    s, a = np.meshgrid(stations, angles, indexing="ij")
+    r = radius[known]
+    vertices = np.column_stack(
+        [s[known], grid.centre_y_m + r * np.sin(a[known]), grid.centre_z_m + r * np.cos(a[known])]
+    )
+    corners = (index[:-1, :-1], index[1:, :-1], index[1:, 1:], index[:-1, 1:])
+    whole = np.logical_and.reduce([c >= 0 for c in corners])
+    i00, i10, i11, i01 = (c[whole] for c in corners)
+    faces = np.vstack([np.column_stack([i00, i11, i10]), np.column_stack([i00, i01, i11])])
+    return vertices, faces
 
 
 def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:

@@ -43,6 +43,15 @@ REPLY_TIMEOUT_S = 2.0
 PROTOCOL_LINES = 500
 
 
+class Scanned(NamedTuple):
+    """A finished measuring run as the scene shows it: the measured points (M, 3) and the
+    wall model's mesh, vertices (V, 3) and faces (F, 3), in frame O [m]."""
+
+    points: NDArray[np.float32]
+    vertices: NDArray[np.float32]
+    faces: NDArray[np.uint32]
+
+
 class Frame(NamedTuple):
     """The newest state for the page: tick number, telemetry, the control unit, how late
     the tick started [s] and the jog deflection last submitted (6,)."""
@@ -120,6 +129,8 @@ class Station:
         self._shared: FloatArray | None = None  # the newest frame (engine.FrameLayout)
         self._jogs: FloatArray | None = None  # the page's jog for the engine (engine.JOG_SLOTS)
         self._fault: str | None = None
+        self.scan: Scanned | None = None  # the newest measuring run's, for the scene
+        self.scans = 0  # measuring runs finished in this session
         self._lock = threading.Lock()  # access rules, jog state, protocol lines
         self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
         self._jog_holder: int | None = None
@@ -413,6 +424,9 @@ class Station:
                 self.protocol_count += 1
         elif kind == "fault":
             self._fault = message[1]
+        elif kind == "scan":  # a measuring run's points and wall model, for the scene
+            self.scan = Scanned(message[1], message[2], message[3])
+            self.scans += 1
         elif kind == "reply":
             _, ident, accepted, reason, parameters = message
             if parameters is not None and self.link is not None:

@@ -19,6 +19,11 @@ _VEHICLE = (
 )
 
 
+#: The measured points and the wall model fitted to them.
+SCAN_POINT_COLOUR = (255, 190, 40)
+WALL_MODEL_COLOUR = (70, 200, 120)
+
+
 class TunnelView:
     """The scene on one viser server: the tunnel at once, the arm with `add_arm`, then
     `draw(q, spraying=...)` for each state shown (call it inside server.atomic())."""
@@ -87,6 +92,22 @@ class TunnelView:
                     path, radius=visual.size[0], height=visual.size[1], color=(r, g, b), position=position,
                     wxyz=rotation, cast_shadow=False, receive_shadow=False,
                 )  # fmt: skip
+
+    def show_scan(self, points: Any, vertices: Any, faces: Any) -> None:
+        """A measuring run's points (M, 3) [m] and its wall model's mesh (vertices (V, 3),
+        faces (F, 3)), in place of the last run's."""
+        scene = self.server.scene
+        points = np.asarray(points, dtype=np.float32)
+        if len(points):
+            scene.add_point_cloud(
+                "/scan/points", points, colors=SCAN_POINT_COLOUR, point_size=0.03, point_shape="circle"
+            )  # fmt: skip
+        if len(faces):
+            scene.add_mesh_simple(
+                "/scan/model", np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.uint32),
+                color=WALL_MODEL_COLOUR, opacity=0.55, side="double", flat_shading=False, cast_shadow=False,
+                receive_shadow=False,
+            )  # fmt: skip
 
     def show_target(self, target_m: Any) -> None:
         """A training target (3,) [m], or None to hide it."""

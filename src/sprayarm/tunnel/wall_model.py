@@ -75,6 +75,14 @@ class WallGrid:
                 " (larger cells, or a smaller area)"
             )
 
+    def cell_centres(self) -> tuple[FloatArray, FloatArray]:
+        """The stations (station_cells,) [m] and angles (angle_cells,) [rad] of the cells' centres."""
+        station_step = (self.station_to_m - self.station_from_m) / self.station_cells
+        angle_step = (self.angle_to_rad - self.angle_from_rad) / self.angle_cells
+        stations = self.station_from_m + (np.arange(self.station_cells) + 0.5) * station_step
+        angles = self.angle_from_rad + (np.arange(self.angle_cells) + 0.5) * angle_step
+        return np.asarray(stations, dtype=np.float64), np.asarray(angles, dtype=np.float64)
+
     def packed(self) -> FloatArray:
         return np.array(
             [
