@@ -19,6 +19,7 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -240,7 +241,7 @@ def _session(
     )  # fmt: skip
     ticks = round(duration_s / period_s)
     with ProtocolWriter(database, session=info) as writer:
-        controller.add_listener(_recorder(writer))
+        controller.add_listener(recorder(writer))
         pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # the writer thread hands the interpreter back soon
@@ -298,7 +299,7 @@ def _parameters_record(parameters: HostParameters) -> dict[str, Any]:
     return {name: list(value) if isinstance(value, tuple) else value for name, value in parameters.items()}
 
 
-def _recorder(writer: ProtocolWriter) -> Any:
+def recorder(writer: ProtocolWriter) -> Callable[[ControllerEvent], None]:
     """The controller's events into the protocol (input samples into its inputs table)."""
 
     def record(event: ControllerEvent) -> None:

@@ -38,7 +38,7 @@ from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemet
 from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import Pacer
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
-from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S
+from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S, recorder
 from sprayarm.station import jog
 from sprayarm.station.adapter import ControllerLink, UnitView
 from sprayarm.station.scene import model_mesh
@@ -253,14 +253,11 @@ def _forward(
     model to the parent's scene."""
     events = pending[:]
     pending.clear()
+    record = recorder(writer)
     for event in events:
+        record(event)
         if event.kind == "input":
-            writer.input(event.t_s, event.tick, event.detail, event.data["values"])
             continue
-        writer.event(
-            event.t_s, event.kind, who=event.who, detail=event.detail, old_value=event.old_value,
-            new_value=event.new_value, tick=event.tick, **event.data,
-        )  # fmt: skip
         conn.send(("event", event.t_s, event.kind, event.who, event.detail))
         controller = link.controller
         if event.kind == "scan" and event.data.get("completed") and controller.scan_cloud is not None:
