@@ -37,6 +37,7 @@ from sprayarm.resolve import NullSpaceResolver, constrained_seed, settle_on_cons
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.controller import LiveController
 from sprayarm.runtime.figures import RunningFigures
+from sprayarm.runtime.parameters import HostParameters
 from sprayarm.sim.budget import check_budget
 from sprayarm.sim.scenario import Scenario, StreamPath, scenario_to_mapping
 
@@ -123,6 +124,7 @@ def run_scenario(
     chunk_ticks: int = CHUNK_TICKS,
     machine: str = "sim",
     can_log: Any = None,
+    parameters: HostParameters | None = None,
 ) -> RunResult:
     """Run the scenario; see the module docstring. path: follow this path table instead
     of the scenario's trajectory; pump (N,): the path's concrete pump per row (e.g. of an
@@ -132,7 +134,9 @@ def run_scenario(
     chunk_ticks: the most ticks per compiled call (1: tick by tick, as a live session;
     the run is the same). machine: the backend ("sim": the plant in the compiled tick;
     "canopen": the valves and encoders over the virtual CAN bus, one tick per call, as
-    fast as the bus answers), can_log: a file of the bus traffic (canopen)."""
+    fast as the bus answers), can_log: a file of the bus traffic (canopen). parameters:
+    the controller's host parameters (default: the robot's, runtime.parameters; a site
+    file's with sim.params_file); the scenario's method and servo_gain still apply."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     if path is None and live is None:
         check_budget(scenario, robot=robot)
@@ -183,7 +187,8 @@ def run_scenario(
             robot=robot, q0=q0, q3=scenario.q3_start_m, method=scenario.method, period_s=dt,
             seed=scenario.seed, plant_substeps=int(scenario.plant_substeps), servo_gain=scenario.servo_gain,
             settle_s=scenario.settle_s, steps=steps, end_at_path=True, keep_logs=True,
-            constraint_motion=scenario.constraint_motion, machine=backend, **options,
+            constraint_motion=scenario.constraint_motion, machine=backend, parameters=parameters,
+            **options,
         )  # fmt: skip
         return _run(
             controller, scenario, table, live, robot, hydraulics, steps, settle, dt, progress, chunk_ticks

@@ -1,15 +1,18 @@
 """Sweeps that outgrow one process run on Dask: a distributed.LocalCluster on this
 machine (the default cluster, `--workers N`) or an existing cluster (`--scheduler
-ADDRESS`). The comparison's runs are Dask tasks; without either option they run one
-after the other in this process, with the same figures."""
+ADDRESS`). The comparison's runs and the tuning's trials are Dask tasks;
+without either option they run one after the other in this process, with the same
+figures."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, TypeVar
 
 from sprayarm.errors import InputError
+
+T = TypeVar("T")
 
 
 @contextmanager
@@ -49,3 +52,33 @@ def dask_client(*, workers: int = 1, scheduler: str | None = None, processes: bo
     finally:
         client.close()
         cluster.close()
+
+
+def run_tasks(
+    client: Any,
+    function: Callable[..., T],
+    arguments: Sequence[tuple[Any, ...]],
+    done: Callable[[int, T], None] | None = None,
+) -> list[T]:
+    """function(*args) for each tuple of arguments, the results in their order: here one
+    after the other (client None), or as tasks of a Dask client (dask_client), each
+    submitted at once and not cached (pure=False: a task may write, e.g. an Optuna trial).
+    done(index, result) is called as each finishes (in the order they finish on Dask).
+    function must be a module-level function of its arguments alone, so that it gives
+    the same results here and on a worker."""
+    if client is None:
+        results = []
+        for index, args in enumerate(arguments):
+            results.append(function(*args))
+            if done is not None:
+                done(index, results[-1])
+        return results
+    import distributed
+
+    as_completed: Any = distributed.as_completed  # its API is only partly typed
+    futures = [client.submit(function, *args, pure=False) for args in arguments]
+    index_of = {future.key: index for index, future in enumerate(futures)}
+    for future in as_completed(futures):
+        if done is not None:
+            done(index_of[future.key], future.result())
+    return [future.result() for future in futures]
