@@ -122,6 +122,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--can-log", type=Path, help="record the bus traffic (.asc, .blf, .log; canopen)")
     run.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE",
+        help="a site file of host parameters for the run, e.g. tune's params.yaml (docs/parameters.md)",
+    )
+    run.add_argument(
         "--out",
         type=Path,
         required=True,
@@ -208,6 +214,49 @@ def _parser() -> argparse.ArgumentParser:
     compare.add_argument(
         "--scheduler", metavar="ADDRESS", help="run them on an existing Dask cluster, e.g. tcp://host:8786"
     )
+    tune = command(
+        "tune",
+        "tune a method's host parameters (W, k, the gains) with Optuna on training scenarios and report"
+        " them on held-out ones against the defaults (docs/tuning.md)",
+        exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT) + "\n--out must be a new or empty folder.",
+    )
+    tune.add_argument("--method", required=True, help="the method to tune: constrained, nullspace, limits")
+    tune.add_argument("--trials", type=int, required=True, metavar="N", help="the number of trials")
+    tune.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="a new or empty folder for params.yaml, tune.json, report.html and the study's journal",
+    )
+    tune.add_argument(
+        "--scenarios",
+        type=Path,
+        nargs="+",
+        metavar="FILE",
+        help="line, arc or raster scenario files to train on (default: crown-arc, tunnel-translation)",
+    )
+    tune.add_argument(
+        "--held-out",
+        type=Path,
+        nargs="+",
+        metavar="FILE",
+        help="scenario files to report on (default: side-wall-stroke, wall-raster without --scenarios,"
+        " none with it)",
+    )
+    tune.add_argument("--seed", type=int, default=0, metavar="S", help="the sampler's seed (default 0)")
+    tune.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="run the trials as Dask tasks on a LocalCluster of N worker processes (default 1: here)",
+    )
+    tune.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run them on an existing Dask cluster whose workers see DIR at the same path",
+    )
     protocol = command("protocol", "export the protocol of a live controller (SQLite) as files", written)
     protocol.add_argument("db", type=Path, help="the protocol database")
     protocol.add_argument("--export", choices=("csv", "json"), required=True, help="one file per table")
@@ -241,7 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         return _guarded("faults", args.out, lambda: _faults(args.out))
     if args.command == "run":
         return _guarded(
-            "run", args.out, lambda: _run(args.scenario, args.out, args.format, args.machine, args.can_log)
+            "run",
+            args.out,
+            lambda: _run(args.scenario, args.out, args.format, args.machine, args.can_log, args.params),
         )
     if args.command == "layer":
         return _guarded("layer", args.out, lambda: _layer(args))
@@ -260,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     if args.command == "protocol":
         return _guarded("protocol", args.out, lambda: _protocol(args))
+    if args.command == "tune":
+        return _guarded("tune", args.out, lambda: _tune(args))
     return BAD_INPUT  # pragma: no cover
 
 
@@ -309,7 +362,12 @@ def stopped_message(summary: dict[str, Any]) -> str:
 
 
 def _run(
-    scenario_path: Path, out: Path, fmt: str, machine: str = "sim", can_log: Path | None = None
+    scenario_path: Path,
+    out: Path,
+    fmt: str,
+    machine: str = "sim",
+    can_log: Path | None = None,
+    params: Path | None = None,
 ) -> _Outcome:
     """`sprayarm run`: a programmed path, or an area or automatic run (_run_area)."""
     from sprayarm.errors import InputError
@@ -326,12 +384,19 @@ def _run(
         raise InputError("--machine canopen runs programmed and space-mouse scenarios, not area runs (yet)")
     if can_log is not None and machine == "sim":
         raise InputError("--can-log: only a machine on a bus has one (--machine canopen)")
+    parameters = None
+    if params is not None:
+        if area:
+            raise InputError("--params: programmed and space-mouse scenarios take it, not area runs (yet)")
+        from sprayarm.sim.params_file import run_parameters
+
+        scenario, parameters = run_parameters(scenario, params)  # checked before any work
     with output_folder(out) as folder:
         if area:
             return _run_area(scenario, folder, fmt)
         from sprayarm.sim.run import run_scenario
 
-        result = run_scenario(scenario, machine=machine, can_log=can_log)
+        result = run_scenario(scenario, machine=machine, can_log=can_log, parameters=parameters)
         files = write_run(result, folder.staging, fmt=fmt)
     s = result.figures
     if s is None:  # pragma: no cover - run_scenario always figures its run
@@ -548,6 +613,35 @@ def _compare(
         results = compare(folder.staging, speeds=speeds, scenarios=chosen, methods=picked, client=client)
     count = len(results["scenarios"])
     return _Outcome(out=[f"wrote {folder.path / 'comparison.md'} and comparison.json ({count} scenarios)"])
+
+
+def _tune(args: argparse.Namespace) -> _Outcome:
+    """`sprayarm tune`: every option, scenario file and DIR checked before the cluster
+    starts and any trial runs (sim.tune)."""
+    from sprayarm.sim.compare import scenario_files
+    from sprayarm.sim.sweep import dask_client
+    from sprayarm.sim.tune import check_inputs, check_out_dir, tune
+
+    check_inputs(args.method, args.trials, args.seed)
+    training = scenario_files(tuple(args.scenarios)) if args.scenarios else None
+    held_out = scenario_files(tuple(args.held_out)) if args.held_out else None
+    check_out_dir(args.out, create=False)  # created once the cluster is up
+    with dask_client(workers=args.workers, scheduler=args.scheduler) as client:
+        r = tune(
+            args.out, method=args.method, trials=args.trials, training=training, held_out=held_out,
+            seed=args.seed, client=client,
+        )  # fmt: skip
+    line = (
+        f"tuned {r['method']}: {len(r['trials'])} trials, best trial {r['best_trial']}; objective on the"
+        f" training runs {r['training_objective_tuned']:.4g} (defaults {r['training_objective_default']:.4g})"
+    )
+    if r["held_out_objective_tuned"] is not None:
+        line += (
+            f", held out {r['held_out_objective_tuned']:.4g} (defaults {r['held_out_objective_default']:.4g})"
+        )
+    files = [f"  params: {args.out / 'params.yaml'}", f"  tune: {args.out / 'tune.json'}",
+             f"  report: {args.out / 'report.html'}"]  # fmt: skip
+    return _Outcome(out=[line, *files])
 
 
 def _faults(out: Path) -> _Outcome:

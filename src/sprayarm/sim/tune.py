@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import shutil
 import sys
 from collections.abc import Mapping, Sequence
@@ -293,9 +294,10 @@ def _startup(problem: TuneProblem) -> int:
     return max(2, min(10, len(problem.space)))
 
 
-def check_out_dir(out: Path) -> Path:
-    """DIR of `sprayarm tune`, created: new or empty (the study's journal is written into
-    it as the trials run), not a link or a file. Raises InputError before any work."""
+def check_out_dir(out: Path, *, create: bool = True) -> Path:
+    """DIR of `sprayarm tune`: new or empty (the study's journal is written into it as
+    the trials run), not a link or a file, and creatable; created when `create`. Raises
+    InputError before any work (without `create` nothing is written)."""
     out = Path(out)
     if out.is_symlink():
         raise InputError(f"--out {out}: is a symbolic link; give a new or empty folder")
@@ -303,10 +305,17 @@ def check_out_dir(out: Path) -> Path:
         raise InputError(f"--out {out}: is a file; give a new or empty folder")
     if out.is_dir() and any(out.iterdir()):
         raise InputError(f"--out {out}: exists and is not empty; tune writes into a new or empty folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"--out {out}: cannot be created: {err.strerror or err}") from None
+    ancestor = out.absolute()
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK | os.X_OK):
+        problem = "is not a folder" if not ancestor.is_dir() else "is not writable"
+        raise InputError(f"--out {out}: cannot be created: {ancestor} {problem}")
+    if create:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise InputError(f"--out {out}: cannot be created: {err.strerror or err}") from None
     return out
 
 
