@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -103,11 +104,12 @@ def test_run_takes_a_params_file(tmp_path: Path, capsys: pytest.CaptureFixture[s
     """--params with other oil weights changes the run; with the defaults it is the run
     without the option; a bad file is one line, exit 2, and --out is not written."""
 
-    def oil(*options: str) -> float:
+    def summary(*options: str) -> dict[str, Any]:
         out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
         assert main(["run", line, "--out", str(out), *options]) == 0
         capsys.readouterr()
-        return float(json.loads((out / "summary.json").read_text(encoding="utf-8"))["oil_l"])
+        data: dict[str, Any] = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+        return data
 
     other = tmp_path / "other.yaml"
     other.write_text(
@@ -120,9 +122,15 @@ def test_run_takes_a_params_file(tmp_path: Path, capsys: pytest.CaptureFixture[s
         '  servo_gain: "8 1/s"\n',
         encoding="utf-8",
     )
-    default = oil()
-    assert oil("--params", str(other)) != default
-    assert oil("--params", str(same)) == default
+    default = summary()
+    changed = summary("--params", str(other))
+    assert changed["oil_l"] != default["oil_l"]
+    assert changed["params_file"] == str(other) and "params_file" not in default
+    assert changed["host_parameters"]["oil_weights"] == "(37, 78, 10, 39, 25, 25, 12, 9)"
+    assert changed["host_parameters"]["servo_gain"] == "8 1/s"
+    same_run = summary("--params", str(same))
+    assert same_run["oil_l"] == default["oil_l"]
+    assert same_run["tracking_error_max_m"] == default["tracking_error_max_m"]
     bad = tmp_path / "bad.yaml"
     bad.write_text("format: sprayarm-site/1\nparameters:\n  oil_weights: [1, 2]\n", encoding="utf-8")
     out = tmp_path / "bad-run"

@@ -397,6 +397,12 @@ def _run(
         from sprayarm.sim.run import run_scenario
 
         result = run_scenario(scenario, machine=machine, can_log=can_log, parameters=parameters)
+        if params is not None and parameters is not None:
+            from dataclasses import replace
+
+            from sprayarm.sim.params_file import summary_entries
+
+            result = replace(result, summary={**result.summary, **summary_entries(params, parameters)})
         files = write_run(result, folder.staging, fmt=fmt)
     s = result.figures
     if s is None:  # pragma: no cover - run_scenario always figures its run

@@ -6,7 +6,8 @@ sets some host parameters; the others keep the robot's defaults. The controller 
 run takes them all (oil weights W, null-space gains k, task feedback gain, cap margin,
 pump limit, ...). The scenario's own `method` and `servo_gain` apply unless the file
 sets `method` or `servo_gain`: then the file's value replaces the scenario's, so that
-the run, its summary.json and its report say what ran.
+the run, its summary.json and its report say what ran; `summary_entries` adds the file
+and every parameter's value to summary.json.
 """
 
 from __future__ import annotations
@@ -55,3 +56,12 @@ def site_keys(path: str | Path) -> frozenset[str]:
     read (so it is valid: a mapping with a mapping of parameters)."""
     document = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     return frozenset(str(key) for key in document["parameters"])
+
+
+def summary_entries(path: str | Path, parameters: HostParameters) -> dict[str, Any]:
+    """What summary.json of a run with a site file adds: the file and every host
+    parameter of the run by its site-file key, in its edge unit ("1.5 m", "(37, 78, ...)")."""
+    return {
+        "params_file": str(path),
+        "host_parameters": {spec.key: parameters.text(name) for name, spec in parameters.specs.items()},
+    }

@@ -130,7 +130,7 @@ def _summary_table(results: dict[str, Any]) -> str:
     return (
         f"<p>{html.escape(results['objective']['definition'])}; speeds {speeds} m/s; {len(results['trials'])}"
         f" trials, seed {results['seed']}, best trial {results['best_trial']}.</p>"
-        "<table><tr><th>scenarios</th><th></th><th>objective, defaults</th><th>objective, tuned</th></tr>"
+        "<table><tr><th>set</th><th>scenarios</th><th>objective, defaults</th><th>objective, tuned</th></tr>"
         f"{body}</table>{runs}"
     )
 
