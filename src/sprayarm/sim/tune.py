@@ -290,7 +290,7 @@ def run_trial(problem: TuneProblem, index: int) -> TrialRecord:
 
 
 def _startup(problem: TuneProblem) -> int:
-    """Random trials before TPE models the history: one per dimension, at most 10."""
+    """Random trials before TPE models the history: one per dimension, 2 to 10."""
     return max(2, min(10, len(problem.space)))
 
 
