@@ -13,6 +13,7 @@ import pytest
 
 from sprayarm.errors import InputError
 from sprayarm.robot import load_robot
+from sprayarm.runtime.controller import LiveController
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.sim.compare import scenario_files
 from sprayarm.sim.params_file import robot_parameters, run_parameters
@@ -150,6 +151,8 @@ def test_trials_on_dask_score_as_the_same_parameters_here(tmp_path: Path, base: 
     for name in TUNED["nullspace"]:
         assert loaded[name] == tuned[name]
     assert loaded.choice("method") == "nullspace"
+    controller = LiveController(parameters=loaded)  # as sprayarm demo --site takes it
+    assert controller.parameters.vector("oil_weights") == tuned.vector("oil_weights")
     data = json.loads((out / "tune.json").read_text(encoding="utf-8"))
     for key in ("trials", "best_params", "held_out_objective_default", "held_out_objective_tuned",
                 "objective", "split", "seed", "search_space"):  # fmt: skip
