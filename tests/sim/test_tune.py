@@ -232,3 +232,20 @@ def test_a_params_file_sets_the_method_and_servo_gain_of_the_run(tmp_path: Path)
     assert unchanged == scenario
     with pytest.raises(InputError, match=r"bad.yaml: line 3: parameters.servo_gain \(servo_gain_per_s\)"):
         run_parameters(scenario, _site(tmp_path / "bad.yaml", '  servo_gain: "80 1/s"\n'))
+
+
+def test_run_tasks_keeps_the_order_here_and_on_dask() -> None:
+    """sweep.run_tasks: the results in the order of the arguments, done(index, result)
+    once per task, here and on a LocalCluster of 2 workers in this process."""
+    from sprayarm.sim.sweep import dask_client, run_tasks
+
+    arguments = [(value,) for value in (3.0, -1.0, 2.5, 0.0)]
+    for workers in (1, 2):
+        calls: list[tuple[int, float]] = []
+
+        def done(index: int, result: float, calls: list[tuple[int, float]] = calls) -> None:
+            calls.append((index, result))
+
+        with dask_client(workers=workers, processes=False) as client:
+            results = run_tasks(client, abs, arguments, done)
+        assert results == [3.0, 1.0, 2.5, 0.0] and sorted(calls) == list(enumerate(results))

@@ -1,6 +1,6 @@
 """Sweeps that outgrow one process run on Dask: a distributed.LocalCluster on this
 machine (the default cluster, `--workers N`) or an existing cluster (`--scheduler
-ADDRESS`). The comparison's runs and the tuning's trials are Dask tasks;
+ADDRESS`). The comparison's runs and the tuning's trials (`run_tasks`) are Dask tasks;
 without either option they run one after the other in this process, with the same
 figures."""
 
