@@ -44,6 +44,7 @@ from sprayarm.sim.scenario import (
     StreamPath,
     load_scenario,
 )
+from sprayarm.sim.sweep import run_tasks
 from sprayarm.tunnel import t_profile
 
 SUITE = ("crown-arc", "side-wall-stroke", "tunnel-translation", "wall-raster")
@@ -347,22 +348,11 @@ def _method_figures(runs: list[dict[str, Any]], q3_m: float) -> dict[str, Any]:
 def _execute(
     runs: list[tuple[str, Scenario]], robot: Robot, bar: _ProgressBar, client: Any
 ) -> list[dict[str, Any]]:
-    """run_figures of every (label, scenario), in order: here one after the other, or as
-    tasks of a Dask client (the bar steps as they finish)."""
-    if client is None:
-        figures = []
-        for label, scenario in runs:
-            figures.append(run_figures(scenario, robot))
-            bar.step(label)
-        return figures
-    import distributed
-
-    as_completed: Any = distributed.as_completed  # its API is only partly typed
-    futures = [client.submit(run_figures, scenario, pure=False) for _, scenario in runs]
-    labels = {future.key: label for future, (label, _) in zip(futures, runs, strict=True)}
-    for future in as_completed(futures):
-        bar.step(labels[future.key])
-    return [future.result() for future in futures]
+    """run_figures of every (label, scenario), in order: here one after the other (with
+    this robot), or as tasks of a Dask client (each loads its own); the bar steps as they
+    finish."""
+    arguments = [(scenario, robot) if client is None else (scenario,) for _, scenario in runs]
+    return run_tasks(client, run_figures, arguments, lambda index, _: bar.step(runs[index][0]))
 
 
 def _criteria() -> dict[str, Any]:
