@@ -32,7 +32,8 @@ ALLOWED: dict[str, set[str]] = {
         "resolve",
         "hydraulics",
         "tunnel",
-        "plan",  # the programmed mode's path (plan.paths.PathTable)
+        "plan",  # the programmed mode's path (plan.paths.PathTable), the scan program
+        "spray",  # the layer a live session sprays (runtime.spraying)
         "control",
         "machine",
         "io",

@@ -496,6 +496,19 @@ def _headless(args: argparse.Namespace) -> int:
         f" jitter p99 {summary['jitter_p99_s'] * 1e6:.0f} us, max {summary['jitter_max_s'] * 1e6:.0f} us,"
         f" {summary['overruns']} overruns; protocol {summary['protocol']}"
     )
+    for scan in summary["scans"]:
+        if scan.get("completed"):
+            print(
+                f"  measuring run: {scan['scans']} scans, {scan['valid_measurements']} measurements,"
+                f" the wall model covers {100 * scan['coverage']:.0f} % of the area"
+            )
+    spray = summary.get("spray")
+    if spray and spray["sprayed_m3"] > 0.0:
+        litres = {key: 1000.0 * spray[key] for key in ("sprayed_m3", "on_wall_m3", "rebound_m3")}
+        print(
+            f"  sprayed {litres['sprayed_m3']:.1f} L of concrete: {litres['on_wall_m3']:.1f} L on the rock,"
+            f" {litres['rebound_m3']:.1f} L rebound; the thickest cell {spray['max_thickness_mm']:.1f} mm"
+        )
     return DONE
 
 

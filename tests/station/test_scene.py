@@ -89,3 +89,46 @@ def test_the_wall_model_mesh_lies_on_the_model_and_skips_unknown_cells() -> None
     normal = np.cross(b - a, c - a)
     inward = np.column_stack([np.zeros(len(a)), 0.5 - a[:, 1], 3.0 - a[:, 2]])
     assert (np.einsum("ij,ij->i", normal, inward) > 0).all()
+
+
+def test_the_layer_is_coloured_on_the_reports_scale() -> None:
+    from sprayarm.io.thickness_map import BAND_COLOR
+    from sprayarm.station.scene import LAYER_SHOWN_FROM_M, layer_bins
+
+    target = 0.1
+    thickness = np.array([0.0, 0.0004, 0.01, 0.05, 0.08, 0.09, 0.1, 0.114, 0.13, 0.18, 0.25])
+    bins = layer_bins(thickness, target)
+    chosen = np.zeros(len(thickness), dtype=int)
+    for mask, _ in bins:
+        chosen += mask
+    assert (chosen == (thickness >= LAYER_SHOWN_FROM_M)).all()  # each shown cell in one colour
+    colour_of = {int(i): colour for mask, colour in bins for i in np.flatnonzero(mask)}
+    band = tuple(int(v) for v in BAND_COLOR[4:-1].split(","))
+    assert colour_of[6] == colour_of[7] == colour_of[5] == band  # within +-15 % of the target
+    assert colour_of[4] != band and colour_of[8] != band
+    red, blue = colour_of[2], colour_of[10]
+    assert red[0] > red[2] and blue[2] > blue[0]  # thin red, thick blue
+
+
+def test_the_layer_mesh_lies_in_front_of_the_rock() -> None:
+    from sprayarm.station.scene import LAYER_OFFSET_M, layer_mesh
+
+    wall = tunnel_wall()
+    mesh = wall.mesh
+    faces = np.array([10, 500, 2000])
+    vertices, triangles = layer_mesh(mesh, faces)
+    assert vertices.shape == (9, 3) and triangles.tolist() == [[0, 1, 2], [3, 4, 5], [6, 7, 8]]
+    rock = mesh.vertices[mesh.faces[faces]].reshape(-1, 3)
+    pole = np.r_[0.0, wall.pole]
+    # each corner moved LAYER_OFFSET_M, towards the tunnel's axis
+    assert np.allclose(
+        np.sort(np.linalg.norm(vertices - rock[[0, 2, 1, 3, 5, 4, 6, 8, 7]], axis=1)), LAYER_OFFSET_M
+    )
+    radial = np.hypot(*(vertices - pole)[:, 1:].T) - np.hypot(
+        *(rock[[0, 2, 1, 3, 5, 4, 6, 8, 7]] - pole)[:, 1:].T
+    )
+    assert (radial < 0).all()
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    towards_axis = np.column_stack([np.zeros(3), pole[1] - a[:, 1], pole[2] - a[:, 2]])
+    assert (np.einsum("ij,ij->i", normal, towards_axis) > 0).all()

@@ -234,6 +234,27 @@ def test_a_measuring_run_shows_its_points_and_wall_model_and_allows_the_automati
     settle(station, 0.5)
 
 
+def test_spraying_grows_the_layer_in_the_scene(station: Station) -> None:
+    """With the pump on and the nozzle moving, the engine places the concrete on the
+    rock and the layer reaches the scene, coloured for the host's target."""
+    for action in ("reset", "mode_cartesian"):
+        station.press(OPERATOR, action)
+    settle(station, 0.5)
+    before = station.layers
+    for action in ("press_enable", "pump_on"):
+        assert station.press(OPERATOR, action).accepted
+    hold(station, OPERATOR, "+x [W]", 1.5)
+    station.press(OPERATOR, "pump_off")
+    deadline = time.monotonic() + 10.0
+    while station.layers == before and time.monotonic() < deadline:
+        time.sleep(0.05)
+    layer = station.layer
+    assert station.layers > before and layer is not None
+    assert len(layer.faces) > 10 and (layer.thickness_m > 0).all() and layer.target_m == pytest.approx(0.1)
+    station.press(OPERATOR, "release_enable")
+    settle(station, 0.3)
+
+
 def test_the_protocol_database_holds_the_requests(station: Station) -> None:
     time.sleep(0.5)  # events are committed within 50 ms of their arrival
     db = sqlite3.connect(station.database)

@@ -81,6 +81,7 @@ if TYPE_CHECKING:
     from concurrent.futures import Future
 
     from sprayarm.runtime.measuring import MeasuringPlan, ScannerThread, Site
+    from sprayarm.runtime.spraying import LiveSpray
     from sprayarm.tunnel.measuring import ScanCloud
     from sprayarm.tunnel.scanner import Scan
     from sprayarm.tunnel.wall_model import WallModel
@@ -439,6 +440,14 @@ class LiveController:
         self._approach: loop.PathReference | None = None
         self.wall_model: WallModel | None = None  # of the last measuring run
         self.scan_cloud: ScanCloud | None = None  # its readings
+        self.spray: LiveSpray | None = None  # the layer sprayed on the site's rock (runtime.spraying)
+        if site is not None:
+            from sprayarm.runtime.spraying import LiveSpray
+
+            mesh = site.wall.mesh
+            self.spray = LiveSpray(self.robot, mesh.vertices, mesh.faces)
+        self._concrete_m3s = self.parameters.number("concrete_flow_m3s")
+        self._spray_x = np.zeros(5)  # the nozzle's pose of the last tick with concrete flowing
         self._take_unit_events(self.output)
 
     # -- settings ---------------------------------------------------------------------
@@ -627,6 +636,7 @@ class LiveController:
             raise
         self._cartesian = self._cartesian_params()._replace(frame=self._cartesian.frame)
         self._manual = self._manual_params()
+        self._concrete_m3s = parameters.number("concrete_flow_m3s")
         timeout = parameters.number("input_timeout_s")
         for buffer in (self._axes, self._levers):
             buffer.stream = buffer.stream._replace(timeout_s=timeout)
@@ -908,6 +918,8 @@ class LiveController:
         if external and last > k:
             self.machine.write(logs.valve_command[self.logs.row(k)])
         row = self.logs.row(last)
+        if self.spray is not None:
+            self._spray_ticks(self.spray, k, last, logs)
         self._after(k, last, row, logs)
         if self._measuring is not None and self._measuring.plan is not None:
             self._measuring_after(self._measuring, self._measuring.plan, last, row, logs)
@@ -917,6 +929,21 @@ class LiveController:
         self.k = last
         self._unit_at = None
         return advanced
+
+    def _spray_ticks(self, spray: LiveSpray, k: int, last: int, logs: loop.Logs) -> None:
+        """The concrete of ticks k .. last - 1 onto the site's rock (runtime.spraying)."""
+        from sprayarm.runtime.spraying import SPRAY_EVERY
+
+        volume = self._concrete_m3s * self.dt
+        for tick in range(k, last):
+            row = self.logs.row(tick)
+            if logs.pump_on[row] > 0.5:
+                spray.flow(volume)
+                self._spray_x[:] = logs.x[row]
+                if (tick + 1) % SPRAY_EVERY == 0:
+                    spray.place(self._spray_x, tick * self.dt)
+            else:
+                spray.place(self._spray_x, tick * self.dt)  # the rest of a block (nothing when none)
 
     def _read_machine(self) -> bool:
         """The machine's encoders into the tick, its faults to the unit; True when a joint

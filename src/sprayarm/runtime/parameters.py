@@ -343,6 +343,11 @@ _TABLE = (
           " meets the wall", role="operator"),
     _spec("scan_width_rad", "scan_width", "rad", "deg", (1.0, 180.0), 40.0,
           "width over the profile of the area a measuring run scans", role="operator"),
+    _spec("concrete_flow_m3s", "concrete_flow", "m^3/s", "m3/h", (1.0, 30.0), 10.0,
+          "concrete the pump delivers to the nozzle while it runs (a live session's spraying)",
+          role="operator"),
+    _spec("layer_target_m", "layer_target", "m", "mm", (10.0, 500.0), 100.0,
+          "the layer to spray: the station's thickness colours and the training scores", role="operator"),
     _choice("method", ("nullspace", "constrained", "limits"), "nullspace",
             "redundancy resolution: null space (paper 3.2), static constraints (paper 3.1) or"
             " limits (a QP per tick within the joint and pump limits, least oil)",

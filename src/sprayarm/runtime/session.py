@@ -292,6 +292,7 @@ def _run_keys(controller: LiveController) -> dict[str, Any]:
         "unit_final": controller.unit_final(),
         "events": len(controller.events),
         "scans": [e.data for e in controller.events if e.kind == "scan"],
+        "spray": controller.spray.figures() if controller.spray is not None else None,
     }
 
 

@@ -9,6 +9,8 @@ lock a tick waits for.
     frame     <-- shared: seqlock, the newest tick's telemetry and control unit
     events    <-- pipe: ("event", t, kind, who, detail); the child writes the protocol
     scans     <-- pipe: ("scan", points (M, 3), model vertices (V, 3), faces (F, 3))
+    layer     <-- pipe: ("layer", sprayed wall triangles (S,), their thickness (S,) [m],
+                  the target [m]), every LAYER_EVERY ticks while it grows
 
 Every event of the controller (buttons, mode changes, parameter changes, faults, scans,
 spray passes) and every input sample go to the protocol through a listener of the
@@ -47,6 +49,8 @@ FloatArray = NDArray[np.float64]
 TELEMETRY_EVERY = 10  # telemetry rows to the protocol: one every this many ticks
 SAMPLE_EVERY = 10  # while a jog button is held, a fresh sample every this many ticks
 SCAN_POINTS_EVERY = 2  # every this many measured points of a scan go to the scene
+LAYER_EVERY = 500  # the sprayed layer to the scene at most every this many ticks
+MODEL_INWARD_M = 0.02  # the wall model is drawn this far in front of the rock it fits [m]
 M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
 STATES = tuple(state.value for state in UnitState)
@@ -189,6 +193,7 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
     page_axes = np.zeros(6)  # the deflection of the page's held buttons
     seen_seq = 0.0
     fault: str | None = None
+    layer_blocks = 0  # the sprayed blocks of the layer last sent
     with pacer:
         while True:
             tick = pacer.wait()
@@ -225,6 +230,14 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
                 conn.send(("fault", fault))
             if k % TELEMETRY_EVERY == 0:
                 writer.telemetry(_row(telemetry, tick.lateness_s))
+            spray = link.controller.spray
+            if k % LAYER_EVERY == 0 and spray is not None and spray.blocks != layer_blocks:
+                layer_blocks = spray.blocks
+                sprayed = np.flatnonzero(spray.thickness_m > 0.0)
+                target = link.parameters.number("layer_target_m")
+                conn.send(
+                    ("layer", sprayed.astype(np.int32), spray.thickness_m[sprayed].astype(np.float32), target)
+                )
             layout.write(shared, k + 1, telemetry, unit, tick.lateness_s, last_sent)
 
 
@@ -263,7 +276,8 @@ def _forward(
         if event.kind == "scan" and event.data.get("completed") and controller.scan_cloud is not None:
             points = controller.scan_cloud.valid_points()[::SCAN_POINTS_EVERY].astype(np.float32)
             model = controller.wall_model
-            vertices, faces = model_mesh(model) if model is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
+            empty = (np.zeros((0, 3)), np.zeros((0, 3)))
+            vertices, faces = model_mesh(model, inward_m=MODEL_INWARD_M) if model is not None else empty
             conn.send(("scan", points, vertices.astype(np.float32), faces.astype(np.uint32)))
 
 

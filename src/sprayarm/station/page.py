@@ -89,6 +89,7 @@ class Page:
         self._last_status = self._last_plot = 0.0
         self._table_count = -1
         self._scans_shown = 0  # the measuring runs the scene shows (Station.scans)
+        self._layers_shown = 0  # the layer the scene shows (Station.layers)
         self._drawn: Frame | None = None  # the frame the scene shows
         self._training_text = ""
         self._ring: np.ndarray | None = None  # the plots' history: t, flow, error, limiting, q (n)
@@ -357,6 +358,11 @@ class Page:
         if now - self._last_plot >= 1.0 / PLOT_HZ:
             self._last_plot = now
             self._plot()
+        layer = self.station.layer
+        if layer is not None and self.station.layers != self._layers_shown:
+            self._layers_shown = self.station.layers
+            with self.server.atomic():
+                self.view.show_layer(layer.faces, layer.thickness_m, layer.target_m)
         scan = self.station.scan
         if scan is not None and self.station.scans != self._scans_shown:
             self._scans_shown = self.station.scans

@@ -9,6 +9,7 @@ Its tip agrees with Robot.forward (tests/station/test_scene.py).
 
 from __future__ import annotations
 
+import itertools
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import DescriptionError
+from sprayarm.io.thickness_map import BAND_COLOR, thickness_color_scale
 from sprayarm.robot import Robot
 from sprayarm.robot.urdf import read_urdf_joints, rpy_matrix
 from sprayarm.runtime.measuring import TUNNEL_DIAMETER_M, check_wall
@@ -149,11 +151,11 @@ def tunnel_wall() -> RockWall:
     return check_wall()
 
 
-def model_mesh(model: WallModel) -> tuple[FloatArray, NDArray[np.int64]]:
+def model_mesh(model: WallModel, *, inward_m: float = 0.0) -> tuple[FloatArray, NDArray[np.int64]]:
     """The wall model as a triangle mesh: a vertex at the centre of every cell with data
-    (station, and the cell's radius at its angle about the axis), two triangles for every
-    square of four such neighbours; (vertices (V, 3) [m] in frame O, faces (F, 3), their
-    normals towards the axis)."""
+    (station, and the cell's radius less inward_m at its angle about the axis), two
+    triangles for every square of four such neighbours; (vertices (V, 3) [m] in frame O,
+    faces (F, 3), their normals towards the axis)."""
     grid = model.grid
     stations, angles = grid.cell_centres()
     radius = np.asarray(model.radius_m, dtype=np.float64)
@@ -161,7 +163,7 @@ def model_mesh(model: WallModel) -> tuple[FloatArray, NDArray[np.int64]]:
     index = np.full(radius.shape, -1, dtype=np.int64)
     index[known] = np.arange(int(known.sum()))
     s, a = np.meshgrid(stations, angles, indexing="ij")
-    r = radius[known]
+    r = radius[known] - inward_m
     vertices = np.column_stack(
         [s[known], grid.centre_y_m + r * np.sin(a[known]), grid.centre_z_m + r * np.cos(a[known])]
     )
@@ -170,6 +172,61 @@ def model_mesh(model: WallModel) -> tuple[FloatArray, NDArray[np.int64]]:
     i00, i10, i11, i01 = (c[whole] for c in corners)
     faces = np.vstack([np.column_stack([i00, i11, i10]), np.column_stack([i00, i01, i11])])
     return vertices, faces
+
+
+#: A sprayed triangle is drawn from this layer on [m], this far in front of the rock [m].
+LAYER_SHOWN_FROM_M = 0.5e-3
+LAYER_OFFSET_M = 0.03
+
+
+Bins = list[tuple[NDArray[np.bool_], tuple[int, int, int]]]
+
+
+def layer_bins(thickness_m: Any, target_m: float, tolerance: float = 0.15) -> Bins:
+    """The sprayed cells by colour, on the one thickness scale of the reports
+    (io.thickness_map.thickness_color_scale): three shades of red below the band
+    (1 - tolerance) target, the band's light colour, two shades of blue above it up to
+    twice the target, the darkest blue beyond; (mask over the cells, rgb) for each
+    colour with cells, cells under LAYER_SHOWN_FROM_M in none."""
+    thickness = np.asarray(thickness_m, dtype=np.float64)
+    scale = thickness_color_scale(target_m, tolerance=tolerance)
+    stops = [(position, _rgb(colour)) for position, colour in scale.colorscale]
+    low, high, top = (1.0 - tolerance) * target_m, (1.0 + tolerance) * target_m, 2.0 * target_m
+    edges = (LAYER_SHOWN_FROM_M, low / 3.0, 2.0 * low / 3.0, low, high, (high + top) / 2.0, top)
+    bins = []
+    for first, last in zip(edges, (*edges[1:], math.inf), strict=True):
+        mask = (thickness >= first) & (thickness < last)
+        if mask.any():
+            middle = min(0.5 * (first + last), top)
+            colour = _rgb(BAND_COLOR) if first == low else _at(stops, middle / top)
+            bins.append((mask, colour))
+    return bins
+
+
+def _rgb(text: str) -> tuple[int, int, int]:
+    red, green, blue = (int(v) for v in text.removeprefix("rgb(").removesuffix(")").split(","))
+    return red, green, blue
+
+
+def _at(stops: list[tuple[float, tuple[int, int, int]]], position: float) -> tuple[int, int, int]:
+    """The colour of a plotly colour scale at position in [0, 1] (linear between stops)."""
+    for (p0, c0), (p1, c1) in itertools.pairwise(stops):
+        if p0 <= position <= p1 and p1 > p0:
+            w = (position - p0) / (p1 - p0)
+            return tuple(round(a + w * (b - a)) for a, b in zip(c0, c1, strict=True))  # type: ignore[return-value]
+    return stops[-1][1] if position > stops[-1][0] else stops[0][1]
+
+
+def layer_mesh(mesh: WallMesh, faces: Any) -> tuple[FloatArray, NDArray[np.int64]]:
+    """The triangles `faces` (indices into the mesh's faces) of a wall mesh wound into the
+    rock, each with vertices of its own moved LAYER_OFFSET_M into the tunnel and wound to
+    face it: (vertices (3 F, 3), faces (F, 3))."""
+    chosen = mesh.faces[np.asarray(faces, dtype=np.int64)]
+    a, b, c = (mesh.vertices[chosen[:, k]] for k in range(3))
+    normal = np.cross(b - a, c - a)
+    inward = -normal / np.linalg.norm(normal, axis=1, keepdims=True)
+    corners = np.stack([a, c, b], axis=1) + LAYER_OFFSET_M * inward[:, None, :]
+    return corners.reshape(-1, 3), np.arange(3 * len(chosen), dtype=np.int64).reshape(-1, 3)
 
 
 def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:

@@ -52,6 +52,15 @@ class Scanned(NamedTuple):
     faces: NDArray[np.uint32]
 
 
+class Sprayed(NamedTuple):
+    """The layer sprayed so far as the scene shows it: the wall mesh's triangles that
+    have concrete (S,), their thickness (S,) [m], and the target [m]."""
+
+    faces: NDArray[np.int32]
+    thickness_m: NDArray[np.float32]
+    target_m: float
+
+
 class Frame(NamedTuple):
     """The newest state for the page: tick number, telemetry, the control unit, how late
     the tick started [s] and the jog deflection last submitted (6,)."""
@@ -131,6 +140,8 @@ class Station:
         self._fault: str | None = None
         self.scan: Scanned | None = None  # the newest measuring run's, for the scene
         self.scans = 0  # measuring runs finished in this session
+        self.layer: Sprayed | None = None  # the newest layer the engine sent
+        self.layers = 0
         self._lock = threading.Lock()  # access rules, jog state, protocol lines
         self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
         self._jog_holder: int | None = None
@@ -427,6 +438,9 @@ class Station:
         elif kind == "scan":  # a measuring run's points and wall model, for the scene
             self.scan = Scanned(message[1], message[2], message[3])
             self.scans += 1
+        elif kind == "layer":  # the sprayed layer so far, for the scene
+            self.layer = Sprayed(message[1], message[2], float(message[3]))
+            self.layers += 1
         elif kind == "reply":
             _, ident, accepted, reason, parameters = message
             if parameters is not None and self.link is not None:

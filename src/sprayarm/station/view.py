@@ -10,7 +10,15 @@ import numpy as np
 import viser
 
 from sprayarm.robot import Robot
-from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wall_colours, wxyz
+from sprayarm.station.scene import (
+    ArmModel,
+    jet_segment,
+    layer_bins,
+    layer_mesh,
+    tunnel_wall,
+    wall_colours,
+    wxyz,
+)
 
 #: The carrier under the arm's base: (name, colour, size (3,) [m], centre (3,) [m]).
 _VEHICLE = (
@@ -32,6 +40,7 @@ class TunnelView:
         self.server = server
         self.arm: ArmModel | None = None
         self._link_frames: dict[str, Any] = {}
+        self._layer: dict[str, Any] = {}  # the layer's meshes by colour
         scene = server.scene
         scene.set_up_direction("+z")
         scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost a second pass
@@ -108,6 +117,24 @@ class TunnelView:
                 color=WALL_MODEL_COLOUR, opacity=0.55, side="double", flat_shading=False, cast_shadow=False,
                 receive_shadow=False,
             )  # fmt: skip
+
+    def show_layer(self, faces: Any, thickness_m: Any, target_m: float) -> None:
+        """The sprayed layer: the wall's triangles `faces` (S,) with their thickness (S,)
+        [m], coloured on the reports' scale for the target [m] (scene.layer_bins), just in
+        front of the rock."""
+        faces = np.asarray(faces, dtype=np.int64)
+        bins = layer_bins(thickness_m, target_m)
+        shown = set()
+        for mask, colour in bins:
+            vertices, triangles = layer_mesh(self.wall.mesh, faces[mask])
+            name = "/layer/{:02x}{:02x}{:02x}".format(*colour)
+            self._layer[name] = self.server.scene.add_mesh_simple(
+                name, vertices.astype(np.float32), triangles.astype(np.uint32), color=colour, side="front",
+                flat_shading=True, cast_shadow=False, receive_shadow=False,
+            )  # fmt: skip
+            shown.add(name)
+        for name in [name for name in self._layer if name not in shown]:
+            self._layer.pop(name).remove()
 
     def show_target(self, target_m: Any) -> None:
         """A training target (3,) [m], or None to hide it."""
