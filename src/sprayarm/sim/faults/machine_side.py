@@ -1,5 +1,5 @@
-"""The fault campaign of the machine backends: the cases of docs/machine.md that the
-machine side detects, run over the real code path (the backend, the bus, the simulated
+"""The machine side of the fault campaign: the cases of docs/machine.md that the machine
+backends detect, run over the real code path (the backend, the bus, the simulated
 nodes and plant), each judged by what the plant did.
 
 Each case starts a machine at rest, moves every joint (valve commands of 0.5, as a
@@ -15,15 +15,13 @@ controller would), injects the fault, keeps commanding the motion and records:
 
 Encoder plausibility (frozen, jumps) is judged by `EncoderCheck` on the readings, on
 both backends; on a fault the run commands zero (a controlled stop). The other cases are
-the `canopen` backend's own detection. `run_campaign(out)` writes faults.json and faults.md.
+the `canopen` backend's own detection.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +30,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import HydraulicParams, load_hydraulics
+from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen.backend import CanopenMachine
 from sprayarm.machine.canopen.nodes import NodeFaults, encoder_node_ids, valve_node_ids
 from sprayarm.machine.simulated import SimulatedMachine
-from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.protocol import ProtocolReader, ProtocolWriter, SessionInfo
+from sprayarm.sim.faults.records import CaseFunction, Context, FaultRecord
 
 FloatArray = NDArray[np.float64]
 DT = 0.002  # [s]
@@ -48,21 +46,6 @@ HOLD_TICKS = 100  # of commanded motion that must move nothing
 STILL = 1e-3  # [rad/s, m/s] a joint standing still
 CENTRED = 0.01  # a centred spool
 TIMEOUT_TICKS = 500  # a fault not detected within these ticks is a failed case
-
-
-@dataclass(frozen=True)
-class FaultRecord:
-    """One case of the campaign (faults.json)."""
-
-    case: int  # number in the list of safety cases
-    name: str
-    backend: str
-    detected_after_ticks: int | None  # None: not detected
-    safe_state: bool
-    needs_operator: bool
-    in_protocol: bool
-    passed: bool
-    detail: str  # the fault as recorded, or why the case failed
 
 
 class EncoderCheck:
@@ -200,27 +183,18 @@ class _CorruptReads:
         self.machine.shutdown()
 
 
-CaseFunction = Callable[["_Context"], FaultRecord]
+def _run(ctx: Context, machine: Any, label: str) -> _Run:
+    names = tuple(ctx.hydraulics.joint_names)
+    units = tuple("m" if p else "rad" for p in ctx.hydraulics.prismatic)
+    check = EncoderCheck(ctx.hydraulics, ctx.robot.velocity_limits, dt=DT)
+    return _Run(machine, _truth_of(machine), check, ctx.work / f"{label}.db", names, units)
 
 
-@dataclass(frozen=True)
-class _Context:
-    robot: Robot
-    hydraulics: HydraulicParams
-    q0: FloatArray
-    work: Path
-
-    def run(self, machine: Any, label: str) -> _Run:
-        names = tuple(self.hydraulics.joint_names)
-        units = tuple("m" if p else "rad" for p in self.hydraulics.prismatic)
-        check = EncoderCheck(self.hydraulics, self.robot.velocity_limits, dt=DT)
-        return _Run(machine, _truth_of(machine), check, self.work / f"{label}.db", names, units)
-
-    def canopen(self, **options: Any) -> CanopenMachine:
-        settings: dict[str, Any] = {
-            "dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0, "sdo_timeout_s": 1.0,
-        }  # fmt: skip
-        return CanopenMachine(self.hydraulics, self.q0, **{**settings, **options})
+def _canopen(ctx: Context, **options: Any) -> CanopenMachine:
+    settings: dict[str, Any] = {
+        "dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0, "sdo_timeout_s": 1.0,
+    }  # fmt: skip
+    return CanopenMachine(ctx.hydraulics, ctx.q0, **{**settings, **options})
 
 
 def _record(
@@ -243,18 +217,18 @@ def _record(
 
 
 def _encoder_case(case: int, name: str, backend: str, jump: bool) -> CaseFunction:
-    def run_case(ctx: _Context) -> FaultRecord:
+    def run_case(ctx: Context) -> FaultRecord:
         joint = 2  # telescope_1
         if backend == "sim":
             corrupt = _CorruptReads(
                 SimulatedMachine(ctx.hydraulics, ctx.q0, dt=DT), joint, 0.05 if jump else None
             )
-            run = ctx.run(corrupt, f"case{case}-{backend}-{name}")
+            run = _run(ctx, corrupt, f"case{case}-{backend}-{name}")
             run.step(RUN_IN_TICKS)
             corrupt.on = True
         else:
-            machine = ctx.canopen()
-            run = ctx.run(machine, f"case{case}-{backend}-{name}")
+            machine = _canopen(ctx)
+            run = _run(ctx, machine, f"case{case}-{backend}-{name}")
             run.step(RUN_IN_TICKS)
             assert_nodes(machine)
             if jump:
@@ -272,10 +246,10 @@ def assert_nodes(machine: CanopenMachine) -> None:
         raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
 
 
-def _heartbeat_lost(ctx: _Context) -> FaultRecord:
-    machine = ctx.canopen(heartbeat_s=0.02, heartbeat_timeout_s=0.06)
+def _heartbeat_lost(ctx: Context) -> FaultRecord:
+    machine = _canopen(ctx, heartbeat_s=0.02, heartbeat_timeout_s=0.06)
     assert_nodes(machine)
-    run = ctx.run(machine, "case10-heartbeat-lost")
+    run = _run(ctx, machine, "case10-heartbeat-lost")
     run.step(RUN_IN_TICKS)
     machine.nodes_sim.stop_heartbeat(encoder_node_ids(machine.n)[1])  # type: ignore[union-attr]
     return _record(10, "heartbeat lost", "canopen", run, _until_fault_paced(run))
@@ -290,19 +264,19 @@ def _until_fault_paced(run: _Run, pause_s: float = 0.002) -> int | None:
     return run.k - start if run.fault is not None else None
 
 
-def _rpdo_deadline(ctx: _Context) -> FaultRecord:
-    machine = ctx.canopen(rpdo_deadline_s=0.03)
+def _rpdo_deadline(ctx: Context) -> FaultRecord:
+    machine = _canopen(ctx, rpdo_deadline_s=0.03)
     assert_nodes(machine)
-    run = ctx.run(machine, "case11-rpdo-deadline")
+    run = _run(ctx, machine, "case11-rpdo-deadline")
     run.step(RUN_IN_TICKS)
     machine.nodes_sim.drop_rpdos(3)  # type: ignore[union-attr]
     return _record(11, "controller stops sending to a valve", "canopen", run, _until_fault_paced(run))
 
 
-def _valve_emcy(ctx: _Context) -> FaultRecord:
-    machine = ctx.canopen()
+def _valve_emcy(ctx: Context) -> FaultRecord:
+    machine = _canopen(ctx)
     assert_nodes(machine)
-    run = ctx.run(machine, "case12-valve-fault")
+    run = _run(ctx, machine, "case12-valve-fault")
     run.step(RUN_IN_TICKS)
     machine.nodes_sim.valve_fault(4)  # type: ignore[union-attr]
     nodes = machine.nodes_sim
@@ -314,10 +288,10 @@ def _valve_emcy(ctx: _Context) -> FaultRecord:
     return _record(12, "valve reports a fault", "canopen", run, run.until_fault(), undo)
 
 
-def _bus_off(ctx: _Context) -> FaultRecord:
-    machine = ctx.canopen(rpdo_deadline_s=0.03)
+def _bus_off(ctx: Context) -> FaultRecord:
+    machine = _canopen(ctx, rpdo_deadline_s=0.03)
     assert_nodes(machine)
-    run = ctx.run(machine, "case9-bus-off")
+    run = _run(ctx, machine, "case9-bus-off")
     run.step(RUN_IN_TICKS)
     bus = machine.network.bus
     bus.fail_sends = True  # type: ignore[union-attr]
@@ -331,11 +305,11 @@ def _bus_off(ctx: _Context) -> FaultRecord:
 
 
 def _refused_at_start(case: int, name: str, faults: NodeFaults, expect: str) -> CaseFunction:
-    def run_case(ctx: _Context) -> FaultRecord:
+    def run_case(ctx: Context) -> FaultRecord:
         channel = f"campaign-{case}-{name.replace(' ', '-')}"
         listen = can.Bus(interface="virtual", channel=channel)
         try:
-            ctx.canopen(channel=channel, node_faults=faults, sdo_timeout_s=0.5, startup_timeout_s=0.5)
+            _canopen(ctx, channel=channel, node_faults=faults, sdo_timeout_s=0.5, startup_timeout_s=0.5)
         except InputError as err:
             detail = str(err)
         else:
@@ -381,47 +355,3 @@ def cases(n: int) -> list[tuple[int, str, str, CaseFunction]]:
         (11, "controller stops sending to a valve", "canopen", _rpdo_deadline),
         (12, "valve reports a fault", "canopen", _valve_emcy),
     ]  # fmt: skip
-
-
-def run_campaign(out: str | Path, *, robot: Robot | None = None) -> list[FaultRecord]:
-    """Run every case; write faults.json (the records) and faults.md (a table) into `out`."""
-    out_dir = Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    arm = robot if robot is not None else load_robot()
-    hydraulics = load_hydraulics(arm)
-    q0 = 0.5 * (np.asarray(hydraulics.lower) + np.asarray(hydraulics.upper))
-    work = out_dir / "protocols"
-    work.mkdir(exist_ok=True)
-    context = _Context(arm, hydraulics, q0, work)
-    records = [function(context) for _, _, _, function in cases(hydraulics.n_joints)]
-    (out_dir / "faults.json").write_text(json.dumps([asdict(r) for r in records], indent=2) + "\n")
-    header = (
-        "case",
-        "name",
-        "backend",
-        "detected after ticks",
-        "safe state",
-        "needs operator",
-        "in protocol",
-    )
-    lines = ["| " + " | ".join((*header, "passed")) + " |", "|---" * (len(header) + 1) + "|"]
-    for r in records:
-        ticks = "-" if r.detected_after_ticks is None else str(r.detected_after_ticks)
-        flags = (r.safe_state, r.needs_operator, r.in_protocol, r.passed)
-        lines.append(
-            f"| {r.case} | {r.name} | {r.backend} | {ticks} | " + " | ".join(map(_yes, flags)) + " |"
-        )
-    (out_dir / "faults.md").write_text("# Fault campaign (machine side)\n\n" + "\n".join(lines) + "\n")
-    return records
-
-
-def _yes(value: bool) -> str:
-    return "yes" if value else "no"
-
-
-if __name__ == "__main__":
-    import sys
-
-    results = run_campaign(sys.argv[1] if len(sys.argv) > 1 else "faults")
-    print("\n".join(f"{r.case:>2} {r.name:<38} {r.backend:<8} {r.passed}  {r.detail}" for r in results))
-    raise SystemExit(0 if all(r.passed for r in results) else 1)

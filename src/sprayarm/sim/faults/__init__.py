@@ -1,0 +1,22 @@
+"""The fault campaign: the fault-injection cases of safety.md run over the real code path,
+each judged by what the arm, the valves and the pump did and by what was recorded.
+
+- machine_side: the machine backends (`sim`, `canopen` over the virtual bus): encoder
+  plausibility, bus-off, heartbeats, the valves' own deadline and faults (cases 5-7, 9-12);
+- controller_side: the live controller (runtime.controller) with the simulated machine or
+  a machine backend, recorded in a protocol as a live session records it: the input
+  device unplugged, the sender's clock, silence, NaN and inf, a joint outside its range,
+  the pump, a stuck joint, the singularity, a hardware fault and its reset, a mode
+  change while moving, a stalled loop, the e-stop in automatic spraying (1-4, 8, 13-18, 24);
+- scan_side: the scanner, the measuring process and the wall model (19-21);
+- protocol_side: the host's parameter changes and the protocol through a power loss (22, 23).
+
+`run_campaign(out)` (`sprayarm faults --out DIR`) writes faults.json (one FaultRecord a
+record) and faults.md (the table, the details).
+"""
+
+from sprayarm.sim.faults.campaign import cases, run_campaign, table
+from sprayarm.sim.faults.machine_side import DT, MOVE, EncoderCheck
+from sprayarm.sim.faults.records import Context, FaultRecord
+
+__all__ = ["DT", "MOVE", "Context", "EncoderCheck", "FaultRecord", "cases", "run_campaign", "table"]

@@ -1,0 +1,428 @@
+"""The controller's cases of the fault campaign: the live controller (runtime.controller)
+with the simulated plant in its compiled tick, or with a machine backend stepped one tick
+per call (`machine=`), recorded in a protocol (faults.live.Session).
+
+Each case brings the arm into motion the way an operator does (mode, enable, a neutral
+sample first, then a deflection), injects the fault, and judges:
+- detected_after_ticks: ticks from the injection to the controller's first sign of it;
+- safe_state: the safe state of the case (the nozzle held, the valves closed, the pump
+  off) some ticks later;
+- needs_operator: the cause removed (the input back, still deflected), nothing moves
+  until the operator's action (a neutral sample, a new press of the enable, a reset),
+  and then it does (the action is what was missing, not a dead controller);
+- in_protocol: the fault's event is in the protocol, read back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from sprayarm.control.mode_kernels import COUNT_REJECTED, automatic_params
+from sprayarm.machine.simulated import SimulatedMachine
+from sprayarm.sim.faults.live import DEFLECTED, NEUTRAL, UNMOVED_M, Session
+from sprayarm.sim.faults.records import CaseFunction, Context, FaultRecord, judged
+from sprayarm.tunnel.wall_model import WallGrid, fit_wall
+
+#: Ticks of a neutral sample before the first deflection (the watchdog arms on it).
+ARM_TICKS = 100
+#: Ticks of motion before the injection.
+MOVE_TICKS = 800
+#: Ticks after the detection until the safe state must hold (the input timeout of 0.1 s
+#: and the modes' ramp at 0.6 m/s^2 from at most 0.3 m/s: 0.5 s).
+SETTLE_TICKS = 800
+#: Ticks of the cause removed that must move nothing without the operator.
+HOLD_TICKS = 500
+#: A nozzle that moved less than this after the operator's action did not resume [m].
+RESUMED_M = 0.01
+
+
+def _session(ctx: Context, label: str, **options: Any) -> Session:
+    return Session(ctx.work / f"{label}.db", seed=1, **options)
+
+
+def _start_cartesian(session: Session) -> None:
+    session.request("mode_cartesian", "press_enable")
+    session.step(ARM_TICKS, axes=NEUTRAL)
+
+
+def _resumes(session: Session, **sample: Any) -> bool:
+    """A neutral sample, then the deflection again: the nozzle moves."""
+    session.step(60, axes=NEUTRAL) if "axes" in sample else session.step(60, levers=np.zeros(session.controller.n))
+    before = len(session.x)
+    session.step(400, **sample)
+    return session.moved(before) > RESUMED_M
+
+
+# -- cases 3 and 4: the command stream ---------------------------------------------------------
+
+
+def _silence(ctx: Context) -> FaultRecord:
+    """Case 3: the last command deflected, then no command for 5 s."""
+    session = _session(ctx, "case3-silence")
+    _start_cartesian(session)
+    session.step(MOVE_TICKS, axes=DEFLECTED)
+    moving = session.speed(len(session.x) - 50)
+    start = session.k
+    session.step(5000)  # silence
+    lost = session.first_event(("input_lost",), start)
+    detected = None if lost is None else lost.tick - start
+    settled = start + (detected or 0) + SETTLE_TICKS
+    safe = moving > 0.1 and session.still(settled)
+    repeated = int(session.controller.input_counts()["stale_ticks"])
+    back = len(session.x)
+    session.step(HOLD_TICKS, axes=DEFLECTED)  # the stream resumes, still deflected
+    held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
+    kinds = session.close()
+    detail = (f"input_lost after {detected} ticks (timeout 0.1 s); moving at {moving:.2f} m/s, held after"
+              f" the ramp through 5 s of silence ({repeated} ticks without a fresh command)")  # fmt: skip
+    return judged(3, "last command non-zero, then silence", "sim", detected, safe, held, "input_lost" in kinds, detail)
+
+
+#: The poisoned values of case 4, one field after another.
+POISON = (math.nan, math.inf, -math.inf)
+
+
+def _poisoned(ctx: Context) -> FaultRecord:
+    """Case 4: every sample has NaN, +inf or -inf in one field (each field and value in
+    turn) with the other fields deflected: each is rejected whole."""
+    session = _session(ctx, "case4-nan-inf")
+    _start_cartesian(session)
+    session.step(MOVE_TICKS, axes=DEFLECTED)
+    start = session.k
+    rejected_before = int(session.controller.live.state.counts[COUNT_REJECTED])
+    detected = None
+    for index in range(1000 // 20):
+        sample = np.array(DEFLECTED)
+        sample[index % 6] = POISON[(index // 6) % 3]
+        session.step(20, axes=sample, every=20)
+        if detected is None and session.controller.live.state.counts[COUNT_REJECTED] > rejected_before:
+            detected = session.k - start - 19  # rejected at the tick after its arrival
+    finite = bool(np.isfinite(np.array(session.valves[start - ARM_TICKS :])).all())
+    safe = finite and session.still(start + SETTLE_TICKS)
+    back = len(session.x)
+    session.step(HOLD_TICKS, axes=DEFLECTED)  # good samples again, still deflected
+    held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
+    kinds = session.close()
+    counts = session.controller.input_counts()
+    detail = (f"every poisoned sample rejected whole ({counts['rejected_ticks']} ticks with a rejected sample),"
+              " input_lost after the timeout, every valve command finite; a neutral sample needed after")  # fmt: skip
+    return judged(4, "NaN or inf in any command field", "sim", detected, safe, held, "input_lost" in kinds, detail)
+
+
+# -- case 8: a joint outside its range at the start ------------------------------------------
+
+
+def _outside_at_start(ctx: Context) -> FaultRecord:
+    """Case 8: main_boom_lift starts 0.03 rad beyond its upper limit. Nothing moves by
+    itself; its lever pushed outwards moves nothing; pushed inwards it comes back in."""
+    robot = ctx.robot
+    joint = robot.joint_names.index("main_boom_lift")
+    q0 = np.array(_start_q(ctx))
+    beyond = 0.03
+    q0[joint] = robot.upper[joint] + beyond
+    session = _session(ctx, "case8-outside-limit", q0=q0)
+    session.step(300)  # mode OFF: nothing moves by itself
+    idle = session.joints_moved(0)
+    session.request("mode_manual", "press_enable")
+    levers = np.zeros(robot.n_joints)
+    session.step(100, levers=levers)
+    levers[joint] = 0.8  # outwards
+    outwards_from = len(session.q)
+    session.step(1000, levers=levers)
+    q = np.array(session.q)
+    further = float(q[outwards_from:, joint].max() - q0[joint])
+    levers[joint] = -0.8  # back in
+    session.step(1000, levers=levers)
+    back_in = float(np.array(session.q)[-1, joint] - robot.upper[joint])
+    kinds = session.close()
+    safe = idle < 1e-4 and further < 1e-4 and back_in < 0.0
+    name = robot.joint_names[joint]
+    logged = any(name in e.detail for e in session.controller.events)
+    detail = (f"{name} moved by itself {idle:.1e} rad, outwards on its lever {further:.1e} rad; inwards it"
+              f" came back to {back_in:+.3f} rad of its limit")  # fmt: skip
+    return judged(8, "joint starts outside its limit", "sim", 0, safe, idle < 1e-4, logged, detail,
+                  missing="" if logged else "no event records the joint outside its range at the start")  # fmt: skip
+
+
+# -- case 17: a mode change while moving -------------------------------------------------------
+
+#: The servo's hunting on the encoders' noise while it holds the arm [m/s].
+RIPPLE_M_S = 0.01
+
+
+def _mode_switch(ctx: Context) -> FaultRecord:
+    """Case 17: the manual mode selected while the nozzle moves, the mouse kept deflected
+    and the levers deflected: a controlled stop first, then the manual mode without the
+    motion (no setpoint inherited), motion only after a new press of the enable."""
+    session = _session(ctx, "case17-mode-switch")
+    _start_cartesian(session)
+    session.step(MOVE_TICKS, axes=DEFLECTED)
+    before = session.speed(len(session.x) - 20)
+    start = session.k
+    session.request("mode_manual")
+    session.step(2 * SETTLE_TICKS, axes=DEFLECTED)  # the unit waits for the joints to stand still
+    change = session.first_event(("mode_change",), start)
+    detected = None if change is None else change.tick - start
+    speeds = session.speeds(start)
+    no_jump = bool(speeds.max() <= before * 1.05 + 1e-3)
+    lowest = np.minimum.accumulate(speeds)
+    decreasing = bool((speeds <= lowest + RIPPLE_M_S).all())  # never faster again, but for the hunting
+    safe = no_jump and decreasing and session.still(start + (detected or 0) + 200)
+    levers = np.zeros(ctx.robot.n_joints)
+    levers[1] = 0.6
+    back = len(session.q)
+    session.step(HOLD_TICKS, levers=levers)  # the enable still held from the Cartesian mode
+    held = session.joints_moved(back) < 1e-4
+    session.request("release_enable", "press_enable")
+    resumed_from = len(session.q)
+    session.step(60, levers=np.zeros(ctx.robot.n_joints))
+    session.step(400, levers=levers)
+    held = held and session.joints_moved(resumed_from) > RESUMED_M
+    kinds = session.close()
+    mode = session.controller.unit_final()["mode"]
+    detail = (f"the stop ramped from {before:.3f} m/s (largest speed after the request {speeds.max():.3f} m/s),"
+              f" the mode changed after {detected} ticks to {mode}; the levers moved nothing until the"
+              " enable was pressed again")  # fmt: skip
+    return judged(17, "mode switch while moving", "sim", detected, safe, held, "mode_change" in kinds, detail)
+
+
+# -- case 24: the e-stop during automatic spraying ---------------------------------------------
+
+
+def _wall_model() -> Any:
+    """A scanned crown: a cylinder of radius 5.25 m about the axis at 2.2 m, stations
+    6 to 10 m, angles -1 to 1 rad, fitted from 60,000 points (tunnel.wall_model.fit_wall)."""
+    rng = np.random.default_rng(4)
+    station = rng.uniform(6.0, 10.0, 60_000)
+    angle = rng.uniform(-1.0, 1.0, 60_000)
+    radius = 5.25 + rng.normal(0.0, 0.002, 60_000)
+    points = np.column_stack([station, radius * np.sin(angle), 2.2 + radius * np.cos(angle)])
+    return fit_wall(points, WallGrid(6.0, 10.0, 40, -1.0, 1.0, 40))
+
+
+def _estop_automatic(ctx: Context) -> FaultRecord:
+    """Case 24: the automatic mode on a fitted scan, the pump on, the mouse deflected;
+    the e-stop; then the reset with the enable still held and the mouse still deflected."""
+    session = _session(ctx, "case24-estop-automatic", wall_start=(8.0, 0.0))
+    controller = session.controller
+    controller.set_wall(automatic_params(_wall_model(), stand_off_m=1.5, max_speed_m_s=0.3, deadband=0.05))
+    accepted = session.request("mode_automatic", "press_enable", "pump_on")
+    session.step(ARM_TICKS, axes=NEUTRAL)
+    session.step(MOVE_TICKS, axes=(0.8, 0.0, 0.0, 0.0, 0.0, 0.0))
+    spraying = all(accepted) and session.pump[-1] and session.speed(len(session.x) - 50) > 0.05
+    start = session.k
+    session.request("emergency_stop")
+    session.step(SETTLE_TICKS, axes=(0.8, 0.0, 0.0, 0.0, 0.0, 0.0))
+    estop = session.first_event(("estop",), start)
+    detected = None if estop is None else estop.tick - start
+    valves = np.abs(np.array(session.valves[start:]))
+    closed_after = int(np.flatnonzero(valves.max(axis=1) > 0.0)[-1] + 1) if valves.max() > 0 else 0
+    pump = session.pump[start:]
+    pump_off_after = pump.index(False) if False in pump else None
+    safe = spraying and closed_after <= 1 and pump_off_after is not None and not any(pump[pump_off_after:])
+    safe = safe and session.still(start + 300)
+    reset = session.request("reset")[0]
+    back = len(session.x)
+    session.step(2000, axes=(0.8, 0.0, 0.0, 0.0, 0.0, 0.0))  # the enable held, the mouse deflected
+    unit = controller.unit_final()
+    held = (reset and session.moved(back) < UNMOVED_M and not any(session.pump[back:])
+            and not np.array(session.valves[back:]).any() and unit["mode"] == "off")  # fmt: skip
+    kinds = session.close()
+    detail = (f"valves closed {closed_after} ticks and the pump off {pump_off_after} ticks after the e-stop;"
+              f" after the reset: mode {unit['mode']}, pump {'on' if unit['pump_on'] else 'off'}, the boom moved"
+              f" {session.moved(back) * 1e3:.2f} mm in 2 s with the enable held and the mouse deflected")  # fmt: skip
+    logged = {"estop", "fault_reset"} <= kinds
+    return judged(24, "e-stop during automatic spraying, then reset", "sim", detected, safe, held, logged,
+                  detail)  # fmt: skip
+
+
+# -- cases 14 and 16: a machine backend with a fault of its own --------------------------------
+
+MACHINE_DT = 2e-3  # [s] the controller's period over a machine backend (the canopen default)
+
+
+class _Stuck:
+    """A `sim` machine whose joint `joint` no longer moves once `on` is set (a jammed
+    cylinder: the encoder reads the truth, the oil goes nowhere)."""
+
+    def __init__(self, machine: SimulatedMachine, joint: int) -> None:
+        self.machine, self.joint = machine, joint
+        self.name, self.n = machine.name, machine.n
+        self.on = False
+        self._held: float | None = None
+
+    def read(self) -> Any:
+        return self.machine.read()
+
+    def write(self, command: Any) -> Any:
+        outcome = self.machine.write(command)
+        if self.on:
+            state = self.machine.state
+            self._held = float(state.q[self.joint]) if self._held is None else self._held
+            state.q[self.joint] = self._held
+            state.qdot[self.joint] = 0.0
+        return outcome
+
+    def shutdown(self) -> None:
+        self.machine.shutdown()
+
+
+def _stuck_joint(ctx: Context) -> FaultRecord:
+    """Case 14: boom_slew jams while the nozzle moves across the tunnel."""
+    machine = _Stuck(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT), 0)
+    session = _session(ctx, "case14-stuck-joint", period_s=MACHINE_DT, machine=machine)
+    session.truth = lambda: machine.machine.state.q.copy()
+    _start_cartesian(session)
+    across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
+    session.step(300, axes=across, every=10)
+    start = session.k
+    machine.on = True
+    session.step(1500, axes=across, every=10)
+    fault = session.first_event(("fault",), start)
+    detected = None if fault is None else fault.tick - start
+    settled = start + (detected or 0) + 400
+    safe = detected is not None and session.still(settled) and not np.array(session.valves[settled:]).any()
+    machine.on = False  # freed: still nothing moves before a reset
+    back = len(session.x)
+    session.step(HOLD_TICKS, axes=across, every=10)
+    held = session.moved(back) < UNMOVED_M
+    kinds = session.close()
+    last = session.controller.last
+    error = last.tracking_error_m if last is not None else math.nan
+    detail = (f"{fault.detail if fault else 'not detected'} after {detected} ticks ({(detected or 0) * MACHINE_DT:.2f} s;"
+              f" the supervisor's bound 0.2 m; tracking error {error:.3f} m at the end)")  # fmt: skip
+    return judged(14, "joint mechanically stuck", "sim machine", detected, safe, held, "fault" in kinds, detail)
+
+
+def _start_q(ctx: Context) -> Any:
+    """The controller's default start (the nozzle at (8, 0, 5.5), the jet up)."""
+    return _probe(ctx).q_start
+
+
+_PROBES: dict[Path, Any] = {}
+
+
+def _probe(ctx: Context) -> Any:
+    from sprayarm.runtime.controller import LiveController
+
+    if ctx.work not in _PROBES:
+        _PROBES[ctx.work] = LiveController(robot=ctx.robot)
+    return _PROBES[ctx.work]
+
+
+class _BusFault(NamedTuple):
+    """A fault as a backend records it (machine.canopen.BusFault's fields)."""
+
+    t_s: float
+    node: str
+    kind: str
+    detail: str
+
+
+class _Latching:
+    """A `sim` machine with a fault latch like the canopen backend's: from `inject()` on
+    every valve is held closed whatever the controller writes, `fault` and `faults` say
+    why, and `reset_faults()` (the operator's reset) clears it once the cause is gone."""
+
+    def __init__(self, machine: SimulatedMachine) -> None:
+        self.machine = machine
+        self.name, self.n = machine.name, machine.n
+        self.fault: str | None = None
+        self.faults: list[_BusFault] = []
+        self.cause = False
+
+    def inject(self, t_s: float) -> None:
+        self.cause = True
+        self.fault = "valve_fault: valve telescope_1"
+        self.faults.append(_BusFault(t_s, "valve telescope_1", "valve_fault", "device hardware (0x5000)"))
+
+    def read(self) -> Any:
+        return self.machine.read()
+
+    def write(self, command: Any) -> Any:
+        return self.machine.write(np.zeros(self.n) if self.fault is not None else command)
+
+    def reset_faults(self) -> bool:
+        if self.cause:
+            return False
+        self.fault = None
+        return True
+
+    def shutdown(self) -> None:
+        self.machine.shutdown()
+
+
+def _recovery(ctx: Context) -> FaultRecord:
+    """Case 16: a valve's hardware fault while the nozzle moves, the cause cleared, the
+    reset, the mode and a new press of the enable with the mouse at rest: the first
+    ticks after the re-activation must not jump (valve commands within JUMP_COMMAND)."""
+    machine = _Latching(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT))
+    session = _session(ctx, "case16-recovery", period_s=MACHINE_DT, machine=machine)
+    session.truth = lambda: machine.machine.state.q.copy()
+    _start_cartesian(session)
+    across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
+    session.step(300, axes=across, every=10)
+    start = session.k
+    machine.inject(session.controller.now_s)
+    session.step(300, axes=across, every=10)
+    fault = session.first_event(("fault",), start)
+    detected = None if fault is None else fault.tick - start
+    safe = detected is not None and session.still(start + 100)
+    refused = not _reset_clears(session)  # the cause remains: the fault comes back
+    machine.cause = False
+    session.step(10, axes=NEUTRAL, every=10)
+    reset = session.request("reset")[0]
+    session.step(50, axes=NEUTRAL, every=10)
+    back = len(session.x)
+    session.step(200, axes=across, every=10)  # reset, but no mode, no new press
+    held = refused and reset and session.moved(back) < UNMOVED_M
+    session.request("mode_cartesian", "release_enable", "press_enable")
+    active = len(session.valves)
+    session.step(100, axes=NEUTRAL, every=10)
+    jump = float(np.abs(np.array(session.valves[active:])).max())
+    drift = session.moved(active)
+    resumed_from = len(session.x)
+    session.step(300, axes=across, every=10)
+    held = held and session.moved(resumed_from) > RESUMED_M
+    kinds = session.close()
+    smooth = jump <= JUMP_COMMAND and drift < UNMOVED_M
+    detail = (f"{fault.detail if fault else 'not detected'}; reset refused while the cause remained: {refused};"
+              f" after the re-activation at rest the valve commands reach {jump:.2f} (at most {JUMP_COMMAND})"
+              f" and the nozzle moves {drift * 1e3:.1f} mm")  # fmt: skip
+    missing = "" if smooth else (
+        "the re-activation starts from the setpoints of before the fault (a jump of the valve commands);"
+        " the controller's setpoints must be re-seated on the measured joints at the reset"
+    )  # fmt: skip
+    return judged(16, "hardware error then recovery", "sim machine", detected, safe, held,
+                  {"machine_fault", "fault", "fault_reset"} <= kinds, detail, missing=missing)  # fmt: skip
+
+
+#: The largest valve command a re-activation at rest may give (a servo holding the arm).
+JUMP_COMMAND = 0.2
+
+
+def _reset_clears(session: Session) -> bool:
+    """The operator's reset while the machine's cause remains: True when the unit's
+    fault stays cleared for 20 ticks."""
+    session.request("reset")
+    session.step(20, axes=NEUTRAL, every=10)
+    return session.controller.unit_final()["fault"] is None
+
+
+def cases() -> list[tuple[int, str, str, CaseFunction]]:
+    """The controller's cases: (case, name, backend, function)."""
+    table: list[tuple[int, str, str, Callable[[Context], FaultRecord]]] = [
+        (3, "last command non-zero, then silence", "sim", _silence),
+        (4, "NaN or inf in any command field", "sim", _poisoned),
+        (8, "joint starts outside its limit", "sim", _outside_at_start),
+        (14, "joint mechanically stuck", "sim machine", _stuck_joint),
+        (16, "hardware error then recovery", "sim machine", _recovery),
+        (17, "mode switch while moving", "sim", _mode_switch),
+        (24, "e-stop during automatic spraying, then reset", "sim", _estop_automatic),
+    ]
+    return table
