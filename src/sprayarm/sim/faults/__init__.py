@@ -15,8 +15,24 @@ each judged by what the arm, the valves and the pump did and by what was recorde
 record) and faults.md (the table, the details).
 """
 
-from sprayarm.sim.faults.campaign import cases, run_campaign, table
-from sprayarm.sim.faults.machine_side import DT, MOVE, EncoderCheck
-from sprayarm.sim.faults.records import Context, FaultRecord
+from __future__ import annotations
 
-__all__ = ["DT", "MOVE", "Context", "EncoderCheck", "FaultRecord", "cases", "run_campaign", "table"]
+from typing import Any
+
+#: The package's names and the modules they come from (imported on first use, so that a
+#: child process running one module, e.g. power_loss, does not load the whole campaign).
+_EXPORTS = {
+    "cases": "campaign", "run_campaign": "campaign", "table": "campaign",
+    "DT": "machine_side", "MOVE": "machine_side", "EncoderCheck": "machine_side",
+    "Context": "records", "FaultRecord": "records",
+}  # fmt: skip
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)

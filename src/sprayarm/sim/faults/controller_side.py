@@ -395,8 +395,10 @@ def _recovery(ctx: Context) -> FaultRecord:
               f" after the re-activation at rest the valve commands reach {jump:.2f} (at most {JUMP_COMMAND})"
               f" and the nozzle moves {drift * 1e3:.1f} mm")  # fmt: skip
     missing = "" if smooth else (
-        "the re-activation starts from the setpoints of before the fault (a jump of the valve commands);"
-        " the controller's setpoints must be re-seated on the measured joints at the reset"
+        "the first ticks after the re-activation command valves fully open (the arm at rest, the input"
+        " neutral): the commanded velocity steps up from 0 after the hold, and the servo's lead"
+        " tau (qdot_cmd - qdot_prev) / dt turns the step into a kick; it does so at every press of the"
+        " enable, the session's first too (nothing is inherited: the hold re-seats the setpoints)"
     )  # fmt: skip
     return judged(16, "hardware error then recovery", "sim machine", detected, safe, held,
                   {"machine_fault", "fault", "fault_reset"} <= kinds, detail, missing=missing)  # fmt: skip

@@ -1,9 +1,106 @@
-"""The protocol side of the fault campaign (22, 23)."""
+"""The host's and the protocol's cases of the fault campaign.
+
+Case 22, the host link lost during a shift: a set of parameter changes that the link
+cuts off after its first change (the live controller takes changes one at a time over
+the link), and a site file cut off in its transfer (at every line of its parameters):
+the arm must end up with the whole set or none of it.
+
+Case 23, power loss while logging: power_loss.kill_trial, a recording child killed with
+SIGKILL in its middle.
+"""
 
 from __future__ import annotations
 
-from sprayarm.sim.faults.records import CaseFunction
+from pathlib import Path
+
+from sprayarm.errors import InputError
+from sprayarm.runtime.parameters import HostParameters
+from sprayarm.sim.faults.live import Session
+from sprayarm.sim.faults.power_loss import kill_trial
+from sprayarm.sim.faults.records import CaseFunction, Context, FaultRecord, judged
+
+#: The set of case 22: (name, value as the host sends it).
+PARAMETER_SET = (("max_linear_speed_m_s", "0.2 m/s"), ("max_tcp_speed_m_s", "0.3 m/s"), ("stand_off_m", "1.4 m"))
+#: When the child of case 23 is killed after it started [s] (inside the writer's 0.2 s
+#: cycle of telemetry commits: a writer that committed its events only with the
+#: telemetry would lose some).
+KILL_AFTER_S = 0.57
+
+
+def _parameter_set_cut(ctx: Context) -> FaultRecord:
+    """Case 22: the host sends its set change by change; the link dies after the first."""
+    session = Session(ctx.work / "case22-parameter-set.db", seed=1)
+    controller = session.controller
+    before = {name: controller.parameters[name] for name, _ in PARAMETER_SET}
+    session.step(10)
+    name, value = PARAMETER_SET[0]
+    first = controller.set_parameter(name, value)
+    session.step(10)  # the link is gone: the rest of the set never arrives
+    after = {name: controller.parameters[name] for name, _ in PARAMETER_SET}
+    changed = [name for name in before if after[name] != before[name]]
+    kinds = session.close()
+    whole = not changed or len(changed) == len(PARAMETER_SET)
+    detail = (f"of a set of {len(PARAMETER_SET)} changes the controller took {len(changed)}"
+              f" ({', '.join(changed) or 'none'}; the first {'accepted' if first.accepted else 'refused'})")  # fmt: skip
+    missing = "" if whole else (
+        "a parameter set over the host link is applied change by change (LiveController.set_parameter);"
+        " a set that is all or nothing (checked whole, swapped in at one tick) does not exist yet"
+    )  # fmt: skip
+    return judged(22, "host link lost in a parameter set", "sim", 0, whole, whole, "parameter_change" in kinds,
+                  detail, missing=missing)  # fmt: skip
+
+
+def _site_file_cut(ctx: Context) -> FaultRecord:
+    """Case 22: the site file cut off at the end of each of its lines in the transfer."""
+    probe = Session(ctx.work / "case22-site-probe.db", seed=1)
+    base: HostParameters = probe.controller.parameters
+    probe.close()
+    text = (ctx.robot.urdf_path.parent / "site.yaml").read_text(encoding="utf-8")  # the sc30's example
+    whole = base.with_site_file(_write(ctx.work / "site-whole.yaml", text))
+    changed_by_whole = {name for name in whole if whole[name] != base[name]}
+    lines = text.splitlines(keepends=True)
+    start = next(i for i, line in enumerate(lines) if line.startswith("parameters:")) + 1
+    partial: list[int] = []
+    for cut in range(start, len(lines)):
+        path = _write(ctx.work / f"site-cut-{cut}.yaml", "".join(lines[:cut]))
+        try:
+            taken = base.with_site_file(path)
+        except InputError:
+            continue
+        changed = {name for name in taken if taken[name] != base[name]}
+        if changed != changed_by_whole and changed:
+            partial.append(cut)
+    safe = not partial
+    detail = (f"the site file cut after each of its {len(lines) - start} parameter lines:"
+              f" {len(partial)} cuts were taken as a smaller valid set")  # fmt: skip
+    missing = "" if safe else (
+        "a site file cut at a line end is a valid smaller file: it needs an end marker or a count"
+        " (or a checksum) so that a cut one is refused whole"
+    )  # fmt: skip
+    return judged(22, "site file cut off in its transfer", "parameters", 0, safe, safe, safe, detail,
+                  recorded_in="the refusal (InputError) of the file", missing=missing)  # fmt: skip
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _power_loss(ctx: Context) -> FaultRecord:
+    """Case 23: SIGKILL of a recording process (power_loss)."""
+    db = ctx.work / "case23-power-loss.db"
+    trial = kill_trial(db, KILL_AFTER_S)
+    kept = bool(trial.printed) and not trial.missing
+    detail = (f"killed {KILL_AFTER_S} s into its recording: {len(trial.printed)} events committed before the"
+              f" kill, {len(trial.missing)} of them missing, {len(trial.stored)} in the file; integrity check"
+              f" {'ok' if trial.intact else 'failed'}; the session left open (not ended): {trial.open_session}")  # fmt: skip
+    return judged(23, "power loss while logging", "protocol", 0, trial.intact, trial.open_session, kept, detail)
 
 
 def cases() -> list[tuple[int, str, str, CaseFunction]]:
-    return []
+    """The host's and the protocol's cases: (case, name, backend, function)."""
+    return [
+        (22, "host link lost in a parameter set", "sim", _parameter_set_cut),
+        (22, "site file cut off in its transfer", "parameters", _site_file_cut),
+        (23, "power loss while logging", "protocol", _power_loss),
+    ]
