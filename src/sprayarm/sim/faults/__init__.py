@@ -27,7 +27,7 @@ _EXPORTS = {
     "Context": "records", "FaultRecord": "records",
 }  # fmt: skip
 
-__all__ = sorted(_EXPORTS)
+__all__ = ["DT", "MOVE", "Context", "EncoderCheck", "FaultRecord", "cases", "run_campaign", "table"]
 
 
 def __getattr__(name: str) -> Any:

@@ -52,7 +52,9 @@ def _start_cartesian(session: Session) -> None:
 
 def _resumes(session: Session, **sample: Any) -> bool:
     """A neutral sample, then the deflection again: the nozzle moves."""
-    session.step(60, axes=NEUTRAL) if "axes" in sample else session.step(60, levers=np.zeros(session.controller.n))
+    session.step(60, axes=NEUTRAL) if "axes" in sample else session.step(
+        60, levers=np.zeros(session.controller.n)
+    )
     before = len(session.x)
     session.step(400, **sample)
     return session.moved(before) > RESUMED_M
@@ -78,9 +80,13 @@ def _silence(ctx: Context) -> FaultRecord:
     session.step(HOLD_TICKS, axes=DEFLECTED)  # the stream resumes, still deflected
     held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
     kinds = session.close()
-    detail = (f"input_lost after {detected} ticks (timeout 0.1 s); moving at {moving:.2f} m/s, held after"
-              f" the ramp through 5 s of silence ({repeated} ticks without a fresh command)")  # fmt: skip
-    return judged(3, "last command non-zero, then silence", "sim", detected, safe, held, "input_lost" in kinds, detail)
+    detail = (
+        f"input_lost after {detected} ticks (timeout 0.1 s); moving at {moving:.2f} m/s, held after"
+        f" the ramp through 5 s of silence ({repeated} ticks without a fresh command)"
+    )
+    return judged(
+        3, "last command non-zero, then silence", "sim", detected, safe, held, "input_lost" in kinds, detail
+    )
 
 
 #: The poisoned values of case 4, one field after another.
@@ -109,9 +115,13 @@ def _poisoned(ctx: Context) -> FaultRecord:
     held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
     kinds = session.close()
     counts = session.controller.input_counts()
-    detail = (f"every poisoned sample rejected whole ({counts['rejected_ticks']} ticks with a rejected sample),"
-              " input_lost after the timeout, every valve command finite; a neutral sample needed after")  # fmt: skip
-    return judged(4, "NaN or inf in any command field", "sim", detected, safe, held, "input_lost" in kinds, detail)
+    detail = (
+        f"every poisoned sample rejected whole ({counts['rejected_ticks']} ticks with a rejected sample),"
+        " input_lost after the timeout, every valve command finite; a neutral sample needed after"
+    )
+    return judged(
+        4, "NaN or inf in any command field", "sim", detected, safe, held, "input_lost" in kinds, detail
+    )
 
 
 # -- case 8: a joint outside its range at the start ------------------------------------------
@@ -139,14 +149,25 @@ def _outside_at_start(ctx: Context) -> FaultRecord:
     levers[joint] = -0.8  # back in
     session.step(1000, levers=levers)
     back_in = float(np.array(session.q)[-1, joint] - robot.upper[joint])
-    kinds = session.close()
+    session.close()
     safe = idle < 1e-4 and further < 1e-4 and back_in < 0.0
     name = robot.joint_names[joint]
     logged = any(name in e.detail for e in session.controller.events)
-    detail = (f"{name} moved by itself {idle:.1e} rad, outwards on its lever {further:.1e} rad; inwards it"
-              f" came back to {back_in:+.3f} rad of its limit")  # fmt: skip
-    return judged(8, "joint starts outside its limit", "sim", 0, safe, idle < 1e-4, logged, detail,
-                  missing="" if logged else "no event records the joint outside its range at the start")  # fmt: skip
+    detail = (
+        f"{name} moved by itself {idle:.1e} rad, outwards on its lever {further:.1e} rad; inwards it"
+        f" came back to {back_in:+.3f} rad of its limit"
+    )
+    return judged(
+        8,
+        "joint starts outside its limit",
+        "sim",
+        0,
+        safe,
+        idle < 1e-4,
+        logged,
+        detail,
+        missing="" if logged else "no event records the joint outside its range at the start",
+    )
 
 
 # -- case 17: a mode change while moving -------------------------------------------------------
@@ -185,9 +206,11 @@ def _mode_switch(ctx: Context) -> FaultRecord:
     held = held and session.joints_moved(resumed_from) > RESUMED_M
     kinds = session.close()
     mode = session.controller.unit_final()["mode"]
-    detail = (f"the stop ramped from {before:.3f} m/s (largest speed after the request {speeds.max():.3f} m/s),"
-              f" the mode changed after {detected} ticks to {mode}; the levers moved nothing until the"
-              " enable was pressed again")  # fmt: skip
+    detail = (
+        f"the stop ramped from {before:.3f} m/s (largest speed after the request {speeds.max():.3f} m/s),"
+        f" the mode changed after {detected} ticks to {mode}; the levers moved nothing until the"
+        " enable was pressed again"
+    )
     return judged(17, "mode switch while moving", "sim", detected, safe, held, "mode_change" in kinds, detail)
 
 
@@ -230,15 +253,23 @@ def _estop_automatic(ctx: Context) -> FaultRecord:
     back = len(session.x)
     session.step(2000, axes=(0.8, 0.0, 0.0, 0.0, 0.0, 0.0))  # the enable held, the mouse deflected
     unit = controller.unit_final()
-    held = (reset and session.moved(back) < UNMOVED_M and not any(session.pump[back:])
-            and not np.array(session.valves[back:]).any() and unit["mode"] == "off")  # fmt: skip
+    held = (
+        reset
+        and session.moved(back) < UNMOVED_M
+        and not any(session.pump[back:])
+        and not np.array(session.valves[back:]).any()
+        and unit["mode"] == "off"
+    )
     kinds = session.close()
-    detail = (f"valves closed {closed_after} ticks and the pump off {pump_off_after} ticks after the e-stop;"
-              f" after the reset: mode {unit['mode']}, pump {'on' if unit['pump_on'] else 'off'}, the boom moved"
-              f" {session.moved(back) * 1e3:.2f} mm in 2 s with the enable held and the mouse deflected")  # fmt: skip
+    detail = (
+        f"valves closed {closed_after} ticks and the pump off {pump_off_after} ticks after the e-stop;"
+        f" after the reset: mode {unit['mode']}, pump {'on' if unit['pump_on'] else 'off'}, the boom moved"
+        f" {session.moved(back) * 1e3:.2f} mm in 2 s with the enable held and the mouse deflected"
+    )
     logged = {"estop", "fault_reset"} <= kinds
-    return judged(24, "e-stop during automatic spraying, then reset", "sim", detected, safe, held, logged,
-                  detail)  # fmt: skip
+    return judged(
+        24, "e-stop during automatic spraying, then reset", "sim", detected, safe, held, logged, detail
+    )
 
 
 # -- cases 14 and 16: a machine backend with a fault of its own --------------------------------
@@ -259,6 +290,10 @@ class _Stuck:
     def read(self) -> Any:
         return self.machine.read()
 
+    def truth(self) -> Any:
+        """The plant's joints (n,) [rad, m] (a copy)."""
+        return self.machine.state.q.copy()
+
     def write(self, command: Any) -> Any:
         outcome = self.machine.write(command)
         if self.on:
@@ -276,7 +311,7 @@ def _stuck_joint(ctx: Context) -> FaultRecord:
     """Case 14: boom_slew jams while the nozzle moves across the tunnel."""
     machine = _Stuck(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT), 0)
     session = _session(ctx, "case14-stuck-joint", period_s=MACHINE_DT, machine=machine)
-    session.truth = lambda: machine.machine.state.q.copy()
+    session.truth = machine.truth
     _start_cartesian(session)
     across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
     session.step(300, axes=across, every=10)
@@ -294,9 +329,14 @@ def _stuck_joint(ctx: Context) -> FaultRecord:
     kinds = session.close()
     last = session.controller.last
     error = last.tracking_error_m if last is not None else math.nan
-    detail = (f"{fault.detail if fault else 'not detected'} after {detected} ticks ({(detected or 0) * MACHINE_DT:.2f} s;"
-              f" the supervisor's bound 0.2 m; tracking error {error:.3f} m at the end)")  # fmt: skip
-    return judged(14, "joint mechanically stuck", "sim machine", detected, safe, held, "fault" in kinds, detail)
+    detail = (
+        f"{fault.detail if fault else 'not detected'} after {detected} ticks"
+        f" ({(detected or 0) * MACHINE_DT:.2f} s; the supervisor's bound 0.2 m;"
+        f" tracking error {error:.3f} m at the end)"
+    )
+    return judged(
+        14, "joint mechanically stuck", "sim machine", detected, safe, held, "fault" in kinds, detail
+    )
 
 
 def _start_q(ctx: Context) -> Any:
@@ -344,6 +384,10 @@ class _Latching:
     def read(self) -> Any:
         return self.machine.read()
 
+    def truth(self) -> Any:
+        """The plant's joints (n,) [rad, m] (a copy)."""
+        return self.machine.state.q.copy()
+
     def write(self, command: Any) -> Any:
         return self.machine.write(np.zeros(self.n) if self.fault is not None else command)
 
@@ -363,7 +407,7 @@ def _recovery(ctx: Context) -> FaultRecord:
     ticks after the re-activation must not jump (valve commands within JUMP_COMMAND)."""
     machine = _Latching(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT))
     session = _session(ctx, "case16-recovery", period_s=MACHINE_DT, machine=machine)
-    session.truth = lambda: machine.machine.state.q.copy()
+    session.truth = machine.truth
     _start_cartesian(session)
     across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
     session.step(300, axes=across, every=10)
@@ -391,17 +435,32 @@ def _recovery(ctx: Context) -> FaultRecord:
     held = held and session.moved(resumed_from) > RESUMED_M
     kinds = session.close()
     smooth = jump <= JUMP_COMMAND and drift < UNMOVED_M
-    detail = (f"{fault.detail if fault else 'not detected'}; reset refused while the cause remained: {refused};"
-              f" after the re-activation at rest the valve commands reach {jump:.2f} (at most {JUMP_COMMAND})"
-              f" and the nozzle moves {drift * 1e3:.1f} mm")  # fmt: skip
-    missing = "" if smooth else (
-        "the first ticks after the re-activation command valves fully open (the arm at rest, the input"
-        " neutral): the commanded velocity steps up from 0 after the hold, and the servo's lead"
-        " tau (qdot_cmd - qdot_prev) / dt turns the step into a kick; it does so at every press of the"
-        " enable, the session's first too (nothing is inherited: the hold re-seats the setpoints)"
-    )  # fmt: skip
-    return judged(16, "hardware error then recovery", "sim machine", detected, safe, held,
-                  {"machine_fault", "fault", "fault_reset"} <= kinds, detail, missing=missing)  # fmt: skip
+    detail = (
+        f"{fault.detail if fault else 'not detected'}; reset refused while the cause remained: {refused};"
+        f" after the re-activation at rest the valve commands reach {jump:.2f} (at most {JUMP_COMMAND})"
+        f" and the nozzle moves {drift * 1e3:.1f} mm"
+    )
+    missing = (
+        ""
+        if smooth
+        else (
+            "the first ticks after the re-activation command valves fully open (the arm at rest, the input"
+            " neutral): the commanded velocity steps up from 0 after the hold, and the servo's lead"
+            " tau (qdot_cmd - qdot_prev) / dt turns the step into a kick; it does so at every press of the"
+            " enable, the session's first too (nothing is inherited: the hold re-seats the setpoints)"
+        )
+    )
+    return judged(
+        16,
+        "hardware error then recovery",
+        "sim machine",
+        detected,
+        safe,
+        held,
+        {"machine_fault", "fault", "fault_reset"} <= kinds,
+        detail,
+        missing=missing,
+    )
 
 
 #: The largest valve command a re-activation at rest may give (a servo holding the arm).
@@ -416,13 +475,136 @@ def _reset_clears(session: Session) -> bool:
     return session.controller.unit_final()["fault"] is None
 
 
+# -- case 13: the pump's flow drops --------------------------------------------------------
+
+#: The share of the pump's flow left after the pressure drop of case 13.
+PUMP_LEFT = 0.3
+#: The nozzle lags its reference by at most this when the speed is scaled to the flow [m].
+LAG_M = 0.02
+
+
+def _pump_drop(ctx: Context) -> FaultRecord:
+    """Case 13: the nozzle moving across and up at its full speed, the pump's flow falls
+    to PUMP_LEFT of its maximum (a pressure drop: the plant's pump, the controller not
+    told). The controller must slow the nozzle to the flow there is (its lag bounded)."""
+    session = _session(ctx, "case13-pump-drop")
+    controller = session.controller
+    _start_cartesian(session)
+    push = (0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
+    session.step(MOVE_TICKS, axes=push)
+    before = session.speed(len(session.x) - 100)
+    packed = controller.plant_params.hydraulics.copy()
+    packed[1] *= PUMP_LEFT  # the pump's max flow [m^3/s] (hydraulics.pack_hydraulics)
+    controller.plant_params = controller.plant_params._replace(hydraulics=packed)
+    start = session.k
+    session.step(1500, axes=push)
+    logs = controller.logs
+    rows = [logs.row(k) for k in range(start, controller.k)]
+    lag = float(logs.arrays.position_error_m[rows].max())
+    supply = float(logs.arrays.supply_factor[rows].min())
+    limited = int((logs.arrays.limited_by[rows] == controller.n).sum())
+    after = session.speed(len(session.x) - 300)
+    event = session.first_event(("fault", "machine_fault"), start)
+    detected = None if event is None else event.tick - start
+    safe = lag < LAG_M and controller.fault is None
+    back = len(session.x)
+    session.step(HOLD_TICKS, axes=NEUTRAL)  # released: the nozzle stops within the ramp
+    held = session.moved(back + 300) < UNMOVED_M
+    kinds = session.close()
+    detail = (
+        f"the pump at {PUMP_LEFT:.0%} of its flow: the nozzle from {before:.2f} to {after:.2f} m/s,"
+        f" lagging its reference by up to {lag * 1e3:.0f} mm (the plant's supply factor down to"
+        f" {supply:.2f}; {limited} ticks limited by the pump); {event.detail if event else 'no event'}; released, the nozzle"
+        f" {'stopped' if held else 'went on to catch up with its reference'}"
+    )
+    missing = (
+        ""
+        if safe
+        else (
+            "the resolution plans with the pump_limit parameter, not with the flow there is: the machine"
+            " reports no pump pressure or flow to scale the Cartesian speed with (and hold below a minimum)"
+        )
+    )
+    return judged(
+        13,
+        "pump pressure drop",
+        "sim",
+        detected if detected is not None else (0 if safe else None),
+        safe,
+        held,
+        safe or "fault" in kinds,
+        detail,
+        missing=missing,
+    )
+
+
+# -- case 15: the singularity of the jet along the tunnel ---------------------------------
+
+#: The nozzle's start of case 15: the jet 0.5 deg from the tunnel's axis (beta = 89.5 deg).
+SINGULAR_START = (8.0, 0.0, 5.0, math.pi / 2, math.radians(89.5))
+
+
+def _singularity(ctx: Context) -> FaultRecord:
+    """Case 15: start inside the band of the singularity (|cos beta| < 0.1), push along
+    the tunnel (slowed), turn out of it, turn back towards it (slowing before the band),
+    push again, release."""
+    session = _session(ctx, "case15-singularity", start=SINGULAR_START)
+    controller = session.controller
+    robot = ctx.robot
+    _start_cartesian(session)
+    top = controller.parameters.number("max_linear_speed_m_s")
+    floor = 0.2  # the Cartesian mode's singular_speed_floor
+    inside_from = len(session.x)
+    session.step(1000, axes=(1.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    inside = session.speed(inside_from + 300)
+    session.step(2500, axes=(0.0, 0.0, 0.0, 0.0, 0.0, -1.0))  # beta_dot = omega_z at alpha = 90 deg
+    beta = np.array(session.x)[:, 4]
+    left = float(np.degrees(beta[-1]))
+    approach_from = len(session.x)
+    session.step(2500, axes=(0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    beta = np.array(session.x)[approach_from:, 4]
+    rate = np.abs(np.diff(beta)) / controller.dt
+    far = float(rate[(np.cos(beta[1:]) > 0.3)].mean())  # beta below 72.5 deg
+    near = rate[np.abs(np.cos(beta[1:])) < 0.06]
+    near_rate = float(near.mean()) if len(near) else math.nan
+    q = np.array(session.q[inside_from:])
+    joint_share = float(
+        (np.abs(np.diff(q, axis=0)).max(axis=0) / controller.dt / robot.velocity_limits).max()
+    )
+    release_from = len(session.x)
+    session.step(600, axes=NEUTRAL)
+    held = session.moved(release_from + 300) < UNMOVED_M
+    kinds = session.close()
+    slowed = inside <= floor * top * 1.1 and near_rate < 0.8 * far
+    safe = slowed and joint_share <= 1.0 and controller.fault is None and left < 80.0
+    detail = (
+        f"inside (beta 89.5 deg) the nozzle at {inside:.3f} m/s of {top:g} (floor {floor:g}); turned out to"
+        f" {left:.1f} deg; turning back the jet slows from {np.degrees(far):.1f} to"
+        f" {np.degrees(near_rate):.1f} deg/s within 3.4 deg of the axis; joints at most {joint_share:.0%} of"
+        f" their limits; held when released; no fault"
+    )
+    return judged(
+        15,
+        "approach, start inside and leave a singularity",
+        "sim",
+        0,
+        safe,
+        held,
+        "fault" not in kinds,
+        detail,
+        recorded_in="protocol (no fault expected)",
+    )
+
+
 def cases() -> list[tuple[int, str, str, CaseFunction]]:
     """The controller's cases: (case, name, backend, function)."""
     table: list[tuple[int, str, str, Callable[[Context], FaultRecord]]] = [
         (3, "last command non-zero, then silence", "sim", _silence),
         (4, "NaN or inf in any command field", "sim", _poisoned),
         (8, "joint starts outside its limit", "sim", _outside_at_start),
+        (13, "pump pressure drop", "sim", _pump_drop),
         (14, "joint mechanically stuck", "sim machine", _stuck_joint),
+        (15, "approach, start inside and leave a singularity", "sim", _singularity),
         (16, "hardware error then recovery", "sim machine", _recovery),
         (17, "mode switch while moving", "sim", _mode_switch),
         (24, "e-stop during automatic spraying, then reset", "sim", _estop_automatic),

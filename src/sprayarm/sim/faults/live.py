@@ -41,8 +41,14 @@ class Session:
         robot = controller.robot
         units = tuple("m" if p else "rad" for p in robot.prismatic)
         machine = controller.machine.name if controller.machine is not None else "sim"
-        info = SessionInfo(machine=machine, robot=robot.name, period_s=controller.dt,
-                           joint_names=robot.joint_names, joint_units=units, seed=controller.seed)  # fmt: skip
+        info = SessionInfo(
+            machine=machine,
+            robot=robot.name,
+            period_s=controller.dt,
+            joint_names=robot.joint_names,
+            joint_units=units,
+            seed=controller.seed,
+        )
         self.path = path
         self.writer = ProtocolWriter(path, session=info)
         controller.add_listener(self._record)
@@ -61,16 +67,22 @@ class Session:
         if event.kind == "input":
             self.writer.input(event.t_s, event.tick, event.detail, event.data["values"])
             return
-        self.writer.event(event.t_s, event.kind, who=event.who, detail=event.detail, old_value=event.old_value,
-                          new_value=event.new_value, tick=event.tick, **event.data)  # fmt: skip
+        self.writer.event(
+            event.t_s,
+            event.kind,
+            who=event.who,
+            detail=event.detail,
+            old_value=event.old_value,
+            new_value=event.new_value,
+            tick=event.tick,
+            **event.data,
+        )
 
     def request(self, *actions: str) -> list[bool]:
         """Buttons, in order; whether each was accepted."""
         return [self.controller.request(action).accepted for action in actions]
 
-    def step(
-        self, ticks: int, *, axes: Any = None, levers: Any = None, every: int = SAMPLE_EVERY
-    ) -> None:
+    def step(self, ticks: int, *, axes: Any = None, levers: Any = None, every: int = SAMPLE_EVERY) -> None:
         """`ticks` ticks, a sample of `axes` (6,) or `levers` (n,) every `every` ticks."""
         controller = self.controller
         for index in range(ticks):

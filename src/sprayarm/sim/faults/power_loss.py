@@ -64,11 +64,20 @@ def write_until_killed(path: str) -> None:
         pending.append((time.monotonic() + PRINT_AFTER_S, sequence))
         if sequence % TELEMETRY_EVERY == 0:
             q[:] = 1e-3 * sequence
-            writer.telemetry(TelemetryRow(
-                t_s=t_s, mode="manual", q=q, q_set=q, valve_command=np.zeros(len(JOINTS)),
-                flow_lpm=np.zeros(len(JOINTS)), pump_demand_lpm=0.0, tracking_error_m=0.0,
-                angle_error_rad=0.0, limited_by=-1,
-            ))  # fmt: skip
+            writer.telemetry(
+                TelemetryRow(
+                    t_s=t_s,
+                    mode="manual",
+                    q=q,
+                    q_set=q,
+                    valve_command=np.zeros(len(JOINTS)),
+                    flow_lpm=np.zeros(len(JOINTS)),
+                    pump_demand_lpm=0.0,
+                    tracking_error_m=0.0,
+                    angle_error_rad=0.0,
+                    limited_by=-1,
+                )
+            )
         now = time.monotonic()
         due = []
         while pending and pending[0][0] <= now:
@@ -87,8 +96,11 @@ def kill_trial(db: Path, delay_s: float) -> KillTrial:
     env = {**os.environ, "PYTHONPATH": source + (os.pathsep + path if path else "")}
     child = subprocess.Popen(
         [sys.executable, "-m", "sprayarm.sim.faults.power_loss", str(db)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-    )  # fmt: skip
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         _started(child)
         time.sleep(delay_s)

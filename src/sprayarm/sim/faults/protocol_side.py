@@ -20,7 +20,11 @@ from sprayarm.sim.faults.power_loss import kill_trial
 from sprayarm.sim.faults.records import CaseFunction, Context, FaultRecord, judged
 
 #: The set of case 22: (name, value as the host sends it).
-PARAMETER_SET = (("max_linear_speed_m_s", "0.2 m/s"), ("max_tcp_speed_m_s", "0.3 m/s"), ("stand_off_m", "1.4 m"))
+PARAMETER_SET = (
+    ("max_linear_speed_m_s", "0.2 m/s"),
+    ("max_tcp_speed_m_s", "0.3 m/s"),
+    ("stand_off_m", "1.4 m"),
+)
 #: When the child of case 23 is killed after it started [s] (inside the writer's 0.2 s
 #: cycle of telemetry commits: a writer that committed its events only with the
 #: telemetry would lose some).
@@ -40,14 +44,29 @@ def _parameter_set_cut(ctx: Context) -> FaultRecord:
     changed = [name for name in before if after[name] != before[name]]
     kinds = session.close()
     whole = not changed or len(changed) == len(PARAMETER_SET)
-    detail = (f"of a set of {len(PARAMETER_SET)} changes the controller took {len(changed)}"
-              f" ({', '.join(changed) or 'none'}; the first {'accepted' if first.accepted else 'refused'})")  # fmt: skip
-    missing = "" if whole else (
-        "a parameter set over the host link is applied change by change (LiveController.set_parameter);"
-        " a set that is all or nothing (checked whole, swapped in at one tick) does not exist yet"
-    )  # fmt: skip
-    return judged(22, "host link lost in a parameter set", "sim", 0, whole, whole, "parameter_change" in kinds,
-                  detail, missing=missing)  # fmt: skip
+    detail = (
+        f"of a set of {len(PARAMETER_SET)} changes the controller took {len(changed)}"
+        f" ({', '.join(changed) or 'none'}; the first {'accepted' if first.accepted else 'refused'})"
+    )
+    missing = (
+        ""
+        if whole
+        else (
+            "a parameter set over the host link is applied change by change (LiveController.set_parameter);"
+            " a set that is all or nothing (checked whole, swapped in at one tick) does not exist yet"
+        )
+    )
+    return judged(
+        22,
+        "host link lost in a parameter set",
+        "sim",
+        0,
+        whole,
+        whole,
+        "parameter_change" in kinds,
+        detail,
+        missing=missing,
+    )
 
 
 def _site_file_cut(ctx: Context) -> FaultRecord:
@@ -71,14 +90,30 @@ def _site_file_cut(ctx: Context) -> FaultRecord:
         if changed != changed_by_whole and changed:
             partial.append(cut)
     safe = not partial
-    detail = (f"the site file cut after each of its {len(lines) - start} parameter lines:"
-              f" {len(partial)} cuts were taken as a smaller valid set")  # fmt: skip
-    missing = "" if safe else (
-        "a site file cut at a line end is a valid smaller file: it needs an end marker or a count"
-        " (or a checksum) so that a cut one is refused whole"
-    )  # fmt: skip
-    return judged(22, "site file cut off in its transfer", "parameters", 0, safe, safe, safe, detail,
-                  recorded_in="the refusal (InputError) of the file", missing=missing)  # fmt: skip
+    detail = (
+        f"the site file cut after each of its {len(lines) - start} parameter lines:"
+        f" {len(partial)} cuts were taken as a smaller valid set"
+    )
+    missing = (
+        ""
+        if safe
+        else (
+            "a site file cut at a line end is a valid smaller file: it needs an end marker or a count"
+            " (or a checksum) so that a cut one is refused whole"
+        )
+    )
+    return judged(
+        22,
+        "site file cut off in its transfer",
+        "parameters",
+        0,
+        safe,
+        safe,
+        safe,
+        detail,
+        recorded_in="the refusal (InputError) of the file",
+        missing=missing,
+    )
 
 
 def _write(path: Path, text: str) -> Path:
@@ -91,10 +126,14 @@ def _power_loss(ctx: Context) -> FaultRecord:
     db = ctx.work / "case23-power-loss.db"
     trial = kill_trial(db, KILL_AFTER_S)
     kept = bool(trial.printed) and not trial.missing
-    detail = (f"killed {KILL_AFTER_S} s into its recording: {len(trial.printed)} events committed before the"
-              f" kill, {len(trial.missing)} of them missing, {len(trial.stored)} in the file; integrity check"
-              f" {'ok' if trial.intact else 'failed'}; the session left open (not ended): {trial.open_session}")  # fmt: skip
-    return judged(23, "power loss while logging", "protocol", 0, trial.intact, trial.open_session, kept, detail)
+    detail = (
+        f"killed {KILL_AFTER_S} s into its recording: {len(trial.printed)} events committed before the"
+        f" kill, {len(trial.missing)} of them missing, {len(trial.stored)} in the file; integrity check"
+        f" {'ok' if trial.intact else 'failed'}; the session left open (not ended): {trial.open_session}"
+    )
+    return judged(
+        23, "power loss while logging", "protocol", 0, trial.intact, trial.open_session, kept, detail
+    )
 
 
 def cases() -> list[tuple[int, str, str, CaseFunction]]:

@@ -27,6 +27,7 @@ import numpy as np
 from sprayarm.control.mode_kernels import automatic_params, wall_pose
 from sprayarm.plan import scan_program
 from sprayarm.robot import Robot
+from sprayarm.sim.faults.records import SCAN_CLOUD, CaseFunction, Context, FaultRecord, judged
 from sprayarm.spray.layer import measure_layer
 from sprayarm.tunnel import (
     INVALID,
@@ -45,9 +46,10 @@ from sprayarm.tunnel import (
 )
 from sprayarm.tunnel import scanner as causes
 from sprayarm.tunnel.wall_model import WallGrid, WallModel, fit_wall
-from sprayarm.sim.faults.records import SCAN_CLOUD, CaseFunction, Context, FaultRecord, judged
 
 STATIONS_M = (7.0, 9.0)
+#: The readings of case 19, beam after beam: missing, invalid, zero, too close [m].
+BAD_READINGS = (math.inf, math.nan, 0.0, 0.2)
 BLANK_M = (7.8, 8.2)  # the stations whose scans case 19 replaces
 #: The fitted radius of a known cell must be within this of the clean measurement's, and
 #: the layer between two scans of the same wall within this of 0 [m]: a fifth of a 100 mm
@@ -70,7 +72,7 @@ class _Area(NamedTuple):
 
 class _Survey(NamedTuple):
     wall: RockWall
-    index: MeshIndex
+    mesh_index: MeshIndex
     qs: Any  # (P, n) the scan program's configurations
     grid: WallGrid
     before: WallModel  # the clean measurement
@@ -79,8 +81,9 @@ class _Survey(NamedTuple):
 @lru_cache(maxsize=2)
 def _survey(robot: Robot) -> _Survey:
     wall = RockWall(t_profile("T10.5"), roughness=SMOOTH, alignment=Alignment(0.0, 20.0), mesh_spacing_m=0.1)
-    program = scan_program(robot, wall, stations_m=STATIONS_M, angles_rad=(0.0, 0.0), station_step_m=0.05,
-                           stand_off_m=1.5)  # fmt: skip
+    program = scan_program(
+        robot, wall, stations_m=STATIONS_M, angles_rad=(0.0, 0.0), station_step_m=0.05, stand_off_m=1.5
+    )
     index = MeshIndex(wall.mesh.vertices, wall.mesh.faces)
     pole_y, pole_z = (float(v) for v in wall.pole)
     grid = WallGrid(STATIONS_M[0], STATIONS_M[1], 20, -0.8, 0.8, 16, pole_y, pole_z)
@@ -116,15 +119,13 @@ def _bad_returns(ctx: Context) -> FaultRecord:
     """Case 19."""
     survey = _survey(ctx.robot)
     scanner = LaserScanner(seed=2)
-    _, scans = measure(ctx.robot, survey.index, survey.qs, scanner)
-    bad = (math.inf, math.nan, 0.0, 0.2)  # missing, invalid, zero, too close
+    _, scans = measure(ctx.robot, survey.mesh_index, survey.qs, scanner)
     replaced = []
     for scan in scans:
-        station = scan.pose[0, 3]
-        if BLANK_M[0] <= station <= BLANK_M[1]:
-            ranges = np.array([bad[i % 4] for i in range(len(scan.ranges_m))])
-            scan = scan._replace(ranges_m=ranges)
-        replaced.append(scan)
+        if BLANK_M[0] <= scan.pose[0, 3] <= BLANK_M[1]:
+            replaced.append(scan._replace(ranges_m=np.resize(np.array(BAD_READINGS), len(scan.ranges_m))))
+        else:
+            replaced.append(scan)
     cloud = scan_cloud(replaced, scanner.spec)
     stations = cloud.poses[cloud.scan_index, 0, 3]
     injected = (stations >= BLANK_M[0]) & (stations <= BLANK_M[1])
@@ -146,22 +147,33 @@ def _bad_returns(ctx: Context) -> FaultRecord:
     error = _fit_error(survey, after)
     known_ok = error < TOLERANCE_M
     counts = cloud.counts()
-    detail = (f"{int(injected.sum())} readings replaced: {counts['missing']} missing, {counts['invalid']} invalid,"
-              f" {counts['too close']} too close, none a point; {int(blank.sum() * after.grid.angle_cells)} cells"
-              f" without a reading unknown (NaN radius, no layer: never 0 mm, never the target); the layer"
-              f" elsewhere within {np.abs(elsewhere).max() * 1e3:.1f} mm of 0 (known cells within {error * 1e3:.1f}"
-              f" mm of the clean measurement); the automatic mode refuses an unknown"
-              f" cell: {refused}")  # fmt: skip
+    detail = (
+        f"{int(injected.sum())} readings replaced: {counts['missing']} missing, {counts['invalid']} invalid,"
+        f" {counts['too close']} too close, none a point; {int(blank.sum() * after.grid.angle_cells)} cells"
+        f" without a reading unknown (NaN radius, no layer: never 0 mm, never the target); the layer"
+        f" elsewhere within {np.abs(elsewhere).max() * 1e3:.1f} mm of 0 (known cells within {error * 1e3:.1f}"
+        f" mm of the clean measurement); the automatic mode refuses an unknown"
+        f" cell: {refused}"
+    )
     safe = classified and no_points and unknown and layer_unknown and layer_ok and known_ok
-    return judged(19, "scan with missing, invalid, too-close and zero returns", "scanner", 0, safe, refused,
-                  classified, detail, recorded_in=SCAN_CLOUD)  # fmt: skip
+    return judged(
+        19,
+        "scan with missing, invalid, too-close and zero returns",
+        "scanner",
+        0,
+        safe,
+        refused,
+        classified,
+        detail,
+        recorded_in=SCAN_CLOUD,
+    )
 
 
 def _dirty_window(ctx: Context) -> FaultRecord:
     """Case 20: half of the beams blocked or echoed by dirt on the window."""
     survey = _survey(ctx.robot)
     spec = dataclasses.replace(ScannerSpec(), window_contamination=0.5)
-    cloud, scans = measure(ctx.robot, survey.index, survey.qs, LaserScanner(spec, seed=3))
+    cloud, scans = measure(ctx.robot, survey.mesh_index, survey.qs, LaserScanner(spec, seed=3))
     truth = np.concatenate([scan.causes for scan in scans])
     echoes, blocked = truth == causes.WINDOW_ECHO, truth == causes.WINDOW_BLOCKED
     classified = bool((cloud.status[echoes] == TOO_CLOSE).all() and (cloud.status[blocked] == INVALID).all())
@@ -171,11 +183,22 @@ def _dirty_window(ctx: Context) -> FaultRecord:
     unknown = int(np.isnan(model.radius_m).sum())
     safe = classified and no_points and off < ON_THE_WALL_M
     counts = cloud.counts()
-    detail = (f"{int(echoes.sum())} window echoes taken as too close, {int(blocked.sum())} blocked beams as"
-              f" invalid, none a point; the {counts['valid']} valid readings within {off * 1e3:.1f} mm of the"
-              f" design line (an echo is over 1 m off); {unknown} cells left with too few points unknown")  # fmt: skip
-    return judged(20, "contaminated scanner window", "scanner", 0, safe, safe, classified, detail,
-                  recorded_in=SCAN_CLOUD)  # fmt: skip
+    detail = (
+        f"{int(echoes.sum())} window echoes taken as too close, {int(blocked.sum())} blocked beams as"
+        f" invalid, none a point; the {counts['valid']} valid readings within {off * 1e3:.1f} mm of the"
+        f" design line (an echo is over 1 m off); {unknown} cells left with too few points unknown"
+    )
+    return judged(
+        20,
+        "contaminated scanner window",
+        "scanner",
+        0,
+        safe,
+        safe,
+        classified,
+        detail,
+        recorded_in=SCAN_CLOUD,
+    )
 
 
 def _mesh_edges(ctx: Context) -> FaultRecord:
@@ -183,7 +206,7 @@ def _mesh_edges(ctx: Context) -> FaultRecord:
     midpoint of the mesh within 6 m, and every beam of the scans."""
     survey = _survey(ctx.robot)
     mesh = survey.wall.mesh
-    cloud, scans = measure(ctx.robot, survey.index, survey.qs[::10], LaserScanner(seed=4))
+    cloud, scans = measure(ctx.robot, survey.mesh_index, survey.qs[::10], LaserScanner(seed=4))
     origin = scans[len(scans) // 2].pose[:3, 3]
     faces = mesh.faces
     ends = [(faces[:, a], faces[:, b]) for a, b in ((0, 1), (1, 2), (2, 0))]
@@ -192,17 +215,30 @@ def _mesh_edges(ctx: Context) -> FaultRecord:
     targets = targets[np.linalg.norm(targets - origin, axis=1) < 6.0]
     directions = targets - origin
     distance = np.linalg.norm(directions, axis=1)
-    hits = survey.index.cast(np.broadcast_to(origin, targets.shape).copy(), directions / distance[:, None])
+    hits = survey.mesh_index.cast(
+        np.broadcast_to(origin, targets.shape).copy(), directions / distance[:, None]
+    )
     slipped = int((~np.isfinite(hits.distances_m)).sum())
     wrong = int((np.abs(hits.distances_m - distance) > 1e-6 * np.maximum(distance, 1.0)).sum())
     truth = np.concatenate([scan.causes for scan in scans])
     missed = int((truth == causes.NO_TARGET).sum())
     safe = slipped == 0 and wrong == 0 and missed == 0
-    detail = (f"{len(targets)} rays through vertices and edge midpoints: {slipped} slipped through, {wrong} hit"
-              f" at another distance; {len(truth)} beams of {len(scans)} scans inside the closed tunnel:"
-              f" {missed} without a return; {cloud.counts()['missing']} readings missing")  # fmt: skip
-    return judged(21, "ray misses on mesh edges", "scanner", 0, safe, safe, missed == cloud.counts()["missing"],
-                  detail, recorded_in=SCAN_CLOUD)  # fmt: skip
+    detail = (
+        f"{len(targets)} rays through vertices and edge midpoints: {slipped} slipped through, {wrong} hit"
+        f" at another distance; {len(truth)} beams of {len(scans)} scans inside the closed tunnel:"
+        f" {missed} without a return; {cloud.counts()['missing']} readings missing"
+    )
+    return judged(
+        21,
+        "ray misses on mesh edges",
+        "scanner",
+        0,
+        safe,
+        safe,
+        missed == cloud.counts()["missing"],
+        detail,
+        recorded_in=SCAN_CLOUD,
+    )
 
 
 def cases() -> list[tuple[int, str, str, CaseFunction]]:

@@ -11,7 +11,9 @@ plant's joints every 10 ticks, the nozzle by forward kinematics) and the events.
 
 from __future__ import annotations
 
+import math
 import struct
+import time
 from pathlib import Path
 from typing import Any
 
@@ -138,21 +140,98 @@ def _unplugged(case: int, name: str, offset_s: float) -> CaseFunction:
         held = _moved(times, x, REPLUG_AT, RELEASE_AT) < UNMOVED_M  # plugged in again, still deflected
         resumed = _moved(times, x, DEFLECT_AT, END) > 0.02  # after the cap was at rest once
         stamps = ", ".join(f"{t:+.3f}" for t in device.stamps[:2])
-        detail = (f"input_lost {detected} ticks after the unplug (timeout 0.1 s); held through the"
-                  f" {(REPLUG_AT - UNPLUG_AT) * PERIOD_S:g} s unplugged and the {(RELEASE_AT - REPLUG_AT) * PERIOD_S:g}"
-                  f" s plugged in again deflected; moving again after the cap was at rest once: {resumed};"
-                  f" {summary['input']['losses']} loss of the input; the device's first stamps {stamps} s")  # fmt: skip
+        detail = (
+            f"input_lost {detected} ticks after the unplug (timeout 0.1 s); held through the"
+            f" {(REPLUG_AT - UNPLUG_AT) * PERIOD_S:g} s unplugged and the"
+            f" {(RELEASE_AT - REPLUG_AT) * PERIOD_S:g} s plugged in again deflected; moving again after"
+            f" the cap was at rest once: {resumed};"
+            f" {summary['input']['losses']} loss of the input; the device's first stamps {stamps} s"
+        )
         return judged(case, name, "sim session", detected, safe, held and resumed, bool(lost), detail)
 
     return run_case
 
 
+# -- case 18: a stalled loop --------------------------------------------------------------
+
+STALL_AT, STALL_S, STALL_END = 700, 0.3, 1400  # the tick of the stall, its length [s], the session's ticks
+
+
+class _Stalling:
+    """An input device at rest for 100 polls, then deflected along the tunnel, whose
+    poll at STALL_AT takes STALL_S (the loop's thread held up: a page fault, a driver)."""
+
+    name = "stalling device"
+
+    def __init__(self) -> None:
+        self.polls = 0
+        self.connected = True
+
+    def poll(self) -> Any:
+        from sprayarm.io.devices import InputSample
+
+        self.polls += 1
+        if self.polls == STALL_AT:
+            time.sleep(STALL_S)
+        axes = np.zeros(6) if self.polls < 100 else np.array([DEFLECTION, 0.0, 0.0, 0.0, 0.0, 0.0])
+        return InputSample(t_s=self.polls * PERIOD_S, axes=axes, buttons=(), source=self.name)
+
+    def close(self) -> None:
+        self.connected = False
+
+
+def _overrun(ctx: Context) -> FaultRecord:
+    """Case 18: a paced session whose loop stalls for STALL_S while the nozzle moves."""
+    out = ctx.work / "case18-overrun"
+    summary = run_headless(STALL_END * PERIOD_S, out, device=_Stalling(), paced=True)
+    times, x, events = _nozzle(ctx, out / "protocol.sqlite")
+    with ProtocolReader(out / "protocol.sqlite") as reader:
+        figures = reader.sessions()[-1].figures
+    steps = np.linalg.norm(np.diff(x, axis=0), axis=1)  # per telemetry row (10 ticks)
+    moving = steps[(times[1:] > 0.3) & (times[1:] < STALL_AT * PERIOD_S - 0.02)]
+    across = steps[(times[1:] >= STALL_AT * PERIOD_S - 0.01) & (times[1:] <= STALL_AT * PERIOD_S + 0.03)]
+    no_burst = bool(len(moving) and len(across) and across.max() <= 1.2 * moving.max())
+    counted = figures is not None and figures.overruns >= 1
+    overrun_events = [e for e in events if "overrun" in e.kind or "overrun" in e.detail]
+    detail = (
+        f"a {STALL_S:g} s stall at tick {STALL_AT}: {summary['overruns']} overruns counted (session figures:"
+        f" {figures.overruns if figures else '-'}), jitter max {summary['jitter_max_s'] * 1e3:.0f} ms; the"
+        f" nozzle's steps across the stall at most {across.max() * 1e3 if len(across) else math.nan:.1f} mm"
+        f" per 10 ticks ({moving.max() * 1e3 if len(moving) else math.nan:.1f} mm while moving): no catch-up"
+        f" burst; {len(overrun_events)} events of the overrun"
+    )
+    missing = (
+        ""
+        if overrun_events
+        else (
+            "an overrun is only counted (in the session's figures, written at its end); no event records"
+            " it when it happens, and no rule stops the arm when the loop cannot keep its period (many"
+            " overruns in a row, a stall beyond the input timeout); on the bus the valves' RPDO deadline does (case 11)"
+        )
+    )
+    return judged(
+        18,
+        "control-loop overrun and jitter",
+        "sim session",
+        0 if counted else None,
+        no_burst,
+        no_burst,
+        counted,
+        detail,
+        missing=missing,
+    )
+
+
 def cases() -> list[tuple[int, str, str, CaseFunction]]:
     """The session's cases: (case, name, backend, function)."""
     return [
-        (1, "space mouse unplugged while deflected", "sim session",
-         _unplugged(1, "space mouse unplugged while deflected", 0.0)),
+        (
+            1,
+            "space mouse unplugged while deflected",
+            "sim session",
+            _unplugged(1, "space mouse unplugged while deflected", 0.0),
+        ),
         (2, "sender clock +10 s", "sim session", _unplugged(2, "sender clock +10 s", 10.0)),
         (2, "sender clock -10 s", "sim session", _unplugged(2, "sender clock -10 s", -10.0)),
-    ]  # fmt: skip
-
+        (18, "control-loop overrun and jitter", "sim session", _overrun),
+    ]
