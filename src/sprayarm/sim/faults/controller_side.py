@@ -514,8 +514,8 @@ def _pump_drop(ctx: Context) -> FaultRecord:
     detail = (
         f"the pump at {PUMP_LEFT:.0%} of its flow: the nozzle from {before:.2f} to {after:.2f} m/s,"
         f" lagging its reference by up to {lag * 1e3:.0f} mm (the plant's supply factor down to"
-        f" {supply:.2f}; {limited} ticks limited by the pump); {event.detail if event else 'no event'}; released, the nozzle"
-        f" {'stopped' if held else 'went on to catch up with its reference'}"
+        f" {supply:.2f}; {limited} ticks limited by the pump); {event.detail if event else 'no event'};"
+        f" released, the nozzle {'stopped' if held else 'went on to catch up with its reference'}"
     )
     missing = (
         ""

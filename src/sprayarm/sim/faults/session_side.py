@@ -206,7 +206,8 @@ def _overrun(ctx: Context) -> FaultRecord:
         else (
             "an overrun is only counted (in the session's figures, written at its end); no event records"
             " it when it happens, and no rule stops the arm when the loop cannot keep its period (many"
-            " overruns in a row, a stall beyond the input timeout); on the bus the valves' RPDO deadline does (case 11)"
+            " overruns in a row, a stall beyond the input timeout); on the bus the valves' RPDO deadline"
+            " does (case 11)"
         )
     )
     return judged(
