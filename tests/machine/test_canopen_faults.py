@@ -1,9 +1,11 @@
-"""The machine side of the fault campaign: every case detected, the plant brought to a
-standstill, nothing moving again without an operator, the fault in the protocol; and the
-harness itself can fail (a healthy run is not a detection, a moving plant is not safe)."""
+"""The machine side of the fault campaign (sim.faults.machine_side): every case detected,
+the plant brought to a standstill, nothing moving again without an operator, the fault in
+the protocol; and the harness itself can fail (a healthy run is not a detection, a moving
+plant is not safe). The whole campaign: tests/sim/test_fault_campaign.py."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -13,8 +15,7 @@ import pytest
 import sprayarm
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.simulated import SimulatedMachine
-from sprayarm.sim import faults
-from sprayarm.sim.faults import DT, MOVE, EncoderCheck, FaultRecord
+from sprayarm.sim.faults import DT, MOVE, Context, EncoderCheck, machine_side
 
 KEYS = {
     "case",
@@ -28,13 +29,12 @@ KEYS = {
 }
 
 
-def test_the_campaign_passes_every_case(tmp_path: Path, robot: sprayarm.Robot) -> None:
-    records = faults.run_campaign(tmp_path, robot=robot)
-    written = json.loads((tmp_path / "faults.json").read_text())
-    assert [FaultRecord(**item) for item in written] == records
-    assert all(set(item) >= KEYS for item in written)
-    table = (tmp_path / "faults.md").read_text()
-    assert table.count("\n| ") == len(records) + 1  # header and one row per case
+def test_the_machine_side_passes_every_case(
+    tmp_path: Path, robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    context = Context(robot, hydraulics, q0, tmp_path)
+    records = [function(context) for _, _, _, function in machine_side.cases(hydraulics.n_joints)]
+    assert all(set(json.loads(json.dumps(dataclasses.asdict(r)))) >= KEYS for r in records)
     failed = [(r.case, r.name, r.backend, r.detail) for r in records if not r.passed]
     assert not failed
     by_case = {(r.case, r.name, r.backend): r for r in records}
@@ -60,18 +60,18 @@ def test_the_encoder_check_is_quiet_on_a_healthy_run(
 
 def test_a_case_without_a_fault_fails(tmp_path: Path, robot: sprayarm.Robot, hydraulics: HydraulicParams,
                                       q0: np.ndarray, monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
-    monkeypatch.setattr(faults, "TIMEOUT_TICKS", 50)
-    context = faults._Context(robot, hydraulics, q0, tmp_path)
-    run = context.run(SimulatedMachine(hydraulics, q0, dt=DT), "healthy")
-    record = faults._record(5, "nothing injected", "sim", run, run.until_fault())
+    monkeypatch.setattr(machine_side, "TIMEOUT_TICKS", 50)
+    context = Context(robot, hydraulics, q0, tmp_path)
+    run = machine_side._run(context, SimulatedMachine(hydraulics, q0, dt=DT), "healthy")
+    record = machine_side._record(5, "nothing injected", "sim", run, run.until_fault())
     assert record.detected_after_ticks is None and not record.passed
 
 
 def test_a_plant_that_keeps_moving_is_not_safe(
     tmp_path: Path, robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
 ) -> None:
-    context = faults._Context(robot, hydraulics, q0, tmp_path)
-    run = context.run(SimulatedMachine(hydraulics, q0, dt=DT), "moving")
+    context = Context(robot, hydraulics, q0, tmp_path)
+    run = machine_side._run(context, SimulatedMachine(hydraulics, q0, dt=DT), "moving")
     run.step(20)
     run.stopped = "a fault the machine ignores"
     run.check = EncoderCheck(hydraulics, robot.velocity_limits, dt=DT)

@@ -9,6 +9,7 @@ space mouse at 50 Hz) and ticks; `still`, `moved` and `first_event` judge what h
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -115,17 +116,18 @@ class Session:
 
     def still(self, start: int, stop: int | None = None) -> bool:
         """The nozzle held over the ticks start .. stop (UNMOVED_M)."""
-        return len(self.x) > start and self.moved(start, stop) < UNMOVED_M
+        return self.moved(start, stop) < UNMOVED_M
 
     def moved(self, start: int, stop: int | None = None) -> float:
-        """How far the nozzle got from where it was at tick `start` [m]."""
+        """How far the nozzle got from where it was at tick `start` [m]; NaN over no
+        ticks (neither held nor moved)."""
         x = np.array(self.x[start:stop])
-        return float(np.linalg.norm(x[:, :3] - x[0, :3], axis=1).max()) if len(x) else 0.0
+        return float(np.linalg.norm(x[:, :3] - x[0, :3], axis=1).max()) if len(x) else math.nan
 
     def joints_moved(self, start: int, stop: int | None = None) -> float:
-        """How far any joint got from where it was at tick `start` [rad, m]."""
+        """How far any joint got from where it was at tick `start` [rad, m]; NaN over no ticks."""
         q = np.array(self.q[start:stop])
-        return float(np.abs(q - q[0]).max()) if len(q) else 0.0
+        return float(np.abs(q - q[0]).max()) if len(q) else math.nan
 
     def first_event(self, kinds: tuple[str, ...], since: int) -> ControllerEvent | None:
         """The first event of one of `kinds` at or after tick `since`."""

@@ -123,7 +123,9 @@ def _nozzle(ctx: Context, database: Path) -> tuple[np.ndarray, np.ndarray, list[
 def _moved(times: np.ndarray, x: np.ndarray, start_tick: int, stop_tick: int) -> float:
     inside = (times >= start_tick * PERIOD_S) & (times < stop_tick * PERIOD_S)
     part = x[inside]
-    return float(np.linalg.norm(part - part[0], axis=1).max()) if len(part) else 0.0
+    return (
+        float(np.linalg.norm(part - part[0], axis=1).max()) if len(part) else math.nan
+    )  # neither held nor moved
 
 
 def _unplugged(case: int, name: str, offset_s: float) -> CaseFunction:
