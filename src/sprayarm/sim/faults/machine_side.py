@@ -240,6 +240,22 @@ def _encoder_case(case: int, name: str, backend: str, jump: bool) -> CaseFunctio
     return run_case
 
 
+def _stuck_word(case: int, name: str, joint: int, word: int) -> CaseFunction:
+    """The encoder of `joint` sends the same raw word from now on: all zeros (0) or all
+    ones (-1 as the signed INTEGER32 of 0x6004). Joint 0 (boom_slew) stands at 0 rad, so
+    its all-zero word is a plausible position until the joint moves."""
+
+    def run_case(ctx: Context) -> FaultRecord:
+        machine = _canopen(ctx)
+        run = _run(ctx, machine, f"case{case}-canopen-{name.replace(' ', '-')}")
+        run.step(RUN_IN_TICKS)
+        assert_nodes(machine)
+        machine.nodes_sim.encoders[joint].frozen = word  # type: ignore[union-attr]
+        return _record(case, name, "canopen", run, run.until_fault())
+
+    return run_case
+
+
 def assert_nodes(machine: CanopenMachine) -> None:
     """The machine runs simulated nodes (the campaign injects into them)."""
     if machine.nodes_sim is None:
@@ -346,6 +362,8 @@ def cases(n: int) -> list[tuple[int, str, str, CaseFunction]]:
         (5, "encoder frozen", "canopen", _encoder_case(5, "encoder frozen", "canopen", jump=False)),
         (6, "encoder jump", "sim", _encoder_case(6, "encoder jump", "sim", jump=True)),
         (6, "encoder jump", "canopen", _encoder_case(6, "encoder jump", "canopen", jump=True)),
+        (6, "all-zero encoder word", "canopen", _stuck_word(6, "all-zero encoder word", 0, 0)),
+        (6, "all-one encoder word", "canopen", _stuck_word(6, "all-one encoder word", 2, -1)),
         (7, "no encoder data at start-up", "canopen",
          _refused_at_start(7, "no encoder data at start-up", silent, f"node 0x{encoder[3]:02X} ")),
         (9, "bus-off", "canopen", _bus_off),
