@@ -197,7 +197,8 @@ def _overrun(ctx: Context) -> FaultRecord:
     overrun_events = [e for e in events if "overrun" in e.kind or "overrun" in e.detail]
     detail = (
         f"a {STALL_S:g} s stall at tick {STALL_AT}: {summary['overruns']} overruns counted (session figures:"
-        f" {figures.overruns if figures else '-'}), jitter max {summary['jitter_max_s'] * 1e3:.0f} ms; the"
+        f" {figures.overruns if figures else '-'}), the largest lateness of a tick's start"
+        f" {summary['jitter_max_s'] * 1e6:.0f} us (the missed deadlines skipped); the"
         f" nozzle's steps across the stall at most {across.max() * 1e3 if len(across) else math.nan:.1f} mm"
         f" per 10 ticks ({moving.max() * 1e3 if len(moving) else math.nan:.1f} mm while moving): no catch-up"
         f" burst; {len(overrun_events)} events of the overrun"
