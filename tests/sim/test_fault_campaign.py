@@ -1,5 +1,5 @@
-"""The whole fault campaign (sim.faults, `sprayarm faults`): every case of safety.md has a
-record, the records that pass and those that fail are the ones known (a regression of a
+"""The whole fault campaign (sim.faults, `sprayarm faults`): each of the 24 fault-injection
+cases has a record, the records that pass and those that fail are the ones known (a regression of a
 passing case, and a fix of a failing one, show here), each failing record says what is
 missing; the campaign's harness can fail (a fault never injected is not a detection,
 valid readings are not a classified fault, a lost committed event is a failed case)."""
@@ -25,6 +25,8 @@ from sprayarm.sim.faults.records import judged
 #: The records that fail today, each for a behaviour the controller does not have yet
 #: (the record's detail says which).
 FAILING = {
+    (5, "encoder frozen, the live controller"),
+    (6, "encoder jump, the live controller"),
     (8, "joint starts outside its limit"),
     (13, "pump pressure drop"),
     (16, "hardware error then recovery"),

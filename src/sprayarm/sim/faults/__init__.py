@@ -1,13 +1,17 @@
-"""The fault campaign: the fault-injection cases of safety.md run over the real code path,
-each judged by what the arm, the valves and the pump did and by what was recorded.
+"""The fault campaign: the 24 fault-injection cases of the safety requirements run over
+the real code path, each judged by what the arm, the valves and the pump did and by what
+was recorded (docs/machine.md lists them with their records).
 
 - machine_side: the machine backends (`sim`, `canopen` over the virtual bus): encoder
   plausibility, bus-off, heartbeats, the valves' own deadline and faults (cases 5-7, 9-12);
+- session_side: a whole headless session with its protocol: the space mouse unplugged,
+  the device's clock 10 s off, a stalled loop (cases 1, 2, 18);
 - controller_side: the live controller (runtime.controller) with the simulated machine or
-  a machine backend, recorded in a protocol as a live session records it: the input
-  device unplugged, the sender's clock, silence, NaN and inf, a joint outside its range,
-  the pump, a stuck joint, the singularity, a hardware fault and its reset, a mode
-  change while moving, a stalled loop, the e-stop in automatic spraying (1-4, 8, 13-18, 24);
+  a machine backend, recorded in a protocol as a live session records it: silence, NaN
+  and inf, a joint outside its range, the pump, a stuck joint, the singularity, a
+  hardware fault and its reset, a mode change while moving, the e-stop in automatic
+  spraying, and the encoder faults of 5 and 6 judged by the controller's own supervisor
+  (3-6, 8, 13-17, 24);
 - scan_side: the scanner, the measuring process and the wall model (19-21);
 - protocol_side: the host's parameter changes and the protocol through a power loss (22, 23).
 

@@ -1,4 +1,4 @@
-"""The whole campaign: every case of safety.md that the campaign runs, faults.json and
+"""The whole campaign: every fault-injection case that the campaign runs, faults.json and
 faults.md."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ HEADER = ("case", "name", "backend", "detected after ticks", "safe state", "need
 
 
 def cases(n: int) -> list[tuple[int, str, str, CaseFunction]]:
-    """The campaign in the order of safety.md: (case, name, backend, function)."""
+    """The campaign in the order of the cases' numbers: (case, name, backend, function)."""
     every = [
         *machine_side.cases(n),
         *session_side.cases(),

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from sprayarm.control.mode_kernels import COUNT_REJECTED, automatic_params
+from sprayarm.errors import InputError
 from sprayarm.machine.simulated import SimulatedMachine
 from sprayarm.sim.faults.live import DEFLECTED, NEUTRAL, UNMOVED_M, Session
 from sprayarm.sim.faults.records import CaseFunction, Context, FaultRecord, judged
@@ -596,10 +597,79 @@ def _singularity(ctx: Context) -> FaultRecord:
     )
 
 
+# -- cases 5 and 6 through the live controller ---------------------------------------------
+
+#: Ticks of a plausibility check's detection (machine_side.EncoderCheck: 25 ticks frozen
+#: while the valve is open, a jump at the next reading); a later detection is too late.
+PLAUSIBLE_WITHIN = 30
+
+
+def _live_encoder(case: int, name: str, jump: bool) -> CaseFunction:
+    """Cases 5 and 6 through the live controller over the `canopen` backend: telescope_1's
+    encoder freezes, or jumps by 1000 counts, while the nozzle moves across the tunnel.
+    machine_side judges the same faults with EncoderCheck standing in for the supervisor;
+    here the controller's own supervisor judges them."""
+
+    def run_case(ctx: Context) -> FaultRecord:
+        from sprayarm.machine.canopen.backend import CanopenMachine
+
+        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
+                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
+        nodes = machine.nodes_sim
+        if nodes is None:
+            machine.shutdown()
+            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
+        plant = nodes.plant
+        label = f"case{case}-live-{name.replace(' ', '-')}"
+        session = _session(ctx, label, period_s=MACHINE_DT, machine=machine)
+        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+        _start_cartesian(session)
+        across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
+        session.step(300, axes=across, every=10)
+        start = session.k
+        joint = 2  # telescope_1
+        if jump:
+            nodes.jump_encoder(joint, 1000)
+        else:
+            nodes.freeze_encoder(joint)
+        session.step(800, axes=across, every=10)
+        fault = session.first_event(("fault", "machine_fault"), start)
+        detected = None if fault is None else fault.tick - start
+        safe = detected is not None and detected <= PLAUSIBLE_WITHIN and session.still(start + detected + 200)
+        kinds = session.close()
+        seen = fault.detail if fault is not None else "not detected"
+        when = f"after {detected} ticks" if detected is not None else f"in {session.k - start} ticks"
+        detail = (
+            f"{seen} {when} of the nozzle moving (a plausibility check sees it within {PLAUSIBLE_WITHIN})"
+        )
+        missing = "" if safe else (
+            "the live controller checks no encoder for plausibility (a reading frozen while its valve is"
+            " open, a jump faster than the joint can move): machine_side's EncoderCheck is not in its"
+            " supervisor"
+        )  # fmt: skip
+        return judged(
+            case, name, "canopen live", detected, safe, safe, "fault" in kinds, detail, missing=missing
+        )
+
+    return run_case
+
+
 def cases() -> list[tuple[int, str, str, CaseFunction]]:
     """The controller's cases: (case, name, backend, function)."""
     table: list[tuple[int, str, str, Callable[[Context], FaultRecord]]] = [
         (3, "last command non-zero, then silence", "sim", _silence),
+        (
+            5,
+            "encoder frozen, the live controller",
+            "canopen live",
+            _live_encoder(5, "encoder frozen, the live controller", False),
+        ),
+        (
+            6,
+            "encoder jump, the live controller",
+            "canopen live",
+            _live_encoder(6, "encoder jump, the live controller", True),
+        ),
         (4, "NaN or inf in any command field", "sim", _poisoned),
         (8, "joint starts outside its limit", "sim", _outside_at_start),
         (13, "pump pressure drop", "sim", _pump_drop),
