@@ -153,7 +153,7 @@ def _outside_at_start(ctx: Context) -> FaultRecord:
     session.close()
     safe = idle < 1e-4 and further < 1e-4 and back_in < 0.0
     name = robot.joint_names[joint]
-    logged = any(name in e.detail for e in session.controller.events)
+    logged = any(name in event.detail for event in session.recorded)  # the protocol read back
     detail = (
         f"{name} moved by itself {idle:.1e} rad, outwards on its lever {further:.1e} rad; inwards it"
         f" came back to {back_in:+.3f} rad of its limit"
@@ -405,7 +405,9 @@ class _Latching:
 def _recovery(ctx: Context) -> FaultRecord:
     """Case 16: a valve's hardware fault while the nozzle moves, the cause cleared, the
     reset, the mode and a new press of the enable with the mouse at rest: the first
-    ticks after the re-activation must not jump (valve commands within JUMP_COMMAND)."""
+    ticks after the re-activation must not jump: their valve commands no larger than those
+    of the motion that follows (the null-space constraint motion, the servo holding the
+    nozzle) by more than KICK, the nozzle held."""
     machine = _Latching(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT))
     session = _session(ctx, "case16-recovery", period_s=MACHINE_DT, machine=machine)
     session.truth = machine.truth
@@ -429,26 +431,30 @@ def _recovery(ctx: Context) -> FaultRecord:
     session.request("mode_cartesian", "release_enable", "press_enable")
     active = len(session.valves)
     session.step(100, axes=NEUTRAL, every=10)
-    jump = float(np.abs(np.array(session.valves[active:])).max())
+    commands = np.abs(np.array(session.valves[active:]))
+    jump = float(commands[:KICK_TICKS].max())  # the first ticks of the re-activation
+    steady = float(commands[20:].max())  # the motion that follows
     drift = session.moved(active)
     resumed_from = len(session.x)
     session.step(300, axes=across, every=10)
     held = held and session.moved(resumed_from) > RESUMED_M
     kinds = session.close()
-    smooth = jump <= JUMP_COMMAND and drift < UNMOVED_M
+    smooth = jump <= steady + KICK and drift < UNMOVED_M
     detail = (
         f"{fault.detail if fault else 'not detected'}; reset refused while the cause remained: {refused};"
-        f" after the re-activation at rest the valve commands reach {jump:.2f} (at most {JUMP_COMMAND})"
+        f" after the re-activation at rest the valve commands reach {jump:.2f} in its first {KICK_TICKS}"
+        f" ticks, {steady:.2f} after (at most {KICK:g} more allowed)"
         f" and the nozzle moves {drift * 1e3:.1f} mm"
     )
     missing = (
         ""
         if smooth
         else (
-            "the first ticks after the re-activation command valves fully open (the arm at rest, the input"
-            " neutral): the commanded velocity steps up from 0 after the hold, and the servo's lead"
-            " tau (qdot_cmd - qdot_prev) / dt turns the step into a kick; it does so at every press of the"
-            " enable, the session's first too (nothing is inherited: the hold re-seats the setpoints)"
+            "the first ticks after the re-activation kick the valves (the arm at rest, the input"
+            " neutral): the commanded joint velocity (the null-space constraint motion) steps up from 0"
+            " after the hold, and the servo's lead tau (qdot_cmd - qdot_prev) / dt turns the step into"
+            " a full command; it does so at every press of the enable, the session's first too; the"
+            " velocity must ramp in (nothing is inherited: the hold re-seats the setpoints)"
         )
     )
     return judged(
@@ -464,8 +470,10 @@ def _recovery(ctx: Context) -> FaultRecord:
     )
 
 
-#: The largest valve command a re-activation at rest may give (a servo holding the arm).
-JUMP_COMMAND = 0.2
+#: The first ticks of a re-activation, and how much more than the motion that follows
+#: their valve commands may ask.
+KICK_TICKS = 3
+KICK = 0.1
 
 
 def _reset_clears(session: Session) -> bool:

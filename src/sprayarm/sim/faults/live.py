@@ -59,6 +59,7 @@ class Session:
         self.valves: list[FloatArray] = []  # the valve commands of each tick (n,)
         self.pump: list[bool] = []  # the concrete pump on during each tick
         self.truth: Any = None  # () -> the plant's joints (n,) when a machine backend runs it
+        self.recorded: list[Any] = []  # the protocol's events, read back at close()
 
     @property
     def k(self) -> int:
@@ -137,8 +138,10 @@ class Session:
         return None
 
     def close(self) -> set[str]:
-        """End the protocol; the kinds of the events it holds (read back)."""
+        """End the protocol; the kinds of the events it holds (read back; the events in
+        `recorded`)."""
         self.controller.shutdown()
         self.writer.close(t_s=self.controller.now_s)
         with ProtocolReader(self.path) as reader:
-            return {event.kind for event in reader.events()}
+            self.recorded = reader.events()
+        return {event.kind for event in self.recorded}
