@@ -51,13 +51,11 @@ def _start_cartesian(session: Session) -> None:
     session.step(ARM_TICKS, axes=NEUTRAL)
 
 
-def _resumes(session: Session, **sample: Any) -> bool:
-    """A neutral sample, then the deflection again: the nozzle moves."""
-    session.step(60, axes=NEUTRAL) if "axes" in sample else session.step(
-        60, levers=np.zeros(session.controller.n)
-    )
+def _resumes(session: Session, axes: Any) -> bool:
+    """A neutral sample, then the deflection `axes` again: the nozzle moves."""
+    session.step(60, axes=NEUTRAL)
     before = len(session.x)
-    session.step(400, **sample)
+    session.step(400, axes=axes)
     return session.moved(before) > RESUMED_M
 
 
@@ -79,7 +77,7 @@ def _silence(ctx: Context) -> FaultRecord:
     repeated = int(session.controller.input_counts()["stale_ticks"])
     back = len(session.x)
     session.step(HOLD_TICKS, axes=DEFLECTED)  # the stream resumes, still deflected
-    held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
+    held = session.moved(back) < UNMOVED_M and _resumes(session, DEFLECTED)
     kinds = session.close()
     detail = (
         f"input_lost after {detected} ticks (timeout 0.1 s); moving at {moving:.2f} m/s, held after"
@@ -113,7 +111,7 @@ def _poisoned(ctx: Context) -> FaultRecord:
     safe = finite and session.still(start + SETTLE_TICKS)
     back = len(session.x)
     session.step(HOLD_TICKS, axes=DEFLECTED)  # good samples again, still deflected
-    held = session.moved(back) < UNMOVED_M and _resumes(session, axes=DEFLECTED)
+    held = session.moved(back) < UNMOVED_M and _resumes(session, DEFLECTED)
     kinds = session.close()
     counts = session.controller.input_counts()
     detail = (
