@@ -27,7 +27,6 @@ from sprayarm.sim.faults.records import judged
 FAILING = {
     (5, "encoder frozen, the live controller"),
     (6, "encoder jump, the live controller"),
-    (8, "joint starts outside its limit"),
     (13, "pump pressure drop"),
     (16, "hardware error then recovery"),
     (18, "control-loop overrun and jitter"),

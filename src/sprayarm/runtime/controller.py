@@ -440,6 +440,8 @@ class LiveController:
         self._approach: loop.PathReference | None = None
         self.wall_model: WallModel | None = None  # of the last measuring run
         self.scan_cloud: ScanCloud | None = None  # its readings
+        outside = (q_start < self.robot.lower) | (q_start > self.robot.upper)
+        self._outside = [self.robot.joint_names[i] for i in np.flatnonzero(outside)]  # recorded at tick 0
         self.spray: LiveSpray | None = None  # the layer sprayed on the site's rock (runtime.spraying)
         if site is not None:
             from sprayarm.runtime.spraying import LiveSpray
@@ -884,6 +886,10 @@ class LiveController:
             return 0
         if isinstance(ticks, bool) or not isinstance(ticks, int) or ticks < 1:
             raise InputError(f"ticks: {ticks!r} is not valid; expected a whole number of at least 1")
+        if self._outside:  # the machine started with a joint beyond its range: say so once
+            names, self._outside = ", ".join(self._outside), []
+            self._emit("joint_outside_range", "supervisor",
+                       f"{names} outside the joint range at the start: it may only move back in")  # fmt: skip
         output = self.unit_output()
         if self._measuring is not None:
             self._measuring_before(self._measuring, output)
