@@ -7,13 +7,9 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import random
 import re
-import signal
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -37,6 +33,7 @@ from sprayarm.runtime.protocol import (
     TelemetryRow,
     export,
 )
+from sprayarm.sim.faults.power_loss import kill_trial
 
 HERE = Path(__file__).resolve().parent
 DOC = HERE.parents[1] / "docs" / "protocol.md"
@@ -296,43 +293,20 @@ def test_an_event_waits_for_room_only_when_the_backlog_is_full(db: Path, locked:
     assert details == [str(i) for i in range(60)]
 
 
-def kill_trial(db: Path, delay_s: float) -> list[int]:
-    """Start kill_writer.py, SIGKILL it delay_s after it started; the numbers it printed."""
-    env = {**os.environ, "PYTHONPATH": str(Path(sprayarm.__file__).parents[1])}
-    child = subprocess.Popen(
-        [sys.executable, str(HERE / "kill_writer.py"), str(db)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    assert child.stdout is not None
-    first = child.stdout.readline()
-    assert first == "started\n", f"kill_writer.py did not start: {first!r} {child.stderr.read()!r}"  # type: ignore[union-attr]
-    time.sleep(delay_s)
-    os.kill(child.pid, signal.SIGKILL)
-    out, _ = child.communicate()
-    assert child.returncode == -signal.SIGKILL
-    complete = out[: out.rfind("\n") + 1]  # a line cut by the kill does not count
-    return [int(line) for line in complete.splitlines()]
-
-
 def test_an_event_committed_before_sigkill_is_in_the_file(db: Path) -> None:
-    """The seed's three delays (0.76, 0.58, 0.50 s) fall 0.1 to 0.18 s into the writer's
-    0.2 s cycle of telemetry commits: a writer that committed events only with its
-    telemetry would lose printed events in each trial."""
+    """A recording process (sim.faults.power_loss: an event every 1 ms, telemetry every
+    10 ms, each event's number printed once committed) killed with SIGKILL: the seed's
+    three delays (0.76, 0.58, 0.50 s) fall 0.1 to 0.18 s into the writer's 0.2 s cycle of
+    telemetry commits, so a writer that committed events only with its telemetry would
+    lose printed events in each trial."""
     delays = random.Random(41)
     for trial in range(3):
-        printed = kill_trial(db, delays.uniform(0.3, 1.5))
-        assert printed, "the writer printed no event in time"
-        with ProtocolReader(db) as reader:  # read-only, before anything recovers the WAL
-            sessions = reader.sessions()
-            assert len(sessions) == trial + 1  # a killed file takes the next session
-            assert sessions[-1].ended_t_s is None
-            stored = {e.data["seq"] for e in reader.events(sessions[-1].id, "button")}
-        with sqlite3.connect(db) as plain:
-            assert plain.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
-        missing = sorted(set(printed) - stored)
+        result = kill_trial(db, delays.uniform(0.3, 1.5))
+        assert result.printed, "the writer printed no event in time"
+        with ProtocolReader(db) as reader:
+            assert len(reader.sessions()) == trial + 1  # a killed file takes the next session
+        assert result.open_session and result.intact
+        missing = sorted(set(result.printed) - result.stored)
         assert not missing, f"trial {trial}: {len(missing)} printed events not in the file: {missing[:10]}"
 
 
