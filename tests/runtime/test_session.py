@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import json
 import sqlite3
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ import pytest
 from sprayarm import load_robot
 from sprayarm.cli import main
 from sprayarm.errors import InputError
+from sprayarm.io.devices import InputSample
 from sprayarm.runtime.session import TELEMETRY_EVERY, run_headless
 
 KEYS = ("ticks", "period_s", "jitter_p50_s", "jitter_p99_s", "jitter_max_s", "overruns", "wall_s")
@@ -85,3 +87,53 @@ def test_a_device_unplugged_while_deflected_stops_the_arm(tmp_path: Path) -> Non
     assert moving and 1.5 < max(moving) < 2.0 + 0.1 + 1.0  # stopped within the timeout and the ramp
     kinds = [k for (k,) in db.execute("SELECT kind FROM events")]
     assert "input_lost" in kinds
+
+
+class _Stalling:
+    """A device at rest, whose poll at tick 300 holds the loop for 0.15 s."""
+
+    name = "stalling device"
+
+    def __init__(self) -> None:
+        self.polls = 0
+        self.connected = True
+
+    def poll(self) -> object:
+        self.polls += 1
+        if self.polls == 300:
+            time.sleep(0.15)
+        return InputSample(t_s=0.0, axes=np.zeros(6), buttons=(), source=self.name)
+
+    def close(self) -> None:
+        self.connected = False
+
+
+def test_a_stall_longer_than_the_input_timeout_stops_the_arm_and_replays(tmp_path: Path) -> None:
+    """0.15 s without a tick (the input timeout is 0.1 s): an overrun event and a fault of
+    the pacer, the valves closed; the replay of the session gives the same fault at the
+    same tick."""
+    from sprayarm.runtime.replay import replay
+
+    summary = run_headless(0.8, tmp_path / "s", device=_Stalling())
+    assert summary["fault"] is not None and "stalled" in summary["fault"]
+    db = sqlite3.connect(tmp_path / "s" / "protocol.sqlite")
+    rows = db.execute("SELECT kind, who, data FROM events WHERE kind IN ('overrun', 'fault')").fetchall()
+    stalls = [row for row in rows if row[0] == "overrun" and '"stall": true' in row[2]]
+    assert len(stalls) == 1 and '"missed": 150' in stalls[0][2]  # 0.15 s at 1 kHz
+    assert ("fault", "pacer") in [row[:2] for row in rows]
+    assert summary["unit_final"]["fault"] is not None and not summary["unit_final"]["motion_allowed"]
+    result = replay(tmp_path / "s" / "protocol.sqlite", tmp_path / "r")
+    assert result["reproduced"] and result["fault_mismatches"] == 0
+
+
+def test_short_overruns_are_recorded_at_most_once_a_second() -> None:
+    from sprayarm.runtime.controller import LiveController
+
+    controller = LiveController()
+    for k in range(3000):
+        if k % 100 == 5:
+            controller.report_overrun(2)  # 2 ms late, 30 times
+        controller.tick()
+    overruns = [e for e in controller.events if e.kind == "overrun"]
+    assert [e.data["missed"] for e in overruns] == [2, 20, 20]  # the first, then what a second gathered
+    assert all(not e.data["stall"] for e in overruns) and controller.fault is None

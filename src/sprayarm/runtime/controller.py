@@ -434,6 +434,8 @@ class LiveController:
         self._call_key: tuple[int, ...] = ()
         self._entry: Any = None
         self.site = site
+        self._missed = 0  # deadlines missed since the last overrun event
+        self._overrun_at = -(2**62)  # the tick of that event
         self._scanner: ScannerThread | None = None
         self._measuring: _Measuring | None = None
         self._override = ""  # "measuring", "approach": a path stands in for the mode (_follow_mode)
@@ -784,6 +786,30 @@ class LiveController:
             station, angle = station + d_station, angle + d_angle
         state.wall[0] = state.wall_next[0] = _into(station, grid[0:3], ENTRY_TOLERANCE_M)
         state.wall[1] = state.wall_next[1] = _into(angle, grid[3:6], ENTRY_TOLERANCE_M / radius)
+
+    # -- the pace ---------------------------------------------------------------------
+
+    def report_overrun(self, missed: int) -> None:
+        """The loop that paces this controller missed `missed` deadlines before this tick
+        (runtime.pacing.Tick.missed). A stall as long as the input timeout or longer is a
+        fault (the arm went uncontrolled that long: the valves close, a reset is needed);
+        shorter overruns are recorded as `overrun` events, at most one a second, each with
+        the deadlines missed since the last."""
+        missed = int(missed)
+        if missed <= 0:
+            return
+        stalled_s = missed * self.dt
+        self._missed += missed
+        stall = stalled_s >= self.parameters.number("input_timeout_s")
+        if not stall and self.k - self._overrun_at < round(1.0 / self.dt):
+            return
+        self._emit("overrun", "pacer", f"{self._missed} deadlines missed ({stalled_s * 1e3:.0f} ms late)",
+                   data={"missed": self._missed, "stall": stall})  # fmt: skip
+        self._overrun_at, self._missed = self.k, 0
+        if stall and self.fault is None and not self.output.estop_latched:
+            self._fault_from(
+                "pacer", f"control loop stalled {stalled_s * 1e3:.0f} ms: longer than the input timeout"
+            )
 
     # -- the measuring run ----------------------------------------------------------------
 

@@ -29,7 +29,7 @@ from sprayarm.runtime.protocol import ProtocolReader, Session, TelemetryRecord
 from sprayarm.runtime.session import TELEMETRY_EVERY, apply_action, telemetry_row
 
 #: The recorded events that are the operator's (fed back); the others are the outcome.
-REPLAYED_KINDS = ("button", "parameter_change", "parameter_refused")
+REPLAYED_KINDS = ("button", "parameter_change", "parameter_refused", "overrun")
 _COMPARED: tuple[str, ...] = ("q", "q_set", "valve_command", "flow_lpm", "pump_demand_lpm")
 _COMPARED += ("tracking_error_m", "angle_error_rad", "limited_by")
 
@@ -89,6 +89,9 @@ def replay(database: str | Path, out: str | Path, *, session_id: int | None = No
             event = actions[a][2]
             if event.kind == "button":
                 apply_action(controller, "request", event.data.get("action", ""), who=event.who)
+            elif event.kind == "overrun":  # a stall of the recorded loop acted on the arm
+                if event.data.get("stall"):
+                    controller.report_overrun(int(event.data["missed"]))
             else:
                 name = event.data.get("name", "")
                 controller.set_parameter(name, event.data.get("value"), who=event.who,

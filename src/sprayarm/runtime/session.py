@@ -339,7 +339,12 @@ def _loop(
     times, levers, actions = script.time_s, script.lever_time_s, script.actions
     with pacer if pacer is not None else contextlib.nullcontext():
         for _ in range(ticks):
-            lateness = pacer.wait().lateness_s if pacer is not None else 0.0
+            lateness = 0.0
+            if pacer is not None:
+                paced = pacer.wait()
+                lateness = paced.lateness_s
+                if paced.missed:
+                    controller.report_overrun(paced.missed)
             now = controller.now_s + 1e-9
             while next_action < len(actions) and actions[next_action][0] <= now:
                 _, what, argument = actions[next_action]

@@ -197,6 +197,8 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
     with pacer:
         while True:
             tick = pacer.wait()
+            if tick.missed:
+                link.controller.report_overrun(tick.missed)
             try:
                 while conn.poll():
                     message = conn.recv()
