@@ -24,8 +24,11 @@ KILL_AFTER_S = 7.0  # session time of the newest committed telemetry row at the 
 
 
 def events(path: Path) -> list[tuple[object, ...]]:
+    """The session's events but its overruns (a paced session records those of the wall
+    clock; the reference, ticked as fast as it goes, has none)."""
     with sqlite3.connect(path) as db:
-        return db.execute(f"SELECT {EVENT_COLUMNS} FROM events ORDER BY id").fetchall()
+        query = f"SELECT {EVENT_COLUMNS} FROM events WHERE kind != 'overrun' ORDER BY id"
+        return db.execute(query).fetchall()
 
 
 def newest_row_s(path: Path) -> float:

@@ -789,6 +789,19 @@ class LiveController:
 
     # -- the pace ---------------------------------------------------------------------
 
+    def warm(self) -> None:
+        """Load every kernel a live tick or the scanner's thread may call beyond the loop
+        itself (compile it on a first run): the automatic mode's entry, the deposition,
+        the measuring run. Called before a paced loop starts, so that none of them loads
+        or compiles inside it (holding the interpreter lock for tens of milliseconds)."""
+        wall_pose(no_wall(), 0.0, 0.0, np.empty(5))
+        if self.spray is not None:
+            self.spray.warm()
+        if self.site is not None:
+            from sprayarm.runtime import measuring
+
+            measuring.warm(self.robot, self.site, self.parameters)
+
     def report_overrun(self, missed: int) -> None:
         """The loop that paces this controller missed `missed` deadlines before this tick
         (runtime.pacing.Tick.missed). A stall as long as the input timeout or longer is a

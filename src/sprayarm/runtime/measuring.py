@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.plan.scan import scan_program
+from sprayarm.resolve import constrained_seed, solve_constrained
 from sprayarm.robot import Robot
 from sprayarm.robot.description import read_parameter_file
 from sprayarm.robot.jet import jets_of
@@ -259,6 +260,23 @@ def _timed(legs: list[tuple[FloatArray, bool]]) -> tuple[FloatArray, FloatArray,
     if len(x_all) < 3:  # the arm at the only pose: a path of three rows at rest
         x_all, dxds = np.repeat(x_all[:1], 3, axis=0), np.zeros((3, 5))
     return x_all, dxds, np.concatenate(scans)
+
+
+def warm(robot: Robot, site: Site, parameters: Any) -> None:
+    """Load what a measuring run calls on the scanner's thread (compile it on a first
+    run): the aim's cast, the program's solve, one serial scan, a fit. Its loading would hold the
+    interpreter lock that the paced loop needs, so a live session does it before."""
+    x = np.array([8.0, 0.0, 5.5, 0.0, 0.0])  # the nozzle under the crown
+    site.wall.cast(x[None, :3], np.array([[0.0, 0.0, 1.0]]), max_distance_m=AIM_REACH_M)  # the aim
+    solve_constrained(robot, x, constrained_seed(robot, 0.6), q3=0.6)  # the program's poses
+    scanner = site.scanner_with(parameters.count("measurements_per_scan"))
+    pose = np.eye(4)
+    pose[:3, 3] = x[:3]
+    LaserScanner(scanner.spec, scanner.mount).scan(site.target, pose, parallel=False)
+    grid = WallGrid(
+        7.0, 8.0, 2, -0.1, 0.1, 2, centre_y_m=float(site.wall.pole[0]), centre_z_m=float(site.wall.pole[1])
+    )
+    fit_wall(np.array([[7.5, 0.0, 7.0], [7.5, 0.1, 7.0], [7.4, 0.0, 7.0]]), grid)
 
 
 class MeasuringResult(NamedTuple):

@@ -197,6 +197,7 @@ def run_headless(
         controller = LiveController(
             robot=probe.robot, period_s=period_s, seed=seed, parameters=parameters, machine=backend, site=site
         )
+        controller.warm()
         summary = _session(controller, duration_s, out, database, script, device, paced, period_s, seed)
     finally:
         if controller is not None:

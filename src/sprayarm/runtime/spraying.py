@@ -67,6 +67,13 @@ class LiveSpray:
         self._block_m3 = 0.0
         self.blocks += 1
 
+    def warm(self) -> None:
+        """Load the deposition kernel (compile it on a first run) without placing anything:
+        a paced loop must not wait for it at the first block."""
+        arrays, scratch = self.deposition.arrays, np.zeros(spray_kernels.TOTALS_LENGTH)
+        position, jet = np.zeros(3), np.array([0.0, 0.0, 1.0])
+        spray_kernels.deposit_step(*arrays, position, jet, 0.0, 0.0, np.zeros_like(self.thickness_m), scratch)
+
     def result(self) -> SprayResult:
         """The layer and the concrete's account so far (placed blocks only)."""
         t = self._totals

@@ -152,6 +152,7 @@ def run_engine(
         probe = LiveController(period_s=period_s, seed=seed)
         site = Site.check_tunnel(probe.robot, seed=seed)
         controller = LiveController(robot=probe.robot, period_s=period_s, seed=seed, site=site)
+        controller.warm()
     except Exception as err:
         conn.send(("error", f"the controller could not start: {err}"))
         return
