@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from sprayarm.errors import InputError
 from sprayarm.robot import load_robot
 from sprayarm.station.page import lamps_html
 from sprayarm.station.scene import ArmModel, jet_segment, tunnel_wall, wxyz
@@ -132,3 +135,27 @@ def test_the_layer_mesh_lies_in_front_of_the_rock() -> None:
     normal = np.cross(b - a, c - a)
     towards_axis = np.column_stack([np.zeros(3), pole[1] - a[:, 1], pole[2] - a[:, 2]])
     assert (np.einsum("ij,ij->i", normal, towards_axis) > 0).all()
+
+
+def test_the_layer_exports_as_las_and_ply_that_other_readers_open(tmp_path: Path) -> None:
+    import laspy
+    import trimesh
+
+    from sprayarm.station.page import layer_file
+
+    mesh = tunnel_wall().mesh
+    faces = np.array([3, 40, 41, 900])
+    thickness = np.array([0.01, 0.1, 0.12, 0.002])
+    centres = mesh.vertices[mesh.faces[faces]].mean(axis=1)
+    las = tmp_path / "layer.las"
+    las.write_bytes(layer_file(mesh, faces, thickness, "las"))
+    read = laspy.read(las)
+    assert read.header.version.minor == 4 and len(read.points) == 4
+    assert np.allclose(np.column_stack([read.x, read.y, read.z]), centres, atol=1e-4)
+    assert np.allclose(read["thickness_mm"], 1000.0 * thickness, atol=1e-3)
+    ply = tmp_path / "layer.ply"
+    ply.write_bytes(layer_file(mesh, faces, thickness, "ply"))
+    cloud = trimesh.load(ply)
+    assert np.allclose(np.asarray(cloud.vertices), centres, atol=1e-5)
+    with pytest.raises(InputError, match="format 'csv'"):
+        layer_file(mesh, faces, thickness, "csv")

@@ -23,12 +23,15 @@ import numpy as np
 import viser
 import viser.uplot
 
+from sprayarm.errors import InputError
+from sprayarm.io.pointcloud import PointCloud, write_las, write_ply
 from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
 from sprayarm.station.server import Frame, Station
 from sprayarm.station.training import EXERCISES
 from sprayarm.station.view import TunnelView
+from sprayarm.tunnel import WallMesh
 
 #: Scene and control-unit updates per second to every page.
 SCENE_HZ = 30.0
@@ -180,6 +183,8 @@ class Page:
             self._table = gui.add_markdown("no events yet")
             for fmt in ("csv", "json"):
                 self._on_export(gui.add_button(f"Export {fmt.upper()}"), fmt)
+            for fmt in LAYER_FORMATS:
+                self._on_layer_export(gui.add_button(f"Export layer {fmt.upper()}"), fmt)
 
     def _build_parameters(self, gui: viser.GuiApi) -> None:
         self._parameter_table = gui.add_markdown("the parameters show once the controller runs")
@@ -256,6 +261,20 @@ class Page:
             data = export_zip(self.station.database, fmt)
             event.client.send_file_download(f"protocol-{fmt}.zip", data)
             self._reply(event.client.client_id, Reply(True, f"protocol exported as {fmt.upper()}"), "export")
+
+    def _on_layer_export(self, button: viser.GuiButtonHandle, fmt: str) -> None:
+        @button.on_click
+        def _(event: viser.GuiEvent[Any]) -> None:
+            if event.client is None:
+                return
+            layer = self.station.layer
+            if layer is None:
+                self._reply(event.client.client_id, Reply(False, "nothing sprayed yet"), "export")
+                return
+            data = layer_file(self.view.wall.mesh, layer.faces, layer.thickness_m, fmt)
+            event.client.send_file_download(f"layer.{fmt}", data)
+            done = Reply(True, f"layer of {len(layer.faces)} cells exported as {fmt.upper()}")
+            self._reply(event.client.client_id, done, "export")
 
     def _reply(self, client_id: int, reply: Reply, what: str) -> None:
         handle = self._replies.get(client_id)
@@ -455,6 +474,24 @@ class Page:
         ]
         head = "| parameter | value | unit | range | role |\n|---|---|---|---|---|\n"
         self._parameter_table.content = head + "\n".join(rows)
+
+
+#: The layer's file formats of the export buttons (sprayarm.io.pointcloud).
+LAYER_FORMATS = ("las", "ply")
+
+
+def layer_file(mesh: WallMesh, faces: Any, thickness_m: Any, fmt: str) -> bytes:
+    """The sprayed layer as a point-cloud file: a point at the centre of every sprayed
+    triangle of the wall mesh with its thickness (LAS 1.4 with its coordinate system in
+    WKT, or PLY: sprayarm.io.pointcloud)."""
+    if fmt not in LAYER_FORMATS:
+        raise InputError(f"format {fmt!r} is not valid; expected one of {', '.join(LAYER_FORMATS)}")
+    corners = mesh.vertices[mesh.faces[np.asarray(faces, dtype=np.int64)]]
+    cloud = PointCloud(corners.mean(axis=1), thickness_m=np.asarray(thickness_m, dtype=np.float64))
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / f"layer.{fmt}"
+        (write_las if fmt == "las" else write_ply)(path, cloud)
+        return path.read_bytes()
 
 
 def export_zip(database: Path, fmt: str) -> bytes:
