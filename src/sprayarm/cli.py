@@ -88,8 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     demo.add_argument(
         "--device",
-        help="an input device as the operator: spacemouse, gamepad, keyboard (with --headless;"
-        " spacemouse needs pip install 'sprayarm[devices]')",
+        help="an input device as the operator: spacemouse, gamepad, keyboard (in the station the jog pad is"
+        " then off; spacemouse needs pip install 'sprayarm[devices]')",
     )
     demo.add_argument("--site", type=Path, help="a site file of host parameters (docs/parameters.md)")
     demo.add_argument(
@@ -524,7 +524,7 @@ def _station(args: argparse.Namespace) -> int:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         out = Path("runs") / f"station-{stamp}"
     try:
-        return run_station(args.host, args.port, out, args.token, args.replay)
+        return run_station(args.host, args.port, out, args.token, args.replay, device=args.device)
     except SprayarmError as err:
         print(f"sprayarm demo: {err}", file=sys.stderr)
         return BAD_INPUT

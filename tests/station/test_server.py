@@ -283,3 +283,43 @@ def test_an_existing_protocol_is_not_overwritten(tmp_path: Path) -> None:
     (tmp_path / "protocol.sqlite").write_bytes(b"")
     with pytest.raises(InputError, match="exists"):
         Station(StationConfig(out=tmp_path))
+
+
+def test_an_input_device_drives_the_station_and_turns_the_jog_pad_off(tmp_path: Path) -> None:
+    """A recorded stream as the station's device (`sprayarm demo --device`): its
+    deflection moves the arm in the Cartesian mode, the page's jog is refused."""
+    stream = tmp_path / "push.csv"
+    rows = ["time_s,vx,vy,vz,wx,wy,wz"] + [
+        f"{0.02 * k:.2f},{0.0 if k < 150 else 0.6},0,0,0,0,0"
+        for k in range(400)  # 3 s at rest, then along x
+    ]
+    stream.write_text("\n".join(rows) + "\n", encoding="utf-8")
+    config = StationConfig(out=tmp_path / "out", device="recorded", device_options=(("source", str(stream)),))
+    station = Station(config)
+    station.start()
+    try:
+        assert station.wait_ready(300.0), station.error
+        station.connect(OPERATOR)
+        assert station.login(OPERATOR, "operator").accepted
+        reply = station.jog(OPERATOR, "+x [W]")
+        assert not reply.accepted and "recorded" in reply.reason
+        for action in ("mode_cartesian", "press_enable"):
+            assert station.press(OPERATOR, action).accepted
+        before = nozzle(station)
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline and nozzle(station)[0] - before[0] < 0.05:
+            time.sleep(0.1)
+        assert nozzle(station)[0] - before[0] >= 0.05  # the device's push along x
+    finally:
+        station.stop()
+
+
+def test_a_missing_device_is_one_line_before_the_station_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sprayarm.cli import main
+
+    assert main(["demo", "--device", "no such device", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such device" in err and "valid:" in err
+    assert not (tmp_path / "a" / "protocol.sqlite").exists()

@@ -40,12 +40,20 @@ def run_station(
     out: Path | str = Path("station-out"),
     token: str | None = None,
     replay: Path | str | None = None,
+    device: str | None = None,
 ) -> int:
     """The station until Ctrl-C (module docstring); replay: a protocol database whose
-    newest session with telemetry is replayed instead of a live controller."""
+    newest session with telemetry is replayed instead of a live controller; device: an
+    input device (io.devices) as the operator's input instead of the page's jog, tried
+    here first so that a missing one is a one-line error (DeviceError) before anything
+    starts."""
     if replay is not None:
         return _replay(host, port, Path(replay), token)
-    config = StationConfig(host=host, port=port, out=Path(out), token=token)
+    if device is not None:
+        from sprayarm.io.devices import open_device
+
+        open_device(device).close()  # its library and the device are there
+    config = StationConfig(host=host, port=port, out=Path(out), token=token, device=device)
     station, page, server = serve(config)
     stop = threading.Event()
 

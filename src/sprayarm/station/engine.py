@@ -141,12 +141,25 @@ def telemetry_of(copy: FloatArray, layout: FrameLayout, mode: str, fault: str | 
 
 
 def run_engine(
-    conn: Connection, frame: Any, jog_state: Any, database: str, period_s: float, seed: int
-) -> None:
+    conn: Connection, frame: Any, jog_state: Any, database: str, period_s: float, seed: int,
+    device_name: str | None = None, device_options: dict[str, Any] | None = None,
+) -> None:  # fmt: skip
     """The child's main: build the controller, tell the parent, pace the ticks until told
     to stop or the parent is gone, close the protocol, send the figures. Ctrl-C in the
-    terminal reaches the whole process group: the parent decides, the engine ignores it."""
+    terminal reaches the whole process group: the parent decides, the engine ignores it.
+    device_name: an input device (io.devices, opened here, where it is polled) whose
+    newest sample is the operator's every tick, in place of the page's jog."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    device = None
+    if device_name is not None:
+        from sprayarm.errors import SprayarmError
+        from sprayarm.io.devices import open_device
+
+        try:
+            device = open_device(device_name, **(device_options or {}))
+        except SprayarmError as err:
+            conn.send(("error", f"the input device: {err}"))
+            return
     try:
         LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded first
         probe = LiveController(period_s=period_s, seed=seed)
@@ -173,9 +186,11 @@ def run_engine(
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
-            _loop(conn, link, writer, pacer, layout, shared, jogs, pending)
+            _loop(conn, link, writer, pacer, layout, shared, jogs, pending, device)
         finally:
             sys.setswitchinterval(switch)
+            if device is not None:
+                device.close()
             figures = pacer.figures()
             writer.close(
                 t_s=link.now_s,
@@ -189,7 +204,8 @@ def run_engine(
 
 
 def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer: Pacer, layout: FrameLayout,
-          shared: FloatArray, jogs: FloatArray, pending: list[ControllerEvent]) -> None:  # fmt: skip
+          shared: FloatArray, jogs: FloatArray, pending: list[ControllerEvent],
+          device: Any) -> None:  # fmt: skip
     last_sent = np.zeros(6)  # the deflection the controller has
     page_axes = np.zeros(6)  # the deflection of the page's held buttons
     seen_seq = 0.0
@@ -210,11 +226,16 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
             except (EOFError, OSError):
                 return  # the parent is gone
             k = link.controller.k
+            if device is not None:  # the device is the operator's input; the jog is off
+                sample = device.poll()
+                if sample is not None:
+                    link.submit(sample.axes)
+                    last_sent = np.asarray(sample.axes, dtype=np.float64)
             seq = jogs[0]
-            changed = seq != seen_seq and int(seq) % 2 == 0
+            changed = device is None and seq != seen_seq and int(seq) % 2 == 0
             if changed:  # the page's buttons changed: at once
                 seen_seq, page_axes = seq, jogs[2:8].copy()
-            if changed or k % SAMPLE_EVERY == 0:
+            if device is None and (changed or k % SAMPLE_EVERY == 0):
                 fresh = time.monotonic() - jogs[1] <= jog.RELEASE_S  # else the page went silent
                 wanted = page_axes if fresh else np.zeros(6)
                 if not np.array_equal(wanted, last_sent):

@@ -97,7 +97,9 @@ class _Command:
 class StationConfig:
     """host, port: where the page is served; out: the folder of the protocol
     (out/protocol.sqlite); token: the access key (module station.access); period_s:
-    the control period [s]; seed: of the simulated machine."""
+    the control period [s]; seed: of the simulated machine; device: an input device of
+    io.devices (its name, and its options) that is the Cartesian and automatic modes'
+    input instead of the page's jog pad and keys."""
 
     host: str = "127.0.0.1"
     port: int = 8080
@@ -105,6 +107,8 @@ class StationConfig:
     token: str | None = None
     period_s: float = 1e-3
     seed: int = 0
+    device: str | None = None
+    device_options: tuple[tuple[str, Any], ...] = ()
 
 
 class Station:
@@ -251,6 +255,8 @@ class Station:
         verdict, _, _ = self._check(client_id, "jog")
         if not verdict.allowed:
             return Reply(False, verdict.reason)
+        if self.config.device is not None:
+            return Reply(False, f"the input is the {self.config.device} (--device): the jog pad is off")
         with self._lock:
             if self._jog_holder not in (None, client_id):
                 self._held.clear()
@@ -392,7 +398,8 @@ class Station:
         self._conn = ours
         process = context.Process(
             target=engine.run_engine, name="sprayarm-controller", daemon=True,
-            args=(theirs, frame, jogs, str(self.database), self.config.period_s, self.config.seed),
+            args=(theirs, frame, jogs, str(self.database), self.config.period_s, self.config.seed,
+                  self.config.device, dict(self.config.device_options)),
         )  # fmt: skip
         process.start()
         theirs.close()
