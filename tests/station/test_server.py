@@ -255,6 +255,34 @@ def test_spraying_grows_the_layer_in_the_scene(station: Station) -> None:
     settle(station, 0.3)
 
 
+def test_a_spraying_attempt_is_judged_on_the_layer_and_logged(station: Station) -> None:
+    from sprayarm.station.training import SprayRun
+
+    for action in ("reset", "mode_cartesian"):
+        station.press(OPERATOR, action)
+    settle(station, 0.5)
+    assert station.start_training(OPERATOR, "spray a patch").accepted
+    run = station.training
+    assert isinstance(run, SprayRun) and run.cells.sum() > 5
+    for action in ("press_enable", "pump_on"):
+        assert station.press(OPERATOR, action).accepted
+    settle(station, 2.0)  # the nozzle at rest: no concrete flows (it flows while the nozzle moves)
+    hold(station, OPERATOR, "+y [A]", 1.0)
+    station.press(OPERATOR, "pump_off")
+    settle(station, 1.0)
+    coverage, _ = run.figures(station.layer_cells())
+    assert 0.0 <= coverage < 0.9  # a second of spraying covers no patch to 100 mm
+    frame = fresh(station)  # the time limit passes: the attempt ends with what it covered
+    late = replace(frame.telemetry, t_s=run.start_s + run.exercise.time_limit_s + 1.0)
+    score = station.training_step(frame._replace(telemetry=late))
+    assert score is not None and not score.completed and score.reason == "time limit"
+    assert score.coverage == pytest.approx(coverage)
+    logged = [line for line in station.protocol_lines(100) if line.kind == "training"]
+    assert logged and "spray a patch: time limit" in logged[-1].detail
+    station.press(OPERATOR, "release_enable")
+    settle(station, 0.3)
+
+
 def test_the_protocol_database_holds_the_requests(station: Station) -> None:
     time.sleep(0.5)  # events are committed within 50 ms of their arrival
     db = sqlite3.connect(station.database)

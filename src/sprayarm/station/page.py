@@ -29,7 +29,7 @@ from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
 from sprayarm.station.server import Frame, Station
-from sprayarm.station.training import EXERCISES
+from sprayarm.station.training import EXERCISES, SprayRun
 from sprayarm.station.view import TunnelView
 from sprayarm.tunnel import WallMesh
 
@@ -395,7 +395,15 @@ class Page:
         run = self.station.training
         self.view.show_target(None if run is None else run.target_m)
         lines = []
-        if run is not None:
+        if isinstance(run, SprayRun):
+            coverage, over = run.figures(self.station.layer_cells())
+            elapsed = frame.telemetry.t_s - run.start_s
+            lines.append(
+                f"**{run.exercise.name}** by {html.escape(run.who)}: {100 * coverage:.0f} % of the patch"
+                f" within +-15 % of {run.target_layer_m * 1e3:.0f} mm, {100 * over:.0f} % above,"
+                f" {elapsed:.0f} of {run.exercise.time_limit_s:.0f} s\n"
+            )
+        elif run is not None:
             distance = float(np.linalg.norm(frame.telemetry.x[:3] - run.target_m))
             elapsed = frame.telemetry.t_s - run.start_s
             lines.append(

@@ -28,13 +28,18 @@ from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
 from sprayarm.robot import Robot
+from sprayarm.robot.jet import jets_of
 from sprayarm.runtime.controller import ACTIONS, Telemetry
+from sprayarm.runtime.measuring import AIM_REACH_M
 from sprayarm.runtime.pacing import PacingFigures
 from sprayarm.runtime.parameters import HostParameters, ParameterRow
+from sprayarm.spray import WallCells, triangle_cells
 from sprayarm.station import engine, jog
 from sprayarm.station.access import Access, Verdict
 from sprayarm.station.adapter import Reply, UnitView
-from sprayarm.station.training import EXERCISES, Score, TrainingRun
+from sprayarm.station.scene import tunnel_wall
+from sprayarm.station.training import EXERCISES, Score, SprayExercise, SprayRun, TrainingRun, patch_cells
+from sprayarm.tunnel import RockWall
 
 FloatArray = NDArray[np.float64]
 #: The longest a request waits for the controller's reply [s].
@@ -145,13 +150,15 @@ class Station:
         self.scan: Scanned | None = None  # the newest measuring run's, for the scene
         self.scans = 0  # measuring runs finished in this session
         self.layer: Sprayed | None = None  # the newest layer the engine sent
+        self._rock: RockWall | None = None  # the check tunnel, once a spraying exercise needs it
+        self._wall_cells: WallCells | None = None
         self.layers = 0
         self._lock = threading.Lock()  # access rules, jog state, protocol lines
         self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
         self._jog_holder: int | None = None
         self._jog_axes = np.zeros(6)
         self.jog_speed = 0.5
-        self.training: TrainingRun | None = None  # the attempt under way
+        self.training: TrainingRun | SprayRun | None = None  # the attempt under way
         self.attempts: list[Score] = []  # the attempts of this session, oldest first
         self._stop = threading.Event()
         self._ready = threading.Event()
@@ -287,8 +294,15 @@ class Station:
         if frame is None:
             return Reply(False, "the controller is starting")
         exercise = EXERCISES[name]
+        if isinstance(exercise, SprayExercise):
+            try:
+                run: TrainingRun | SprayRun = self._spray_run(exercise, who, frame)
+            except InputError as err:
+                return Reply(False, f"{name}: {err}")
+        else:
+            run = TrainingRun(exercise, who, frame.telemetry.t_s, frame.telemetry.x[:3])
         with self._lock:
-            self.training = TrainingRun(exercise, who, frame.telemetry.t_s, frame.telemetry.x[:3])
+            self.training = run
         self._event("training_start", who, f"{name}: {exercise.description}", exercise=name)
         return Reply(True, f"{name}: {exercise.description}")
 
@@ -298,7 +312,10 @@ class Station:
         if run is None:
             return None
         telemetry = frame.telemetry
-        score = run.update(telemetry.t_s, telemetry.x[:3], telemetry.fault)
+        if isinstance(run, SprayRun):
+            score = run.update(telemetry.t_s, self.layer_cells(), telemetry.fault)
+        else:
+            score = run.update(telemetry.t_s, telemetry.x[:3], telemetry.fault)
         if score is None:
             return None
         with self._lock:
@@ -307,6 +324,38 @@ class Station:
         detail = f"{score.exercise}: {score.reason}, {score.points:.0f} points in {score.time_s:.1f} s"
         self._event("training", score.who, detail, **score.fields())
         return score
+
+    def _spray_run(self, exercise: SprayExercise, who: str, frame: Frame) -> SprayRun:
+        """A spraying attempt on the patch where the jet now meets the rock."""
+        wall = self._wall()
+        x = frame.telemetry.x
+        hit = wall.cast(x[None, :3], jets_of(x[None, :]), max_distance_m=AIM_REACH_M).points[0]
+        if not np.isfinite(hit).all():
+            raise InputError("the jet meets no wall: aim it at the wall first")
+        cells = self._cells()
+        patch = patch_cells(cells.centres, wall.pole, hit, exercise.length_m, exercise.width_m)
+        target = self.link.parameters.number("layer_target_m") if self.link is not None else 0.1
+        return SprayRun(exercise, who, frame.telemetry.t_s, patch, np.asarray(cells.areas), target)
+
+    def _wall(self) -> RockWall:
+        if self._rock is None:
+            self._rock = tunnel_wall()
+        return self._rock
+
+    def _cells(self) -> WallCells:
+        """The cells the engine sprays on (runtime.spraying: one per triangle of the wall)."""
+        if self._wall_cells is None:
+            mesh = self._wall().mesh
+            self._wall_cells = triangle_cells(mesh.vertices, mesh.faces, flip_normals=True)
+        return self._wall_cells
+
+    def layer_cells(self) -> FloatArray:
+        """The newest layer on every cell of the wall (F,) [m] (0 where nothing was sprayed)."""
+        layer = self.layer
+        thickness = np.zeros(self._cells().count)
+        if layer is not None:
+            thickness[np.asarray(layer.faces, dtype=np.int64)] = layer.thickness_m
+        return thickness
 
     def _check(self, client_id: int, request: str) -> tuple[Verdict, str, str]:
         with self._lock:
