@@ -147,8 +147,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     faults = command(
         "faults",
-        "the fault campaign of safety.md over the machine backends: the safe state, how fast, the protocol",
-        written,
+        "the fault campaign of safety.md (the 24 cases) through the controller, the machine backends, the"
+        " scanner and the protocol: the safe state, how fast, the protocol",
+        exit_codes(DONE, INTERNAL_ERROR, BAD_INPUT)
+        + f"\n  {STOPPED}  a case did not pass: faults.md and faults.json are written and say which"
+        " and what is missing",
     )
     faults.add_argument("--out", type=Path, required=True, help="folder for faults.md and faults.json")
     layer = command(

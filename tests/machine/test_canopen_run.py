@@ -6,6 +6,7 @@ PDOs to every valve."""
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
 
 import can
@@ -53,8 +54,10 @@ def test_the_bus_log_of_a_run_reads_back(tmp_path: Path) -> None:
 def test_the_cli_runs_the_fault_campaign_and_a_run_over_the_bus(tmp_path: Path) -> None:
     from sprayarm.cli import main
 
-    assert main(["faults", "--out", str(tmp_path / "faults")]) == 0
+    code = main(["faults", "--out", str(tmp_path / "faults")])
     assert {"faults.md", "faults.json"} <= {p.name for p in (tmp_path / "faults").iterdir()}
+    records = json.loads((tmp_path / "faults" / "faults.json").read_text(encoding="utf-8"))
+    assert code == (0 if all(r["passed"] for r in records) else 4)  # 4: a case did not pass
     scenario = Path(__file__).resolve().parents[2] / "scenarios" / "side-wall-stroke.yaml"
     log_without_bus = [
         "run",

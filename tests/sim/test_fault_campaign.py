@@ -29,7 +29,6 @@ FAILING = {
     (6, "encoder jump, the live controller"),
     (13, "pump pressure drop"),
     (16, "hardware error then recovery"),
-    (22, "host link lost in a parameter set"),
     (22, "site file cut off in its transfer"),
 }
 

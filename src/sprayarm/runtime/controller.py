@@ -630,6 +630,44 @@ class LiveController:
                    data={"name": result.name, "role": role, "value": _plain(value)})  # fmt: skip
         return result
 
+    def set_parameters(
+        self, changes: Any, *, who: str = "engineer", role: str = "engineer", count: int | None = None
+    ) -> Reply:
+        """A set of host parameter changes ((name, value), ...), all or none: each checked
+        as set_parameter checks it, on the set the ones before it make, and the whole set
+        taken at one tick boundary when every one passes. Refused whole when one does not,
+        or when count (how many the sender says the set holds) differs from the changes
+        that came (a set cut off on its way: a lost host link never leaves half a set).
+        Recorded: a parameter_change for each change, or one parameter_refused naming why."""
+        items = [(str(name), value) for name, value in changes]
+        if count is not None and count != len(items):
+            reason = f"a parameter set of {len(items)} of its {count} changes: incomplete, nothing taken"
+            self._emit("parameter_refused", who, reason, data={"names": [n for n, _ in items], "role": role})
+            return Reply(False, reason)
+        moving = bool(self.output.motion_allowed)
+        working, results = self.parameters, []
+        for name, value in items:
+            result = working.apply(ParameterChange(name, value, who, self.now_s), moving=moving, role=role)
+            if not result.accepted:
+                reason = f"the set of {len(items)} changes refused, nothing taken: {result.reason}"
+                data = {"name": result.name, "role": role, "value": _plain(value)}
+                self._emit("parameter_refused", who, reason, old_value=result.old_text,
+                           new_value=result.new_text, data=data)  # fmt: skip
+                return Reply(False, reason)
+            working = result.parameters
+            results.append((result, value))
+        try:
+            self._take_parameters(working)
+        except InputError as err:
+            reason = f"the set of {len(items)} changes refused, nothing taken: {err}"
+            self._emit("parameter_refused", who, reason, data={"names": [n for n, _ in items], "role": role})
+            return Reply(False, reason)
+        for result, value in results:
+            data = {"name": result.name, "role": role, "value": _plain(value)}
+            self._emit("parameter_change", who, result.reason, old_value=result.old_text,
+                       new_value=result.new_text, data=data)  # fmt: skip
+        return Reply(True, f"a set of {len(items)} changes taken, effective from the next tick")
+
     def _take_parameters(self, parameters: HostParameters) -> None:
         old = self.parameters
         self.parameters = parameters

@@ -32,30 +32,29 @@ KILL_AFTER_S = 0.57
 
 
 def _parameter_set_cut(ctx: Context) -> FaultRecord:
-    """Case 22: the host sends its set change by change; the link dies after the first."""
+    """Case 22: the host sends its set of three changes with its count
+    (LiveController.set_parameters); the link dies after the first change is through. Then
+    the whole set comes again."""
     session = Session(ctx.work / "case22-parameter-set.db", seed=1)
     controller = session.controller
     before = {name: controller.parameters[name] for name, _ in PARAMETER_SET}
     session.step(10)
-    name, value = PARAMETER_SET[0]
-    first = controller.set_parameter(name, value)
-    session.step(10)  # the link is gone: the rest of the set never arrives
+    cut = controller.set_parameters(PARAMETER_SET[:1], count=len(PARAMETER_SET))  # the rest lost
+    session.step(10)
     after = {name: controller.parameters[name] for name, _ in PARAMETER_SET}
     changed = [name for name in before if after[name] != before[name]]
+    again = controller.set_parameters(PARAMETER_SET, count=len(PARAMETER_SET))
+    session.step(10)
+    final = {name: controller.parameters[name] for name, _ in PARAMETER_SET}
+    taken = [name for name in before if final[name] != before[name]]
     kinds = session.close()
-    whole = not changed or len(changed) == len(PARAMETER_SET)
+    whole = not changed and not cut.accepted and again.accepted and len(taken) == len(PARAMETER_SET)
     detail = (
-        f"of a set of {len(PARAMETER_SET)} changes the controller took {len(changed)}"
-        f" ({', '.join(changed) or 'none'}; the first {'accepted' if first.accepted else 'refused'})"
+        f"a set of {len(PARAMETER_SET)} changes cut off after the first:"
+        f" {'refused' if not cut.accepted else 'taken'}"
+        f" ({cut.reason}), {len(changed)} changed; the whole set sent again: {len(taken)} taken at one tick"
     )
-    missing = (
-        ""
-        if whole
-        else (
-            "a parameter set over the host link is applied change by change (LiveController.set_parameter);"
-            " a set that is all or nothing (checked whole, swapped in at one tick) does not exist yet"
-        )
-    )
+    missing = "" if whole else "a parameter set over the host link is not all or nothing"
     return judged(
         22,
         "host link lost in a parameter set",
