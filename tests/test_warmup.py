@@ -85,3 +85,30 @@ def test_the_real_time_factor_of_a_first_run_counts_its_compiling(monkeypatch: p
     text = cli.first_run_factor(30.0, 150.0, " end to end")
     assert text.startswith("0.5x real time in this first run (40 s of its 60 s compiling kernels")
     assert "150x" not in text  # the loop's figure would hide the compiling (or count part of it)
+
+
+def test_progress_says_what_is_done_and_what_compiles_now() -> None:
+    """While a kernel compiles, progress() names it (the page of the station shows it);
+    after, it counts it and names none."""
+    import threading
+    import time
+
+    seen: list[_warmup.Progress] = []
+    stop = threading.Event()
+
+    def watch() -> None:
+        while not stop.is_set():
+            seen.append(_warmup.progress())
+            time.sleep(0.001)
+
+    before = _warmup.progress()
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    try:
+        _fresh_kernel("sprayarm.probe_progress")(1.0)
+    finally:
+        stop.set()
+        watcher.join()
+    after = _warmup.progress()
+    assert after.kernels == before.kernels + 1 and after.current == "" and after.seconds > before.seconds
+    assert "probe_progress.outer" in {p.current for p in seen}

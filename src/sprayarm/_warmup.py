@@ -149,6 +149,23 @@ def watch() -> None:
     _WATCHING.append(listener)
 
 
+class Progress(NamedTuple):
+    """The compiles of this process so far, for a page that shows them while it waits."""
+
+    kernels: int  # outermost compiles of sprayarm functions finished
+    seconds: float  # spent in them, the one under way included [s]
+    current: str  # the one under way ('' between compiles)
+
+
+def progress() -> Progress:
+    """The kernels compiled so far and the one compiling now."""
+    state = _STATE
+    with state.lock:
+        busy = state.depth > 0
+        spent = state.seconds + (time.perf_counter() - state.started if busy else 0.0)
+        return Progress(state.count, spent, state.current if busy else "")
+
+
 def compiled() -> Compiled:
     """The kernels compiled in this process so far (a compile in progress not included)."""
     with _STATE.lock:

@@ -351,3 +351,17 @@ def test_a_missing_device_is_one_line_before_the_station_starts(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no such device" in err and "valid:" in err
     assert not (tmp_path / "a" / "protocol.sqlite").exists()
+
+
+def test_the_page_waits_with_the_compiles_the_controller_reports(tmp_path: Path) -> None:
+    """A first run: the engine reports the kernels compiled so far and the one under way;
+    the status the page shows while it starts says so."""
+    from sprayarm.robot import load_robot
+
+    station = Station(StationConfig(out=tmp_path / "out"))
+    assert station._take(("compiling", 3, 41.6, "runtime.loop.run_loop"), load_robot())
+    assert station.status == (
+        "starting: compiling kernels (first run only): 3 done in 42 s, now runtime.loop.run_loop"
+    )
+    assert station._take(("compiling", 4, 50.0, ""), load_robot())
+    assert station.status.endswith("4 done in 50 s")

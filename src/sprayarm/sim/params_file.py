@@ -16,8 +16,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from sprayarm._validate import load_yaml
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.parameters import HostParameters
@@ -54,7 +53,7 @@ def run_parameters(
 def site_keys(path: str | Path) -> frozenset[str]:
     """The keys under `parameters:` of a site file that HostParameters.with_site_file has
     read (so it is valid: a mapping with a mapping of parameters)."""
-    document = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    document = load_yaml(Path(path).read_text(encoding="utf-8"))  # bounded, as every YAML reader
     return frozenset(str(key) for key in document["parameters"])
 
 

@@ -28,6 +28,7 @@ import contextlib
 import math
 import signal
 import sys
+import threading
 import time
 from multiprocessing.connection import Connection
 from typing import Any
@@ -35,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm import _warmup
 from sprayarm.control import Lamp, Mode, UnitState
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
@@ -50,6 +52,7 @@ TELEMETRY_EVERY = 10  # telemetry rows to the protocol: one every this many tick
 SAMPLE_EVERY = 10  # while a jog button is held, a fresh sample every this many ticks
 SCAN_POINTS_EVERY = 2  # every this many measured points of a scan go to the scene
 LAYER_EVERY = 500  # the sprayed layer to the scene at most every this many ticks
+COMPILES_EVERY_S = 0.5  # the compiles reported this often while the controller is built
 MODEL_INWARD_M = 0.02  # the wall model is drawn this far in front of the rock it fits [m]
 M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
@@ -160,6 +163,11 @@ def run_engine(
         except SprayarmError as err:
             conn.send(("error", f"the input device: {err}"))
             return
+    done = threading.Event()
+    reporter = threading.Thread(
+        target=_report_compiles, args=(conn, done), name="sprayarm-compiles", daemon=True
+    )
+    reporter.start()
     try:
         LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded first
         probe = LiveController(period_s=period_s, seed=seed)
@@ -167,8 +175,12 @@ def run_engine(
         controller = LiveController(robot=probe.robot, period_s=period_s, seed=seed, site=site)
         controller.warm()
     except Exception as err:
+        done.set()
+        reporter.join()
         conn.send(("error", f"the controller could not start: {err}"))
         return
+    done.set()
+    reporter.join()  # no compile message after "ready"
     robot = controller.robot
     link = ControllerLink(controller)
     pending: list[ControllerEvent] = []
@@ -201,6 +213,15 @@ def run_engine(
             )  # fmt: skip
             with contextlib.suppress(OSError):  # the parent may be gone
                 conn.send(("figures", figures))
+
+
+def _report_compiles(conn: Connection, done: threading.Event) -> None:
+    """While the controller is built: the kernels compiled so far and the one compiling
+    now (sprayarm._warmup), every COMPILES_EVERY_S, for the page that waits."""
+    while not done.wait(COMPILES_EVERY_S):
+        progress = _warmup.progress()
+        if progress.kernels or progress.current:
+            conn.send(("compiling", progress.kernels, progress.seconds, progress.current))
 
 
 def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer: Pacer, layout: FrameLayout,

@@ -491,6 +491,12 @@ class Station:
                 self.protocol_count += 1
         elif kind == "fault":
             self._fault = message[1]
+        elif kind == "compiling":  # the first run: the controller's kernels compile
+            _, kernels, seconds, current = message
+            now = f", now {current}" if current else ""
+            self.status = (
+                f"starting: compiling kernels (first run only): {kernels} done in {seconds:.0f} s{now}"
+            )
         elif kind == "scan":  # a measuring run's points and wall model, for the scene
             self.scan = Scanned(message[1], message[2], message[3])
             self.scans += 1
