@@ -50,7 +50,7 @@ from sprayarm.hydraulics.kernels import (
     velocity_capacity_inline,
 )
 from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
-from sprayarm.resolve.limits import limits_step_inline
+from sprayarm.resolve.limits import limits_step_kernel
 from sprayarm.resolve.saturation import task_scale_bounded
 
 FloatArray = NDArray[np.float64]
@@ -202,7 +202,7 @@ def _limits(params, state, work, x_ref, dxds, moving, speed_scale):  # type: ign
     """resolve.limits at the setpoint; params.resolver holds its settings after the
     resolver's. A failed solve (task angles undefined) holds, like method 3.1's."""
     qdot_cmd = work.qdot_cmd
-    status, mu, sigma, limited, _ = limits_step_inline(
+    status, mu, sigma, limited, _ = limits_step_kernel(
         state.q_set, x_ref, dxds, moving, params.resolver, work.low, work.cap, work.d_extend,
         work.d_retract, params.pump_limit, params.lower, params.upper, qdot_cmd,
     )  # fmt: skip
@@ -213,7 +213,11 @@ def _limits(params, state, work, x_ref, dxds, moving, speed_scale):  # type: ign
     return StepOutcome(sigma, mu, limited, failed, advance)
 
 
-@nb.njit(inline="always", cache=True)
+# the rarely used branches of the step (the static constraints, the manual mode) are
+# called, not inlined into the step's Numba IR: they compile once, and the tick of the
+# null-space method stays small; the loop's error model (numpy: a division by zero gives
+# inf, not an exception)
+@nb.njit(cache=True, error_model="numpy")
 def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_scale):  # type: ignore[no-untyped-def]
     qdot_cmd, q_new, x_next = work.qdot_cmd, work.q_new, work.x_next
     n = qdot_cmd.shape[0]
@@ -250,7 +254,7 @@ def _constrained(params, state, work, path_x, path_dxds, ds, s, moving, speed_sc
     return StepOutcome(sigma, mu, limited, failed, advance)
 
 
-@nb.njit(inline="always", cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _manual(params, work, joint_rate, speed_scale):  # type: ignore[no-untyped-def]
     """The levers' joint velocities joint_rate (n,) within this tick's bounds and the pump."""
     qdot_cmd = work.qdot_cmd

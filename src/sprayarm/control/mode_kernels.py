@@ -157,7 +157,9 @@ def _lose(counts):  # type: ignore[no-untyped-def]
     counts[COUNT_ARMED] = 0
 
 
-@nb.njit(inline="always", cache=True)
+# called, not inlined into the modes' Numba IR: the three modes have it, and it compiles
+# once; the fast loop's error model (numpy: a division by zero gives inf, not an exception)
+@nb.njit(cache=True, error_model="numpy")
 def watchdog_inline(stream, now, deadbands, state):  # type: ignore[no-untyped-def]
     """The command in force at receiver time now into state.command: 1 fresh and
     accepted, 0 none (zeros: stale, waiting for neutral, or none yet), -1 rejected.

@@ -264,14 +264,18 @@ def limits_step_inline(  # type: ignore[no-untyped-def]
 TICK_RESULT = nb.types.Tuple((nb.int64, nb.float64, nb.float64, nb.int64, nb.int64))  # type: ignore[no-untyped-call]
 
 
+# the controller step (control.kernels) calls this compiled kernel rather than inlining
+# limits_step_inline: the QP compiles once; the fast loop's error model (numpy: a
+# division by zero gives inf, not an exception)
 @nb.njit(
     TICK_RESULT(IN1, IN1, IN1, nb.boolean, MODEL, IN1, IN1, IN1, IN1, nb.float64, IN1, IN1, F1),
     cache=True,
+    error_model="numpy",
 )
 def limits_step_kernel(  # type: ignore[no-untyped-def]
     q, x_ref, dxds, moving, packed, low, high, d_extend, d_retract, pump, lower, upper, qdot
 ):
-    """Entry point of limits_step_inline from Python."""
+    """Entry point of limits_step_inline from Python, and the controller step's call."""
     return limits_step_inline(
         q, x_ref, dxds, moving, packed, low, high, d_extend, d_retract, pump, lower, upper, qdot
     )

@@ -311,7 +311,9 @@ def run_loop(  # type: ignore[no-untyped-def]
     return end, carried
 
 
-@nb.njit(inline="always", cache=True)
+# called, not inlined into run_loop's Numba IR: the live modes' references (each with the
+# command watchdog) compile once, beside the tick, and a programmed path never runs them
+@nb.njit(cache=True, error_model="numpy")
 def _live_reference(live, now, dt, moving):  # type: ignore[no-untyped-def]
     """The live mode's reference of this tick; while no motion is allowed the input is
     still received, but the commanded motion is reset (nothing inherited on resume)."""
