@@ -380,3 +380,43 @@ def test_a_masked_array_without_masked_entries_gives_the_same_step(sc30: sprayar
     np.testing.assert_array_equal(
         resolver.step(np.ma.masked_array(Q_WORK), xdot), resolver.step(Q_WORK, xdot)
     )
+
+
+@pytest.mark.parametrize("motion", ["paper", "exact"])
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), singular=st.booleans(), bad=st.sampled_from(["none", "xdot2", "xdot"]))
+def test_paired_steps_are_two_steps_to_the_bit(motion: str, seed: int, singular: bool, bad: str) -> None:
+    """nullspace_steps_kernel (the controller step's a and b in one call, the kinematics
+    and the factorisations shared) gives what two nullspace_step_kernel calls give, bit
+    for bit, with their statuses: at random configurations and task velocities, at the
+    singular jet along the tunnel axis (beta = +-90 deg), and with a non-finite task
+    velocity (that step's output untouched, as a single call leaves it)."""
+    from sprayarm.resolve.kernels import nullspace_step_kernel, nullspace_steps_kernel
+
+    robot = sprayarm.load_robot()
+    packed = sprayarm.NullSpaceResolver(robot, constraint_motion=motion).packed
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(robot.lower, robot.upper)
+    if singular:
+        q[7] = np.pi / 2 if q[7] > 0 else -np.pi / 2
+    xdot, xdot2 = rng.normal(size=5), rng.normal(size=5)
+    if bad == "xdot2":
+        xdot2[2] = np.nan
+    elif bad == "xdot":
+        xdot[1] = np.inf
+    x_ref = robot.task(q) + rng.normal(scale=0.01, size=5) if seed % 3 else np.empty(0)
+    fill = rng.normal(size=8)  # what an untouched output keeps
+    one, two = fill.copy(), fill.copy()
+    status_one = nullspace_step_kernel(q, xdot, x_ref, packed, one)
+    status_two = nullspace_step_kernel(q, xdot2, x_ref, packed, two)
+    pair_one, pair_two = fill.copy(), fill.copy()
+    statuses = nullspace_steps_kernel(q, xdot, x_ref, packed, pair_one, xdot2, pair_two, True)
+    assert statuses == (status_one, status_two)
+    assert pair_one.tobytes() == one.tobytes()
+    assert pair_two.tobytes() == two.tobytes()
+    alone = fill.copy()
+    alone_two = fill.copy()
+    statuses = nullspace_steps_kernel(q, xdot, x_ref, packed, alone, xdot2, alone_two, False)
+    assert statuses == (status_one, 0)
+    assert alone.tobytes() == one.tobytes()
+    assert alone_two.tobytes() == fill.tobytes()  # not asked: untouched

@@ -49,7 +49,7 @@ from sprayarm.hydraulics.kernels import (
     valve_command_for_velocity_inline,
     velocity_capacity_inline,
 )
-from sprayarm.resolve.kernels import newton_kernel, nullspace_step_kernel
+from sprayarm.resolve.kernels import newton_kernel, nullspace_steps_kernel
 from sprayarm.resolve.limits import limits_step_kernel
 from sprayarm.resolve.saturation import task_scale_bounded
 
@@ -180,9 +180,10 @@ def _hold(state, q_meas, command):  # type: ignore[no-untyped-def]
 def _nullspace(params, state, work, x_ref, dxds, moving, speed_scale):  # type: ignore[no-untyped-def]
     a, b, qdot_cmd = work.a, work.b, work.qdot_cmd
     n = a.shape[0]
-    nullspace_step_kernel(state.q_set, work.zero5, x_ref, params.resolver, a)
+    # a = step(q_set, 0, x_ref) and, moving, b = step(q_set, dx/ds, x_ref): one call, the
+    # kinematics and the factorisations shared
+    nullspace_steps_kernel(state.q_set, work.zero5, x_ref, params.resolver, a, dxds, b, moving)
     if moving:
-        nullspace_step_kernel(state.q_set, dxds, x_ref, params.resolver, b)
         for i in range(n):
             b[i] -= a[i]
     else:

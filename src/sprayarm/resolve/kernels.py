@@ -71,33 +71,45 @@ def pack_nullspace(
     return params
 
 
-@nb.njit(I64(IN1, IN1, IN1, MODEL, F1), cache=True)
-def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-untyped-def]
-    """qdot = Jw# xc + (I - J# J) phi_dot  (paper eq. 10), into qdot (n,).
-
-    Jw# = W^-1 J^T (J W^-1 J^T)^-1 (eq. 9), J# = J^T (J J^T)^-1 (eq. 8). xc = xdot, or with
-    x_ref of length 5, xdot + k_task * (x_ref - x(q)) with the alpha error wrapped (x_ref
-    of length 0: no reference). packed = the chain (pack_chain) followed by the
-    parameters (pack_nullspace).
-    PAPER: phi_dot[drive_i] = k_i c_i with c_i the constraint residual (eq. 16). EXACT: the
-    null-space motion that gives c_dot = -K c while the task is tracked.
-    """
-    model = packed
-    n = int(model[0])
-    params = packed[1 + JOINT_STRIDE * n + TIP_STRIDE :]
+@nb.njit(cache=True, inline="always")
+def _step_inputs(q, xdot, x_ref, qdot, n):  # type: ignore[no-untyped-def]
+    """The input checks of one step: OK, or status + 10 * the index of the argument."""
     status = check_vector(q, n)
     if status != OK:
         return status
     status = check_vector(xdot, 5)
     if status != OK:
         return status + 10
-    use_ref = x_ref.shape[0] != 0
-    if use_ref:
+    if x_ref.shape[0] != 0:
         status = check_vector(x_ref, 5)
         if status != OK:
             return status + 20
     if qdot.shape[0] != n:
         return BAD_LENGTH + 30
+    return OK
+
+
+STEPS_RESULT = nb.types.UniTuple(nb.int64, 2)  # type: ignore[no-untyped-call]
+
+
+@nb.njit(STEPS_RESULT(IN1, IN1, IN1, MODEL, F1, IN1, F1, nb.boolean), cache=True)
+def nullspace_steps_kernel(q, xdot, x_ref, packed, qdot, xdot2, qdot2, both):  # type: ignore[no-untyped-def]
+    """nullspace_step_kernel(q, xdot, x_ref, packed, qdot) and, with `both`,
+    nullspace_step_kernel(q, xdot2, x_ref, packed, qdot2): two task velocities at the
+    same q, the kinematics and the factorisations done once (the controller step's a and
+    b, control.kernels). The same operations on the same values as two calls, so the
+    results are the same to the bit. Returns the two statuses (the second OK without
+    `both`)."""
+    model = packed
+    n = int(model[0])
+    params = packed[1 + JOINT_STRIDE * n + TIP_STRIDE :]
+    status1 = _step_inputs(q, xdot, x_ref, qdot, n)
+    status2 = _step_inputs(q, xdot2, x_ref, qdot2, n) if both else OK
+    first = status1 == OK
+    second = both and status2 == OK
+    if not (first or second):
+        return status1, status2
+    use_ref = x_ref.shape[0] != 0
     m = int(params[0])
     mode = int(params[1])
     task_gain = params[2]
@@ -109,26 +121,32 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
     jac = wide[6:11]
     phidot = wide[11]
     resid = wide[12]
-    small = np.empty((13, 5))
+    small = np.empty((14, 5))
     a = small[0:5]
     bmat = small[5:10]
     x = small[10]
     xc = small[11]
     jp = small[12]
+    xc2 = small[13]
     pose = chain_inline(q, model, jac6)
     cosb = task_rows_inline(pose, jac6, x, jac)
     for i in range(n):
-        qdot[i] = 0.0
+        if first:
+            qdot[i] = 0.0
+        if second:
+            qdot2[i] = 0.0
     if not cosb > 1e-9:
-        return SINGULAR
+        return (SINGULAR if first else status1), (SINGULAR if second else status2)
     for r in range(5):
         xc[r] = xdot[r]
+        xc2[r] = xdot2[r]
     if use_ref:
         for r in range(5):
             err = x_ref[r] - x[r]
             if r == 3:
                 err = (err + math.pi) % (2.0 * math.pi) - math.pi
             xc[r] += task_gain * err
+            xc2[r] += task_gain * err
     # particular solution, eq. (9): qdot_p = W^-1 J^T (J W^-1 J^T)^-1 xc
     for r in range(5):
         for c in range(r, 5):
@@ -137,15 +155,24 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
                 s += jac[r, i] * winv[i] * jac[c, i]
             a[r, c] = s
             a[c, r] = s
-    if not cholesky_solve(a, xc, 5, RANK_TOLERANCE):
-        return SINGULAR
-    for i in range(n):
-        s = 0.0
-        for r in range(5):
-            s += jac[r, i] * xc[r]
-        qdot[i] = winv[i] * s
+    if not cholesky_factor(a, 5, RANK_TOLERANCE):
+        return (SINGULAR if first else status1), (SINGULAR if second else status2)
+    if first:
+        cholesky_substitute(a, xc, 5)
+        for i in range(n):
+            s = 0.0
+            for r in range(5):
+                s += jac[r, i] * xc[r]
+            qdot[i] = winv[i] * s
+    if second:
+        cholesky_substitute(a, xc2, 5)
+        for i in range(n):
+            s = 0.0
+            for r in range(5):
+                s += jac[r, i] * xc2[r]
+            qdot2[i] = winv[i] * s
     if m == 0:
-        return OK
+        return (OK if first else status1), (OK if second else status2)
     # constraint residuals c = C q + c0
     for k in range(m):
         s = params[cbase + m * n + k]
@@ -163,8 +190,11 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
             bmat[c, r] = s
     if not cholesky_factor(bmat, 5, RANK_TOLERANCE):
         for i in range(n):
-            qdot[i] = 0.0
-        return SINGULAR
+            if first:
+                qdot[i] = 0.0
+            if second:
+                qdot2[i] = 0.0
+        return (SINGULAR if first else status1), (SINGULAR if second else status2)
     status = OK
     if mode == EXACT:
         # N = I - J^T B^-1 J; CN = C N; qdot_n = CN^T (CN CN^T)^-1 (-K c - C qdot_p)
@@ -194,19 +224,30 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
                     s += cn[k, j] * cn[l2, j]
                 smat[k, l2] = s
                 smat[l2, k] = s
-        rhs = np.empty(m)
+        rhs = np.empty((2, m))
         for k in range(m):
             s = -gains[k] * resid[k]
+            s2 = s
             for i in range(n):
-                s -= params[cbase + k * n + i] * qdot[i]
-            rhs[k] = s
-        if cholesky_solve(smat, rhs, m, RANK_TOLERANCE):
-            for j in range(n):
-                s = 0.0
-                for k in range(m):
-                    s += cn[k, j] * rhs[k]
-                qdot[j] += s
-            return OK
+                if first:
+                    s -= params[cbase + k * n + i] * qdot[i]
+                if second:
+                    s2 -= params[cbase + k * n + i] * qdot2[i]
+            rhs[0, k] = s
+            rhs[1, k] = s2
+        if cholesky_factor(smat, m, RANK_TOLERANCE):
+            for out in range(2):
+                if (out == 0 and not first) or (out == 1 and not second):
+                    continue
+                row = rhs[out]
+                cholesky_substitute(smat, row, m)
+                target = qdot if out == 0 else qdot2
+                for j in range(n):
+                    s = 0.0
+                    for k in range(m):
+                        s += cn[k, j] * row[k]
+                    target[j] += s
+            return (OK if first else status1), (OK if second else status2)
         status = CONSTRAINT_SINGULAR
     # eq. (16): phi_dot carries constraint i, times k_i, on its drive joint
     for i in range(n):
@@ -225,8 +266,25 @@ def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-unty
         s = phidot[i]
         for r in range(5):
             s -= jac[r, i] * jp[r]
-        qdot[i] += s
-    return status
+        if first:
+            qdot[i] += s
+        if second:
+            qdot2[i] += s
+    return (status if first else status1), (status if second else status2)
+
+
+@nb.njit(I64(IN1, IN1, IN1, MODEL, F1), cache=True)
+def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-untyped-def]
+    """qdot = Jw# xc + (I - J# J) phi_dot  (paper eq. 10), into qdot (n,).
+
+    Jw# = W^-1 J^T (J W^-1 J^T)^-1 (eq. 9), J# = J^T (J J^T)^-1 (eq. 8). xc = xdot, or with
+    x_ref of length 5, xdot + k_task * (x_ref - x(q)) with the alpha error wrapped (x_ref
+    of length 0: no reference). packed = the chain (pack_chain) followed by the
+    parameters (pack_nullspace).
+    PAPER: phi_dot[drive_i] = k_i c_i with c_i the constraint residual (eq. 16). EXACT: the
+    null-space motion that gives c_dot = -K c while the task is tracked.
+    """
+    return nullspace_steps_kernel(q, xdot, x_ref, packed, qdot, xdot, qdot, False)[0]
 
 
 def pack_newton(
