@@ -44,10 +44,19 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.hydraulics._joint import displacement_of
 from sprayarm.hydraulics.kernels import (
-    flow_for_velocity_inline,
-    valve_command_for_velocity_inline,
-    velocity_capacity_inline,
+    DEADBAND,
+    EXTEND,
+    GEOMETRY,
+    HEADER,
+    JOINT_STRIDE,
+    LEVER_PROD,
+    LEVER_SUM,
+    OFFSET,
+    RATED,
+    RETRACT,
+    SATURATION,
 )
 from sprayarm.resolve.kernels import newton_kernel, nullspace_steps_kernel
 from sprayarm.resolve.limits import limits_step_kernel
@@ -305,6 +314,52 @@ def velocity_bounds_inline(params, q_set, high, low):  # type: ignore[no-untyped
 
 
 @nb.njit(inline="always", cache=True)
+def _displacement(packed, b, q_i, direction):  # type: ignore[no-untyped-def]
+    """D(q_i, sign(direction)) of the joint whose entries start at packed[b]."""
+    return displacement_of(
+        packed[b + GEOMETRY], packed[b + EXTEND], packed[b + RETRACT], packed[b + LEVER_SUM],
+        packed[b + LEVER_PROD], packed[b + OFFSET], q_i, direction,
+    )  # fmt: skip
+
+
+@nb.njit(inline="always", cache=True)
+def oil_per_motion_inline(q, packed, cap, d_extend, d_retract):  # type: ignore[no-untyped-def]
+    """At the measured joints q (n,): the oil per unit of motion extending and retracting
+    into d_extend, d_retract (n,) [m^3/rad, m^3/m] and the velocity at full valve
+    opening into cap (n,) [rad/s, m/s] (0 at a dead point), each joint's displacement
+    evaluated once. The same values as hydraulics.kernels' flow_for_velocity_inline of
+    +1 and -1 and velocity_capacity_inline (packed: hydraulics.pack_hydraulics)."""
+    for i in range(q.shape[0]):
+        b = HEADER + JOINT_STRIDE * i
+        extend = _displacement(packed, b, q[i], 1.0)
+        retract = _displacement(packed, b, q[i], -1.0)
+        d_extend[i] = extend
+        d_retract[i] = retract
+        largest = max(extend, retract)
+        cap[i] = packed[b + RATED] / largest if largest > 0.0 else 0.0
+
+
+@nb.njit(inline="always", cache=True)
+def valve_commands_inline(packed, wanted, d_extend, d_retract, out):  # type: ignore[no-untyped-def]
+    """hydraulics.kernels.valve_command_for_velocity_inline with the displacements of this
+    tick's joints (oil_per_motion_inline): per joint the command in [-1, 1] whose steady
+    spool gives the velocity wanted (n,), deadband compensated, into out (n,); 0 for 0
+    (or NaN)."""
+    for i in range(out.shape[0]):
+        b = HEADER + JOINT_STRIDE * i
+        velocity = wanted[i]
+        if not (velocity > 0.0 or velocity < 0.0):
+            out[i] = 0.0
+            continue
+        displacement = d_extend[i] if velocity > 0.0 else d_retract[i]
+        opening = abs(velocity) * displacement / packed[b + RATED]
+        opening = min(opening, 1.0)
+        command = packed[b + DEADBAND] + opening * (packed[b + SATURATION] - packed[b + DEADBAND])
+        command = min(command, 1.0)
+        out[i] = command if velocity > 0.0 else -command
+
+
+@nb.njit(inline="always", cache=True)
 def controller_step_inline(  # type: ignore[no-untyped-def]
     params,
     state,
@@ -339,12 +394,10 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
         return _hold(state, q_meas, command)
     hydraulics = params.hydraulics
     cap, qdot_cmd, servo = work.cap, work.qdot_cmd, work.servo
-    velocity_capacity_inline(q_meas, hydraulics, cap)
+    oil_per_motion_inline(q_meas, hydraulics, cap, work.d_extend, work.d_retract)
     for i in range(n):
         cap[i] = min(cap[i], params.joint_caps[i])
     velocity_bounds_inline(params, state.q_set, cap, work.low)  # cap becomes the upper bound
-    flow_for_velocity_inline(q_meas, work.ones, hydraulics, work.d_extend)
-    flow_for_velocity_inline(q_meas, work.minus, hydraulics, work.d_retract)
     if manual:
         outcome = _manual(params, work, joint_rate, speed_scale)
     elif params.method == NULLSPACE:
@@ -360,7 +413,7 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
         lead = params.spool_lead[i] * (qdot_cmd[i] - state.qdot_prev[i]) / dt
         servo[i] = qdot_cmd[i] + lead + params.servo_gain * (state.q_set[i] - q_meas[i])
         state.qdot_prev[i] = qdot_cmd[i]
-    valve_command_for_velocity_inline(q_meas, servo, hydraulics, command)
+    valve_commands_inline(hydraulics, servo, work.d_extend, work.d_retract, command)
     return outcome
 
 
