@@ -44,7 +44,6 @@ from numpy.typing import NDArray
 from sprayarm.resolve._active_set import MAX_FACETS, OK, SINGULAR, solve_oil_qp
 from sprayarm.robot.kernels import (
     F1,
-    F2,
     IN1,
     JOINT_STRIDE,
     MODEL,
@@ -281,12 +280,8 @@ def limits_step_kernel(  # type: ignore[no-untyped-def]
     )
 
 
-@nb.njit(
-    nb.int64(
-        IN1, IN1, IN1, nb.boolean, MODEL, IN1, IN1, IN1, IN1, nb.float64, IN1, IN1, F1, F1, F2, F1, F1, F1
-    ),
-    cache=True,
-)
+# compiled at its first call (tick_problem), not at import: a run never needs it
+@nb.njit(cache=True)
 def limits_problem_kernel(  # type: ignore[no-untyped-def]
     q, x_ref, dxds, moving, packed, low, high, d_extend, d_retract, pump, lower, upper, h, g, rows, rhs,
     d_plus, d_minus,

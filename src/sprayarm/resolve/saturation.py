@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.errors import InputError
-from sprayarm.robot.kernels import IN1
 
 FloatArray = NDArray[np.float64]
 BISECTION_STEPS = 40
@@ -109,10 +108,9 @@ def task_scale(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped
     return task_scale_bounded(a, b, -cap, cap, d_extend, d_retract, pump)
 
 
-SCALE_RESULT = nb.types.Tuple((nb.float64, nb.float64, nb.int64))  # type: ignore[no-untyped-call]
-
-
-@nb.njit(SCALE_RESULT(IN1, IN1, IN1, IN1, IN1, nb.float64), cache=True)
+# compiled at its first call (scale_task_velocity), not at import: the controller step
+# calls task_scale_bounded, and a run never needs this entry point
+@nb.njit(cache=True)
 def task_scale_kernel(a, b, cap, d_extend, d_retract, pump):  # type: ignore[no-untyped-def]
     """Entry point of `task_scale` from Python."""
     return task_scale(a, b, cap, d_extend, d_retract, pump)
