@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "sprayarm"
 #: and sprayarm's own public face count as packages here)
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
+    "_warmup": set(),  # the compile events of this process (the standard library only)
     "_validate": {"errors"},
     "units": {"errors", "_validate"},
     "robot": {"errors", "_validate"},
@@ -38,12 +39,12 @@ ALLOWED: dict[str, set[str]] = {
         "machine",
         "io",
     },
-    "sprayarm": {"errors", "robot", "resolve"},  # the public face: __init__.py
+    "sprayarm": {"errors", "robot", "resolve", "_warmup"},  # the public face: __init__.py
 }
 #: sim/ knows every domain layer and runtime/; bench/ also sim/; the CLI also bench/
 ALLOWED["sim"] = set(ALLOWED)  # every layer above and the public face
 ALLOWED["bench"] = ALLOWED["sim"] | {"sim"}
-ALLOWED["station"] = ALLOWED["runtime"] | {"runtime"}
+ALLOWED["station"] = ALLOWED["runtime"] | {"runtime", "_warmup"}  # a first run's page shows the compiles
 ALLOWED["cli"] = ALLOWED["bench"] | {"bench", "station"}
 
 

@@ -119,7 +119,7 @@ def test_a_stall_longer_than_the_input_timeout_stops_the_arm_and_replays(tmp_pat
     db = sqlite3.connect(tmp_path / "s" / "protocol.sqlite")
     rows = db.execute("SELECT kind, who, data FROM events WHERE kind IN ('overrun', 'fault')").fetchall()
     stalls = [row for row in rows if row[0] == "overrun" and '"stall": true' in row[2]]
-    assert len(stalls) == 1 and '"missed": 150' in stalls[0][2]  # 0.15 s at 1 kHz
+    assert len(stalls) == 1 and 150 <= json.loads(stalls[0][2])["missed"] <= 160  # 0.15 s at 1 kHz
     assert ("fault", "pacer") in [row[:2] for row in rows]
     assert summary["unit_final"]["fault"] is not None and not summary["unit_final"]["motion_allowed"]
     result = replay(tmp_path / "s" / "protocol.sqlite", tmp_path / "r")

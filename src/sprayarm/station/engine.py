@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm import _warmup
+from sprayarm._warmup import progress as compile_progress
 from sprayarm.control import Lamp, Mode, UnitState
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
@@ -219,7 +219,7 @@ def _report_compiles(conn: Connection, done: threading.Event) -> None:
     """While the controller is built: the kernels compiled so far and the one compiling
     now (sprayarm._warmup), every COMPILES_EVERY_S, for the page that waits."""
     while not done.wait(COMPILES_EVERY_S):
-        progress = _warmup.progress()
+        progress = compile_progress()
         if progress.kernels or progress.current:
             conn.send(("compiling", progress.kernels, progress.seconds, progress.current))
 
