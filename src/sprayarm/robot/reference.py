@@ -98,6 +98,6 @@ def wrap_angle(angle: FloatArray | float) -> FloatArray:
 
 def task_error(x_target: FloatArray, x: FloatArray) -> FloatArray:
     """x_target - x with the alpha difference wrapped to [-pi, pi). Shape (5,)."""
-    err = np.asarray(x_target, dtype=float) - x
+    err: FloatArray = np.asarray(x_target, dtype=np.float64) - x
     err[3] = wrap_angle(err[3])
     return err
