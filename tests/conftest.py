@@ -3,15 +3,24 @@ same URDF, and random configurations within the joint limits."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import settings
 from hypothesis import strategies as st
 
 import sprayarm
+
+# Property tests draw the same examples in every run (a suite that lands or not must not
+# depend on the draw); SPRAYARM_HYPOTHESIS=explore draws new ones, as a search for more
+# failures: each one found is then kept as an @example of its test.
+settings.register_profile("reproducible", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("SPRAYARM_HYPOTHESIS", "reproducible"))
 
 
 class PinModel(NamedTuple):

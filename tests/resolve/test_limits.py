@@ -8,7 +8,7 @@ import functools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog, lsq_linear, minimize
 
@@ -288,6 +288,9 @@ def test_oil_is_spent_where_it_is_cheapest() -> None:
 
 @settings(max_examples=150, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.0, 3.0), near=st.booleans())
+# a vertex held by as many rows as variables where the rounding of the large multipliers
+# once left the bound mu >= 0 violated by 4.5e-9 and dependent: reported infeasible
+@example(seed=921238966, speed=2.0, near=True)
 def test_random_ticks_hold_every_limit(seed: int, speed: float, near: bool) -> None:
     """Any tick: solved, on the path (J qdot = mu e + sigma v), within the bounds and the pump."""
     tick = random_tick(seed, speed=speed, near_limit=near)

@@ -90,7 +90,10 @@ def test_a_device_unplugged_while_deflected_stops_the_arm(tmp_path: Path) -> Non
 
 
 class _Stalling:
-    """A device at rest, whose poll at tick 300 holds the loop for 0.15 s."""
+    """A device at rest, whose poll at tick 300 holds the loop for 0.15 s; short holds
+    before it (5 ms at ticks 50 and 100: overruns, no stall; the second's event is held
+    back by the rate limit) add to the missed deadlines that the stall's event reports, as
+    on a loaded machine."""
 
     name = "stalling device"
 
@@ -100,6 +103,8 @@ class _Stalling:
 
     def poll(self) -> object:
         self.polls += 1
+        if self.polls in (50, 100):
+            time.sleep(0.005)
         if self.polls == 300:
             time.sleep(0.15)
         return InputSample(t_s=0.0, axes=np.zeros(6), buttons=(), source=self.name)
@@ -119,7 +124,7 @@ def test_a_stall_longer_than_the_input_timeout_stops_the_arm_and_replays(tmp_pat
     db = sqlite3.connect(tmp_path / "s" / "protocol.sqlite")
     rows = db.execute("SELECT kind, who, data FROM events WHERE kind IN ('overrun', 'fault')").fetchall()
     stalls = [row for row in rows if row[0] == "overrun" and '"stall": true' in row[2]]
-    assert len(stalls) == 1 and 150 <= json.loads(stalls[0][2])["missed"] <= 160  # 0.15 s at 1 kHz
+    assert len(stalls) == 1 and 150 <= json.loads(stalls[0][2])["this_tick"] <= 160  # 0.15 s at 1 kHz
     assert ("fault", "pacer") in [row[:2] for row in rows]
     assert summary["unit_final"]["fault"] is not None and not summary["unit_final"]["motion_allowed"]
     result = replay(tmp_path / "s" / "protocol.sqlite", tmp_path / "r")

@@ -43,6 +43,13 @@ FEASIBILITY = 1e-10
 #: An added row whose part outside the active rows is below this share of its norm is
 #: taken as dependent on them.
 DEPENDENT = 1e-12
+#: A violated row that depends on the active rows, with no active inequality to release,
+#: proves the problem infeasible in exact arithmetic; when its violation is within
+#: ROUNDING (in its own units) it is rounding of the active rows' solve instead (at a
+#: vertex held by as many rows as variables, with the large multipliers of the priority
+#: weights) and the row is skipped until the point moves.
+ROUNDING = 1e-7
+SKIPPED = 2  # the flag of such a row
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
@@ -201,12 +208,13 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
     for i in range(nv):
         hinv[i] = 1.0 / h[i]
         x[i] = -g[i] * hinv[i]
-    flags = active[nv:]  # 1 for a row in the active set
+    flags = active[nv:]  # 1 for a row in the active set, SKIPPED (2), else 0
     for i in range(flags.shape[0]):
         flags[i] = 0
     k = 0
     n_rows = n_fixed
     steps = 0
+    skipped = False  # some row is flagged SKIPPED
     for p in range(n_eq):  # the equalities first; their multipliers are free, never dropped
         zz, norm = _direction(rows, active, k, hinv, chol, p, w, y, r, z)
         slack = _slack(rows, rhs, p, x)
@@ -237,9 +245,11 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
                 if slack < worst:
                     worst, p = slack, i
             if _facet(x, n_joints, d_plus, d_minus) < worst:
-                p, n_rows = _add_facet(rows, rhs, n_rows, n_fixed, x, n_joints, d_plus, d_minus)
-                if p < 0:
+                f, n_rows = _add_facet(rows, rhs, n_rows, n_fixed, x, n_joints, d_plus, d_minus)
+                if f < 0:
                     return FACETS_FULL, steps, k
+                if flags[f] != SKIPPED:
+                    p = f
         if p < 0:
             break
         u_p = 0.0
@@ -257,6 +267,10 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
             slack = _slack(rows, rhs, p, x)
             if zz <= DEPENDENT * norm:  # only a dual step is possible
                 if leaving < 0:
+                    if abs(slack) <= ROUNDING * (1.0 + abs(rhs[p])):
+                        flags[p] = SKIPPED  # implied by the active rows but for rounding
+                        skipped = True
+                        break
                     return INFEASIBLE, steps, k
                 for q in range(k):
                     u[q] -= partial * r[q]
@@ -277,6 +291,11 @@ def solve_oil_qp(  # type: ignore[no-untyped-def]
                 _append(active, u, gram, chol, k, p, u_p, w, y, zz, norm)
                 flags[p] = 1
                 k += 1
+                if skipped:  # the point moved: the rows skipped before are judged again
+                    for i in range(flags.shape[0]):
+                        if flags[i] == SKIPPED:
+                            flags[i] = 0
+                    skipped = False
                 break
             _drop(active, u, gram, k, leaving)
             k -= 1

@@ -854,8 +854,10 @@ class LiveController:
         stall = stalled_s >= self.parameters.number("input_timeout_s")
         if not stall and self.k - self._overrun_at < round(1.0 / self.dt):
             return
+        # missed: all since the last event (rate-limited ones included); this_tick: this report's
+        # own, which decides a stall (the replay acts on it)
         self._emit("overrun", "pacer", f"{self._missed} deadlines missed ({stalled_s * 1e3:.0f} ms late)",
-                   data={"missed": self._missed, "stall": stall})  # fmt: skip
+                   data={"missed": self._missed, "this_tick": missed, "stall": stall})  # fmt: skip
         self._overrun_at, self._missed = self.k, 0
         if stall and self.fault is None and not self.output.estop_latched:
             self._fault_from(

@@ -91,7 +91,7 @@ def replay(database: str | Path, out: str | Path, *, session_id: int | None = No
                 apply_action(controller, "request", event.data.get("action", ""), who=event.who)
             elif event.kind == "overrun":  # a stall of the recorded loop acted on the arm
                 if event.data.get("stall"):
-                    controller.report_overrun(int(event.data["missed"]))
+                    controller.report_overrun(int(event.data.get("this_tick", event.data["missed"])))
             else:
                 name = event.data.get("name", "")
                 controller.set_parameter(name, event.data.get("value"), who=event.who,
