@@ -103,3 +103,14 @@ def test_bad_input_names_the_argument(sc30: sprayarm.Robot, options: dict[str, o
     resolver, q, x = arguments.pop("resolver"), arguments.pop("q"), arguments.pop("x_ref")
     with pytest.raises(InputError, match=named):
         settle_on_constraints(resolver, q, x, **arguments)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("name", PROGRAMMED)
+def test_the_early_stop_at_a_fixed_point_changes_no_bit(sc30: sprayarm.Robot, name: str) -> None:
+    """The kernel stops when a step leaves q unchanged to the bit: the result equals the
+    Python loop's over all 3,000 steps exactly, and more steps change nothing."""
+    q0, x_ref = start_pose(sc30, name)
+    resolver = sprayarm.NullSpaceResolver(sc30)
+    ours = settle_on_constraints(resolver, q0, x_ref)
+    assert np.array_equal(ours, settle_on_constraints_reference(resolver, q0, x_ref))
+    assert np.array_equal(ours, settle_on_constraints(resolver, q0, x_ref, steps=100_000))

@@ -9,7 +9,10 @@ x_ref, in explicit Euler steps:
 It is the loop `q = q + dt * exact.step(q, zeros(5), x_ref=x_ref)` in Python (kept as
 `settle_on_constraints_reference` for the tests), run in one compiled call: the same
 kernel (`nullspace_step_kernel`) on the same packed arrays, the same operations in the
-same order, so the two agree to the last bit (the tests allow 1e-12).
+same order, so the two agree to the last bit (the tests allow 1e-12). The kernel stops
+when a step leaves q unchanged to the bit (from there every step repeats it: the result
+is the same as after all `steps`); from a start pose off the constraints by up to the
+joints' ranges that takes about 1,500 to 2,000 of the default 3,000 steps.
 """
 
 from __future__ import annotations
@@ -42,8 +45,13 @@ def settle_kernel(q, x_ref, packed, steps, dt):  # type: ignore[no-untyped-def]
         status = nullspace_step_kernel(q, zero, x_ref, packed, qdot)
         if status % 10 == 1 or status % 10 == 2:  # BAD_LENGTH, NOT_FINITE: bad input
             return status
+        moved = False
         for i in range(n):
-            q[i] = q[i] + dt * qdot[i]
+            after = q[i] + dt * qdot[i]
+            moved = moved or after != q[i]
+            q[i] = after
+        if not moved:  # a fixed point in floating point: every further step repeats this one
+            break
     return OK
 
 
