@@ -43,10 +43,16 @@ def _setup() -> tuple[sprayarm.Robot, object, np.ndarray, dict[str, np.ndarray],
     return robot, hydraulics, resolver.packed, limits, caps, hydraulics.pump.max_flow_m3s * CAP_MARGIN
 
 
-def random_tick(seed: int, *, speed: float | None = None, near_limit: bool = False) -> TickInput:
-    """A tick as the controller sees it: a setpoint in the limits (|cos beta| >= 0.3),
-    the reference a little off, a path velocity of `speed` [m/s] (random up to 2 m/s)
-    in a random direction, the bounds and flows of the hydraulics at q."""
+def random_tick(
+    seed: int,
+    *,
+    speed: float | None = None,
+    near_limit: bool = False,
+    cos_beta: tuple[float, float] = (0.3, 1.0),
+) -> TickInput:
+    """A tick as the controller sees it: a setpoint in the limits with |cos beta| within
+    `cos_beta`, the reference a little off, a path velocity of `speed` [m/s] (random up
+    to 2 m/s) in a random direction, the bounds and flows of the hydraulics at q."""
     robot, hydraulics, _, limits, caps, pump = _setup()
     rng = np.random.default_rng(seed)
     lower, upper = limits["lower"], limits["upper"]
@@ -57,7 +63,7 @@ def random_tick(seed: int, *, speed: float | None = None, near_limit: bool = Fal
             q = np.where(pick, np.where(rng.random(N) < 0.5, lower, upper) + rng.uniform(-3e-3, 3e-3, N), q)
             q = np.clip(q, lower, upper)
         x = robot.task(q)
-        if abs(np.cos(x[4])) >= 0.3:
+        if cos_beta[0] <= abs(np.cos(x[4])) <= cos_beta[1]:
             break
     direction = rng.normal(size=3)
     direction /= np.linalg.norm(direction)
@@ -297,6 +303,46 @@ def test_random_ticks_hold_every_limit(seed: int, speed: float, near: bool) -> N
     result = solve_tick(packed(), tick)
     assert result.status == 0
     assert_feasible(tick, result.qdot, result.mu, result.sigma, _setup()[0].redundancy.task_feedback_gain)
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), speed=st.floats(0.05, 2.0))
+def test_near_the_singular_jet_the_path_slows_within_the_limits(seed: int, speed: float) -> None:
+    """The jet within 1 to 6 deg of the tunnel axis (|cos beta| 0.02 to 0.1: the rows of
+    alpha grow as 1 / cos beta): the tick still solves, stays on the path and within every
+    bound and the pump; the speed along the path is what the caps allow (sigma <= 1),
+    never joint rates beyond them."""
+    tick = random_tick(seed, speed=speed, cos_beta=(0.02, 0.1))
+    result = solve_tick(packed(), tick)
+    assert result.status == 0
+    assert_feasible(tick, result.qdot, result.mu, result.sigma, _setup()[0].redundancy.task_feedback_gain)
+
+
+def test_no_posture_singularity_inside_the_limits() -> None:
+    """What the limits method has to stay away from: the task Jacobian, each column
+    scaled by its joint's velocity cap, over 20,000 random configurations within the
+    limits (NumPy's SVD). Its smallest singular value is smallest with the nozzle tilt
+    at its +-90 deg limit (where the head rotation no longer turns the jet), which the
+    limit zone keeps away from (down to 0.034 there, in units of the caps: m/s, rad/s);
+    outside that zone and the singular band of the jet (|cos beta| < 0.1) it stays above
+    0.15 (seed 20261224): no rank loss in between."""
+    robot, _, _, limits, caps, _ = _setup()
+    rng = np.random.default_rng(20261224)
+    lower, upper = limits["lower"], limits["upper"]
+    zone = LimitsSettings().limit_zone * (upper[7] - lower[7])
+    weakest_inside, weakest_zone = np.inf, np.inf
+    for _ in range(20_000):
+        q = rng.uniform(lower, upper)
+        x, jac = robot.task_and_jacobian(q)
+        if abs(np.cos(x[4])) < 0.1:
+            continue
+        smallest = np.linalg.svd(jac * caps, compute_uv=False)[-1]
+        if min(q[7] - lower[7], upper[7] - q[7]) < zone:
+            weakest_zone = min(weakest_zone, smallest)
+        else:
+            weakest_inside = min(weakest_inside, smallest)
+    assert weakest_inside > 0.1
+    assert weakest_zone < 0.5 * weakest_inside  # the weakest postures lie in the nozzle tilt's zone
 
 
 def test_a_joint_in_its_limit_zone_is_drawn_away() -> None:
