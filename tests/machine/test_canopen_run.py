@@ -49,6 +49,13 @@ def test_the_bus_log_of_a_run_reads_back(tmp_path: Path) -> None:
     assert len(syncs) >= len(run.time_s) - 5
     rpdo_ids = {f.arbitration_id for f in frames if 0x200 <= f.arbitration_id < 0x280}
     assert len(rpdo_ids) == 8  # one RPDO stream per valve node
+    # the run's summary counts the traffic the log holds, but for the shutdown after the
+    # run: every valve commanded HOLD, then DISABLED, each with its SYNC
+    counts = run.summary["bus"]
+    assert run.summary["machine"] == "canopen"
+    assert counts["syncs"] + 2 == len(syncs)
+    assert counts["rpdos_sent"] + 2 * 8 == sum(1 for f in frames if 0x200 <= f.arbitration_id < 0x280)
+    assert counts["pdo_timeouts"] == 0 and counts["bus_errors"] == 0
 
 
 def test_the_cli_runs_the_fault_campaign_and_a_run_over_the_bus(tmp_path: Path) -> None:

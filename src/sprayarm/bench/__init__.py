@@ -25,6 +25,7 @@ import numpy as np
 from sprayarm.bench import _machine
 from sprayarm.bench._area import bench_area, bench_wall_model
 from sprayarm.bench._batch import bench_batch
+from sprayarm.bench._bus import bench_bus
 from sprayarm.bench._common import Outcome, Row
 from sprayarm.bench._compile import bench_compile
 from sprayarm.bench._limits import bench_limits
@@ -104,6 +105,7 @@ def run(settings: Settings, *, quick: bool, echo: bool = True) -> Report:
         ("wall model", lambda: bench_wall_model(robot, blocks=settings.step_blocks)),
         ("area end to end", lambda: bench_area(runs=settings.process_runs)),
         ("fixed-period pacing", lambda: bench_pacing(seconds=settings.pacing_s)),
+        ("loop over the CAN bus", lambda: bench_bus(quick=quick)),
         ("cold compile", lambda: bench_compile(quick=quick)),
     )
     for name, stage in stages:

@@ -190,9 +190,13 @@ def run_scenario(
             constraint_motion=scenario.constraint_motion, machine=backend, parameters=parameters,
             **options,
         )  # fmt: skip
-        return _run(
+        result = _run(
             controller, scenario, table, live, robot, hydraulics, steps, settle, dt, progress, chunk_ticks
         )
+        if backend is not None:  # the bus counts, as a live session's summary holds them
+            result.summary["machine"] = machine
+            result.summary["bus"] = dataclasses.asdict(backend.figures())
+        return result
     finally:
         if backend is not None:
             backend.shutdown()
