@@ -92,8 +92,7 @@ def bench_bus(*, quick: bool) -> Outcome:
     )
     anchor = Row(
         "11a",
-        f"the same session with the simulated machine at {RATE_HZ:g} Hz (demo --headless --rate"
-        f" {RATE_HZ:g})",
+        f"the same session with the simulated machine at {RATE_HZ:g} Hz (demo --headless --rate {RATE_HZ:g})",
         f"{_us(sim['jitter_p50_s'])} late",
         "-",
         f"p99 {_us(sim['jitter_p99_s'])}, max {_us(sim['jitter_max_s'])}; overruns {sim['overruns']} of"
