@@ -32,7 +32,7 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -1074,15 +1074,12 @@ class LiveController:
         """run_loop(*args). Numba's dispatcher types every argument at each call (for these
         nested tuples of arrays, most of a live tick's cost); while the same objects come
         again (their types cannot have changed), the compiled overload found for them the
-        first time is called directly."""
+        first time is called directly; new objects find it by their types' fingerprint
+        (runtime.loop.call)."""
         key = (*(id(a) for a in args[:7]), id(args[14]))
         if key == self._call_key and self._entry is not None:
-            result: tuple[int, tuple[Any, ...]] = self._entry(*args)
-            return result
-        result = loop.run_loop(*args)
-        signature = tuple(loop.run_loop.typeof_pyval(a) for a in args)
-        overload = loop.run_loop.overloads.get(signature)
-        self._entry = getattr(overload, "entry_point", None)  # numba.core.compiler.CompileResult
+            return cast("tuple[int, tuple[Any, ...]]", self._entry(*args))
+        result, self._entry = loop.call(args)
         self._call_key = key
         return result
 

@@ -19,7 +19,7 @@ ramps a stop, every few ticks (sim.run).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numba as nb
 import numpy as np
@@ -341,3 +341,52 @@ def _live_reference(live, now, dt, moving):  # type: ignore[no-untyped-def]
         modes.wall_velocity[1] = 0.0
         modes.wall_next[0] = modes.wall[0]
         modes.wall_next[1] = modes.wall[1]
+
+
+# -- calling the compiled loop without Numba's typing of its arguments ----------------------
+
+#: The entry points of run_loop's compiled overloads by the fingerprint of their arguments.
+_ENTRIES: dict[tuple[Any, ...], Any] = {}
+_INT64 = (-(2**63), 2**63)
+
+
+class _UntypedError(Exception):
+    """An argument whose Numba type the fingerprint does not determine."""
+
+
+def _fingerprint(value: Any) -> Any:
+    """What fixes the Numba type of a run_loop argument: an array's dtype, dimensions,
+    layout (C / F / any), writeability and alignment; a tuple's class (a NamedTuple's
+    fields are in it) and its members; the Python scalar types (ints within int64)."""
+    if isinstance(value, np.ndarray):
+        flags = value.flags
+        return (value.dtype.str, value.ndim, flags.c_contiguous, flags.f_contiguous, flags.writeable,
+                flags.aligned)  # fmt: skip
+    if isinstance(value, tuple):
+        return (type(value), *(_fingerprint(v) for v in value))
+    if isinstance(value, bool | float | np.generic):
+        return type(value)
+    if isinstance(value, int) and _INT64[0] <= value < _INT64[1]:
+        return int
+    raise _UntypedError(type(value).__name__)
+
+
+def call(args: tuple[Any, ...]) -> tuple[tuple[int, tuple[Any, ...]], Any]:
+    """run_loop(*args) and the entry point of the compiled overload that ran (None if it
+    cannot be told). Numba's dispatcher types every argument at each call: for these
+    nested tuples of about 40 arrays about 1 ms, a run's largest fixed cost after its
+    settling. Arguments of a fingerprint seen before go to that overload's entry point
+    directly; the first of a kind through the dispatcher (which compiles it when needed)."""
+    try:
+        fingerprint: tuple[Any, ...] | None = tuple(_fingerprint(a) for a in args)
+    except _UntypedError:
+        fingerprint = None
+    entry = _ENTRIES.get(fingerprint) if fingerprint is not None else None
+    if entry is not None:
+        return cast("tuple[int, tuple[Any, ...]]", entry(*args)), entry
+    result = run_loop(*args)
+    signature = tuple(run_loop.typeof_pyval(a) for a in args)
+    entry = getattr(run_loop.overloads.get(signature), "entry_point", None)  # a CompileResult's
+    if fingerprint is not None and entry is not None:
+        _ENTRIES[fingerprint] = entry
+    return result, entry
