@@ -25,8 +25,6 @@ from sprayarm.sim.faults.records import judged
 #: The records that fail today, each for a behaviour the controller does not have yet
 #: (the record's detail says which).
 FAILING = {
-    (5, "encoder frozen, the live controller"),
-    (6, "encoder jump, the live controller"),
     (13, "pump pressure drop"),
     (16, "hardware error then recovery"),
     (22, "site file cut off in its transfer"),

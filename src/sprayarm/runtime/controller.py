@@ -65,6 +65,7 @@ from sprayarm.control.mode_kernels import (
     wall_pose,
 )
 from sprayarm.control.params import BRAKING_TIME_S, controller_params
+from sprayarm.control.plausibility import EncoderCheck
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
@@ -360,12 +361,18 @@ class LiveController:
                 raise InputError(f"start: {np.round(x0, 3).tolist()} is not reachable: {reason}")
             q0 = np.asarray(found.q)
         self.machine = machine
+        self._encoder_check: EncoderCheck | None = None  # the supervisor's, on a machine's readings
         if machine is not None:
             q0 = machine.read()
             if not np.isfinite(q0).all():
                 raise InputError(
                     f"machine {machine.name!r}: the encoders give no start position: {q0.tolist()}"
                 )
+            self._encoder_check = EncoderCheck(
+                self.hydraulics, self.robot.velocity_limits, dt=self.dt, names=self.robot.joint_names
+            )
+            self._encoder_check.check(q0, np.zeros(n))  # the first reading
+        self._written = np.zeros(n)  # the valve commands written to the machine last [-1, 1]
         q_start = _validate.vector("q0", q0, n)
         self.q3 = float(q3)
         self.q_start = q_start.copy()  # the joints at the start [rad, m]
@@ -999,7 +1006,8 @@ class LiveController:
         self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
         if external and last > k:
-            self.machine.write(logs.valve_command[self.logs.row(k)])
+            self._written[:] = logs.valve_command[self.logs.row(k)]
+            self.machine.write(self._written)
         row = self.logs.row(last)
         if self.spray is not None:
             self._spray_ticks(self.spray, k, last, logs)
@@ -1033,6 +1041,8 @@ class LiveController:
         could not be read (it keeps its last value and this tick holds: no motion on a
         guess)."""
         q = self.machine.read()
+        if self._encoder_check is not None:
+            self._check_encoders(self._encoder_check, q)
         unread = ~np.isfinite(q)
         if unread.any():
             self._unread += 1
@@ -1061,11 +1071,24 @@ class LiveController:
             self._fault_from("machine", str(fault))
         return bool(unread.any())  # hold this tick
 
-    def _fault_from(self, who: str, reason: str) -> None:
+    def _check_encoders(self, check: EncoderCheck, q: FloatArray) -> None:
+        """The supervisor's encoder plausibility (control.plausibility) on the machine's
+        reading q (n,) against the valve commands written since the last one: a jump, a
+        frozen reading or one against the commanded motion is a fault (the valves closed,
+        the operator's reset needed); a missing reading is left to _read_machine's patience."""
+        found = check.check(q, self._written)
+        if found is None or found.kind == "unread":
+            return
+        if self.output.fault is None and not self.output.estop_latched:
+            data = {"check": "encoder_plausibility", "finding": found.kind,
+                    "joints": [self.robot.joint_names[i] for i in found.joints]}  # fmt: skip
+            self._fault_from("supervisor", f"encoder plausibility: {found.detail}", data=data)
+
+    def _fault_from(self, who: str, reason: str, *, data: dict[str, Any] | None = None) -> None:
         now = self.now_s
         self.fault = reason
         self.unit.set_fault(now, reason)
-        self._emit("fault", who, reason)
+        self._emit("fault", who, reason, data=data)
         self._take_unit_events(self._tick_unit())
 
     def _call(self, *args: Any) -> tuple[int, tuple[Any, ...]]:

@@ -22,7 +22,8 @@ centred) and sends EMCY 0x8250; it leaves the fault only on a reset (profiles).
 
 Fault injection for tests and the fault campaign: `NodeFaults` at start-up (silent nodes,
 nodes that never send their first heartbeat, a wrong device type) and methods at run time
-(`stop_heartbeat`, `valve_fault`, `freeze_encoder`, `jump_encoder`, `encoder_alarm`).
+(`stop_heartbeat`, `valve_fault`, `freeze_encoder`, `jump_encoder`, `restore_encoder`,
+`encoder_alarm`).
 """
 
 from __future__ import annotations
@@ -360,6 +361,13 @@ class SimulatedNodes:
         """The encoder of `joint` jumps by `counts` from now on."""
         with self._lock:
             self.encoders[joint].offset_counts += int(counts)
+
+    def restore_encoder(self, joint: int) -> None:
+        """The encoder of `joint` reads its joint again (no longer frozen, no jump)."""
+        with self._lock:
+            encoder = self.encoders[joint]
+            encoder.frozen = None
+            encoder.offset_counts = 0
 
     def encoder_alarm(self, joint: int) -> None:
         """The encoder of `joint` raises its position alarm (0x6503 bit 0) and sends EMCY."""

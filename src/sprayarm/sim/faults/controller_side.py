@@ -642,20 +642,34 @@ def _live_encoder(case: int, name: str, jump: bool) -> CaseFunction:
         fault = session.first_event(("fault", "machine_fault"), start)
         detected = None if fault is None else fault.tick - start
         safe = detected is not None and detected <= PLAUSIBLE_WITHIN and session.still(start + detected + 200)
+        safe = safe and not np.array(session.valves[start + (detected or 0) + 1 :]).any()  # valves closed
+        nodes.restore_encoder(joint)  # the cause removed: the encoder reads the truth again
+        back = len(session.x)
+        session.step(HOLD_TICKS, axes=across, every=10)  # still deflected, no reset
+        unmoved = session.moved(back) < UNMOVED_M
+        reset = session.request("reset", "mode_cartesian", "release_enable", "press_enable")
+        session.step(60, axes=NEUTRAL, every=10)
+        resumed_from = len(session.x)
+        session.step(400, axes=across, every=10)
+        resumed = all(reset) and session.moved(resumed_from) > RESUMED_M
         kinds = session.close()
         seen = fault.detail if fault is not None else "not detected"
         when = f"after {detected} ticks" if detected is not None else f"in {session.k - start} ticks"
         detail = (
-            f"{seen} {when} of the nozzle moving (a plausibility check sees it within {PLAUSIBLE_WITHIN})"
+            f"{seen} {when} of the nozzle moving (a plausibility check sees it within {PLAUSIBLE_WITHIN});"
+            f" the valves closed; the cause removed, still deflected: {'held' if unmoved else 'moved'}"
+            f" without a reset; after the reset, the mode and the enable: {'moves' if resumed else 'held'}"
         )
         missing = "" if safe else (
-            "the live controller checks no encoder for plausibility (a reading frozen while its valve is"
-            " open, a jump faster than the joint can move): machine_side's EncoderCheck is not in its"
-            " supervisor"
+            "the live controller's supervisor does not see the encoder's fault (a reading frozen while its"
+            " valve is open, a jump faster than the joint can move: control.plausibility) in time"
         )  # fmt: skip
-        return judged(
-            case, name, "canopen live", detected, safe, safe, "fault" in kinds, detail, missing=missing
+        plausible = fault is not None and fault.who == "supervisor" and "encoder plausibility" in fault.detail
+        logged = "fault" in kinds and any(
+            event.kind == "fault" and "encoder plausibility" in event.detail for event in session.recorded
         )
+        return judged(case, name, "canopen live", detected, safe and plausible, unmoved and resumed,
+                      logged, detail, missing=missing)  # fmt: skip
 
     return run_case
 

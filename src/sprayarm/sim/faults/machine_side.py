@@ -13,8 +13,9 @@ controller would), injects the fault, keeps commanding the motion and records:
 - `in_protocol`: the fault is in the protocol (runtime.protocol, read back): the run
   records every fault of the machine as a `machine_fault` event, as the live session does.
 
-Encoder plausibility (frozen, jumps) is judged by `EncoderCheck` on the readings, on
-both backends; on a fault the run commands zero (a controlled stop). The other cases are
+Encoder plausibility (frozen, jumps) is judged by the supervisor's check
+(control.plausibility.EncoderCheck, the one the live controller runs) on the readings,
+on both backends; on a fault the run commands zero (a controlled stop). The other cases are
 the `canopen` backend's own detection.
 """
 
@@ -29,8 +30,8 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.control.plausibility import EncoderCheck
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen.backend import CanopenMachine
 from sprayarm.machine.canopen.nodes import NodeFaults, encoder_node_ids, valve_node_ids
 from sprayarm.machine.simulated import SimulatedMachine
@@ -46,39 +47,6 @@ HOLD_TICKS = 100  # of commanded motion that must move nothing
 STILL = 1e-3  # [rad/s, m/s] a joint standing still
 CENTRED = 0.01  # a centred spool
 TIMEOUT_TICKS = 500  # a fault not detected within these ticks is a failed case
-
-
-class EncoderCheck:
-    """Plausibility of the encoder readings (n,) tick by tick: a jump faster than the
-    joint can move (speed_limits (n,) [rad/s, m/s] with a margin of 2, plus 8 counts),
-    or a reading frozen for `frozen_ticks` while its valve is commanded open beyond its
-    deadband, or no finite reading. `check` returns the fault's text or None."""
-
-    def __init__(
-        self, hydraulics: HydraulicParams, speed_limits: Any, *, dt: float, frozen_ticks: int = 25
-    ) -> None:
-        steps = np.asarray(hydraulics.encoder_step, dtype=np.float64)
-        self.max_step = 2.0 * np.asarray(speed_limits, dtype=np.float64) * dt + 8.0 * steps
-        self.open = np.asarray(hydraulics.deadband, dtype=np.float64) + 0.05
-        self.frozen_ticks = frozen_ticks
-        self._last: FloatArray | None = None
-        self._same = np.zeros(hydraulics.n_joints, dtype=np.int64)
-
-    def check(self, q: FloatArray, command: FloatArray) -> str | None:
-        if not np.isfinite(q).all():
-            return f"no encoder data for joints {np.flatnonzero(~np.isfinite(q)).tolist()}"
-        last, self._last = self._last, q.copy()
-        if last is None:
-            return None
-        jumped = np.abs(q - last) > self.max_step
-        if jumped.any():
-            return f"encoder jump on joints {np.flatnonzero(jumped).tolist()}"
-        moving = np.abs(command) > self.open
-        self._same = np.where(moving & (q == last), self._same + 1, 0)
-        frozen = self._same >= self.frozen_ticks
-        if frozen.any():
-            return f"encoder frozen on joints {np.flatnonzero(frozen).tolist()} while the valve is open"
-        return None
 
 
 class _Run:
@@ -120,9 +88,9 @@ class _Run:
                 )
             self._recorded = len(faults)
             found = self.check.check(q, command)
-            if found and self.stopped is None:
-                self.stopped = found
-                self.protocol.event(self.k * DT, "machine_fault", who="supervisor", detail=found)
+            if found is not None and self.stopped is None:
+                self.stopped = found.detail
+                self.protocol.event(self.k * DT, "machine_fault", who="supervisor", detail=found.detail)
             if self.stopped is not None:
                 command = np.zeros(self.machine.n)  # a controlled stop
             self.machine.write(command)
@@ -186,7 +154,7 @@ class _CorruptReads:
 def _run(ctx: Context, machine: Any, label: str) -> _Run:
     names = tuple(ctx.hydraulics.joint_names)
     units = tuple("m" if p else "rad" for p in ctx.hydraulics.prismatic)
-    check = EncoderCheck(ctx.hydraulics, ctx.robot.velocity_limits, dt=DT)
+    check = EncoderCheck(ctx.hydraulics, ctx.robot.velocity_limits, dt=DT, names=names)
     return _Run(machine, _truth_of(machine), check, ctx.work / f"{label}.db", names, units)
 
 
