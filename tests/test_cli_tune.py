@@ -113,13 +113,13 @@ def test_run_takes_a_params_file(tmp_path: Path, capsys: pytest.CaptureFixture[s
 
     other = tmp_path / "other.yaml"
     other.write_text(
-        "format: sprayarm-site/1\nparameters:\n  oil_weights: [37, 78, 10, 39, 25, 25, 12, 9]\n",
+        "format: sprayarm-site/2\nparameters:\n  oil_weights: [37, 78, 10, 39, 25, 25, 12, 9]\n...\n",
         encoding="utf-8",
     )
     same = tmp_path / "same.yaml"
     same.write_text(
-        'format: sprayarm-site/1\nparameters:\n  nullspace_gains: ["1 1/s", "1 1/s", "1 1/s"]\n'
-        '  servo_gain: "8 1/s"\n',
+        'format: sprayarm-site/2\nparameters:\n  nullspace_gains: ["1 1/s", "1 1/s", "1 1/s"]\n'
+        '  servo_gain: "8 1/s"\n...\n',
         encoding="utf-8",
     )
     default = summary()
@@ -132,7 +132,7 @@ def test_run_takes_a_params_file(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert same_run["oil_l"] == default["oil_l"]
     assert same_run["tracking_error_max_m"] == default["tracking_error_max_m"]
     bad = tmp_path / "bad.yaml"
-    bad.write_text("format: sprayarm-site/1\nparameters:\n  oil_weights: [1, 2]\n", encoding="utf-8")
+    bad.write_text("format: sprayarm-site/2\nparameters:\n  oil_weights: [1, 2]\n...\n", encoding="utf-8")
     out = tmp_path / "bad-run"
     assert main(["run", line, "--out", str(out), "--params", str(bad)]) == 2
     err = _error(capsys)

@@ -1,8 +1,10 @@
 # sprayarm site file: the host parameters of one site (docs/parameters.md lists every key).
 # Every dimensional value carries its unit ("1.5 m", "25 L/min", "30 deg/s"); a bare number
 # is refused for it. A parameter the file does not name keeps the robot description's
-# default. Read with HostParameters.from_description(robot, hydraulics).with_site_file(path).
-format: sprayarm-site/1
+# default. The file ends with the line '...' (YAML's end of document): a file cut off in
+# its transfer has none and is refused whole.
+# Read with HostParameters.from_description(robot, hydraulics).with_site_file(path).
+format: sprayarm-site/2
 name: example road tunnel T10.5
 description: drill-and-blast heading, shotcrete lining at 1.5 m, null-space method
 parameters:
@@ -17,3 +19,4 @@ parameters:
   automatic_max_speed: 0.25 m/s   # automatic mode along the scanned wall
   manual_speed_scale: 0.8
   pump_limit: 150 L/min           # of the pump's 160 L/min
+...

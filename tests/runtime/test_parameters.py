@@ -581,7 +581,7 @@ def test_the_example_site_file() -> None:
 
 
 def test_a_site_file_may_set_every_parameter(tmp_path: Path) -> None:
-    lines = ["format: sprayarm-site/1", "parameters:"]
+    lines = ["format: sprayarm-site/2", "parameters:"]
     for spec in BASE.specs.values():
         if spec.kind == "vector":
             assert isinstance(spec.default, tuple) and spec.edge_factor == 1.0
@@ -590,7 +590,7 @@ def test_a_site_file_may_set_every_parameter(tmp_path: Path) -> None:
         else:
             lines.append(f"  {spec.key}: {spec.text(spec.high if spec.kind == 'number' else spec.default)}")
     path = tmp_path / "all.yaml"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    path.write_text("\n".join([*lines, "..."]) + "\n", encoding="utf-8")
     params = BASE.with_site_file(path)
     for spec in NUMBERS:
         assert params.number(spec.name) == pytest.approx(spec.high, rel=1e-9), spec.name
@@ -645,7 +645,7 @@ def test_a_bad_site_file_is_refused_naming_file_line_and_key(
     tmp_path: Path, what: str, body: str, line: int, message: str
 ) -> None:
     path = tmp_path / "site.yaml"
-    path.write_text("format: sprayarm-site/1\nparameters:\n" + body, encoding="utf-8")
+    path.write_text("format: sprayarm-site/2\nparameters:\n" + body + "...\n", encoding="utf-8")
     with pytest.raises(InputError) as err:
         BASE.with_site_file(path)
     text = str(err.value)
@@ -657,16 +657,26 @@ def test_a_bad_site_file_is_refused_naming_file_line_and_key(
     ("text", "message"),
     [
         ("parameters: {}\n", "line 1: missing key 'format'"),
-        ("format: sprayarm-site/1\n", "line 1: missing key 'parameters'"),
-        ("format: sprayarm-site/9\nparameters: {}\n", "line 1: format: this version reads 'sprayarm-site/1'"),
-        ("format: sprayarm-site/1\nparameters: {}\nsite: x\n", "line 3: site: unknown key"),
-        ("- stand_off: 1 m\n", "line 1: a site file is a mapping"),
-        ("format: sprayarm-site/1\nparameters: [1\n", "not valid YAML"),
+        ("format: sprayarm-site/2\n...\n", "line 1: missing key 'parameters'"),
         (
-            "format: sprayarm-site/1\nparameters:\n  stand_off: !!python/object:os.system x\n",
+            "format: sprayarm-site/9\nparameters: {}\n...\n",
+            "line 1: format: this version reads 'sprayarm-site/2'",
+        ),
+        (
+            "format: sprayarm-site/1\nparameters: {}\n",
+            "line 1: format: this version reads 'sprayarm-site/2' (sprayarm-site/1: it has no end marker",
+        ),
+        ("format: sprayarm-site/2\nparameters: {}\nsite: x\n...\n", "line 3: site: unknown key"),
+        ("- stand_off: 1 m\n...\n", "line 1: a site file is a mapping"),
+        ("format: sprayarm-site/2\nparameters: [1\n", "not valid YAML"),
+        (
+            "format: sprayarm-site/2\nparameters:\n  stand_off: !!python/object:os.system x\n...\n",
             "line 3: parameters.stand_off",
         ),
-        ("format: sprayarm-site/1\nparameters: 3\n", "line 2: parameters: expected a mapping"),
+        ("format: sprayarm-site/2\nparameters: 3\n...\n", "line 2: parameters: expected a mapping"),
+        ("format: sprayarm-site/2\nparameters:\n  stand_off: 2 m\n", "line 4: the file ends without its end"),
+        ("format: sprayarm-site/2\nparameters:\n  stand_off: 2 m\n..\n", "not valid YAML"),
+        ("format: sprayarm-site/2\nparameters: {}\n...\nformat: x\n", "not valid YAML"),
     ],
 )
 def test_a_malformed_site_file_is_refused(tmp_path: Path, text: str, message: str) -> None:
@@ -680,14 +690,14 @@ def test_a_malformed_site_file_is_refused(tmp_path: Path, text: str, message: st
 def test_a_site_file_too_large_missing_or_not_text_is_refused(tmp_path: Path) -> None:
     large = tmp_path / "large.yaml"
     large.write_text(
-        "format: sprayarm-site/1\nparameters: {}\n" + "#" * MAX_SITE_FILE_BYTES, encoding="utf-8"
+        "format: sprayarm-site/2\nparameters: {}\n...\n" + "#" * MAX_SITE_FILE_BYTES, encoding="utf-8"
     )
     with pytest.raises(
         InputError, match=r"large\.yaml: the site file is larger than 1048576 bytes \(1 MiB\)"
     ):
         BASE.with_site_file(large)
     exact = tmp_path / "exact.yaml"
-    head = "format: sprayarm-site/1\nparameters: {}\n#"
+    head = "format: sprayarm-site/2\nparameters: {}\n...\n#"
     exact.write_text(head + "x" * (MAX_SITE_FILE_BYTES - len(head)), encoding="utf-8")
     assert BASE.with_site_file(exact) == BASE
     with pytest.raises(InputError, match="does not exist"):
@@ -703,7 +713,7 @@ def test_a_bad_site_file_changes_nothing(tmp_path: Path) -> None:
     no set at all, and the set it was read into is unchanged."""
     path = tmp_path / "site.yaml"
     path.write_text(
-        "format: sprayarm-site/1\nparameters:\n  stand_off: 2 m\n  deadband: 0.9\n", encoding="utf-8"
+        "format: sprayarm-site/2\nparameters:\n  stand_off: 2 m\n  deadband: 0.9\n...\n", encoding="utf-8"
     )
     before = dict(BASE)
     with pytest.raises(InputError, match=r"line 4: parameters\.deadband"):

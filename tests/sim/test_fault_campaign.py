@@ -27,7 +27,6 @@ from sprayarm.sim.faults.records import judged
 FAILING = {
     (13, "pump pressure drop"),
     (16, "hardware error then recovery"),
-    (22, "site file cut off in its transfer"),
 }
 
 

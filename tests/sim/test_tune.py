@@ -193,7 +193,7 @@ def test_the_out_dir_is_new_or_empty(tmp_path: Path) -> None:
 
 
 def _site(path: Path, body: str) -> Path:
-    path.write_text("format: sprayarm-site/1\nparameters:\n" + body, encoding="utf-8")
+    path.write_text("format: sprayarm-site/2\nparameters:\n" + body + "...\n", encoding="utf-8")
     return path
 
 

@@ -8,7 +8,8 @@ one validated, immutable set with units, ranges, rights and rules for changes.
 - `PARAMETERS`: the table, with the values of the reference robot sc30 where a default or
   a range follows the robot description (docs/parameters.md is generated from it).
 - `HostParameters`: an immutable mapping name -> value (SI): `from_description(robot,
-  hydraulics)`, then `with_site_file(path)` (YAML, `format: sprayarm-site/1`), then
+  hydraulics)`, then `with_site_file(path)` (YAML, `format: sprayarm-site/2`, ending with
+  YAML's document end marker `...`: a file cut off in its transfer is refused whole), then
   `apply(ParameterChange, moving=..., role=...)` at run time. `apply` never raises for a
   bad request: it returns a `ChangeResult`, accepted with the new set, or refused with
   the old one and the reason. The caller swaps the new set in between two ticks.
@@ -26,7 +27,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import yaml
 
@@ -44,7 +45,12 @@ Role = Literal["operator", "engineer"]
 
 #: the roles, each allowed what the ones before it may change
 ROLES: tuple[Role, ...] = ("operator", "engineer")
-SITE_FORMAT = "sprayarm-site/1"
+SITE_FORMAT = "sprayarm-site/2"
+#: The site file formats that this version no longer reads, and why.
+_OLD_SITE_FORMATS = {
+    "sprayarm-site/1": "it has no end marker, so a file cut off in its transfer would be taken as a"
+    " smaller valid set; write format: sprayarm-site/2 and end the file with a line '...'",
+}
 MAX_SITE_FILE_BYTES = 1 << 20  # 1 MiB
 #: while the arm moves, one accepted change of a live parameter per this time [s]: with
 #: max_step it bounds the rate of change (the stand-off by 0.2 m/s at most)
@@ -643,9 +649,10 @@ class HostParameters(Mapping[str, Value]):
 
     def with_site_file(self, path: str | Path) -> HostParameters:
         """This set with the values of a site file (docs/parameters.md: YAML with
-        `format: sprayarm-site/1` and `parameters:` of key: "quantity"). Every value is checked
-        before anything changes; a bad file raises InputError naming the file, the line,
-        the key, the value and the valid range with its unit."""
+        `format: sprayarm-site/2` and `parameters:` of key: "quantity", ending with the
+        document end marker `...`). Every value is checked before anything changes; a bad
+        file raises InputError naming the file, the line, the key, the value and the valid
+        range with its unit; a file without its end marker (cut off) is refused whole."""
         values = _read_site_file(Path(path), self._specs)
         return HostParameters({**self._values, **values}, specs=self._specs, changed_at_s=self._changed_at)
 
@@ -797,14 +804,26 @@ def _site_text(path: Path) -> str:
         raise InputError(f"{path}: the site file is not UTF-8 text: {err}") from None
 
 
-def _site_root(path: Path, text: str) -> yaml.MappingNode:
+class _SiteDocument(NamedTuple):
+    """A site file composed: its root mapping, and the mark of its end (the explicit
+    document end marker `...`, or where the text stopped without one)."""
+
+    root: yaml.MappingNode
+    ended: bool  # the document ends with `...`
+    end_mark: Any
+
+
+def _site_root(path: Path, text: str) -> _SiteDocument:
     """The composed document, refused with an alias or anchor (no value may stand for another)."""
+    ended, end_mark = False, None
     try:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
                 raise _site_error(
                     path, event.start_mark, "YAML anchors and aliases are not allowed in a site file"
                 )
+            if isinstance(event, yaml.DocumentEndEvent):
+                ended, end_mark = bool(event.explicit), event.start_mark
         root = _validate.compose_yaml(text)  # the package's bounded reader
     except _validate.FileReadError as err:
         raise InputError(f"{path}: {err}") from None
@@ -813,7 +832,7 @@ def _site_root(path: Path, text: str) -> yaml.MappingNode:
         raise _site_error(path, mark, f"not valid YAML: {str(err).replace(chr(10), ' ')}") from None
     if not isinstance(root, yaml.MappingNode):
         raise _site_error(path, root, "a site file is a mapping with format and parameters")
-    return root
+    return _SiteDocument(root, ended, end_mark)
 
 
 def _keys(
@@ -882,14 +901,22 @@ def _site_value(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> V
 
 def _read_site_file(path: Path, specs: Mapping[str, ParameterSpec]) -> dict[str, Value]:
     """name -> SI value of every parameter a site file sets, all checked."""
-    root = _site_root(path, _site_text(path))
+    document = _site_root(path, _site_text(path))
+    root = document.root
     top = _keys(path, root, "", ("format", "name", "description", "parameters"))
     for required in ("format", "parameters"):
         if required not in top:
             raise _site_error(path, root, f"missing key {required!r}")
     format_node = top["format"][1]
-    if _scalar(path, format_node, "format") != SITE_FORMAT:
-        raise _site_error(path, format_node, f"format: this version reads {SITE_FORMAT!r}")
+    written = _scalar(path, format_node, "format")
+    if written != SITE_FORMAT:
+        why = f" ({written}: {_OLD_SITE_FORMATS[written]})" if written in _OLD_SITE_FORMATS else ""
+        raise _site_error(path, format_node, f"format: this version reads {SITE_FORMAT!r}{why}")
+    if not document.ended:
+        raise _site_error(
+            path, document.end_mark, "the file ends without its end marker '...' on a line of its own:"
+            " cut off in its transfer? Nothing is taken"
+        )  # fmt: skip
     by_key = {spec.key: spec for spec in specs.values()}
     values: dict[str, Value] = {}
     for key, (_, node) in _keys(path, top["parameters"][1], "parameters.", tuple(by_key)).items():

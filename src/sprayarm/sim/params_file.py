@@ -1,7 +1,7 @@
 """The host parameters of a batch run from a site file: `sprayarm run SCENARIO --params
 FILE` and the runs of `sprayarm tune`.
 
-A site file (runtime.parameters, docs/parameters.md: YAML, `format: sprayarm-site/1`)
+A site file (runtime.parameters, docs/parameters.md: YAML, `format: sprayarm-site/2`)
 sets some host parameters; the others keep the robot's defaults. The controller of the
 run takes them all (oil weights W, null-space gains k, task feedback gain, cap margin,
 pump limit, ...). The scenario's own `method` and `servo_gain` apply unless the file

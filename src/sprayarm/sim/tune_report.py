@@ -37,6 +37,7 @@ def site_text(parameters: HostParameters, names: tuple[str, ...], description: s
             lines.append(f"  {spec.key}: [{', '.join(entry(v) for v in value)}]")
         else:
             lines.append(f"  {spec.key}: {entry(float(value))}")
+    lines.append("...")  # the end marker: a file cut off in its transfer is refused
     return "\n".join(lines) + "\n"
 
 

@@ -2,8 +2,8 @@
 
 Case 22, the host link lost during a shift: a set of parameter changes that the link
 cuts off after its first change (the live controller takes changes one at a time over
-the link), and a site file cut off in its transfer (at every line of its parameters):
-the arm must end up with the whole set or none of it.
+the link), and a site file cut off in its transfer (after every character of its
+parameters): the arm must end up with the whole set or none of it.
 
 Case 23, power loss while logging: power_loss.kill_trial, a recording child killed with
 SIGKILL in its middle.
@@ -69,7 +69,8 @@ def _parameter_set_cut(ctx: Context) -> FaultRecord:
 
 
 def _site_file_cut(ctx: Context) -> FaultRecord:
-    """Case 22: the site file cut off at the end of each of its lines in the transfer."""
+    """Case 22: the site file cut off after each character of its parameters in the
+    transfer (each line's end among them): every cut refused whole, the whole file taken."""
     probe = Session(ctx.work / "case22-site-probe.db", seed=1)
     base: HostParameters = probe.controller.parameters
     probe.close()
@@ -78,27 +79,33 @@ def _site_file_cut(ctx: Context) -> FaultRecord:
     changed_by_whole = {name for name in whole if whole[name] != base[name]}
     lines = text.splitlines(keepends=True)
     start = next(i for i, line in enumerate(lines) if line.startswith("parameters:")) + 1
+    first = len("".join(lines[:start]))  # the first character of the parameters
     partial: list[int] = []
-    for cut in range(start, len(lines)):
-        path = _write(ctx.work / f"site-cut-{cut}.yaml", "".join(lines[:cut]))
+    refused: list[str] = []
+    for cut in range(first, len(text.rstrip("\n"))):  # cut after each character (its lines' ends too)
+        path = _write(ctx.work / "site-cut.yaml", text[:cut])
         try:
             taken = base.with_site_file(path)
-        except InputError:
+        except InputError as err:
+            refused.append(str(err))
             continue
         changed = {name for name in taken if taken[name] != base[name]}
-        if changed != changed_by_whole and changed:
+        if changed != changed_by_whole:
             partial.append(cut)
-    safe = not partial
+    at_line_ends = sum("end marker" in reason for reason in refused)
+    safe = not partial and changed_by_whole != set()
     detail = (
-        f"the site file cut after each of its {len(lines) - start} parameter lines:"
-        f" {len(partial)} cuts were taken as a smaller valid set"
+        f"the site file cut after each of the {len(text.rstrip()) - first} characters of its"
+        f" {len(lines) - start - 1} parameter lines and its end: {len(partial)} cuts taken,"
+        f" {len(refused)} refused whole ({at_line_ends} for the missing end marker '...');"
+        f" the whole file taken ({len(changed_by_whole)} parameters changed)"
     )
     missing = (
         ""
         if safe
         else (
-            "a site file cut at a line end is a valid smaller file: it needs an end marker or a count"
-            " (or a checksum) so that a cut one is refused whole"
+            "a site file cut off in its transfer is taken as a smaller set: it needs an end marker, a"
+            " count or a checksum, so that a cut one is refused whole"
         )
     )
     return judged(
