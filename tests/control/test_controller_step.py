@@ -104,7 +104,38 @@ def test_valves_disabled_hold_the_setpoint_on_the_encoders() -> None:
         )
         assert not command.any() and outcome.advance == 0.0
         np.testing.assert_array_equal(state.q_set, q_meas)
-        assert not state.qdot_prev.any()
+        assert np.isnan(state.qdot_prev).all()  # no previous command after a hold
+
+
+def test_the_first_step_after_a_hold_has_no_lead() -> None:
+    """At rest after a hold (the valves closed, the setpoint on the encoders), the first
+    step starts the null-space motion: with a lead from qdot_prev = 0 its valve commands
+    would ask tau qdot / dt more (a kick at every re-activation, fault case 16); after
+    the hold they are the feed-forward and the feedback alone, as the NumPy reference
+    says, and the next step has its lead again."""
+    q_meas = solve_constrained(ROBOT, START, constrained_seed(ROBOT, 0.6), q3=0.6).q
+    path = np.vstack([START, START])
+    slopes = np.zeros((2, 5))
+    state = ControllerState(q_meas.copy(), np.zeros(ROBOT.n_joints))
+    command = np.empty(ROBOT.n_joints)
+    work = controller_work(ROBOT.n_joints)
+    controller_step(params(1e-3), state, work, path, slopes, DT, 0.0, True, 0.0, 1, q_meas, command)  # hold
+    after_hold = ControllerState(state.q_set.copy(), state.qdot_prev.copy())
+    controller_step(params(1e-3), state, work, path, slopes, DT, 0.0, True, 1.0, 1, q_meas, command)
+    qdot = work.qdot_cmd.copy()
+    assert np.abs(qdot).max() > 1e-3  # the null-space motion starts
+    expected = reference.nullspace_controller_step(
+        RESOLVER, HYDRAULICS, q_set=after_hold.q_set, qdot_prev=after_hold.qdot_prev, q_meas=q_meas,
+        x_ref=START, dxds=np.zeros(5), moving=True, speed_scale=1.0, joint_caps=ROBOT.velocity_limits * 0.9,
+        pump_limit_m3s=1e-3, servo_gain=8.0, dt=DT, **LIMITS,
+    )  # fmt: skip
+    np.testing.assert_allclose(command, expected.command, atol=1e-8)
+    no_lead = hyd.valve_command_for_velocity(HYDRAULICS, q_meas, qdot + 8.0 * (state.q_set - q_meas))
+    np.testing.assert_allclose(command, no_lead, atol=1e-9)
+    with_lead = qdot * (1.0 + HYDRAULICS.spool_time_constant_s / DT) + 8.0 * (state.q_set - q_meas)
+    kicked = hyd.valve_command_for_velocity(HYDRAULICS, q_meas, with_lead)
+    assert np.abs(kicked).max() > 2.0 * np.abs(command).max()  # what the lead from 0 would have asked
+    np.testing.assert_array_equal(state.qdot_prev, qdot)  # the next step leads again
 
 
 @pytest.mark.parametrize(

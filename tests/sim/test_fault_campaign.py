@@ -26,7 +26,6 @@ from sprayarm.sim.faults.records import judged
 #: (the record's detail says which).
 FAILING = {
     (13, "pump pressure drop"),
-    (16, "hardware error then recovery"),
 }
 
 

@@ -26,7 +26,7 @@ With the null-space method one tick is (paper eqs. 10, 14, 15, 16):
 3. q_set += qdot_cmd dt;
 4. servo: qdot_cmd + tau d(qdot_cmd)/dt + K (q_set - q_meas) through the valves' inverse
    model (feed-forward with a lead of the spool time constant tau, position feedback on
-   the encoders).
+   the encoders); the first tick after a hold has no lead (no jump on re-activation).
 In the manual mode (one lever per joint) steps 1-2 are: the levers' joint velocities,
 each within its velocity bounds (caps, braking towards the limits), and all of them
 scaled down together where they would need more oil than the pump supplies.
@@ -105,7 +105,7 @@ class ControllerState(NamedTuple):
     """The controller's memory between ticks (updated in place)."""
 
     q_set: FloatArray  # (n,) joint setpoints [rad, m]
-    qdot_prev: FloatArray  # (n,) the previous tick's commanded velocity
+    qdot_prev: FloatArray  # (n,) the previous tick's commanded velocity; NaN after a hold (none)
 
 
 class ControllerWork(NamedTuple):
@@ -177,11 +177,12 @@ def path_reference_inline(path_x, path_dxds, ds, s, x_ref, dxds):  # type: ignor
 
 @nb.njit(inline="always", cache=True)
 def _hold(state, q_meas, command):  # type: ignore[no-untyped-def]
-    """Valves closed, the setpoint on the measurement (nothing inherited on resume)."""
+    """Valves closed, the setpoint on the measurement (nothing inherited on resume), no
+    previous commanded velocity (NaN: the first tick after the hold has no lead)."""
     for i in range(q_meas.shape[0]):
         command[i] = 0.0
         state.q_set[i] = q_meas[i]
-        state.qdot_prev[i] = 0.0
+        state.qdot_prev[i] = math.nan
     return StepOutcome(0.0, 0.0, -1, 0, 0.0)
 
 
@@ -410,7 +411,12 @@ def controller_step_inline(  # type: ignore[no-untyped-def]
     for i in range(n):  # setpoint
         state.q_set[i] += qdot_cmd[i] * dt
     for i in range(n):  # servo: feed-forward with a lead, position feedback on the encoders
-        lead = params.spool_lead[i] * (qdot_cmd[i] - state.qdot_prev[i]) / dt
+        # no lead on the first tick after a hold (qdot_prev NaN): the velocity that the
+        # re-activation starts (the null-space motion at rest) would be a step, and the
+        # lead tau (qdot_cmd - 0) / dt a full valve command for one tick; the spool's
+        # own lag ramps it in instead (fault case 16: no jump on re-activation)
+        prev = state.qdot_prev[i] if state.qdot_prev[i] == state.qdot_prev[i] else qdot_cmd[i]
+        lead = params.spool_lead[i] * (qdot_cmd[i] - prev) / dt
         servo[i] = qdot_cmd[i] + lead + params.servo_gain * (state.q_set[i] - q_meas[i])
         state.qdot_prev[i] = qdot_cmd[i]
     valve_commands_inline(hydraulics, servo, work.d_extend, work.d_retract, command)

@@ -124,7 +124,9 @@ def nullspace_controller_step(
     sigma, mu = path_scale(a, b, bounds, d_extend, d_retract, pump_limit_m3s)
     qdot_cmd = speed_scale * mu * (a + sigma * b)
     new_set = q_set + qdot_cmd * dt
-    lead = hydraulics.spool_time_constant_s * (qdot_cmd - np.asarray(qdot_prev, dtype=float)) / dt
+    prev = np.asarray(qdot_prev, dtype=float)
+    prev = np.where(np.isnan(prev), qdot_cmd, prev)  # after a hold: no lead on the first tick
+    lead = hydraulics.spool_time_constant_s * (qdot_cmd - prev) / dt
     servo = qdot_cmd + lead + servo_gain * (new_set - q_meas)
     command = hyd.valve_command_for_velocity(hydraulics, q_meas, servo)
     advance = speed_scale * sigma * mu * dt if moving else 0.0
