@@ -23,10 +23,9 @@ from sprayarm.sim.faults.power_loss import KillTrial
 from sprayarm.sim.faults.records import judged
 
 #: The records that fail today, each for a behaviour the controller does not have yet
-#: (the record's detail says which).
-FAILING = {
-    (13, "pump pressure drop"),
-}
+#: (the record's detail says which): none since the encoder plausibility, the pump
+#: monitor, the servo without a lead after a hold and the site file's end marker.
+FAILING: set[tuple[int, str]] = set()
 
 
 @pytest.fixture(scope="module")

@@ -66,6 +66,7 @@ from sprayarm.control.mode_kernels import (
 )
 from sprayarm.control.params import BRAKING_TIME_S, controller_params
 from sprayarm.control.plausibility import EncoderCheck
+from sprayarm.control.pump import PumpMonitor
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
@@ -376,6 +377,11 @@ class LiveController:
         q_start = _validate.vector("q0", q0, n)
         self.q3 = float(q3)
         self.q_start = q_start.copy()  # the joints at the start [rad, m]
+        self.pump = PumpMonitor(
+            self.parameters.number("pump_limit_m3s"), dt=self.dt,
+            minimum_m3s=float(self.parameters.spec("pump_limit_m3s").low),
+        )  # fmt: skip
+        self._pump_planned: float | None = None  # the flow planned with when the pump gives less [m^3/s]
         self.controller = self._compiled_params(self.parameters)
         self.state = ControllerState(q_start.copy(), np.zeros(n))
         self.work = controller_work(n)
@@ -477,6 +483,8 @@ class LiveController:
         )  # fmt: skip
         margin = parameters.number("cap_margin")
         pump = parameters.number("pump_limit_m3s")
+        if self._pump_planned is not None:  # the pump gives less than the set limit (control.pump)
+            pump = min(pump, self._pump_planned)
         return params._replace(
             joint_caps=np.ascontiguousarray(robot.velocity_limits * margin), pump_limit=float(pump * margin)
         )
@@ -683,6 +691,7 @@ class LiveController:
         except Exception:
             self.parameters = old
             raise
+        self.pump.set_limit(parameters.number("pump_limit_m3s"))
         self._cartesian = self._cartesian_params()._replace(frame=self._cartesian.frame)
         self._manual = self._manual_params()
         self._concrete_m3s = parameters.number("concrete_flow_m3s")
@@ -1005,10 +1014,17 @@ class LiveController:
         )  # fmt: skip
         self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
+        row = self.logs.row(last)
         if external and last > k:
             self._written[:] = logs.valve_command[self.logs.row(k)]
-            self.machine.write(self._written)
-        row = self.logs.row(last)
+            pumped = self.machine.write(self._written)
+            demand, supply = getattr(pumped, "demand", math.nan), getattr(pumped, "supply", math.nan)
+            if math.isfinite(demand) and math.isfinite(supply):  # the machine reports its pump
+                self.carry = self.carry._replace(demand=float(demand), supply=float(supply))
+            self._pump_report(demand, supply)
+        elif last > k:  # the simulated plant's pump in the rows of ticks k + 1 .. last
+            first = self.logs.row(k) + 1
+            self._pump_report(logs.pump_demand_m3s[first : row + 1], logs.supply_factor[first : row + 1])
         if self.spray is not None:
             self._spray_ticks(self.spray, k, last, logs)
         self._after(k, last, row, logs)
@@ -1070,6 +1086,39 @@ class LiveController:
         if fault is not None and self.output.fault is None and not self.output.estop_latched:
             self._fault_from("machine", str(fault))
         return bool(unread.any())  # hold this tick
+
+    def _pump_report(self, demand: Any, supply: Any) -> None:
+        """The machine's pump figures of the ticks just run (control.pump.PumpMonitor):
+        the resolution plans with the flow the pump gives when it is less than the set
+        limit (a `pump_limited` event when that starts and ends); below the minimum flow
+        a fault holds the arm."""
+        monitor = self.pump
+        state = monitor.report(demand, supply)
+        limit = monitor.limit_m3s
+        applied = self._pump_planned if self._pump_planned is not None else limit
+        planned = monitor.planning_limit(applied)
+        reduced = planned if planned < limit else None
+        if reduced != self._pump_planned:
+            if (reduced is None) != (self._pump_planned is None):
+                lpm = 60_000.0
+                detail = (
+                    f"the pump gives {state.available_m3s * lpm:.0f} L/min of the set {limit * lpm:.0f}:"
+                    " the motion is planned with it" if reduced is not None
+                    else f"the pump keeps up again: planned with the set {limit * lpm:.0f} L/min"
+                )  # fmt: skip
+                self._emit("pump_limited", "supervisor", detail,
+                           data={"available_m3s": state.available_m3s, "limit_m3s": limit})  # fmt: skip
+            self._pump_planned = reduced
+            margin = self.parameters.number("cap_margin")
+            flow = reduced if reduced is not None else limit
+            self.controller = self.controller._replace(pump_limit=float(flow * margin))
+        if state.low and self.output.fault is None and not self.output.estop_latched:
+            lpm = 60_000.0
+            self._fault_from(
+                "supervisor", f"pump flow {state.available_m3s * lpm:.0f} L/min below the minimum"
+                f" {monitor.minimum_m3s * lpm:.0f} L/min: held",
+                data={"check": "pump", "available_m3s": state.available_m3s},
+            )  # fmt: skip
 
     def _check_encoders(self, check: EncoderCheck, q: FloatArray) -> None:
         """The supervisor's encoder plausibility (control.plausibility) on the machine's

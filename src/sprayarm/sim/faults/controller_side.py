@@ -493,16 +493,16 @@ LAG_M = 0.02
 def _pump_drop(ctx: Context) -> FaultRecord:
     """Case 13: the nozzle moving across and up at its full speed, the pump's flow falls
     to PUMP_LEFT of its maximum (a pressure drop: the plant's pump, the controller not
-    told). The controller must slow the nozzle to the flow there is (its lag bounded)."""
+    told). The controller must slow the nozzle to the flow there is (its lag bounded),
+    and say so in the protocol. Then the flow falls to PUMP_DEAD, below the minimum: the
+    arm holds with a fault; the pump back, nothing moves before the operator's reset."""
     session = _session(ctx, "case13-pump-drop")
     controller = session.controller
     _start_cartesian(session)
     push = (0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
     session.step(MOVE_TICKS, axes=push)
     before = session.speed(len(session.x) - 100)
-    packed = controller.plant_params.hydraulics.copy()
-    packed[1] *= PUMP_LEFT  # the pump's max flow [m^3/s] (hydraulics.pack_hydraulics)
-    controller.plant_params = controller.plant_params._replace(hydraulics=packed)
+    _set_pump(controller, PUMP_LEFT)
     start = session.k
     session.step(1500, axes=push)
     logs = controller.logs
@@ -511,22 +511,41 @@ def _pump_drop(ctx: Context) -> FaultRecord:
     supply = float(logs.arrays.supply_factor[rows].min())
     limited = int((logs.arrays.limited_by[rows] == controller.n).sum())
     after = session.speed(len(session.x) - 300)
-    event = session.first_event(("fault", "machine_fault"), start)
+    event = session.first_event(("pump_limited", "fault", "machine_fault"), start)
     detected = None if event is None else event.tick - start
-    safe = lag < LAG_M and controller.fault is None
+    safe = lag < LAG_M and controller.fault is None and event is not None and event.kind == "pump_limited"
     back = len(session.x)
     session.step(HOLD_TICKS, axes=NEUTRAL)  # released: the nozzle stops within the ramp
     held = session.moved(back + 300) < UNMOVED_M
+    _set_pump(controller, PUMP_DEAD)  # below the minimum
+    dead_from = session.k
+    session.step(200, axes=NEUTRAL)
+    session.step(800, axes=push)
+    dead = session.first_event(("fault",), dead_from)
+    closed = not np.array(session.valves[-300:]).any()
+    stopped = dead is not None and session.still(dead.tick + 300) and closed
+    _set_pump(controller, 1.0)  # the pump back, still pushed: nothing without a reset
+    back = len(session.x)
+    session.step(HOLD_TICKS, axes=push)
+    unmoved = session.moved(back) < UNMOVED_M
+    reset = session.request("reset", "mode_cartesian", "release_enable", "press_enable")
+    session.step(60, axes=NEUTRAL)
+    resumed_from = len(session.x)
+    session.step(600, axes=push)
+    resumed = all(reset) and session.moved(resumed_from) > RESUMED_M
     kinds = session.close()
     detail = (
         f"the pump at {PUMP_LEFT:.0%} of its flow: the nozzle from {before:.2f} to {after:.2f} m/s,"
         f" lagging its reference by up to {lag * 1e3:.0f} mm (the plant's supply factor down to"
         f" {supply:.2f}; {limited} ticks limited by the pump); {event.detail if event else 'no event'};"
-        f" released, the nozzle {'stopped' if held else 'went on to catch up with its reference'}"
+        f" released, the nozzle {'stopped' if held else 'went on to catch up with its reference'};"
+        f" the pump at {PUMP_DEAD:.0%}: {dead.detail if dead else 'no fault'}, the arm"
+        f" {'held' if stopped else 'not held'}; the pump back: {'held' if unmoved else 'moved'} until"
+        f" the reset, {'moving' if resumed else 'still held'} after it"
     )
     missing = (
         ""
-        if safe
+        if safe and stopped
         else (
             "the resolution plans with the pump_limit parameter, not with the flow there is: the machine"
             " reports no pump pressure or flow to scale the Cartesian speed with (and hold below a minimum)"
@@ -536,13 +555,24 @@ def _pump_drop(ctx: Context) -> FaultRecord:
         13,
         "pump pressure drop",
         "sim",
-        detected if detected is not None else (0 if safe else None),
-        safe,
-        held,
-        safe or "fault" in kinds,
+        detected,
+        safe and stopped,
+        held and unmoved and resumed,
+        {"pump_limited", "fault"} <= kinds,
         detail,
         missing=missing,
     )
+
+
+#: The share of the pump's flow left when it fails in case 13 (below the minimum of 10 %).
+PUMP_DEAD = 0.05
+
+
+def _set_pump(controller: Any, share: float) -> None:
+    """The plant's pump at `share` of its maximum flow (the controller not told)."""
+    packed = controller.plant_params.hydraulics.copy()
+    packed[1] = controller.hydraulics.pump.max_flow_m3s * share  # hydraulics.pack_hydraulics
+    controller.plant_params = controller.plant_params._replace(hydraulics=packed)
 
 
 # -- case 15: the singularity of the jet along the tunnel ---------------------------------
