@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from sprayarm import _validate
 from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
+from sprayarm.control.clearance import WallClearance
 from sprayarm.control.kernels import FAULT_NAMES, ControllerParams, ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
     AUTOMATIC,
@@ -59,6 +60,7 @@ from sprayarm.control.mode_kernels import (
     ManualParams,
     automatic_params,
     cartesian_params,
+    cartesian_xdot,
     manual_params,
     mode_state,
     no_wall,
@@ -110,6 +112,9 @@ ENTRY_TOLERANCE_M = 0.05
 ENTRY_STEPS = 20
 #: No tick limit (a live controller runs until it is stopped).
 FOREVER = 2**62
+#: Nearer than the wall clearance's slow-down band plus this, the controller runs one
+#: tick per call (the clearance is judged between the compiled ticks) [m].
+CLEARANCE_NEAR_M = 0.3
 #: The buttons of the control unit, by the name `request` takes.
 ACTIONS = (
     "mode_off",
@@ -405,6 +410,11 @@ class LiveController:
         self._levers = _Buffer(n, timeout, start_s)
         self._cartesian = cartesian if cartesian is not None else self._cartesian_params()
         self._automatic = automatic if automatic is not None else no_wall()
+        self._clearance: WallClearance | None = None  # of the wall model (control.clearance)
+        self._clearance_stopped = False  # the approach held at the minimum (its event given)
+        self._clearance_breached = False  # closer than the minimum (its fault given)
+        self._clearance_scale = 1.0  # of the motion, for the next tick
+        self._clearance_near = False  # one tick per call
         self._manual = self._manual_params()
         self._wall_start = (float(wall_start[0]), float(wall_start[1]))
         self._hold_path = self._stand_in(x_start)
@@ -704,15 +714,26 @@ class LiveController:
                 max_speed_m_s=parameters.number("automatic_max_speed_m_s"),
                 deadband=parameters.number("deadband"),
             )
+            minimum = parameters.number("wall_clearance_m")
+            if self._clearance is not None and self._clearance.minimum_m != minimum:
+                self._clearance = self._wall_clearance(self._automatic)
         self.live = self.live._replace(
             cartesian=self._cartesian, manual=self._manual, automatic=self._automatic,
             stream=self._levers.stream if self.live.mode == MANUAL else self._axes.stream,
         )  # fmt: skip
 
     def set_wall(self, automatic: AutomaticParams) -> None:
-        """The wall model of the automatic mode (after a scan)."""
+        """The wall model of the automatic mode (after a scan), and of the wall clearance
+        of the automatic and Cartesian modes."""
         self._automatic = automatic
         self.live = self.live._replace(automatic=automatic)
+        self._clearance = self._wall_clearance(automatic)
+
+    def _wall_clearance(self, automatic: AutomaticParams) -> WallClearance | None:
+        if automatic.radii.size <= 1:  # no wall model
+            return None
+        minimum = self.parameters.number("wall_clearance_m")
+        return WallClearance(automatic.radii, automatic.grid, minimum_m=minimum)
 
     # -- events -----------------------------------------------------------------------
 
@@ -990,13 +1011,14 @@ class LiveController:
         self._follow_mode(output)
         k = self.k
         external = self.machine is not None
-        one = output.stopping or external or bool(self._override)
+        scale = self._judge_clearance(output) if self._clearance is not None else 1.0
+        one = output.stopping or external or bool(self._override) or self._clearance_near
         k_stop = min(k + (1 if one else ticks), self.steps)
         hold = self._read_machine() if external else False
         output = self.output
         motion = output.motion_allowed and self._mode is not Mode.OFF and not hold
         unit = loop.UnitCommand(
-            float(output.velocity_scale) if motion else 0.0,
+            float(output.velocity_scale) * scale if motion else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
             1 if output.pump_on else 0,
         )
@@ -1086,6 +1108,51 @@ class LiveController:
         if fault is not None and self.output.fault is None and not self.output.estop_latched:
             self._fault_from("machine", str(fault))
         return bool(unread.any())  # hold this tick
+
+    def _judge_clearance(self, output: UnitOutput) -> float:
+        """The wall clearance before this tick (control.clearance) in the Cartesian and
+        automatic modes: the scale of the motion (its approach to the wall slowed near the
+        minimum distance, stopped at it: a `wall_clearance` event), a supervisor fault when
+        the nozzle is closer than the minimum; one tick per call near the wall."""
+        clearance = self._clearance
+        mode = self.live.mode
+        if clearance is None or self._override or mode not in (CARTESIAN, AUTOMATIC):
+            self._clearance_near = False
+            return 1.0
+        x = self.logs.arrays.x[self.logs.row(self.k)] if self.k > 0 else self.robot.task(self.plant.q)
+        if mode == CARTESIAN:  # the mode's commanded velocity, and what the operator asks for
+            velocity, top = self.live.state.xdot[:3], self._cartesian.max_linear_speed
+            intent = self._cartesian_intent(x)
+        else:
+            velocity, top = self.live.state.table_dxds[0, :3], self._automatic.max_speed_m_s
+            intent = velocity
+        state = clearance.judge(x[:3], velocity, top, intent)
+        self._clearance_near = clearance.near(state.distance_m, CLEARANCE_NEAR_M)
+        minimum = clearance.minimum_m
+        data = {"distance_m": state.distance_m, "minimum_m": minimum, "approach_m_s": state.approach_m_s}
+        if state.stopped and not self._clearance_stopped and output.motion_allowed:
+            self._emit("wall_clearance", "supervisor", f"the nozzle {state.distance_m:.2f} m from the wall"
+                       f" model: its approach stopped at the minimum {minimum:.2f} m", data=data)  # fmt: skip
+        self._clearance_stopped = state.stopped
+        fresh = state.breached and not self._clearance_breached
+        if fresh and output.fault is None and not output.estop_latched:
+            self._fault_from("supervisor", f"wall clearance: the nozzle {state.distance_m:.2f} m from"
+                             f" the wall model, less than the minimum {minimum:.2f} m",
+                             data={"check": "wall_clearance", **data})  # fmt: skip
+        self._clearance_breached = state.breached
+        return state.scale
+
+    def _cartesian_intent(self, x: FloatArray) -> FloatArray:
+        """The nozzle's velocity (3,) [m/s] that the operator's newest sample asks of the
+        Cartesian mode (its deflection as the mode maps it; zero for none or a bad one)."""
+        buffer = self._axes
+        index = buffer.first_after(self.now_s) - 1
+        xdot = np.zeros(5)
+        if index >= 0:
+            sample = buffer.stream.samples[index]
+            if np.isfinite(sample).all() and (np.abs(sample) <= 1.0).all():
+                cartesian_xdot(self._cartesian, np.ascontiguousarray(sample), float(x[3]), float(x[4]), xdot)
+        return xdot[:3]
 
     def _pump_report(self, demand: Any, supply: Any) -> None:
         """The machine's pump figures of the ticks just run (control.pump.PumpMonitor):

@@ -338,6 +338,10 @@ _TABLE = (
     _spec("stand_off_m", "stand_off", "m", "m", (0.5, 3.0), 1.5,
           "jet-to-wall distance of the automatic mode and the area plans",
           role="operator", max_step=0.2),
+    _spec("wall_clearance_m", "wall_clearance", "m", "m", (0.2, 1.5), 0.4,
+          "least distance of the nozzle to the wall model (automatic and Cartesian modes); the"
+          " approach slows over the 0.4 m before it and stops at it; at most stand_off",
+          role="engineer"),
     _spec("measurements_per_scan", "measurements_per_scan", "", "", (1, 1000), 361,
           "laser beams per scan of the wall", role="operator", kind="count", source="scanner.beams"),
     _spec("scan_station_step_m", "scan_station_step", "m", "mm", (5.0, 2000.0), 50.0,
@@ -654,6 +658,9 @@ class HostParameters(Mapping[str, Value]):
         file raises InputError naming the file, the line, the key, the value and the valid
         range with its unit; a file without its end marker (cut off) is refused whole."""
         values = _read_site_file(Path(path), self._specs)
+        conflict = _conflict({**self._values, **values}, self._specs)
+        if conflict:
+            raise InputError(f"{path}: {conflict}")
         return HostParameters({**self._values, **values}, specs=self._specs, changed_at_s=self._changed_at)
 
     # -- changing ------------------------------------------------------------------------
@@ -708,6 +715,9 @@ class HostParameters(Mapping[str, Value]):
             return result(False, f"{name}: {err}", new)
         if new == old:
             return result(True, "accepted: unchanged", new)
+        conflict = _conflict({**self._values, name: new}, self._specs)
+        if conflict:
+            return result(False, f"{name}: {conflict}", new)
         if moving:
             refusal = self._motion_refusal(spec, old, new, float(change.t_s))
             if refusal:
@@ -738,6 +748,23 @@ class HostParameters(Mapping[str, Value]):
                 f" try again from t = {_g(last + MIN_CHANGE_INTERVAL_S)} s"
             )
         return ""
+
+
+#: Parameters that must keep an order between them: (lower, higher) names.
+_ORDERED = (("wall_clearance_m", "stand_off_m"),)
+
+
+def _conflict(values: Mapping[str, Value], specs: Mapping[str, ParameterSpec]) -> str:
+    """Why a set of values is not consistent between its fields ("" when it is)."""
+    for lower, higher in _ORDERED:
+        if lower in values and higher in values and _as_float(values[lower]) > _as_float(values[higher]):
+            low, high = specs[lower], specs[higher]
+            return (
+                f"{low.key} {low.text(values[lower])} must not exceed {high.key}"
+                f" {high.text(values[higher])} (the nozzle's least distance to the wall is at most the"
+                " distance it sprays from)"
+            )
+    return ""
 
 
 def _restore(
