@@ -60,6 +60,7 @@ def test_the_approach_slows_in_the_band_and_stops_at_the_minimum(wall: object) -
         return np.array([8.0, 0.0, AXIS_Z + RADIUS - gap])
 
     assert clearance.judge(at(0.6 + SLOWDOWN_M + 0.01), up, 0.3).scale == 1.0
+    assert clearance.judge(at(0.6 + SLOWDOWN_M + 0.01), 10 * up, 0.3).scale == 1.0  # no limit outside
     half = clearance.judge(at(0.6 + SLOWDOWN_M / 2), up, 0.3)
     assert half.scale == pytest.approx(0.5, abs=0.01) and not half.stopped
     stop = clearance.judge(at(0.6), up, 0.3)

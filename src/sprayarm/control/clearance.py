@@ -114,7 +114,7 @@ class WallClearance:
         scale = 1.0
         if room == 0.0 and wanted > APPROACHING_M_S:
             scale = 0.0  # at the minimum and still pushed towards the wall: stop
-        elif approach > APPROACHING_M_S and approach > allowed:
+        elif room < 1.0 and approach > APPROACHING_M_S and approach > allowed:  # in the band
             scale = allowed / approach
         stopped = scale == 0.0
         breached = distance < self.minimum_m - TOLERANCE_M

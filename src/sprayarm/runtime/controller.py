@@ -1123,8 +1123,8 @@ class LiveController:
         if mode == CARTESIAN:  # the mode's commanded velocity, and what the operator asks for
             velocity, top = self.live.state.xdot[:3], self._cartesian.max_linear_speed
             intent = self._cartesian_intent(x)
-        else:
-            velocity, top = self.live.state.table_dxds[0, :3], self._automatic.max_speed_m_s
+        else:  # the nozzle's measured velocity (the mode's table also carries its catch-up)
+            velocity, top = self._nozzle_velocity(), self._automatic.max_speed_m_s
             intent = velocity
         state = clearance.judge(x[:3], velocity, top, intent)
         self._clearance_near = clearance.near(state.distance_m, CLEARANCE_NEAR_M)
@@ -1141,6 +1141,15 @@ class LiveController:
                              data={"check": "wall_clearance", **data})  # fmt: skip
         self._clearance_breached = state.breached
         return state.scale
+
+    def _nozzle_velocity(self, ticks: int = 10) -> FloatArray:
+        """The nozzle's velocity (3,) [m/s] over the last `ticks` logged ticks (fewer at the start)."""
+        row = self.logs.row(self.k)
+        back = min(ticks, row)
+        if back < 1:
+            return np.zeros(3)
+        x = self.logs.arrays.x
+        return np.asarray((x[row, :3] - x[row - back, :3]) / (back * self.dt))
 
     def _cartesian_intent(self, x: FloatArray) -> FloatArray:
         """The nozzle's velocity (3,) [m/s] that the operator's newest sample asks of the
