@@ -78,6 +78,9 @@ class PumpMonitor:
         skipped. Returns the state after the last."""
         demands = np.atleast_1d(np.asarray(demand_m3s, dtype=np.float64))
         supplies = np.atleast_1d(np.asarray(supply, dtype=np.float64))
+        if self.available_m3s >= self.limit_m3s and bool((supplies >= SATURATED_BELOW).all()):
+            self.saturated = False  # a pump that keeps up (a batch run's many ticks at once)
+            return self.state
         for demand, factor in zip(demands.tolist(), supplies.tolist(), strict=True):
             if not (math.isfinite(demand) and math.isfinite(factor)):
                 continue

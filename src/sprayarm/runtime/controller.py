@@ -413,7 +413,6 @@ class LiveController:
         self._clearance: WallClearance | None = None  # of the wall model (control.clearance)
         self._clearance_stopped = False  # the approach held at the minimum (its event given)
         self._clearance_breached = False  # closer than the minimum (its fault given)
-        self._clearance_scale = 1.0  # of the motion, for the next tick
         self._clearance_near = False  # one tick per call
         self._manual = self._manual_params()
         self._wall_start = (float(wall_start[0]), float(wall_start[1]))
