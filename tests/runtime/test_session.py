@@ -137,3 +137,24 @@ def test_short_overruns_are_recorded_at_most_once_a_second() -> None:
     overruns = [e for e in controller.events if e.kind == "overrun"]
     assert [e.data["missed"] for e in overruns] == [2, 20, 20]  # the first, then what a second gathered
     assert all(not e.data["stall"] for e in overruns) and controller.fault is None
+
+
+def test_a_stall_after_short_overruns_replays_with_its_own_deadlines() -> None:
+    """Short overruns gathered (not yet recorded) before a stall: the stall's event counts
+    them all in `missed`, and keeps its own deadlines in `late`, which the replay feeds
+    back: the replayed fault says the same stall (it said 154 ms for a 150 ms stall, so
+    that a loaded machine's session did not replay)."""
+    from sprayarm.runtime.controller import LiveController
+
+    live, replayed = LiveController(), LiveController()
+    for k in range(400):
+        if k in (1, 100, 200):
+            live.report_overrun(2)  # the first recorded, the others gathered
+        if k == 300:
+            live.report_overrun(150)
+            stall = [e for e in live.events if e.kind == "overrun"][-1]
+            assert stall.data["stall"] and stall.data["missed"] == 154 and stall.data["late"] == 150
+            replayed.report_overrun(int(stall.data["late"]))  # what replay feeds back
+        live.tick()
+        replayed.tick()
+    assert live.fault == replayed.fault == "control loop stalled 150 ms: longer than the input timeout"

@@ -891,7 +891,7 @@ class LiveController:
         if not stall and self.k - self._overrun_at < round(1.0 / self.dt):
             return
         self._emit("overrun", "pacer", f"{self._missed} deadlines missed ({stalled_s * 1e3:.0f} ms late)",
-                   data={"missed": self._missed, "stall": stall})  # fmt: skip
+                   data={"missed": self._missed, "stall": stall, "late": missed})  # fmt: skip
         self._overrun_at, self._missed = self.k, 0
         if stall and self.fault is None and not self.output.estop_latched:
             self._fault_from(

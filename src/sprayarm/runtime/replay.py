@@ -90,8 +90,8 @@ def replay(database: str | Path, out: str | Path, *, session_id: int | None = No
             if event.kind == "button":
                 apply_action(controller, "request", event.data.get("action", ""), who=event.who)
             elif event.kind == "overrun":  # a stall of the recorded loop acted on the arm
-                if event.data.get("stall"):
-                    controller.report_overrun(int(event.data["missed"]))
+                if event.data.get("stall"):  # the stall's own deadlines, not those gathered before it
+                    controller.report_overrun(int(event.data.get("late", event.data["missed"])))
             else:
                 name = event.data.get("name", "")
                 controller.set_parameter(name, event.data.get("value"), who=event.who,
