@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from sprayarm import _validate
 from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
+from sprayarm.control.clearance import WallClearance
 from sprayarm.control.kernels import FAULT_NAMES, ControllerParams, ControllerState, controller_work
 from sprayarm.control.mode_kernels import (
     AUTOMATIC,
@@ -59,12 +60,15 @@ from sprayarm.control.mode_kernels import (
     ManualParams,
     automatic_params,
     cartesian_params,
+    cartesian_xdot,
     manual_params,
     mode_state,
     no_wall,
     wall_pose,
 )
 from sprayarm.control.params import BRAKING_TIME_S, controller_params
+from sprayarm.control.plausibility import EncoderCheck
+from sprayarm.control.pump import PumpMonitor
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
@@ -108,6 +112,9 @@ ENTRY_TOLERANCE_M = 0.05
 ENTRY_STEPS = 20
 #: No tick limit (a live controller runs until it is stopped).
 FOREVER = 2**62
+#: Nearer than the wall clearance's slow-down band plus this, the controller runs one
+#: tick per call (the clearance is judged between the compiled ticks) [m].
+CLEARANCE_NEAR_M = 0.3
 #: The buttons of the control unit, by the name `request` takes.
 ACTIONS = (
     "mode_off",
@@ -360,15 +367,26 @@ class LiveController:
                 raise InputError(f"start: {np.round(x0, 3).tolist()} is not reachable: {reason}")
             q0 = np.asarray(found.q)
         self.machine = machine
+        self._encoder_check: EncoderCheck | None = None  # the supervisor's, on a machine's readings
         if machine is not None:
             q0 = machine.read()
             if not np.isfinite(q0).all():
                 raise InputError(
                     f"machine {machine.name!r}: the encoders give no start position: {q0.tolist()}"
                 )
+            self._encoder_check = EncoderCheck(
+                self.hydraulics, self.robot.velocity_limits, dt=self.dt, names=self.robot.joint_names
+            )
+            self._encoder_check.check(q0, np.zeros(n))  # the first reading
+        self._written = np.zeros(n)  # the valve commands written to the machine last [-1, 1]
         q_start = _validate.vector("q0", q0, n)
         self.q3 = float(q3)
         self.q_start = q_start.copy()  # the joints at the start [rad, m]
+        self.pump = PumpMonitor(
+            self.parameters.number("pump_limit_m3s"), dt=self.dt,
+            minimum_m3s=float(self.parameters.spec("pump_limit_m3s").low),
+        )  # fmt: skip
+        self._pump_planned: float | None = None  # the flow planned with when the pump gives less [m^3/s]
         self.controller = self._compiled_params(self.parameters)
         self.state = ControllerState(q_start.copy(), np.zeros(n))
         self.work = controller_work(n)
@@ -392,6 +410,10 @@ class LiveController:
         self._levers = _Buffer(n, timeout, start_s)
         self._cartesian = cartesian if cartesian is not None else self._cartesian_params()
         self._automatic = automatic if automatic is not None else no_wall()
+        self._clearance: WallClearance | None = None  # of the wall model (control.clearance)
+        self._clearance_stopped = False  # the approach held at the minimum (its event given)
+        self._clearance_breached = False  # closer than the minimum (its fault given)
+        self._clearance_near = False  # one tick per call
         self._manual = self._manual_params()
         self._wall_start = (float(wall_start[0]), float(wall_start[1]))
         self._hold_path = self._stand_in(x_start)
@@ -470,6 +492,8 @@ class LiveController:
         )  # fmt: skip
         margin = parameters.number("cap_margin")
         pump = parameters.number("pump_limit_m3s")
+        if self._pump_planned is not None:  # the pump gives less than the set limit (control.pump)
+            pump = min(pump, self._pump_planned)
         return params._replace(
             joint_caps=np.ascontiguousarray(robot.velocity_limits * margin), pump_limit=float(pump * margin)
         )
@@ -676,6 +700,7 @@ class LiveController:
         except Exception:
             self.parameters = old
             raise
+        self.pump.set_limit(parameters.number("pump_limit_m3s"))
         self._cartesian = self._cartesian_params()._replace(frame=self._cartesian.frame)
         self._manual = self._manual_params()
         self._concrete_m3s = parameters.number("concrete_flow_m3s")
@@ -688,15 +713,26 @@ class LiveController:
                 max_speed_m_s=parameters.number("automatic_max_speed_m_s"),
                 deadband=parameters.number("deadband"),
             )
+            minimum = parameters.number("wall_clearance_m")
+            if self._clearance is not None and self._clearance.minimum_m != minimum:
+                self._clearance = self._wall_clearance(self._automatic)
         self.live = self.live._replace(
             cartesian=self._cartesian, manual=self._manual, automatic=self._automatic,
             stream=self._levers.stream if self.live.mode == MANUAL else self._axes.stream,
         )  # fmt: skip
 
     def set_wall(self, automatic: AutomaticParams) -> None:
-        """The wall model of the automatic mode (after a scan)."""
+        """The wall model of the automatic mode (after a scan), and of the wall clearance
+        of the automatic and Cartesian modes."""
         self._automatic = automatic
         self.live = self.live._replace(automatic=automatic)
+        self._clearance = self._wall_clearance(automatic)
+
+    def _wall_clearance(self, automatic: AutomaticParams) -> WallClearance | None:
+        if automatic.radii.size <= 1:  # no wall model
+            return None
+        minimum = self.parameters.number("wall_clearance_m")
+        return WallClearance(automatic.radii, automatic.grid, minimum_m=minimum)
 
     # -- events -----------------------------------------------------------------------
 
@@ -854,10 +890,8 @@ class LiveController:
         stall = stalled_s >= self.parameters.number("input_timeout_s")
         if not stall and self.k - self._overrun_at < round(1.0 / self.dt):
             return
-        # missed: all since the last event (rate-limited ones included); this_tick: this report's
-        # own, which decides a stall (the replay acts on it)
         self._emit("overrun", "pacer", f"{self._missed} deadlines missed ({stalled_s * 1e3:.0f} ms late)",
-                   data={"missed": self._missed, "this_tick": missed, "stall": stall})  # fmt: skip
+                   data={"missed": self._missed, "stall": stall, "late": missed})  # fmt: skip
         self._overrun_at, self._missed = self.k, 0
         if stall and self.fault is None and not self.output.estop_latched:
             self._fault_from(
@@ -976,13 +1010,14 @@ class LiveController:
         self._follow_mode(output)
         k = self.k
         external = self.machine is not None
-        one = output.stopping or external or bool(self._override)
+        scale = self._judge_clearance(output) if self._clearance is not None else 1.0
+        one = output.stopping or external or bool(self._override) or self._clearance_near
         k_stop = min(k + (1 if one else ticks), self.steps)
         hold = self._read_machine() if external else False
         output = self.output
         motion = output.motion_allowed and self._mode is not Mode.OFF and not hold
         unit = loop.UnitCommand(
-            float(output.velocity_scale) if motion else 0.0,
+            float(output.velocity_scale) * scale if motion else 0.0,
             0 if output.estop_latched or output.fault is not None else 1,
             1 if output.pump_on else 0,
         )
@@ -1000,9 +1035,17 @@ class LiveController:
         )  # fmt: skip
         self.carry = loop.Carry._make(carried)
         last = end - 1 if end else k_stop
-        if external and last > k:
-            self.machine.write(logs.valve_command[self.logs.row(k)])
         row = self.logs.row(last)
+        if external and last > k:
+            self._written[:] = logs.valve_command[self.logs.row(k)]
+            pumped = self.machine.write(self._written)
+            demand, supply = getattr(pumped, "demand", math.nan), getattr(pumped, "supply", math.nan)
+            if math.isfinite(demand) and math.isfinite(supply):  # the machine reports its pump
+                self.carry = self.carry._replace(demand=float(demand), supply=float(supply))
+            self._pump_report(demand, supply)
+        elif last > k:  # the simulated plant's pump in the rows of ticks k + 1 .. last
+            first = self.logs.row(k) + 1
+            self._pump_report(logs.pump_demand_m3s[first : row + 1], logs.supply_factor[first : row + 1])
         if self.spray is not None:
             self._spray_ticks(self.spray, k, last, logs)
         self._after(k, last, row, logs)
@@ -1035,6 +1078,8 @@ class LiveController:
         could not be read (it keeps its last value and this tick holds: no motion on a
         guess)."""
         q = self.machine.read()
+        if self._encoder_check is not None:
+            self._check_encoders(self._encoder_check, q)
         unread = ~np.isfinite(q)
         if unread.any():
             self._unread += 1
@@ -1063,11 +1108,111 @@ class LiveController:
             self._fault_from("machine", str(fault))
         return bool(unread.any())  # hold this tick
 
-    def _fault_from(self, who: str, reason: str) -> None:
+    def _judge_clearance(self, output: UnitOutput) -> float:
+        """The wall clearance before this tick (control.clearance) in the Cartesian and
+        automatic modes: the scale of the motion (its approach to the wall slowed near the
+        minimum distance, stopped at it: a `wall_clearance` event), a supervisor fault when
+        the nozzle is closer than the minimum; one tick per call near the wall."""
+        clearance = self._clearance
+        mode = self.live.mode
+        if clearance is None or self._override or mode not in (CARTESIAN, AUTOMATIC):
+            self._clearance_near = False
+            return 1.0
+        x = self.logs.arrays.x[self.logs.row(self.k)] if self.k > 0 else self.robot.task(self.plant.q)
+        if mode == CARTESIAN:  # the mode's commanded velocity, and what the operator asks for
+            velocity, top = self.live.state.xdot[:3], self._cartesian.max_linear_speed
+            intent = self._cartesian_intent(x)
+        else:  # the nozzle's measured velocity (the mode's table also carries its catch-up)
+            velocity, top = self._nozzle_velocity(), self._automatic.max_speed_m_s
+            intent = velocity
+        state = clearance.judge(x[:3], velocity, top, intent)
+        self._clearance_near = clearance.near(state.distance_m, CLEARANCE_NEAR_M)
+        minimum = clearance.minimum_m
+        data = {"distance_m": state.distance_m, "minimum_m": minimum, "approach_m_s": state.approach_m_s}
+        if state.stopped and not self._clearance_stopped and output.motion_allowed:
+            self._emit("wall_clearance", "supervisor", f"the nozzle {state.distance_m:.2f} m from the wall"
+                       f" model: its approach stopped at the minimum {minimum:.2f} m", data=data)  # fmt: skip
+        self._clearance_stopped = state.stopped
+        fresh = state.breached and not self._clearance_breached
+        if fresh and output.fault is None and not output.estop_latched:
+            self._fault_from("supervisor", f"wall clearance: the nozzle {state.distance_m:.2f} m from"
+                             f" the wall model, less than the minimum {minimum:.2f} m",
+                             data={"check": "wall_clearance", **data})  # fmt: skip
+        self._clearance_breached = state.breached
+        return state.scale
+
+    def _nozzle_velocity(self, ticks: int = 10) -> FloatArray:
+        """The nozzle's velocity (3,) [m/s] over the last `ticks` logged ticks (fewer at the start)."""
+        row = self.logs.row(self.k)
+        back = min(ticks, row)
+        if back < 1:
+            return np.zeros(3)
+        x = self.logs.arrays.x
+        return np.asarray((x[row, :3] - x[row - back, :3]) / (back * self.dt))
+
+    def _cartesian_intent(self, x: FloatArray) -> FloatArray:
+        """The nozzle's velocity (3,) [m/s] that the operator's newest sample asks of the
+        Cartesian mode (its deflection as the mode maps it; zero for none or a bad one)."""
+        buffer = self._axes
+        index = buffer.first_after(self.now_s) - 1
+        xdot = np.zeros(5)
+        if index >= 0:
+            sample = buffer.stream.samples[index]
+            if np.isfinite(sample).all() and (np.abs(sample) <= 1.0).all():
+                cartesian_xdot(self._cartesian, np.ascontiguousarray(sample), float(x[3]), float(x[4]), xdot)
+        return xdot[:3]
+
+    def _pump_report(self, demand: Any, supply: Any) -> None:
+        """The machine's pump figures of the ticks just run (control.pump.PumpMonitor):
+        the resolution plans with the flow the pump gives when it is less than the set
+        limit (a `pump_limited` event when that starts and ends); below the minimum flow
+        a fault holds the arm."""
+        monitor = self.pump
+        state = monitor.report(demand, supply)
+        limit = monitor.limit_m3s
+        applied = self._pump_planned if self._pump_planned is not None else limit
+        planned = monitor.planning_limit(applied)
+        reduced = planned if planned < limit else None
+        if reduced != self._pump_planned:
+            if (reduced is None) != (self._pump_planned is None):
+                lpm = 60_000.0
+                detail = (
+                    f"the pump gives {state.available_m3s * lpm:.0f} L/min of the set {limit * lpm:.0f}:"
+                    " the motion is planned with it" if reduced is not None
+                    else f"the pump keeps up again: planned with the set {limit * lpm:.0f} L/min"
+                )  # fmt: skip
+                self._emit("pump_limited", "supervisor", detail,
+                           data={"available_m3s": state.available_m3s, "limit_m3s": limit})  # fmt: skip
+            self._pump_planned = reduced
+            margin = self.parameters.number("cap_margin")
+            flow = reduced if reduced is not None else limit
+            self.controller = self.controller._replace(pump_limit=float(flow * margin))
+        if state.low and self.output.fault is None and not self.output.estop_latched:
+            lpm = 60_000.0
+            self._fault_from(
+                "supervisor", f"pump flow {state.available_m3s * lpm:.0f} L/min below the minimum"
+                f" {monitor.minimum_m3s * lpm:.0f} L/min: held",
+                data={"check": "pump", "available_m3s": state.available_m3s},
+            )  # fmt: skip
+
+    def _check_encoders(self, check: EncoderCheck, q: FloatArray) -> None:
+        """The supervisor's encoder plausibility (control.plausibility) on the machine's
+        reading q (n,) against the valve commands written since the last one: a jump, a
+        frozen reading or one against the commanded motion is a fault (the valves closed,
+        the operator's reset needed); a missing reading is left to _read_machine's patience."""
+        found = check.check(q, self._written)
+        if found is None or found.kind == "unread":
+            return
+        if self.output.fault is None and not self.output.estop_latched:
+            data = {"check": "encoder_plausibility", "finding": found.kind,
+                    "joints": [self.robot.joint_names[i] for i in found.joints]}  # fmt: skip
+            self._fault_from("supervisor", f"encoder plausibility: {found.detail}", data=data)
+
+    def _fault_from(self, who: str, reason: str, *, data: dict[str, Any] | None = None) -> None:
         now = self.now_s
         self.fault = reason
         self.unit.set_fault(now, reason)
-        self._emit("fault", who, reason)
+        self._emit("fault", who, reason, data=data)
         self._take_unit_events(self._tick_unit())
 
     def _call(self, *args: Any) -> tuple[int, tuple[Any, ...]]:
