@@ -9,6 +9,7 @@ previous one stays as it was until then. Exit codes: EXIT_CODES.
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
 from collections.abc import Callable
@@ -276,6 +277,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the `sprayarm` console command; returns the exit code."""
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
+    # the CANopen library logs what the bus backend reports itself (an SDO that timed out
+    # and was aborted, a node that never answered): as that backend's error or fault, with
+    # the node and the object, and in the bus counts; its own lines would only repeat them
+    logging.getLogger("canopen").setLevel(logging.CRITICAL)
     if args.command == "bench":  # the suite parses its own options (--quick, --json, --help)
         from sprayarm.bench import main as bench
 
