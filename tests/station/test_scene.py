@@ -159,3 +159,60 @@ def test_the_layer_exports_as_las_and_ply_that_other_readers_open(tmp_path: Path
     assert np.allclose(np.asarray(cloud.vertices), centres, atol=1e-5)
     with pytest.raises(InputError, match="format 'csv'"):
         layer_file(mesh, faces, thickness, "csv")
+
+
+def test_the_drawn_wall_stays_behind_the_layer() -> None:
+    """The page draws the rock meshed coarser (scene.shown_wall) than the cells the layer
+    is drawn on: seen from the tunnel's axis through every cell's centre, the drawn wall
+    is nowhere in front of the layer drawn LAYER_OFFSET_M before the rock."""
+    from sprayarm.station.scene import LAYER_OFFSET_M, shown_wall
+    from sprayarm.tunnel.raycast import MeshIndex
+
+    wall = tunnel_wall()
+    shown = shown_wall(wall)
+    assert shown.mesh.faces.shape[0] < 0.6 * wall.mesh.faces.shape[0]  # what it is for
+    corners = wall.mesh.vertices[wall.mesh.faces]
+    normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    along = np.abs(normal[:, 0]) / np.linalg.norm(normal, axis=1)
+    centres = corners[along < 0.9].mean(axis=1)  # the wall's cells, not the face's
+    pole = np.asarray(wall.pole)
+    axis = np.column_stack([centres[:, 0], np.broadcast_to(pole, (len(centres), 2))])
+    direction = centres - axis
+    radius = np.linalg.norm(direction, axis=1)
+    hits = MeshIndex(shown.mesh.vertices, shown.mesh.faces).cast(
+        axis, direction / radius[:, None], max_distance_m=20.0
+    )
+    drawn = np.linalg.norm(hits.points - axis, axis=1)
+    found = np.isfinite(drawn)
+    assert found.mean() > 0.99
+    in_front = radius[found] - drawn[found]  # > 0: the drawn wall nearer the axis than the rock
+    assert in_front.max() < LAYER_OFFSET_M - 0.002, in_front.max()
+
+
+def test_the_baked_wall_colours_are_the_rock_grey_lit_by_the_lamp() -> None:
+    from sprayarm.station.scene import baked_face_colours, faceted, rock_grey, shown_wall
+
+    wall = tunnel_wall()
+    mesh = shown_wall(wall).mesh
+    colours = baked_face_colours(mesh, wall)
+    corners = mesh.vertices[mesh.faces]
+    grey = rock_grey(corners.mean(axis=1), wall)
+    assert colours.shape == (len(mesh.faces), 3)
+    ratio = colours / grey  # the light: 0.25 turned away, at most 1
+    assert np.allclose(ratio, ratio[:, :1]) and ratio.min() >= 0.25 - 1e-12 and ratio.max() <= 1.0
+    assert ratio.max() - ratio.min() > 0.3  # lit and unlit facets differ
+    vertices, faces, per_vertex = faceted(mesh.vertices, mesh.faces, colours)
+    np.testing.assert_array_equal(vertices[faces], corners)
+    np.testing.assert_array_equal(per_vertex[faces[:, 1]], colours)
+
+
+def test_display_colours_become_linear_by_the_srgb_curve() -> None:
+    from sprayarm.station.scene import linear_from_srgb
+
+    values = np.linspace(0.0, 1.0, 101)
+    linear = linear_from_srgb(values)
+    assert linear[0] == 0.0 and linear[-1] == pytest.approx(1.0, abs=1e-12)
+    assert np.all(np.diff(linear) > 0)
+    encoded = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
+    np.testing.assert_allclose(encoded, values, atol=1e-12)  # IEC 61966-2-1 both ways
+    assert linear_from_srgb(0.5) == pytest.approx(0.2140, abs=1e-4)

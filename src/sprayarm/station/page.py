@@ -5,7 +5,12 @@ the host parameters, live plots and the protocol with its export.
 Every button sends a request to the Station, which judges it (station.access) and hands
 it to the controller; the reply shows on the page that asked. A publisher thread draws
 the newest Frame at SCENE_HZ (latest value wins: a slow page skips states, it never
-queues them), the plots at PLOT_HZ and the protocol table when it grows.
+queues them), the plots at PLOT_HZ and the protocol table when it grows. A scene update
+moves the arm's link frames (a transform each, no geometry); when the arm was at rest
+at the last update, the publisher looks every POLL_S and draws its first motion at once
+instead of at the next period (a keypress shows sooner). The control panel is docked
+beside the scene: a software WebGL renderer pays for every pixel of the scene, and
+those under a floating panel were drawn for nothing.
 """
 
 from __future__ import annotations
@@ -37,9 +42,12 @@ from sprayarm.tunnel import WallMesh
 SCENE_HZ = 30.0
 #: Joint changes below this [rad, m] leave the drawn arm as it is.
 STILL = 1e-6
-#: Plot updates per second (each carries PLOT_WINDOW_S of history).
-PLOT_HZ = 4.0
+#: While the drawn arm is at rest, the publisher looks for its first motion this often [s].
+POLL_S = 0.002
+#: Plot updates per second (each carries PLOT_WINDOW_S of history sampled at PLOT_SAMPLE_HZ).
+PLOT_HZ = 2.0
 PLOT_WINDOW_S = 20.0
+PLOT_SAMPLE_HZ = 10.0
 #: Protocol lines in the page's table.
 TABLE_LINES = 12
 M3S_TO_LPM = 60_000.0
@@ -97,6 +105,7 @@ class Page:
         self._training_text = ""
         self._ring: np.ndarray | None = None  # the plots' history: t, flow, error, limiting, q (n)
         self._rows = 0
+        self._resting = False  # the last period found the arm where it is drawn
         self.view = TunnelView(server)
         self._build_gui()
         server.on_client_connect(self._on_connect)
@@ -129,6 +138,7 @@ class Page:
     def _build_gui(self) -> None:
         gui = self.server.gui
         gui.configure_theme(control_width="large")
+        gui.main_panel.dock_right()  # beside the scene, not over it (module docstring)
         self._status = gui.add_markdown("**sprayarm station**: starting", order=0)
         self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
         self._pose = gui.add_html("", order=1.5)  # the nozzle's position with each scene update
@@ -336,6 +346,10 @@ class Page:
             next_at += period
             try:
                 self._publish_once(time.monotonic())
+                while self._resting and not self._stop.is_set() and time.monotonic() < next_at - POLL_S:
+                    self._stop.wait(POLL_S)  # the arm at rest: its first motion is drawn at once
+                    if self._draw_motion():
+                        next_at = time.monotonic() + period
             except Exception as err:  # a failed update is retried by the next one
                 self.publish_errors += 1
                 self.last_publish_error = repr(err)
@@ -344,6 +358,24 @@ class Page:
                 self._stop.wait(delay)
             else:
                 next_at = time.monotonic()
+
+    def _moved(self, frame: Frame) -> bool:
+        """The frame shows the arm other than the scene does (or the pump changed)."""
+        drawn = self._drawn
+        return (
+            drawn is None
+            or drawn.unit.pump_on != frame.unit.pump_on
+            or not np.allclose(drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL)
+        )
+
+    def _draw_motion(self) -> bool:
+        """Draw the newest frame if the arm moved since the drawn one; True when drawn."""
+        frame = self.station.frame
+        if frame is None or self.view.arm is None or frame.k == self.last_frame_k or not self._moved(frame):
+            return False
+        self._draw(frame)
+        self._drawn, self._resting = frame, False
+        return True
 
     def _publish_once(self, now: float) -> None:
         frame = self.station.frame
@@ -355,13 +387,9 @@ class Page:
             self._refresh_parameters()
         if frame.k != self.last_frame_k:
             self._remember(frame)
-            drawn = self._drawn
-            if (
-                drawn is None
-                or drawn.unit.pump_on != frame.unit.pump_on
-                or not np.allclose(drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL)
-            ):
-                self._draw(frame)  # an arm at rest is not drawn again: the GIL stays with the tick
+            self._resting = not self._moved(frame)
+            if not self._resting:
+                self._draw(frame)  # an arm at rest is not drawn again
                 self._drawn = frame
         lamps = lamps_html(frame.unit.lamps, frame.unit.fault)
         if lamps != self._lamps_shown:
@@ -436,12 +464,16 @@ class Page:
         )
 
     def _remember(self, frame: Frame) -> None:
-        """One row of the plots' history (a ring of PLOT_WINDOW_S at SCENE_HZ)."""
+        """One row of the plots' history (a ring of PLOT_WINDOW_S at PLOT_SAMPLE_HZ of the
+        controller's clock)."""
         telemetry = frame.telemetry
         n = telemetry.q.shape[0]
         if self._ring is None or self._ring.shape[1] != 4 + n:
-            self._ring, self._rows = np.full((int(PLOT_WINDOW_S * SCENE_HZ), 4 + n), np.nan), 0
-        row = self._ring[self._rows % self._ring.shape[0]]
+            self._ring, self._rows = np.full((int(PLOT_WINDOW_S * PLOT_SAMPLE_HZ), 4 + n), np.nan), 0
+        size = self._ring.shape[0]
+        if self._rows and telemetry.t_s < self._ring[(self._rows - 1) % size, 0] + 1.0 / PLOT_SAMPLE_HZ:
+            return
+        row = self._ring[self._rows % size]
         row[0], row[1] = telemetry.t_s, float(np.sum(np.abs(telemetry.flows_m3s))) * M3S_TO_LPM
         row[2], row[3], row[4:] = telemetry.tracking_error_m * 1e3, telemetry.limited_by, telemetry.q
         self._rows += 1

@@ -232,13 +232,77 @@ def layer_mesh(mesh: WallMesh, faces: Any) -> tuple[FloatArray, NDArray[np.int64
 def wall_colours(mesh: WallMesh, wall: RockWall) -> FloatArray:
     """A grey per vertex (V, 3) in [0, 1], lighter where the rock stands out (overbreak
     darker), so the roughness reads without lights."""
-    vertices = mesh.vertices
-    relative = vertices[:, 1:] - wall.pole
+    return rock_grey(mesh.vertices, wall)
+
+
+def rock_grey(points: Any, wall: RockWall) -> FloatArray:
+    """The rock's grey (N, 3) in [0, 1] at points (N, 3) [m] of its surface: lighter
+    where it stands out of the design circle, darker in overbreak."""
+    relative = np.asarray(points, dtype=np.float64)[:, 1:] - wall.pole
     radius = np.hypot(relative[:, 0], relative[:, 1])
     design = TUNNEL_DIAMETER_M / 2.0
     shade = np.clip(0.55 + (design - radius) * 1.5, 0.25, 0.85)
     colours: FloatArray = np.repeat(shade[:, None], 3, axis=1) * np.array([1.0, 0.97, 0.92])
     return colours
+
+
+#: The drawn wall's mesh spacing [m]: the same rock meshed coarser than the one the scanner
+#: and the layer use (runtime.measuring.WALL_MESH_SPACING_M), half its triangles, each of
+#: which costs a software renderer; it stays behind the layer (LAYER_OFFSET_M, tested).
+WALL_SHOWN_SPACING_M = 0.5
+
+
+def shown_wall(wall: RockWall) -> RockWall:
+    """The wall as the page draws it: the same profile, alignment, roughness and pole,
+    meshed WALL_SHOWN_SPACING_M apart."""
+    return RockWall(
+        wall.profile, alignment=wall.alignment, roughness=wall.roughness, pole=wall.pole,
+        mesh_spacing_m=max(WALL_SHOWN_SPACING_M, wall.mesh_spacing_m), close_start=wall.close_start,
+        mesh_stations=wall.mesh_stations,
+    )  # fmt: skip
+
+
+def linear_from_srgb(colours: Any) -> FloatArray:
+    """Display (sRGB) colours in [0, 1] as the linear values a glTF colour holds (the
+    browser encodes them back to sRGB on the screen): IEC 61966-2-1."""
+    c = np.clip(np.asarray(colours, dtype=np.float64), 0.0, 1.0)
+    linear: FloatArray = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return linear
+
+
+#: The lamp that lights the drawn wall: on the carrier, over the arm's base [m] in frame O,
+#: its light falling to half at LAMP_HALF_M.
+WALL_LAMP_M = (0.0, 0.0, 4.0)
+LAMP_HALF_M = 15.0
+
+
+def baked_face_colours(mesh: WallMesh, wall: RockWall, lamp_m: Any = WALL_LAMP_M) -> FloatArray:
+    """The colour of every triangle of a wall mesh (F, 3) in [0, 1] (display values) with
+    its lighting baked in, for an unlit material (station.glb): the grey of rock_grey
+    at its centre times 0.25 + 0.75 a cos i, i the angle between the triangle's normal
+    (towards the tunnel) and the direction to a lamp at lamp_m (3,) [m], a = 1 / (1 +
+    (d / LAMP_HALF_M)^2) its fall with the distance d; a triangle turned away keeps 0.25.
+    Flat per triangle, the rock's facets read as they do lit."""
+    corners = mesh.vertices[mesh.faces]  # (F, 3, 3)
+    centres = corners.mean(axis=1)  # (F, 3)
+    inward = -np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])  # wound into the rock
+    inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-12)
+    to_lamp = np.asarray(lamp_m, dtype=np.float64) - centres
+    distance = np.maximum(np.linalg.norm(to_lamp, axis=1), 1e-9)
+    cosine = np.clip(np.einsum("ij,ij->i", inward, to_lamp) / distance, 0.0, 1.0)
+    fall = 1.0 / (1.0 + (distance / LAMP_HALF_M) ** 2)
+    grey = rock_grey(centres, wall)  # (F, 3)
+    baked: FloatArray = grey * (0.25 + 0.75 * cosine * fall)[:, None]
+    return baked
+
+
+def faceted(vertices: Any, faces: Any, face_colours: Any) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
+    """A mesh with a colour per triangle as one with a colour per vertex: every triangle
+    its own three vertices; (vertices (3 F, 3), faces (F, 3), colours (3 F, 3))."""
+    triangles = np.asarray(faces, dtype=np.int64)
+    corners = np.asarray(vertices, dtype=np.float64)[triangles].reshape(-1, 3)
+    colours = np.repeat(np.asarray(face_colours, dtype=np.float64), 3, axis=0)
+    return corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3), colours
 
 
 def jet_segment(wall: RockWall, tip_pose: FloatArray) -> tuple[FloatArray, FloatArray | None]:

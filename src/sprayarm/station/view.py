@@ -10,13 +10,17 @@ import numpy as np
 import viser
 
 from sprayarm.robot import Robot
+from sprayarm.station.glb import unlit_glb
 from sprayarm.station.scene import (
     ArmModel,
+    baked_face_colours,
+    faceted,
     jet_segment,
     layer_bins,
     layer_mesh,
+    linear_from_srgb,
+    shown_wall,
     tunnel_wall,
-    wall_colours,
     wxyz,
 )
 
@@ -26,6 +30,9 @@ _VEHICLE = (
     ("cab", (200, 160, 30), (1.6, 2.4, 1.4), (-4.6, 0.0, 1.9)),
 )
 
+
+#: The ambient light's intensity (viser's default lights are two directional ones).
+AMBIENT_INTENSITY = 0.4
 
 #: The measured points and the wall model fitted to them.
 SCAN_POINT_COLOUR = (255, 190, 40)
@@ -43,19 +50,26 @@ class TunnelView:
         self._layer: dict[str, Any] = {}  # the layer's meshes by colour
         scene = server.scene
         scene.set_up_direction("+z")
-        scene.configure_default_lights(enabled=True, cast_shadow=False)  # shadows cost a second pass
+        # What a frame costs the browser (docs/station.md): no shadows (a second pass), no
+        # environment map (viser's default one lights every pixel of the arm and the road
+        # by image-based lighting, about half of a software-rendered frame), an ambient
+        # light instead for the sides the two default lights leave dark.
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        scene.configure_environment_map(None)
+        scene.add_light_ambient("/lights/ambient", intensity=AMBIENT_INTENSITY)
         self.wall = wall = tunnel_wall()
-        mesh = wall.mesh
-        shade = wall_colours(mesh, wall)
-        red, green, blue = (int(v) for v in (np.mean(shade, axis=0) * 200))
-        scene.add_mesh_simple(
-            "/tunnel/wall", mesh.vertices.astype(np.float32), mesh.faces[:, ::-1].astype(np.uint32),
-            color=(red, green, blue), side="front", flat_shading=True, material="toon3", cast_shadow=False,
+        # The wall fills the view: unlit, its lighting baked into its colours (station.glb).
+        shown = shown_wall(wall).mesh
+        vertices, faces, colours = faceted(
+            shown.vertices, shown.faces[:, ::-1], baked_face_colours(shown, wall)
+        )
+        self._wall = scene.add_glb(
+            "/tunnel/wall", unlit_glb(vertices, faces, linear_from_srgb(colours)), cast_shadow=False,
             receive_shadow=False,
         )  # fmt: skip
         start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
         scene.add_box(
-            "/tunnel/road", color=(70, 70, 74), dimensions=(face - start, 9.0, 0.05),
+            "/tunnel/road", color=(48, 48, 52), dimensions=(face - start, 9.0, 0.05),
             position=((face + start) / 2, 0.0, -0.03), cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         for name, colour, size, centre in _VEHICLE:
