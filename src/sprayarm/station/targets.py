@@ -10,12 +10,24 @@ Debian's headless chromium driven by playwright (a test dependency). Every figur
 measured in this run and printed as a table (and written to DIR/targets.json). Rates and
 latency are seen by the page: on a machine without a GPU the page draws with software
 WebGL, which is slower than any operator's browser.
+
+The page's rate is counted two ways, for `seconds` each with the arm at rest (the enable
+held) and for `seconds` while keys jog it to and fro: the distinct tick numbers its pose
+element (#sprayarm-pose) shows, and the frames the page draws (an animation frame with
+WebGL draw calls, counted by a script installed before the page loads) that show a new
+tick number; the second is the rate the operator sees. Beside them, measured in the same
+run: the websocket frames and bytes the page receives per second; the anchor, the frames
+the same browser draws of an empty viser scene that moves a box at 30 Hz (the software
+renderer with nothing to draw); and the controller's own response, the time from a jog
+sample to the nozzle 0.5 mm away in a LiveController stepped without pacing, which is
+part of every keypress-to-screen figure and none of the station's doing.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import signal
 import socket
@@ -39,14 +51,50 @@ BROWSER_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-#: page script: count the distinct scene updates (tick numbers) the page shows for ms
-_RATE = """(ms) => new Promise((resolve) => {
+#: init script: count WebGL draw calls and the animation frames that draw, and of those
+#: the frames whose pose element shows a new tick number
+_DRAWN = """(() => {
+  window.__draws = 0; window.__frames = 0; window.__poseFrames = 0;
+  for (const C of [window.WebGLRenderingContext, window.WebGL2RenderingContext]) {
+    if (!C) continue;
+    for (const f of ['drawElements', 'drawArrays', 'drawElementsInstanced', 'drawArraysInstanced',
+                     'drawRangeElements']) {
+      const original = C.prototype[f]; if (!original) continue;
+      C.prototype[f] = function (...a) { window.__draws++; return original.apply(this, a); };
+    }
+  }
+  let draws = 0, k = null;
+  const loop = () => {
+    if (window.__draws !== draws) {
+      draws = window.__draws; window.__frames++;
+      const e = document.querySelector('#sprayarm-pose'); const now = e ? e.dataset.k : null;
+      if (now !== k) { k = now; window.__poseFrames++; }
+    }
+    requestAnimationFrame(loop);
+  };
+  requestAnimationFrame(loop);
+})();"""
+#: page script: for ms, the distinct tick numbers the pose element shows, the frames drawn
+#: and those with a new pose; with jog, keys W and S held in turn (1.5 s, 0.3 s apart)
+_COUNT = """([ms, jog]) => new Promise((resolve) => {
   const seen = new Set();
   const obs = new MutationObserver(() => {
     const e = document.querySelector('#sprayarm-pose'); if (e) seen.add(e.dataset.k);
   });
   obs.observe(document.body, {subtree: true, childList: true, attributes: true});
-  setTimeout(() => { obs.disconnect(); resolve(seen.size); }, ms);
+  const frames = window.__frames, poses = window.__poseFrames, end = performance.now() + ms;
+  const key = (type, k) => window.dispatchEvent(new KeyboardEvent(type, {key: k}));
+  let i = 0;
+  const step = () => {
+    if (performance.now() > end - 1800) return;
+    const k = 'ws'[i++ % 2]; key('keydown', k);
+    setTimeout(() => { key('keyup', k); setTimeout(step, 300); }, 1500);
+  };
+  if (jog) step();
+  setTimeout(() => {
+    obs.disconnect();
+    resolve({ticks: seen.size, frames: window.__frames - frames, poseFrames: window.__poseFrames - poses});
+  }, ms);
 })"""
 #: page script: from the keydown of `key` (its event time) to the first scene update that
 #: shows the nozzle 0.5 mm away [ms]; -1 after 10 s
@@ -95,6 +143,89 @@ def _peak_rss_mb(pid: int) -> float:
     return total
 
 
+class _Received:
+    """The websocket frames a page receives: (monotonic time [s], bytes)."""
+
+    def __init__(self, page: Any) -> None:
+        self.frames: list[tuple[float, int]] = []
+        page.on("websocket", lambda ws: ws.on("framereceived", self._add))
+
+    def _add(self, payload: Any) -> None:
+        self.frames.append((time.monotonic(), len(payload)))
+
+    def rate(self, start: float, end: float) -> tuple[float, float]:
+        """Frames per second and kB per second received between start and end [s]."""
+        sizes = [size for t, size in self.frames if start <= t < end]
+        return len(sizes) / (end - start), sum(sizes) / 1024.0 / (end - start)
+
+
+def _count(page: Any, seconds: float, *, jog: bool) -> dict[str, float]:
+    """The page's rates for `seconds` (_COUNT), per second."""
+    counts = page.evaluate(_COUNT, [int(seconds * 1000), jog])
+    return {name: float(value) / seconds for name, value in counts.items()}
+
+
+def _anchor(context: Any, seconds: float) -> float:
+    """Frames a second the browser draws of an empty viser scene moving a box at 30 Hz."""
+    import threading
+
+    import viser
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    box = server.scene.add_box("/box", color=(200, 60, 60), dimensions=(0.5, 0.5, 0.5))
+    pose = server.gui.add_html("")
+    stop = threading.Event()
+
+    def publish() -> None:
+        k = 0
+        while not stop.wait(1.0 / 30.0):
+            k += 1
+            with server.atomic():
+                box.position = (2.0 + math.sin(k / 10.0), 0.0, 1.0)
+                pose.content = f'<span id="sprayarm-pose" data-k="{k}"></span>'
+
+    thread = threading.Thread(target=publish, daemon=True)
+    thread.start()
+    page = context.new_page()
+    try:
+        page.goto(f"http://127.0.0.1:{server.get_port()}/")
+        page.wait_for_function("document.querySelector('#sprayarm-pose') !== null", polling=100)
+        time.sleep(1.0)
+        return _count(page, seconds, jog=False)["poseFrames"]
+    finally:
+        page.close()
+        stop.set()
+        thread.join()
+        server.stop()
+
+
+def controller_response_s(*, speed: float = 0.5, distance_m: float = 5e-4) -> float:
+    """From the first jog sample of deflection `speed` along x to the nozzle distance_m
+    away [s], in a LiveController of the station's robot and tunnel in the Cartesian
+    mode, stepped without pacing (its own dynamics: the mode's ramp, the valves)."""
+    import numpy as np
+
+    from sprayarm.runtime.controller import LiveController
+
+    period_s = 1e-3
+    controller = LiveController(period_s=period_s, seed=0)
+    controller.warm()
+    for action in ("mode_cartesian", "press_enable"):
+        controller.request(action, who="targets")
+    rest = np.zeros(6)
+    for _ in range(300):
+        controller.submit(rest)
+        telemetry = controller.tick()
+    start = telemetry.x[:3].copy()
+    axes = rest.copy()
+    axes[0] = speed
+    for ticks in range(1, 2001):
+        controller.submit(axes)
+        if float(np.linalg.norm(controller.tick().x[:3] - start)) > distance_m:
+            return ticks * period_s
+    return math.nan
+
+
 def measure(seconds: float, out: Path) -> dict[str, Any]:
     """Start a station, drive its page, stop it; the figures (module docstring)."""
     from playwright.sync_api import sync_playwright
@@ -126,7 +257,9 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
                 args=BROWSER_ARGS, viewport={"width": 900, "height": 620},
             )  # fmt: skip
             context.set_default_timeout(120_000)
+            context.add_init_script(_DRAWN)
             page = context.new_page()
+            received = _Received(page)
             page.goto(url)
             page.wait_for_function("document.querySelector('#sprayarm-pose') !== null", polling=100)
             figures["arm_moves_after_s"] = time.monotonic() - started  # the controller ticks
@@ -136,8 +269,17 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
                 page.get_by_role("button", name=name, exact=True).dispatch_event("click")
             page.wait_for_function("document.querySelector('#lamp-enable').dataset.on === '1'", polling=100)
             connected = time.monotonic()
-            shown = page.evaluate(_RATE, int(seconds * 1000))
-            figures["scene_updates_per_s_in_page"] = shown / seconds
+            for phase, jog in (("rest", False), ("jog", True)):
+                began = time.monotonic()
+                rates = _count(page, seconds, jog=jog)
+                frames_s, kb_s = received.rate(began, time.monotonic())
+                figures[f"{phase}_pose_ticks_per_s"] = rates["ticks"]
+                figures[f"{phase}_frames_drawn_per_s"] = rates["frames"]
+                figures[f"{phase}_pose_frames_per_s"] = rates["poseFrames"]
+                figures[f"{phase}_websocket_frames_per_s"] = frames_s
+                figures[f"{phase}_websocket_kb_per_s"] = kb_s
+                time.sleep(1.0)  # the last key's release reaches the arm
+            figures["scene_updates_per_s_in_page"] = figures["rest_pose_ticks_per_s"]  # as before
             latencies = []
             for trial in range(6):
                 key = "w" if trial % 2 == 0 else "s"
@@ -152,6 +294,8 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
             figures["input_to_screen_median_ms"] = valid[len(valid) // 2] if valid else None
             figures["browser_connected_s"] = time.monotonic() - connected
             figures["station_peak_rss_mb"] = _peak_rss_mb(process.pid)
+            page.close()  # the anchor draws alone, beside the running controller
+            figures["anchor_empty_scene_frames_per_s"] = _anchor(context, seconds)
             context.close()
     finally:
         process.send_signal(signal.SIGINT)
@@ -172,6 +316,7 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
         ticks, overruns, p50, p99, worst = row
         figures.update(ticks=ticks, overruns=overruns, jitter_p50_us=p50 * 1e6, jitter_p99_us=p99 * 1e6)
         figures["jitter_max_us"] = worst * 1e6
+    figures["controller_response_ms"] = controller_response_s() * 1e3
     figures["load_average"] = os.getloadavg()
     return figures
 
@@ -188,12 +333,24 @@ def main(argv: list[str] | None = None) -> int:
     (out / "targets.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     rows = [
         ("page served after the start [s]", figures.get("page_served_s"), "<= 10"),
-        ("scene updates shown by the page [1/s]", figures.get("scene_updates_per_s_in_page"), ">= 30"),
+        (
+            "arm at rest: tick numbers the pose element shows [1/s]",
+            figures.get("rest_pose_ticks_per_s"),
+            ">= 30",
+        ),
+        ("arm at rest: frames drawn with a new pose [1/s]", figures.get("rest_pose_frames_per_s"), ">= 30"),
+        ("arm at rest: frames drawn [1/s]", figures.get("rest_frames_drawn_per_s"), ""),
+        ("jogging: tick numbers the pose element shows [1/s]", figures.get("jog_pose_ticks_per_s"), ">= 30"),
+        ("jogging: frames drawn with a new pose [1/s]", figures.get("jog_pose_frames_per_s"), ">= 30"),
+        ("jogging: websocket frames received [1/s]", figures.get("jog_websocket_frames_per_s"), ""),
+        ("jogging: websocket data received [kB/s]", figures.get("jog_websocket_kb_per_s"), ""),
+        ("anchor: frames drawn of an empty scene [1/s]", figures.get("anchor_empty_scene_frames_per_s"), ""),
         (
             "keypress to the arm moving in the page, median [ms]",
             figures.get("input_to_screen_median_ms"),
             "<= 50",
         ),
+        ("anchor: the controller's own response to 0.5 mm [ms]", figures.get("controller_response_ms"), ""),
         ("station processes, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
         ("tick lateness p99 with a browser [us]", figures.get("jitter_p99_us"), ""),
         ("tick lateness max [us]", figures.get("jitter_max_us"), ""),
@@ -202,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for name, value, target in rows:
         shown = f"{value:.3g}" if isinstance(value, float) else str(value)
-        print(f"{name:55s} {shown:>24s}  {target}")
+        print(f"{name:56s} {shown:>24s}  {target}")
     print(f"(all figures: {out / 'targets.json'})")
     return 0
 
