@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sprayarm.runtime.controller import Telemetry
 from sprayarm.station.adapter import UnitView
@@ -42,3 +43,35 @@ def test_a_frame_being_written_is_not_read() -> None:
     buffer = np.zeros(layout.size)
     buffer[0] = 3.0  # odd: the writer is in the middle of a frame
     assert layout.read(buffer) is None
+
+
+def test_the_helpers_of_the_controller_process_run_just_below_the_tick() -> None:
+    """lift_helpers: every other thread of the process SCHED_FIFO at the priority given,
+    the caller left alone, each thread tried once (skipped where not permitted)."""
+    import os
+    import threading
+
+    from sprayarm.station.engine import HELPERS_PRIORITY, lift_helpers
+
+    done = threading.Event()
+    helper = threading.Thread(target=done.wait, daemon=True)
+    helper.start()
+    try:
+        try:
+            os.sched_setscheduler(helper.native_id, os.SCHED_OTHER, os.sched_param(0))
+            os.sched_setscheduler(helper.native_id, os.SCHED_FIFO, os.sched_param(1))
+        except (OSError, AttributeError):
+            pytest.skip("SCHED_FIFO is not permitted here")
+        os.sched_setscheduler(helper.native_id, os.SCHED_OTHER, os.sched_param(0))
+        before = os.sched_getscheduler(0)
+        lifted = lift_helpers(HELPERS_PRIORITY, set())
+        assert helper.native_id in lifted and threading.get_native_id() not in lifted
+        assert os.sched_getscheduler(helper.native_id) == os.SCHED_FIFO
+        assert os.sched_getparam(helper.native_id).sched_priority == HELPERS_PRIORITY
+        assert os.sched_getscheduler(0) == before
+        os.sched_setscheduler(helper.native_id, os.SCHED_OTHER, os.sched_param(0))
+        assert lift_helpers(HELPERS_PRIORITY, lifted) == lifted  # tried once only
+        assert os.sched_getscheduler(helper.native_id) == os.SCHED_OTHER
+    finally:
+        done.set()
+        helper.join()

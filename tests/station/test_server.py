@@ -166,8 +166,11 @@ def test_parameters_go_through_the_checks_and_need_an_engineer(station: Station)
     assert not reply.accepted and "needs engineer" in reply.reason
     assert station.set_parameter(ENGINEER, "stand_off_m", "1.8 m").accepted
     assert station.link is not None and station.link.parameters["stand_off_m"] == pytest.approx(1.8)
-    kinds = {line.kind for line in station.protocol_lines(100)}
-    assert {"parameter_refused", "parameter_change"} <= kinds
+    wanted = {"parameter_refused", "parameter_change"}
+    deadline = time.monotonic() + 10.0  # the events come by the pipe after the replies
+    while not wanted <= {line.kind for line in station.protocol_lines(100)} and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert wanted <= {line.kind for line in station.protocol_lines(100)}
 
 
 def test_a_closed_page_releases_motion_and_its_jog(station: Station) -> None:

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import signal
 import sys
 import threading
@@ -53,6 +54,8 @@ SAMPLE_EVERY = 10  # while a jog button is held, a fresh sample every this many 
 SCAN_POINTS_EVERY = 2  # every this many measured points of a scan go to the scene
 LAYER_EVERY = 500  # the sprayed layer to the scene at most every this many ticks
 COMPILES_EVERY_S = 0.5  # the compiles reported this often while the controller is built
+HELPERS_PRIORITY = REALTIME_PRIORITY - 1  # SCHED_FIFO of the process's other threads (lift_helpers)
+LIFT_EVERY = 1000  # new threads of the process are looked for every this many ticks
 MODEL_INWARD_M = 0.02  # the wall model is drawn this far in front of the rock it fits [m]
 M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
@@ -215,6 +218,24 @@ def run_engine(
                 conn.send(("figures", figures))
 
 
+def lift_helpers(priority: int, lifted: set[int]) -> set[int]:
+    """Run this process's Python threads other than the caller (the protocol writer, the
+    scanner's worker) SCHED_FIFO at `priority`, below the tick's: the tick waits for the
+    interpreter lock that one of them may hold, and a holder preempted by the browser's
+    threads (software WebGL keeps both cores busy) would hold it for a scheduler slice,
+    milliseconds. Lifted, it runs until it lets the lock go. Threads in `lifted` (native
+    ids) are skipped, a refusal (no permission) leaves a thread as it was; the ids tried."""
+    me = threading.get_native_id()
+    for thread in threading.enumerate():
+        native = thread.native_id
+        if native is None or native == me or native in lifted:
+            continue
+        lifted.add(native)
+        with contextlib.suppress(OSError, AttributeError):  # not Linux, no permission, thread ended
+            os.sched_setscheduler(native, os.SCHED_FIFO, os.sched_param(priority))
+    return lifted
+
+
 def _report_compiles(conn: Connection, done: threading.Event) -> None:
     """While the controller is built: the kernels compiled so far and the one compiling
     now (sprayarm._warmup), every COMPILES_EVERY_S, for the page that waits."""
@@ -232,7 +253,10 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
     seen_seq = 0.0
     fault: str | None = None
     layer_blocks = 0  # the sprayed blocks of the layer last sent
+    lifted: set[int] = set()
+    threads = 0
     with pacer:
+        realtime = pacer.stats.realtime_policy.startswith("SCHED_FIFO")
         while True:
             tick = pacer.wait()
             if tick.missed:
@@ -247,6 +271,9 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
             except (EOFError, OSError):
                 return  # the parent is gone
             k = link.controller.k
+            if realtime and k % LIFT_EVERY == 0 and threading.active_count() != threads:
+                threads = threading.active_count()
+                lifted = lift_helpers(HELPERS_PRIORITY, lifted)
             if device is not None:  # the device is the operator's input; the jog is off
                 sample = device.poll()
                 if sample is not None:
