@@ -165,13 +165,15 @@ def test_the_drawn_wall_stays_behind_the_layer() -> None:
     """The page draws the rock meshed coarser (scene.shown_wall) than the cells the layer
     is drawn on: seen from the tunnel's axis through every cell's centre, the drawn wall
     is nowhere in front of the layer drawn LAYER_OFFSET_M before the rock."""
-    from sprayarm.station.scene import LAYER_OFFSET_M, shown_wall
+    from sprayarm.station.scene import LAYER_OFFSET_M, over_the_road, shown_wall
     from sprayarm.tunnel.raycast import MeshIndex
 
     wall = tunnel_wall()
-    shown = shown_wall(wall)
-    assert shown.mesh.faces.shape[0] < 0.6 * wall.mesh.faces.shape[0]  # what it is for
-    corners = wall.mesh.vertices[wall.mesh.faces]
+    shown = shown_wall(wall).mesh
+    drawn_faces = over_the_road(shown.vertices, shown.faces)
+    assert drawn_faces.shape[0] < 0.5 * wall.mesh.faces.shape[0]  # what it is for
+    seen = over_the_road(wall.mesh.vertices, wall.mesh.faces)  # the cells over the road
+    corners = wall.mesh.vertices[seen]
     normal = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     along = np.abs(normal[:, 0]) / np.linalg.norm(normal, axis=1)
     centres = corners[along < 0.9].mean(axis=1)  # the wall's cells, not the face's
@@ -179,9 +181,7 @@ def test_the_drawn_wall_stays_behind_the_layer() -> None:
     axis = np.column_stack([centres[:, 0], np.broadcast_to(pole, (len(centres), 2))])
     direction = centres - axis
     radius = np.linalg.norm(direction, axis=1)
-    hits = MeshIndex(shown.mesh.vertices, shown.mesh.faces).cast(
-        axis, direction / radius[:, None], max_distance_m=20.0
-    )
+    hits = MeshIndex(shown.vertices, drawn_faces).cast(axis, direction / radius[:, None], max_distance_m=20.0)
     drawn = np.linalg.norm(hits.points - axis, axis=1)
     found = np.isfinite(drawn)
     assert found.mean() > 0.99
@@ -216,3 +216,16 @@ def test_display_colours_become_linear_by_the_srgb_curve() -> None:
     encoded = np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
     np.testing.assert_allclose(encoded, values, atol=1e-12)  # IEC 61966-2-1 both ways
     assert linear_from_srgb(0.5) == pytest.approx(0.2140, abs=1e-4)
+
+
+def test_only_the_invert_under_the_road_is_left_out() -> None:
+    from sprayarm.station.scene import ROAD_TOP_M, ROAD_WIDTH_M, over_the_road, shown_wall
+
+    mesh = shown_wall(tunnel_wall()).mesh
+    kept = over_the_road(mesh.vertices, mesh.faces)
+    left = np.array(sorted(set(map(tuple, mesh.faces.tolist())) - set(map(tuple, kept.tolist()))))
+    assert len(kept) + len(left) == len(mesh.faces) and len(left) > 0.2 * len(mesh.faces)
+    corners = mesh.vertices[left]  # every corner of a left-out triangle under the road
+    assert (corners[..., 2] < ROAD_TOP_M).all() and (np.abs(corners[..., 1]) < ROAD_WIDTH_M / 2).all()
+    above = mesh.vertices[mesh.faces][..., 2].max(axis=1) >= ROAD_TOP_M
+    assert len(kept) >= int(above.sum())  # every triangle reaching above the road is drawn

@@ -262,6 +262,28 @@ def shown_wall(wall: RockWall) -> RockWall:
     )  # fmt: skip
 
 
+#: The road on the flat invert of the check tunnel (z = 0): its width [m] and its top, a
+#: little above the invert (z [m] in frame O); it hides the invert under it, which the
+#: page does not draw.
+ROAD_WIDTH_M = 9.0
+ROAD_TOP_M = 0.02
+#: A triangle counts as under the road this far inside its edges [m].
+UNDER_ROAD_MARGIN_M = 0.1
+
+
+def over_the_road(vertices: Any, faces: Any) -> NDArray[np.int64]:
+    """The triangles faces (F, 3) of a wall mesh that the road does not hide: those with a
+    corner above ROAD_TOP_M or beyond the road's edges less UNDER_ROAD_MARGIN_M (the
+    invert under the road is a third of the check tunnel's triangles, and a software
+    renderer pays for every one, seen or not). The faces kept, (K, 3)."""
+    corners = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]  # (F, 3, 3)
+    under = (corners[..., 2] < ROAD_TOP_M) & (
+        np.abs(corners[..., 1]) < ROAD_WIDTH_M / 2.0 - UNDER_ROAD_MARGIN_M
+    )
+    kept: NDArray[np.int64] = np.asarray(faces, dtype=np.int64)[~under.all(axis=1)]
+    return kept
+
+
 def linear_from_srgb(colours: Any) -> FloatArray:
     """Display (sRGB) colours in [0, 1] as the linear values a glTF colour holds (the
     browser encodes them back to sRGB on the screen): IEC 61966-2-1."""

@@ -12,6 +12,8 @@ import viser
 from sprayarm.robot import Robot
 from sprayarm.station.glb import unlit_glb
 from sprayarm.station.scene import (
+    ROAD_TOP_M,
+    ROAD_WIDTH_M,
     ArmModel,
     baked_face_colours,
     faceted,
@@ -19,6 +21,7 @@ from sprayarm.station.scene import (
     layer_bins,
     layer_mesh,
     linear_from_srgb,
+    over_the_road,
     shown_wall,
     tunnel_wall,
     wxyz,
@@ -60,17 +63,17 @@ class TunnelView:
         self.wall = wall = tunnel_wall()
         # The wall fills the view: unlit, its lighting baked into its colours (station.glb).
         shown = shown_wall(wall).mesh
-        vertices, faces, colours = faceted(
-            shown.vertices, shown.faces[:, ::-1], baked_face_colours(shown, wall)
-        )
+        seen = over_the_road(shown.vertices, shown.faces)
+        colours = baked_face_colours(shown._replace(faces=seen), wall)
+        vertices, faces, colours = faceted(shown.vertices, seen[:, ::-1], colours)
         self._wall = scene.add_glb(
             "/tunnel/wall", unlit_glb(vertices, faces, linear_from_srgb(colours)), cast_shadow=False,
             receive_shadow=False,
         )  # fmt: skip
         start, face = wall.alignment.start_station_m, wall.alignment.face_station_m
         scene.add_box(
-            "/tunnel/road", color=(48, 48, 52), dimensions=(face - start, 9.0, 0.05),
-            position=((face + start) / 2, 0.0, -0.03), cast_shadow=False, receive_shadow=False,
+            "/tunnel/road", color=(48, 48, 52), dimensions=(face - start, ROAD_WIDTH_M, 0.05),
+            position=((face + start) / 2, 0.0, ROAD_TOP_M - 0.025), cast_shadow=False, receive_shadow=False,
         )  # fmt: skip
         for name, colour, size, centre in _VEHICLE:
             scene.add_box(
