@@ -6,9 +6,11 @@ Every button sends a request to the Station, which judges it (station.access) an
 it to the controller; the reply shows on the page that asked. A publisher thread draws
 the newest Frame at SCENE_HZ (latest value wins: a slow page skips states, it never
 queues them), the plots at PLOT_HZ and the protocol table when it grows. A scene update
-moves the arm's link frames (a transform each, no geometry); when the arm was at rest
-at the last update, the publisher looks every POLL_S and draws its first motion at once
-instead of at the next period (a keypress shows sooner). The control panel is docked
+moves the arm's link frames (a transform each, no geometry) and the pose element
+#sprayarm-pose in one atomic block, sent at once (server.flush()), so the page applies
+them in the same animation frame; when the arm was at rest at the last update, the
+publisher looks every POLL_S and draws its first motion at once instead of at the next
+period (a keypress shows sooner). The control panel is docked
 beside the scene: a software WebGL renderer pays for every pixel of the scene, and
 those under a floating panel were drawn for nothing.
 """
@@ -130,6 +132,7 @@ class Page:
                 f'<span id="sprayarm-pose" data-k="{frame.k}" data-x="{x[0]:.5f}" data-y="{x[1]:.5f}"'
                 f' data-z="{x[2]:.5f}"></span>'
             )
+        self.server.flush()  # now, not at the end of viser's window (up to 1/60 s)
         self.frames_sent += 1
         self.last_frame_k = frame.k
 
