@@ -56,7 +56,8 @@ LAYER_EVERY = 500  # the sprayed layer to the scene at most every this many tick
 COMPILES_EVERY_S = 0.5  # the compiles reported this often while the controller is built
 HELPERS_PRIORITY = REALTIME_PRIORITY - 1  # SCHED_FIFO of the process's other threads (lift_helpers)
 LIFT_EVERY = 1000  # new threads of the process are looked for every this many ticks
-MODEL_INWARD_M = 0.02  # the wall model is drawn this far in front of the rock it fits [m]
+MODEL_INWARD_M = 0.045  # the wall model is drawn this far in front of the rock it fits [m]
+# (in front of the page's coarser wall, scene.WALL_SHOWN_SPACING_M, behind the layer)
 M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
 STATES = tuple(state.value for state in UnitState)

@@ -40,8 +40,10 @@ from sprayarm.station.training import EXERCISES, SprayRun
 from sprayarm.station.view import TunnelView
 from sprayarm.tunnel import WallMesh
 
-#: Scene and control-unit updates per second to every page.
-SCENE_HZ = 30.0
+#: Scene and control-unit updates per second to every page, at most: more than the 30 a
+#: second a page should show, so that a page that draws 30 frames a second has a new
+#: pose in every one (it draws the newest, never a backlog).
+SCENE_HZ = 40.0
 #: Joint changes below this [rad, m] leave the drawn arm as it is.
 STILL = 1e-6
 #: While the drawn arm is at rest, the publisher looks for its first motion this often [s].

@@ -176,7 +176,7 @@ def model_mesh(model: WallModel, *, inward_m: float = 0.0) -> tuple[FloatArray, 
 
 #: A sprayed triangle is drawn from this layer on [m], this far in front of the rock [m].
 LAYER_SHOWN_FROM_M = 0.5e-3
-LAYER_OFFSET_M = 0.03
+LAYER_OFFSET_M = 0.05
 
 
 Bins = list[tuple[NDArray[np.bool_], tuple[int, int, int]]]
@@ -247,9 +247,10 @@ def rock_grey(points: Any, wall: RockWall) -> FloatArray:
 
 
 #: The drawn wall's mesh spacing [m]: the same rock meshed coarser than the one the scanner
-#: and the layer use (runtime.measuring.WALL_MESH_SPACING_M), half its triangles, each of
-#: which costs a software renderer; it stays behind the layer (LAYER_OFFSET_M, tested).
-WALL_SHOWN_SPACING_M = 0.5
+#: and the layer use (runtime.measuring.WALL_MESH_SPACING_M), a quarter of its triangles,
+#: each of which costs a software renderer; it stays behind the layer (LAYER_OFFSET_M,
+#: tested: at most 4.0 cm in front of the rock).
+WALL_SHOWN_SPACING_M = 0.7
 
 
 def shown_wall(wall: RockWall) -> RockWall:

@@ -17,7 +17,7 @@ element (#sprayarm-pose) shows, and the frames the page draws (an animation fram
 WebGL draw calls, counted by a script installed before the page loads) that show a new
 tick number; the second is the rate the operator sees. Beside them, measured in the same
 run: the websocket frames and bytes the page receives per second; the anchor, the frames
-the same browser draws of an empty viser scene that moves a box at 30 Hz (the software
+the same browser draws of an empty viser scene that moves a box at 60 Hz (the software
 renderer with nothing to draw); and the controller's own response, the time from a jog
 sample to the nozzle 0.5 mm away in a LiveController stepped without pacing, which is
 part of every keypress-to-screen figure and none of the station's doing.
@@ -165,8 +165,13 @@ def _count(page: Any, seconds: float, *, jog: bool) -> dict[str, float]:
     return {name: float(value) / seconds for name, value in counts.items()}
 
 
+#: The anchor's updates per second: more than a page draws, so that it counts the renderer.
+ANCHOR_HZ = 60.0
+
+
 def _anchor(context: Any, seconds: float) -> float:
-    """Frames a second the browser draws of an empty viser scene moving a box at 30 Hz."""
+    """Frames a second with a new pose the browser draws of an empty viser scene that
+    moves a box ANCHOR_HZ times a second (the renderer with next to nothing to draw)."""
     import threading
 
     import viser
@@ -178,7 +183,7 @@ def _anchor(context: Any, seconds: float) -> float:
 
     def publish() -> None:
         k = 0
-        while not stop.wait(1.0 / 30.0):
+        while not stop.wait(1.0 / ANCHOR_HZ):
             k += 1
             with server.atomic():
                 box.position = (2.0 + math.sin(k / 10.0), 0.0, 1.0)
