@@ -165,6 +165,7 @@ def test_the_drawn_wall_stays_behind_the_layer() -> None:
     """The page draws the rock meshed coarser (scene.shown_wall) than the cells the layer
     is drawn on: seen from the tunnel's axis through every cell's centre, the drawn wall
     is nowhere in front of the layer drawn LAYER_OFFSET_M before the rock."""
+    from sprayarm.station.engine import MODEL_INWARD_M
     from sprayarm.station.scene import LAYER_OFFSET_M, over_the_road, shown_wall
     from sprayarm.tunnel.raycast import MeshIndex
 
@@ -187,6 +188,8 @@ def test_the_drawn_wall_stays_behind_the_layer() -> None:
     assert found.mean() > 0.99
     in_front = radius[found] - drawn[found]  # > 0: the drawn wall nearer the axis than the rock
     assert in_front.max() < LAYER_OFFSET_M - 0.002, in_front.max()
+    # the measured wall model, drawn MODEL_INWARD_M before the rock it fits, too, and behind the layer
+    assert in_front.max() < MODEL_INWARD_M - 0.002 < LAYER_OFFSET_M, in_front.max()
 
 
 def test_the_baked_wall_colours_are_the_rock_grey_lit_by_the_lamp() -> None:

@@ -11,8 +11,9 @@ measured in this run and printed as a table (and written to DIR/targets.json). R
 latency are seen by the page: on a machine without a GPU the page draws with software
 WebGL, which is slower than any operator's browser.
 
-The page's rate is counted two ways, for `seconds` each with the arm at rest (the enable
-held) and for `seconds` while keys jog it to and fro: the distinct tick numbers its pose
+The page's rate is counted two ways, SETTLE_S after the enable (the page's start is not
+counted), for `seconds` each with the arm at rest (the enable held) and for `seconds`
+while keys jog it to and fro: the distinct tick numbers its pose
 element (#sprayarm-pose) shows, and the frames the page draws (an animation frame with
 WebGL draw calls, counted by a script installed before the page loads) that show a new
 tick number; the second is the rate the operator sees. Beside them, measured in the same
@@ -165,6 +166,8 @@ def _count(page: Any, seconds: float, *, jog: bool) -> dict[str, float]:
     return {name: float(value) / seconds for name, value in counts.items()}
 
 
+#: Seconds between the enable and the first count: the page's own start is not counted.
+SETTLE_S = 3.0
 #: The anchor's updates per second: more than a page draws, so that it counts the renderer.
 ANCHOR_HZ = 60.0
 
@@ -274,6 +277,7 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
                 page.get_by_role("button", name=name, exact=True).dispatch_event("click")
             page.wait_for_function("document.querySelector('#lamp-enable').dataset.on === '1'", polling=100)
             connected = time.monotonic()
+            time.sleep(SETTLE_S)  # the page's start (the scene's upload, its first frames) is over
             for phase, jog in (("rest", False), ("jog", True)):
                 began = time.monotonic()
                 rates = _count(page, seconds, jog=jog)
