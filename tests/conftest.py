@@ -14,6 +14,7 @@ from hypothesis import settings
 from hypothesis import strategies as st
 
 import sprayarm
+from sprayarm.hydraulics import HydraulicParams, load_hydraulics
 
 # Property tests draw the same examples in every run (a suite that lands or not must not
 # depend on the draw); SPRAYARM_HYPOTHESIS=explore draws new ones, as a search for more
@@ -94,6 +95,12 @@ def q_within_limits(robot: sprayarm.Robot) -> st.SearchStrategy[np.ndarray]:
 def robot() -> sprayarm.Robot:
     """The reference robot sc30."""
     return sprayarm.load_robot()
+
+
+@pytest.fixture(scope="session")
+def hydraulics(robot: sprayarm.Robot) -> HydraulicParams:
+    """The hydraulics of the reference robot's description."""
+    return load_hydraulics(robot)
 
 
 @pytest.fixture(scope="session")

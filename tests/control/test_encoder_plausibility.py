@@ -15,16 +15,12 @@ from hypothesis import strategies as st
 import sprayarm
 from sprayarm.control.plausibility import EncoderCheck
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import HydraulicParams, load_hydraulics
+from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.simulated import SimulatedMachine
 from sprayarm.runtime.controller import LiveController
+from sprayarm.sim.faults.machine_side import CorruptReads
 
 DT = 0.002  # [s]
-
-
-@pytest.fixture(scope="module")
-def hydraulics(robot: sprayarm.Robot) -> HydraulicParams:
-    return load_hydraulics(robot)
 
 
 @pytest.fixture(scope="module")
@@ -130,39 +126,12 @@ def test_bad_settings_are_refused(robot: sprayarm.Robot, hydraulics: HydraulicPa
         EncoderCheck(hydraulics, robot.velocity_limits, dt=DT, frozen_s=0.0)
 
 
-class _Corrupt:
-    """A `sim` machine whose reading of `joint` freezes (jump None) or jumps by `jump`
-    once `on` is set."""
-
-    def __init__(self, machine: SimulatedMachine, joint: int, jump: float | None) -> None:
-        self.machine, self.joint, self.jump = machine, joint, jump
-        self.name, self.n = machine.name, machine.n
-        self.on = False
-        self._held: float | None = None
-
-    def read(self) -> np.ndarray:
-        q = self.machine.read()
-        if self.on:
-            if self.jump is not None:
-                q[self.joint] += self.jump
-            else:
-                self._held = q[self.joint] if self._held is None else self._held
-                q[self.joint] = self._held
-        return q
-
-    def write(self, command: Any) -> Any:
-        return self.machine.write(command)
-
-    def shutdown(self) -> None:
-        self.machine.shutdown()
-
-
 @pytest.mark.parametrize("jump", [None, 0.1], ids=["frozen", "jump"])
 def test_the_live_controller_stops_on_an_implausible_encoder(
     robot: sprayarm.Robot, hydraulics: HydraulicParams, jump: float | None
 ) -> None:
     probe = LiveController(robot=robot)
-    machine = _Corrupt(SimulatedMachine(hydraulics, probe.q_start, dt=DT, seed=1), 2, jump)
+    machine = CorruptReads(SimulatedMachine(hydraulics, probe.q_start, dt=DT, seed=1), 2, jump)
     controller = LiveController(robot=robot, machine=machine, period_s=DT, seed=1)
     controller.request("mode_cartesian")
     controller.request("press_enable")

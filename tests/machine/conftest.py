@@ -9,14 +9,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-import sprayarm
-from sprayarm.hydraulics import HydraulicParams, load_hydraulics
+from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import CanopenMachine
-
-
-@pytest.fixture(scope="session")
-def hydraulics(robot: sprayarm.Robot) -> HydraulicParams:
-    return load_hydraulics(robot)
 
 
 @pytest.fixture(scope="session")

@@ -125,7 +125,7 @@ def _truth_of(machine: Any) -> Callable[[], tuple[FloatArray, FloatArray, FloatA
     return lambda: (plant.q.copy(), plant.qdot.copy(), plant.spool.copy())
 
 
-class _CorruptReads:
+class CorruptReads:
     """A `sim` machine whose encoder of `joint` freezes or jumps once `on` is set."""
 
     def __init__(self, machine: SimulatedMachine, joint: int, jump: float | None) -> None:
@@ -188,7 +188,7 @@ def _encoder_case(case: int, name: str, backend: str, jump: bool) -> CaseFunctio
     def run_case(ctx: Context) -> FaultRecord:
         joint = 2  # telescope_1
         if backend == "sim":
-            corrupt = _CorruptReads(
+            corrupt = CorruptReads(
                 SimulatedMachine(ctx.hydraulics, ctx.q0, dt=DT), joint, 0.05 if jump else None
             )
             run = _run(ctx, corrupt, f"case{case}-{backend}-{name}")
