@@ -78,7 +78,7 @@ from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrai
 from sprayarm.resolve.nullspace import ConstraintMotion
 from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime import loop
-from sprayarm.runtime.figures import RunningFigures
+from sprayarm.runtime.figures import M3S_TO_LPM, RunningFigures
 from sprayarm.runtime.parameters import ChangeResult, HostParameters, ParameterChange
 
 if TYPE_CHECKING:
@@ -1175,7 +1175,7 @@ class LiveController:
         reduced = planned if planned < limit else None
         if reduced != self._pump_planned:
             if (reduced is None) != (self._pump_planned is None):
-                lpm = 60_000.0
+                lpm = M3S_TO_LPM
                 detail = (
                     f"the pump gives {state.available_m3s * lpm:.0f} L/min of the set {limit * lpm:.0f}:"
                     " the motion is planned with it" if reduced is not None
@@ -1188,7 +1188,7 @@ class LiveController:
             flow = reduced if reduced is not None else limit
             self.controller = self.controller._replace(pump_limit=float(flow * margin))
         if state.low and self.output.fault is None and not self.output.estop_latched:
-            lpm = 60_000.0
+            lpm = M3S_TO_LPM
             self._fault_from(
                 "supervisor", f"pump flow {state.available_m3s * lpm:.0f} L/min below the minimum"
                 f" {monitor.minimum_m3s * lpm:.0f} L/min: held",

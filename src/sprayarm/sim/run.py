@@ -193,9 +193,11 @@ def run_scenario(
         result = _run(
             controller, scenario, table, live, robot, hydraulics, steps, settle, dt, progress, chunk_ticks
         )
-        if backend is not None:  # the bus counts, as a live session's summary holds them
-            result.summary["machine"] = machine
-            result.summary["bus"] = dataclasses.asdict(backend.figures())
+        if backend is not None and result.figures is not None:  # the bus counts, as a session's
+            figures = dataclasses.replace(
+                result.figures, machine=machine, bus=dataclasses.asdict(backend.figures())
+            )
+            result = dataclasses.replace(result, figures=figures, summary=figures.as_dict())
         return result
     finally:
         if backend is not None:
@@ -370,6 +372,8 @@ class RunFigures:
     wall_time_s: float
     concrete_time_s: float
     joint_oil_l: dict[str, float]
+    machine: str = "sim"  # the backend the run drove
+    bus: dict[str, Any] | None = None  # its bus counts (machine.canopen BusFigures) over a bus
 
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
