@@ -310,6 +310,16 @@ def test_an_event_committed_before_sigkill_is_in_the_file(db: Path) -> None:
         assert not missing, f"trial {trial}: {len(missing)} printed events not in the file: {missing[:10]}"
 
 
+def test_a_kill_of_the_recording_process_alone_leaves_the_writer_to_finish(db: Path) -> None:
+    """`kill -9` of the controller's process only: the writer's process reads the end of
+    its pipe, commits what it was handed (more than what was printed) and ends; the
+    session stays open, as after any kill."""
+    result = kill_trial(db, 0.6, writer_too=False)
+    assert result.printed and result.open_session and result.intact
+    assert not result.missing
+    assert len(result.stored) > len(result.printed)  # handed, not yet printed: committed too
+
+
 # -- bad input -------------------------------------------------------------------------------
 
 
@@ -393,15 +403,14 @@ def test_a_folder_that_does_not_exist_is_refused(tmp_path: Path) -> None:
         ProtocolWriter(tmp_path, session=info())
 
 
-def test_a_defect_in_the_writer_thread_is_raised_by_close(db: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    def broken(self: ProtocolWriter, item: tuple[object, ...]) -> tuple[object, ...]:
-        raise RuntimeError("encoder defect")
-
-    monkeypatch.setattr(ProtocolWriter, "_encoded", broken)
+def test_a_defect_in_the_writer_process_is_raised_by_close(db: Path) -> None:
+    """An item the writer's process cannot write (a defect of the caller's side, handed
+    past its checks) ends the process; its error is in the status, close() raises it, and
+    the caller is never held meanwhile."""
     writer = ProtocolWriter(db, session=info(), queue_size=10, event_backlog=10)
-    writer.telemetry(row(0.0, np.random.default_rng(10)))
+    writer._hand(1, ("t", "not a row"))  # what telemetry() would never let through
     wait_until(lambda: not writer.status().running, "stopped")
-    assert "encoder defect" in str(writer.status().error)
+    assert "ValueError" in str(writer.status().error)
     for i in range(30):  # no room is made any more: events are kept, the caller is not held
         writer.event(0.01 * i, "button")
     with pytest.raises(SprayarmError, match="writer failed"):

@@ -93,8 +93,9 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 #: Input samples a live buffer holds between two compactions.
 BUFFER_SAMPLES = 4096
-#: Ticks of encoder noise drawn at once (the same draws however a run is cut into calls).
-NOISE_BLOCK = 5_000
+#: Ticks of encoder noise drawn at once (the same draws however a run is cut into calls;
+#: 250 ticks of 8 joints take about 25 us, 5,000 took 0.4 to 1 ms inside one live tick).
+NOISE_BLOCK = 250
 #: Rows of the logs of a live controller (a window; a batch run keeps all rows).
 WINDOW_ROWS = 4_096
 #: How long a live controller's supervisor lets a failed solve or a blocked path pass [s].
@@ -388,6 +389,7 @@ class LiveController:
         )  # fmt: skip
         self._pump_planned: float | None = None  # the flow planned with when the pump gives less [m^3/s]
         self.controller = self._compiled_params(self.parameters)
+        self._controller_key = self._compiled_key(self.parameters)
         self.state = ControllerState(q_start.copy(), np.zeros(n))
         self.work = controller_work(n)
         self.plant_params = PlantParams(self.controller.hydraulics, self.dt, int(plant_substeps))
@@ -497,6 +499,17 @@ class LiveController:
         return params._replace(
             joint_caps=np.ascontiguousarray(robot.velocity_limits * margin), pump_limit=float(pump * margin)
         )
+
+    def _compiled_key(self, parameters: HostParameters) -> tuple[Any, ...]:
+        """What _compiled_params depends on: a change of anything else (a speed cap, the
+        scan's width) keeps the compiled parameters, and a live tick does not rebuild the
+        resolver (about 1 ms) for it."""
+        p = parameters
+        return (
+            tuple(p.vector("oil_weights")), tuple(p.vector("nullspace_gains_per_s")),
+            p.number("task_feedback_gain_per_s"), p.choice("method"), p.number("servo_gain_per_s"),
+            p.number("cap_margin"), p.number("pump_limit_m3s"), self._pump_planned,
+        )  # fmt: skip
 
     def _cartesian_params(self) -> CartesianParams:
         p = self.parameters
@@ -695,11 +708,14 @@ class LiveController:
     def _take_parameters(self, parameters: HostParameters) -> None:
         old = self.parameters
         self.parameters = parameters
-        try:
-            self.controller = self._compiled_params(parameters)
-        except Exception:
-            self.parameters = old
-            raise
+        key = self._compiled_key(parameters)
+        if key != self._controller_key:
+            try:
+                self.controller = self._compiled_params(parameters)
+            except Exception:
+                self.parameters = old
+                raise
+            self._controller_key = key
         self.pump.set_limit(parameters.number("pump_limit_m3s"))
         self._cartesian = self._cartesian_params()._replace(frame=self._cartesian.frame)
         self._manual = self._manual_params()
@@ -1187,6 +1203,7 @@ class LiveController:
             margin = self.parameters.number("cap_margin")
             flow = reduced if reduced is not None else limit
             self.controller = self.controller._replace(pump_limit=float(flow * margin))
+            self._controller_key = self._compiled_key(self.parameters)
         if state.low and self.output.fault is None and not self.output.estop_latched:
             lpm = M3S_TO_LPM
             self._fault_from(

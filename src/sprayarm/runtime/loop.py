@@ -359,9 +359,9 @@ def _fingerprint(value: Any) -> Any:
     layout (C / F / any), writeability and alignment; a tuple's class (a NamedTuple's
     fields are in it) and its members; the Python scalar types (ints within int64)."""
     if isinstance(value, np.ndarray):
-        flags = value.flags
-        return (value.dtype.str, value.ndim, flags.c_contiguous, flags.f_contiguous, flags.writeable,
-                flags.aligned)  # fmt: skip
+        flags = value.flags  # the layout as Numba tells it: C first (a (1, 1) array is both)
+        layout = "C" if flags.c_contiguous else "F" if flags.f_contiguous else "A"
+        return (value.dtype.str, value.ndim, layout, flags.writeable, flags.aligned)
     if isinstance(value, tuple):
         return (type(value), *(_fingerprint(v) for v in value))
     if isinstance(value, bool | float | np.generic):

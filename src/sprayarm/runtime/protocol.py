@@ -7,10 +7,14 @@ live controller, their events and their telemetry. The schema is in docs/protoco
         protocol.telemetry(TelemetryRow(t_s=1.25, mode="cartesian", q=q, ...))
         protocol.close(t_s=600.0, figures=SessionFigures(...))
 
-`event` and `telemetry` only check their arguments and put them on the writer's queue
-(a few microseconds); a thread of the writer encodes and commits them beside the tick:
+`event`, `input` and `telemetry` only check their arguments and hand them to the
+writer's own process (runtime._protocol_writer, started with the writer; a few
+microseconds: one frame into a pipe), which encodes and commits them beside the tick. A
+process, not a thread: a thread of the tick's process shares its interpreter lock, and
+its Python work and its returns from SQLite delayed the tick's wake-up by a millisecond
+and more (docs/protocol.md, the measurement).
 
-- events are committed with `synchronous=FULL` as soon as the thread takes them (within
+- events are committed with `synchronous=FULL` as soon as the process reads them (within
   50 ms of their arrival on a disk that keeps up): an event committed is in the file
   after a kill of the process or a power cut;
 - telemetry rows are committed in chunks (TELEMETRY_CHUNK) at least every
@@ -19,28 +23,34 @@ live controller, their events and their telemetry. The schema is in docs/protoco
 - operator input samples (`input`: the space mouse's axes, the levers, as the controller
   received them, with their tick) are committed with the telemetry and never dropped:
   a replay feeds them back;
-- events and telemetry rows wait in two queues. When `queue_size` telemetry rows wait, a
-  new row is dropped and counted (`status().telemetry_dropped`, and `telemetry_dropped`
-  in the session's figures). An event is never dropped: `event` waits for room only when
-  `event_backlog` events wait (100,000: minutes of a disk that takes no write).
+- When `queue_size` telemetry rows wait for their commit, a new row is dropped and
+  counted (`status().telemetry_dropped`, and `telemetry_dropped` in the session's
+  figures). An event (or input sample) is never dropped: `event` waits for room only
+  when `event_backlog` events wait (100,000: minutes of a disk that takes no write).
+- a kill of the recording process leaves the writer's process to commit what it was
+  handed and end (the session then has no end, as after any kill); a power cut ends both.
 
 A locked database or a failing disk is retried with the batch in hand (`status().error`
-says why); the queues bound the memory meanwhile. The thread's Python work runs one row
-at a time between SQLite calls, which release the GIL.
+says why); the counts bound what waits meanwhile.
 """
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import csv
+import fcntl
 import json
 import math
+import os
 import re
+import select
 import socket
 import sqlite3
+import subprocess
+import sys
 import threading
 import time
+import weakref
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -52,6 +62,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError, SprayarmError
+from sprayarm.runtime import _protocol_writer as _child
 
 FloatArray = NDArray[np.float64]
 
@@ -60,9 +71,10 @@ APPLICATION_ID = 0x53505241  # PRAGMA application_id, "SPRA": the file is a spra
 QUEUE_SIZE = 10_000  # telemetry rows waiting beyond which a new one is dropped
 EVENT_BACKLOG = 100_000  # events waiting beyond which `event` waits for room
 TELEMETRY_COMMIT_S = 0.2  # [s] the longest a telemetry row waits for its commit on a free disk
-TELEMETRY_CHUNK = 200  # telemetry rows at most in one commit (a few ms of the thread's work)
+TELEMETRY_CHUNK = 200  # telemetry rows at most in one commit (a few ms of the process's work)
 BUSY_TIMEOUT_S = 0.1  # [s] the wait on a locked database before the batch is retried
 RETRY_MAX_S = 1.0  # [s] the longest pause between two tries of a batch
+PIPE_BYTES = 1 << 20  # the pipe to the writer's process (Linux: F_SETPIPE_SZ; 64 KiB elsewhere)
 #: The event kinds sprayarm knows (docs/protocol.md says what their columns hold); any
 #: other short identifier is accepted too.
 EVENT_KINDS = (
@@ -112,13 +124,10 @@ CREATE TABLE session_figures (
     overruns INTEGER, jitter_p50_s REAL, jitter_p99_s REAL, jitter_max_s REAL,
     telemetry_dropped INTEGER NOT NULL);
 """
-_TELEMETRY_COLUMNS = (
-    "session_id, t_s, mode, q, q_set, valve_command, flow_lpm, pump_demand_lpm, tracking_error_m,"
-    " angle_error_rad, limited_by, fault, jitter_s"
-)
-_EVENT_COLUMNS = "session_id, t_s, kind, who, detail, old_value, new_value, data"
-_INPUT_COLUMNS = "session_id, t_s, tick, device, axes"
-_OWN_EVENT = f"INSERT INTO events ({_EVENT_COLUMNS}) VALUES (?, ?, ?, '', '', NULL, NULL, '{{}}')"
+_TELEMETRY_COLUMNS = _child.TELEMETRY_COLUMNS
+_EVENT_COLUMNS = _child.EVENT_COLUMNS
+_INPUT_COLUMNS = _child.INPUT_COLUMNS
+_OWN_EVENT = _child.OWN_EVENT
 
 
 def _installed_version() -> str:
@@ -346,8 +355,9 @@ def _schema_of(db: sqlite3.Connection, path: Path) -> bool:
 class ProtocolWriter:
     """Record a session into the protocol database at `path` (created when missing, a new
     session appended otherwise). InputError, before the session starts, when the file
-    cannot be written or is not a sprayarm protocol. Module docstring: the queue, the
-    commits and what is dropped; close() (or the `with` block) ends the session."""
+    cannot be written or is not a sprayarm protocol. Module docstring: the writer's
+    process, the commits and what is dropped; close() (or the `with` block) ends the
+    session. The methods may be called from several threads."""
 
     def __init__(
         self,
@@ -364,33 +374,27 @@ class ProtocolWriter:
         self.path = Path(path)
         self._joints = len(session.joint_names)
         self._queue_size, self._event_backlog = queue_size, event_backlog
-        self._db = self._open()
-        self.session_id = self._start(session)
+        db = self._open()
+        try:
+            self.session_id = self._start(db, session)
+        finally:
+            db.close()
         self._t0 = time.monotonic()
-        self._chunk = max(1, min(TELEMETRY_CHUNK, queue_size // 2))  # telemetry rows a commit takes
-        self._events: collections.deque[tuple[Any, ...]] = collections.deque()
-        self._inputs: collections.deque[tuple[Any, ...]] = collections.deque()
-        self._rows: collections.deque[tuple[Any, ...]] = collections.deque()
-        self._end: tuple[float, tuple[Any, ...]] | None = None  # set by close()
         self._lock = threading.Lock()
-        self._arrived = threading.Condition(self._lock)  # the thread waits for items
-        self._room = threading.Condition(self._lock)  # `event` waits for room
-        self._urgent = False  # events, a chunk of rows or the end wait: the thread takes them now
         self._closed = False
-        self._dropped = self._events_written = self._telemetry_written = 0
-        self._error: str | None = None
-        self._failure: BaseException | None = None
-        self._synchronous = "FULL"
-        self._thread = threading.Thread(target=self._run, name="sprayarm-protocol", daemon=True)
-        self._thread.start()
+        self._dropped = 0
+        self._accepted = [0, 0, 0]  # events, telemetry rows, inputs handed to the process
+        self._status: tuple[Any, ...] = (0, 0, 0, None, None)  # the process's newest status
+        self._status_buffer = bytearray()
+        self._outbox = bytearray()  # frames not yet taken by the pipe
+        self._process, self._items_fd, self._status_fd = self._spawn()
+        self._finalizer = weakref.finalize(self, _abandon, self._process, self._items_fd, self._status_fd)
 
     def _open(self) -> sqlite3.Connection:
         if self.path.is_dir():
             raise InputError(f"{self.path}: a folder; the protocol is a file")
         try:
-            db = sqlite3.connect(
-                self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
-            )
+            db = sqlite3.connect(self.path, timeout=BUSY_TIMEOUT_S, isolation_level=None)
         except sqlite3.Error as err:
             raise InputError(f"{self.path}: cannot be opened for writing: {err}") from None
         try:
@@ -422,7 +426,7 @@ class ProtocolWriter:
             raise
         return db
 
-    def _start(self, info: SessionInfo) -> int:
+    def _start(self, db: sqlite3.Connection, info: SessionInfo) -> int:
         row = (
             datetime.now(UTC).isoformat(timespec="milliseconds"),
             info.machine,
@@ -437,21 +441,42 @@ class ProtocolWriter:
             _json(dict(info.parameters)),
         )
         try:
-            self._db.execute("BEGIN IMMEDIATE")
-            cursor = self._db.execute(
+            db.execute("BEGIN IMMEDIATE")
+            cursor = db.execute(
                 "INSERT INTO sessions (started_at, machine, robot, site, period_s, seed, host,"
                 " sprayarm_version, joint_names, joint_units, parameters) VALUES (?,?,?,?,?,?,?,?,?,?,?)",
                 row,
             )
             session_id = int(cursor.lastrowid or 0)
-            self._db.execute(_OWN_EVENT, (session_id, 0.0, "session_start"))
-            self._db.execute("COMMIT")
+            db.execute(_OWN_EVENT, (session_id, 0.0, "session_start"))
+            db.execute("COMMIT")
         except sqlite3.Error as err:
-            self._db.close()
             raise InputError(f"{self.path}: cannot be written: {err}") from None
         return session_id
 
-    # -- the caller's side: check, queue, return ------------------------------------------
+    def _spawn(self) -> tuple[subprocess.Popen[bytes], int, int]:
+        """The writer's process (runtime._protocol_writer), fed through a pipe."""
+        items_read, items_write = os.pipe()
+        status_read, status_write = os.pipe()
+        with contextlib.suppress(OSError, AttributeError):  # Linux: room for seconds of items
+            fcntl.fcntl(items_write, fcntl.F_SETPIPE_SZ, PIPE_BYTES)  # type: ignore[attr-defined]
+        chunk = max(1, min(TELEMETRY_CHUNK, self._queue_size // 2))  # telemetry rows a commit takes
+        settings = (self.session_id, chunk, TELEMETRY_COMMIT_S, BUSY_TIMEOUT_S, RETRY_MAX_S)
+        command = [sys.executable, "-I", "-S", str(_child.__file__), str(items_read), str(status_write),
+                   str(self.path), *map(repr, settings)]  # fmt: skip
+        try:
+            process = subprocess.Popen(command, pass_fds=(items_read, status_write), stdin=subprocess.DEVNULL)
+        except OSError as err:
+            for fd in (items_read, items_write, status_read, status_write):
+                os.close(fd)
+            raise SprayarmError(f"{self.path}: the protocol writer's process cannot start: {err}") from err
+        os.close(items_read)
+        os.close(status_write)
+        os.set_blocking(items_write, False)
+        os.set_blocking(status_read, False)
+        return process, items_write, status_read
+
+    # -- the caller's side: check, hand to the process, return -----------------------------
 
     def event(
         self,
@@ -464,7 +489,7 @@ class ProtocolWriter:
         new_value: object = None,
         **fields: Any,
     ) -> None:
-        """Queue an event at t_s [s since the session start]: kind (a short identifier,
+        """Record an event at t_s [s since the session start]: kind (a short identifier,
         EVENT_KINDS), who caused it, a detail text, old and new value (parameter changes;
         text, other values as JSON), any further fields as the JSON object `data`. Never
         dropped; waits only when `event_backlog` events wait (module docstring)."""
@@ -486,32 +511,22 @@ class ProtocolWriter:
             data = _json(fields) if fields else "{}"
         except TypeError as err:
             raise InputError(f"event {kind}: {err}") from None
-        item = ("e", time_s, kind, who, detail, values[0], values[1], data)
-        with self._lock:
-            self._check_open()
-            while len(self._events) >= self._event_backlog and self._thread.is_alive():
-                self._room.wait(0.1)
-            self._events.append(item)
-            self._urgent = True
-            self._arrived.notify()
+        self._hand(0, ("e", time_s, kind, who, detail, values[0], values[1], data))
 
     def input(self, t_s: float, tick: int, device: str, values: Any) -> None:
-        """Queue one operator input sample (module docstring): t_s [s], the tick, the device
-        name and its values (a few numbers in [-1, 1], NaN and inf kept as null)."""
+        """Record one operator input sample (module docstring): t_s [s], the tick, the
+        device name and its values (a few numbers in [-1, 1], NaN and inf kept as null).
+        Never dropped; waits only when `event_backlog` samples wait."""
         try:
             item = ("i", float(t_s), int(tick), str(device), _float_list(np.asarray(values, float).tolist()))
         except (TypeError, ValueError) as err:
             raise InputError(f"input at {t_s!r} s: {err}") from None
         if not math.isfinite(item[1]):
             raise InputError(f"input t_s {t_s!r}: expected a finite number of seconds")
-        with self._lock:
-            self._check_open()
-            while len(self._inputs) >= self._event_backlog and self._thread.is_alive():
-                self._room.wait(0.1)
-            self._inputs.append(item)
+        self._hand(2, item)
 
     def telemetry(self, row: TelemetryRow) -> None:
-        """Queue one tick's telemetry (TelemetryRow, its arrays copied); dropped and counted
+        """Record one tick's telemetry (TelemetryRow, its arrays copied); dropped and counted
         when `queue_size` rows wait."""
         n, joint_values = self._joints, self._joint_values
         try:
@@ -534,17 +549,8 @@ class ProtocolWriter:
         except (TypeError, ValueError, AttributeError) as err:
             raise InputError(f"telemetry row {row!r:.80}: {err}") from None
         if not math.isfinite(t_s):
-            raise InputError(f"telemetry t_s {row.t_s!r}: expected a finite number of seconds")
-        with self._lock:
-            self._check_open()
-            rows = self._rows
-            if len(rows) >= self._queue_size:
-                self._dropped += 1
-                return
-            rows.append(item)
-            if not self._urgent and len(rows) >= self._chunk:
-                self._urgent = True
-                self._arrived.notify()
+            raise InputError(f"telemetry t_s {t_s!r}: expected a finite number of seconds")
+        self._hand(1, item)
 
     @staticmethod
     def _joint_values(name: str, values: Any, n: int) -> list[float]:
@@ -555,6 +561,55 @@ class ProtocolWriter:
             raise ValueError(f"{name} of shape {values.shape}, expected ({n},)")
         return values.tolist()  # type: ignore[no-any-return]
 
+    def _hand(self, kind: int, item: tuple[Any, ...]) -> None:
+        """The item to the process: a telemetry row (kind 1) dropped when `queue_size` rows
+        wait, an event (0) or input (2) held until fewer than `event_backlog` of its kind
+        wait (or the process is gone: then it is kept, never sent)."""
+        limit = self._queue_size if kind == 1 else self._event_backlog
+        with self._lock:
+            self._check_open()
+            if self._accepted[kind] - self._status[kind] >= limit:
+                self._read_status()
+            if kind == 1:
+                if self._accepted[1] - self._status[1] >= limit:
+                    self._dropped += 1
+                    return
+            else:
+                while self._accepted[kind] - self._status[kind] >= limit and self._process.poll() is None:
+                    self._lock.release()
+                    try:
+                        select.select([self._status_fd], [], [], 0.1)
+                    finally:
+                        self._lock.acquire()
+                    self._read_status()
+                    self._send()
+            self._accepted[kind] += 1
+            self._outbox += _child.frame(item)
+            self._send()
+
+    def _send(self) -> None:
+        """As much of the outbox as the pipe takes now (the lock held)."""
+        if not self._outbox:
+            return
+        try:
+            written = os.write(self._items_fd, self._outbox)
+        except BlockingIOError:
+            return
+        except (BrokenPipeError, OSError):  # the process is gone; close() says why
+            return
+        del self._outbox[:written]
+
+    def _read_status(self) -> None:
+        """The process's newest status from its pipe (the lock held)."""
+        try:
+            while data := os.read(self._status_fd, 1 << 16):
+                self._status_buffer += data
+        except (BlockingIOError, OSError):
+            pass
+        reports = _child.frames(self._status_buffer)
+        if reports:
+            self._status = reports[-1]
+
     def _check_open(self) -> None:
         if self._closed:
             raise SprayarmError(f"{self.path}: session {self.session_id} is closed; open a new writer")
@@ -562,21 +617,19 @@ class ProtocolWriter:
     def status(self) -> WriterStatus:
         """The writer's state now (WriterStatus)."""
         with self._lock:
-            queued, dropped = len(self._events) + len(self._rows) + len(self._inputs), self._dropped
-        return WriterStatus(
-            queued,
-            self._events_written,
-            self._telemetry_written,
-            dropped,
-            self._error,
-            self._thread.is_alive(),
-        )
+            self._send()
+            self._read_status()
+            events, rows, inputs, error, failure = self._status
+            queued = sum(self._accepted) - events - rows - inputs
+            running = self._process.poll() is None
+            dropped = self._dropped
+        return WriterStatus(max(queued, 0), events, rows, dropped, failure or error, running)
 
     def close(self, *, t_s: float | None = None, figures: SessionFigures | None = None) -> None:
         """End the session at t_s [s] (by default the writer's clock since it started the
         session): write what waits, the session_end event, `sessions.ended_t_s` and the
         session's figures, then close the file. Waits for the disk; idempotent. Raises
-        SprayarmError when the writer's thread failed (a defect: what it had not written
+        SprayarmError when the writer's process failed (a defect: what it had not written
         is lost)."""
         end_s = time.monotonic() - self._t0 if t_s is None else t_s
         if not isinstance(end_s, int | float) or not math.isfinite(end_s):
@@ -597,15 +650,25 @@ class ProtocolWriter:
             if self._closed:
                 return
             self._closed = True
-            self._end = (float(end_s), numbers)
-            self._urgent = True
-            self._arrived.notify()
-        self._thread.join()
-        if self._failure is not None:
+            self._accepted[0] += 1  # session_end
+            self._outbox += _child.frame(("end", float(end_s), numbers, self._dropped))
+            os.set_blocking(self._items_fd, True)
+            with contextlib.suppress(BrokenPipeError, OSError):
+                while self._outbox:
+                    del self._outbox[: os.write(self._items_fd, self._outbox)]
+            os.close(self._items_fd)
+            self._process.wait()
+            os.set_blocking(self._status_fd, False)
+            self._read_status()
+            os.close(self._status_fd)
+            self._finalizer.detach()
+        failure = self._status[4]
+        if self._process.returncode != 0 or failure is not None:
+            why = failure or f"its process ended with {self._process.returncode}"
             raise SprayarmError(
-                f"{self.path}: the protocol writer failed ({self._failure!r}); session {self.session_id}"
-                " lacks what was queued after the failure"
-            ) from self._failure
+                f"{self.path}: the protocol writer failed ({why}); session {self.session_id}"
+                " lacks what was handed to it after the failure"
+            )
 
     def __enter__(self) -> ProtocolWriter:
         return self
@@ -613,108 +676,15 @@ class ProtocolWriter:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    # -- the writer's thread ---------------------------------------------------------------
 
-    def _run(self) -> None:
-        try:
-            end = None
-            while end is None:
-                events, rows, end = self._take()
-                self._write(events, rows, end)
-        except BaseException as err:  # a defect: recorded, raised again by close()
-            self._failure, self._error = err, repr(err)
-            with self._lock:
-                self._room.notify_all()
-        finally:
-            with contextlib.suppress(sqlite3.Error):
-                self._db.close()
-
-    def _take(
-        self,
-    ) -> tuple[list[tuple[Any, ...]], list[tuple[Any, ...]], tuple[float, tuple[Any, ...]] | None]:
-        """Every event queued, a chunk of telemetry rows with every input sample queued, the
-        end once nothing else waits: when something is urgent or TELEMETRY_COMMIT_S passed."""
-        deadline = time.monotonic() + TELEMETRY_COMMIT_S
-        with self._lock:
-            while not self._urgent:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0.0:
-                    break
-                self._arrived.wait(remaining)
-            events, self._events = list(self._events), collections.deque()
-            rows = [self._rows.popleft() for _ in range(min(len(self._rows), self._chunk))]
-            rows += self._inputs
-            self._inputs = collections.deque()
-            end = None if self._rows else self._end
-            self._urgent = self._end is not None or len(self._rows) >= self._chunk
-            self._room.notify_all()
-        return events, rows, end
-
-    def _write(
-        self,
-        events: list[tuple[Any, ...]],
-        rows: list[tuple[Any, ...]],
-        end: tuple[float, tuple[Any, ...]] | None,
-    ) -> None:
-        """Commit one batch, tried again (the batch kept) while the database is locked or
-        the disk fails."""
-        pause = 0.01
-        while True:
-            try:
-                self._commit(events, rows, end)
-                self._error = None
-                return
-            except sqlite3.Error as err:
-                self._error = f"{type(err).__name__}: {err}"
-                with contextlib.suppress(sqlite3.Error):
-                    self._db.execute("ROLLBACK")
-                time.sleep(pause)
-                pause = min(2.0 * pause, RETRY_MAX_S)
-
-    def _commit(
-        self,
-        events: list[tuple[Any, ...]],
-        rows: list[tuple[Any, ...]],
-        end: tuple[float, tuple[Any, ...]] | None,
-    ) -> None:
-        sid, db = self.session_id, self._db
-        if not (events or rows or end):
-            return
-        synchronous = "FULL" if events or end else "NORMAL"
-        if synchronous != self._synchronous:
-            db.execute(f"PRAGMA synchronous={synchronous}")
-            self._synchronous = synchronous
-        db.execute("BEGIN IMMEDIATE")
-        db.executemany(
-            f"INSERT INTO events ({_EVENT_COLUMNS}) VALUES (?,?,?,?,?,?,?,?)",
-            ((sid, *item[1:]) for item in events),
-        )
-        db.executemany(  # one row encoded at a time, between SQLite's steps
-            f"INSERT INTO telemetry ({_TELEMETRY_COLUMNS}) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (self._encoded(item) for item in rows if item[0] == "t"),
-        )
-        db.executemany(
-            f"INSERT INTO inputs ({_INPUT_COLUMNS}) VALUES (?,?,?,?,?)",
-            ((sid, *item[1:]) for item in rows if item[0] == "i"),
-        )
-        if end is not None:
-            self._write_end(*end)
-        db.execute("COMMIT")
-        self._events_written += len(events) + (end is not None)
-        self._telemetry_written += sum(1 for item in rows if item[0] == "t")
-
-    def _encoded(self, item: tuple[Any, ...]) -> tuple[Any, ...]:
-        _, t_s, mode, *arrays, pump, tracking, angle, limited_by, fault, jitter = item
-        encoded = (_float_list(values) for values in arrays)
-        return (self.session_id, t_s, mode, *encoded, pump, tracking, angle, limited_by, fault, jitter)
-
-    def _write_end(self, t_s: float, numbers: tuple[Any, ...]) -> None:
-        sid, db = self.session_id, self._db
-        db.execute(_OWN_EVENT, (sid, t_s, "session_end"))
-        db.execute("UPDATE sessions SET ended_t_s = ? WHERE id = ?", (t_s, sid))
-        with self._lock:
-            dropped = self._dropped
-        db.execute("INSERT INTO session_figures VALUES (?,?,?,?,?,?,?,?)", (sid, t_s, *numbers, dropped))
+def _abandon(process: subprocess.Popen[bytes], items_fd: int, status_fd: int) -> None:
+    """A writer dropped without close(): its pipe closed, so that its process commits what
+    it has and ends (the session keeps no end, as after a kill)."""
+    for fd in (items_fd, status_fd):
+        with contextlib.suppress(OSError):
+            os.close(fd)
+    with contextlib.suppress(Exception):
+        process.wait(timeout=10.0)
 
 
 # -- reading ---------------------------------------------------------------------------------

@@ -87,8 +87,8 @@ BUILT_IN_ACTIONS: tuple[tuple[float, str, Any], ...] = (
 BUILT_IN_DURATION_S = 27.0
 #: The pacer asks for this SCHED_FIFO priority (kept as "default" where it is refused).
 REALTIME_PRIORITY = 50
-#: The interpreter's switch interval during a session [s]: the protocol writer's thread
-#: must not hold the interpreter for the default 5 ms, a tick is 1 ms.
+#: The interpreter's switch interval during a session [s]: another thread of the process
+#: (the scanner's worker) must not hold the interpreter for the default 5 ms, a tick is 1 ms.
 SWITCH_INTERVAL_S = 1e-4
 #: The operator sends a sample this often [s] (a space mouse's report rate).
 SAMPLE_PERIOD_S = 0.02
@@ -245,7 +245,7 @@ def _session(
         controller.add_listener(recorder(writer))
         pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
         switch = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_INTERVAL_S)  # the writer thread hands the interpreter back soon
+        sys.setswitchinterval(SWITCH_INTERVAL_S)  # another thread hands the interpreter back soon
         try:
             _loop(controller, writer, pacer if paced else None, script, ticks, device)
         finally:

@@ -189,7 +189,7 @@ def _cast_shapes_ok(origins, directions, tris, grid, t_out, tri_out):  # type: i
     )
 
 
-@nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, parallel=True)
+@nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, parallel=True, nogil=True)
 def cast_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, t_out, tri_out):  # type: ignore[no-untyped-def]
     """Closest hit of N rays (origins, directions (N, 3)) in (0, t_max): t in units of
     each direction's length (inf for none) and the triangle index (-1 for none)."""
@@ -257,5 +257,5 @@ def cast_all_kernel(
     import: only the checks of the grid use it (MeshIndex.cast_all), and a first run of the
     commands should not compile it."""
     if not _CAST_ALL:
-        _CAST_ALL.append(nb.njit(CAST_ALL_SIGNATURE, cache=True, parallel=True)(_cast_all))
+        _CAST_ALL.append(nb.njit(CAST_ALL_SIGNATURE, cache=True, parallel=True, nogil=True)(_cast_all))
     return int(_CAST_ALL[0](origins, directions, t_max, tris, t_out, tri_out, count_out))

@@ -21,6 +21,10 @@ The ray search is sphere tracing with a local Lipschitz bound of F: a step of le
 dt <= rho sin(2 pi STEP_BINS / B) turns the wall angle by at most STEP_BINS bins and keeps
 rho >= (1 - sin(...)) rho, so |dF/dt| <= sqrt(1 + lip_x^2 + (max |R_theta| / rho)^2) over
 the bins within reach; then Newton's method, bracketed.
+
+The batch kernels (wall_eval_kernel, wall_radius_kernel, wall_cast_kernel) run without
+the interpreter lock: the live controller's scanner thread calls them (a measuring run's
+plan evaluates the wall for about 10 ms) while the tick's thread needs the lock.
 """
 
 from __future__ import annotations
@@ -183,7 +187,7 @@ def wall_radius_at(x, theta, packed):  # type: ignore[no-untyped-def]
     return r + w * field_value_at(x, s, packed)
 
 
-@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True)
+@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True, nogil=True)
 def wall_eval_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-def]
     """Rows [r, dr/dtheta, s, R, R_x, R_theta] (N, 6) at N (station, angle) pairs."""
     n = stations.shape[0]
@@ -196,7 +200,7 @@ def wall_eval_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-
     return OK
 
 
-@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True)
+@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True, nogil=True)
 def wall_radius_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-def]
     """Rows [r, R] (N, 2) at N (station, angle) pairs: wall_eval_kernel's columns 0 and 3
     for half the work."""
@@ -321,7 +325,7 @@ def _cast_one(ox, oy, oz, dx, dy, dz, max_distance, packed):  # type: ignore[no-
     return hi, WALL
 
 
-@nb.njit(I64(IN2, IN2, F64, IN1, F1, F2, F2, I1), cache=True, parallel=True)
+@nb.njit(I64(IN2, IN2, F64, IN1, F1, F2, F2, I1), cache=True, parallel=True, nogil=True)
 def wall_cast_kernel(  # type: ignore[no-untyped-def]
     origins, directions, max_distance, packed, distance_out, points_out, normals_out, surface_out
 ):

@@ -1,7 +1,8 @@
 """Case 23, power loss while logging: a child process records into a protocol (an event
-every millisecond, a telemetry row every ten) and is killed with SIGKILL, the nearest a
-test gets to pulling the plug; the file must pass SQLite's integrity check and hold every
-event committed before the kill.
+every millisecond, a telemetry row every ten) and is killed with SIGKILL together with
+the protocol writer's own process (the child's process group: a power cut ends both), the
+nearest a test gets to pulling the plug; the file must pass SQLite's integrity check and
+hold every event committed before the kill.
 
 The child prints "started", then the sequence number of each event once `event()` has
 returned and PRINT_AFTER_S has passed (the writer commits an event within 50 ms of its
@@ -88,9 +89,11 @@ def write_until_killed(path: str) -> None:
         time.sleep(max(0.0, start + sequence * PERIOD_S - time.monotonic()))
 
 
-def kill_trial(db: Path, delay_s: float) -> KillTrial:
-    """Start the child on `db`, SIGKILL it `delay_s` [s] after it started, and read what
-    the file holds (read-only, before anything recovers its write-ahead log)."""
+def kill_trial(db: Path, delay_s: float, *, writer_too: bool = True) -> KillTrial:
+    """Start the child on `db`, SIGKILL it `delay_s` [s] after it started (with the
+    writer's process: writer_too; else the child alone, as `kill -9` of the controller),
+    and read what the file holds (read-only, before anything recovers its write-ahead log;
+    a writer's process left alive has ended by then)."""
     source = str(Path(__file__).resolve().parents[3])  # the sprayarm package's folder
     path = os.environ.get("PYTHONPATH", "")
     env = {**os.environ, "PYTHONPATH": source + (os.pathsep + path if path else "")}
@@ -100,12 +103,18 @@ def kill_trial(db: Path, delay_s: float) -> KillTrial:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        start_new_session=True,  # its own process group: the child and the writer's process
     )
     try:
         _started(child)
         time.sleep(delay_s)
-        os.kill(child.pid, signal.SIGKILL)
+        if writer_too:
+            os.killpg(child.pid, signal.SIGKILL)
+        else:
+            os.kill(child.pid, signal.SIGKILL)
         out, _ = child.communicate(timeout=30)
+        if not writer_too:
+            _wait_for_group(child.pid)
     finally:
         if child.poll() is None:
             child.kill()
@@ -121,6 +130,19 @@ def kill_trial(db: Path, delay_s: float) -> KillTrial:
     with sqlite3.connect(db) as plain:
         intact = plain.execute("PRAGMA integrity_check").fetchall() == [("ok",)]
     return KillTrial(printed, stored, intact, open_session)
+
+
+def _wait_for_group(group: int, timeout_s: float = 30.0) -> None:
+    """Until no process of the process group is left (the writer's process ends once its
+    pipe is closed and what it was handed is committed)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(group, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.01)
+    raise SprayarmError(f"power-loss writer: its process group {group} still runs after {timeout_s} s")
 
 
 def _started(child: subprocess.Popen[str]) -> None:
