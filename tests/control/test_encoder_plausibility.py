@@ -5,6 +5,7 @@ closed, recorded, nothing moving before the operator's reset)."""
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -101,6 +102,185 @@ def test_a_reading_against_the_commanded_motion_is_seen(
     assert readings == check.settle_ticks  # at the reading that completes the settling time
 
 
+class _Jammed:
+    """A SimulatedMachine whose joint `joint` jams once `on` is set (the encoder reads the
+    truth, the valve's oil goes nowhere)."""
+
+    def __init__(self, machine: SimulatedMachine, joint: int) -> None:
+        self.machine, self.joint, self.on = machine, joint, False
+        self.held: float | None = None
+
+    def write(self, command: Any) -> Any:
+        outcome = self.machine.write(command)
+        if self.on:
+            state = self.machine.state
+            self.held = float(state.q[self.joint]) if self.held is None else self.held
+            state.q[self.joint], state.qdot[self.joint] = self.held, 0.0
+        return outcome
+
+
+class _Driver:
+    """Read, check (against the commands and the pump's figures of the period read), write:
+    one tick at a time, as the controller does."""
+
+    def __init__(self, check: EncoderCheck, machine: SimulatedMachine, *, report: bool = True,
+                 jammed: _Jammed | None = None) -> None:  # fmt: skip
+        self.check, self.machine, self.report, self.jammed = check, machine, report, jammed
+        self.supply, self.written = 1.0, np.zeros(check.n)
+
+    def run(self, command: np.ndarray, ticks: int) -> tuple[int, Any]:
+        """(tick, finding) of the first finding within `ticks` ticks, or (ticks, None)."""
+        for tick in range(ticks):
+            found = self.check.check(
+                self.machine.read(), self.written, self.supply if self.report else np.nan
+            )
+            if found is not None:
+                return tick, found
+            jammed = self.jammed
+            outcome = jammed.write(command) if jammed is not None else self.machine.write(command)
+            self.supply, self.written = outcome.supply, command
+        return ticks, None
+
+
+def _weak_pump(machine: SimulatedMachine, share: float) -> None:
+    packed = machine.params.hydraulics.copy()
+    packed[1] *= share  # hydraulics.pack_hydraulics: the pump's flow limit
+    machine.params = machine.params._replace(hydraulics=packed)
+
+
+@pytest.mark.parametrize("report", [True, False], ids=["pump reported", "no pump figures"])
+def test_a_stuck_joint_is_seen_within_the_window(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray, report: bool
+) -> None:
+    """boom_slew jams while every valve is open (0.4): seen as stuck within the stuck
+    window (50 ticks at 2 ms), the others moving as asked; the following error needed
+    about 500 ticks."""
+    machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=3)
+    jammed = _Jammed(machine, 0)
+    check = _check(robot, hydraulics)
+    command = np.full(hydraulics.n_joints, 0.4)
+    driver = _Driver(check, machine, report=report, jammed=jammed)
+    assert driver.run(command, 150) == (150, None)
+    jammed.on = True
+    tick, found = driver.run(command, 200)
+    assert found is not None and found.kind == "stuck" and found.joints == (0,), found
+    assert "boom_slew moves less than its valve asks" in found.detail
+    assert tick <= check.stuck_ticks == 50
+
+
+@pytest.mark.parametrize("share", [0.5, 0.2, 0.05])
+@pytest.mark.parametrize("report", [True, False], ids=["pump reported", "no pump figures"])
+def test_a_starved_pump_is_not_a_stuck_joint(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray, share: float, report: bool
+) -> None:
+    """Every valve open, the pump giving a share of its flow: every joint slowed alike is
+    no finding, with the pump's supply factor reported and without it."""
+    machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=4)
+    _weak_pump(machine, share)
+    check = _check(robot, hydraulics)
+    command = np.full(hydraulics.n_joints, 0.7)
+    command[::3] *= -1.0
+    assert _Driver(check, machine, report=report).run(command, 600) == (600, None)
+
+
+def test_a_stuck_joint_beside_a_starved_pump_is_seen(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=5)
+    _weak_pump(machine, 0.4)
+    jammed = _Jammed(machine, 2)
+    check = _check(robot, hydraulics)
+    command = np.full(hydraulics.n_joints, 0.6)
+    driver = _Driver(check, machine, jammed=jammed)
+    assert driver.run(command, 120) == (120, None)
+    jammed.on = True
+    tick, found = driver.run(command, 200)
+    assert found is not None and found.kind == "stuck" and found.joints == (2,) and tick <= 50
+
+
+def test_a_joint_on_its_end_stop_is_not_stuck(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    """telescope_1 driven into its upper stop and held there with its valve open, the
+    other joints moving: the model asks nothing of a joint on its stop."""
+    start = q0.copy()
+    start[2] = float(hydraulics.upper[2]) - 0.02  # 20 mm from the stop: there within 0.2 s
+    machine = SimulatedMachine(hydraulics, start, dt=DT, seed=6)
+    check = _check(robot, hydraulics)
+    command = np.full(hydraulics.n_joints, 0.3)
+    command[2] = 1.0
+    assert _Driver(check, machine).run(command, 500) == (500, None)
+    assert machine.state.q[2] == hydraulics.upper[2]  # it stood on the stop
+
+
+def test_small_openings_are_not_judged(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    """A jammed joint whose valve is open within its deadband plus the open margin: no
+    finding (the valve's overlap is not known better than that)."""
+    machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=7)
+    jammed = _Jammed(machine, 0)
+    jammed.on = True
+    check = _check(robot, hydraulics)
+    command = np.full(hydraulics.n_joints, 0.4)
+    command[0] = float(hydraulics.deadband[0]) + 0.045
+    assert _Driver(check, machine, jammed=jammed).run(command, 500) == (500, None)
+
+
+def _quiet(hydraulics: HydraulicParams) -> HydraulicParams:
+    return dataclasses.replace(hydraulics, encoder_noise_sigma=np.zeros(hydraulics.n_joints))
+
+
+def test_a_slow_joint_on_a_noise_free_encoder_is_not_frozen(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    """boom_slew on a smaller valve (40 % of the sc30's), opened just beyond the open
+    margin: about one encoder count per 90 ms on a noise-free encoder, its reading
+    unchanged longer than the frozen window again and again. The valve asks for less than
+    FROZEN_COUNTS between two counts: no finding (the check before this one took the
+    unchanged reading for a frozen encoder)."""
+    rated = np.array(hydraulics.rated_flow_m3s)
+    rated[0] *= 0.4
+    quiet = dataclasses.replace(_quiet(hydraulics), rated_flow_m3s=rated)
+    machine = SimulatedMachine(quiet, q0, dt=DT, seed=8)
+    check = _check(robot, quiet)
+    command = np.zeros(quiet.n_joints)
+    command[0] = float(quiet.deadband[0]) + 0.06
+    readings = []
+    supply, found = 1.0, None
+    for _ in range(1500):
+        q = machine.read()
+        readings.append(q[0])
+        found = found or check.check(q, command if readings[1:] else np.zeros(quiet.n_joints), supply)
+        supply = machine.write(command).supply
+    assert found is None, found
+    changes = np.flatnonzero(np.diff(readings))
+    assert len(changes) >= 20 and np.diff(changes).max() > check.frozen_ticks  # slow: counts far apart
+
+
+def test_a_frozen_noise_free_encoder_is_still_seen(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray
+) -> None:
+    quiet = _quiet(hydraulics)
+    machine = CorruptReads(SimulatedMachine(quiet, q0, dt=DT, seed=9), 2, None)
+    check = _check(robot, quiet)
+    command = np.full(quiet.n_joints, 0.3)
+    supply, written = 1.0, np.zeros(quiet.n_joints)
+    for _ in range(100):
+        assert check.check(machine.read(), written, supply) is None
+        supply, written = machine.write(command).supply, command
+    machine.on = True
+    readings, found = 0, None
+    while found is None and readings < 200:
+        found = check.check(machine.read(), written, supply)
+        readings += 1
+        supply = machine.write(command).supply
+    assert found is not None and found.kind == "frozen" and found.joints == (2,)
+    # the held reading, then frozen_ticks unchanged ones (telescope_1 at 0.3 asks for more
+    # than FROZEN_COUNTS well within them)
+    assert readings == check.frozen_ticks + 1
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**16), hold=st.integers(1, 120), size=st.floats(0.0, 1.0))
 def test_healthy_readings_of_the_simulated_machine_are_plausible(
@@ -111,12 +291,14 @@ def test_healthy_readings_of_the_simulated_machine_are_plausible(
     rng = np.random.default_rng(seed)
     machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=seed)
     check = _check(robot, hydraulics)
-    command = np.zeros(hydraulics.n_joints)
+    command = written = np.zeros(hydraulics.n_joints)
+    supply = 1.0
     for tick in range(600):
         if tick % hold == 0:
             command = rng.uniform(-size, size, hydraulics.n_joints)
-        assert check.check(machine.read(), command) is None, tick
-        machine.write(command)
+        assert check.check(machine.read(), written, supply) is None, tick  # the commands of the period read
+        supply = machine.write(command).supply
+        written = command
 
 
 def test_bad_settings_are_refused(robot: sprayarm.Robot, hydraulics: HydraulicParams) -> None:

@@ -98,6 +98,43 @@ def test_without_encoder_noise_the_reads_agree_exactly(hydraulics: HydraulicPara
     np.testing.assert_allclose(bus_reads[1:], sim_reads[:-1], rtol=0, atol=1e-12)
 
 
+def test_the_pump_figures_come_over_the_bus(hydraulics: HydraulicParams, q0: np.ndarray) -> None:
+    """The pump controller's pressure and flow (CiA 404, REAL32) give the pump's figures
+    as the `sim` backend reports them, one period later (the bus's delay) and within the
+    REAL32's precision: while the pump keeps up and while the valves share its flow, and
+    after the pump weakens (the master not told)."""
+    sequence = np.full((160, hydraulics.n_joints), 0.875)  # every valve wide open (on the bus grid)
+    sim = SimulatedMachine(hydraulics, q0, dt=DT, seed=7)
+    bus = CanopenMachine(hydraulics, q0, dt=DT, seed=7, **PATIENT)
+    assert bus.nodes_sim is not None
+    weak = 0.3 * hydraulics.pump.max_flow_m3s
+    sim_out, bus_out = [], []
+    try:
+        for tick, command in enumerate(sequence):
+            if tick == 100:
+                bus.nodes_sim.set_pump_flow(weak)  # from the SYNC of this write on
+                packed = sim.params.hydraulics.copy()
+                packed[1] = weak
+                sim.params = sim.params._replace(hydraulics=packed)
+            sim.read()
+            bus.read()
+            sim_out.append(sim.write(command))
+            bus_out.append(bus.write(command))
+    finally:
+        bus.shutdown()
+    sim_figures, bus_figures = np.array(sim_out), np.array(bus_out)  # (ticks, 2): demand, supply
+    assert np.isfinite(bus_figures).all()
+    # bus_out[k] is what the controller reported at the read before write k: the period
+    # the plant behind the bus ran up to that SYNC, sim's period k - 2 (but at the switch:
+    # the nodes' thread serves the SYNC of write 99 before or after the pump weakens)
+    same = np.r_[2:100, 104 : len(sequence)]
+    np.testing.assert_allclose(bus_figures[same], sim_figures[same - 2], rtol=2e-6)
+    assert bus_figures[:10, 1].min() == 1.0  # the spools still opening: the pump keeps up
+    assert 0.5 < bus_figures[99, 1] < 1.0  # every valve open: the valves share the pump's flow
+    delivered = bus_figures[-1, 0] * bus_figures[-1, 1]  # what the pump gives [m^3/s]
+    assert delivered == pytest.approx(weak, rel=1e-5)
+
+
 def test_commands_off_the_valve_grid_stay_close(hydraulics: HydraulicParams, q0: np.ndarray) -> None:
     """The bus carries the set-point in 1/16384 steps; the trajectory then differs from the
     unquantised sim run by at most 1e-5 [rad, m] in 0.6 s (measured 3e-7)."""

@@ -39,6 +39,20 @@ def test_the_encoder_eds_as_canopen_reads_it() -> None:
     assert dictionary[0x1800][1].default == 0x1A0
 
 
+def test_the_pump_eds_as_canopen_reads_it() -> None:
+    """The pump controller: a CiA 404 measuring device, pressure and flow as REAL32 process
+    values in TPDO1 at every SYNC."""
+    dictionary = canopen.import_od(str(shipped_eds("pump")), 0x30)
+    assert dictionary[0x1000].default == 404  # CiA 404
+    assert dictionary[0x6130][1].data_type == datatypes.REAL32
+    assert dictionary[0x6130][2].data_type == datatypes.REAL32
+    assert dictionary[0x1800][1].default == 0x1B0
+    layout = pdo_layout(load_dictionary(shipped_eds("pump"), 0x30, "pump"), "tx", 1, file="pump")
+    assert (layout.cob_id, layout.fmt, layout.objects, layout.synchronous) == (
+        0x1B0, "<ff", ((0x6130, 1), (0x6130, 2)), True,
+    )  # fmt: skip
+
+
 def test_pdo_layouts_of_the_shipped_files() -> None:
     valve = load_dictionary(shipped_eds("valve"), 0x13, "valve")
     rx = pdo_layout(valve, "rx", 1, file="valve")
@@ -112,8 +126,8 @@ def test_a_missing_file_and_bad_arguments(tmp_path: Path) -> None:
         load_dictionary(tmp_path / "nope.eds", 0x10, "valve")
     with pytest.raises(InputError, match="node id 0 is not valid; expected 1 to 127"):
         load_dictionary(shipped_eds("valve"), 0, "valve")
-    with pytest.raises(InputError, match="node kind 'pump' is not valid"):
-        load_dictionary(shipped_eds("valve"), 1, "pump")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="node kind 'boiler' is not valid"):
+        load_dictionary(shipped_eds("valve"), 1, "boiler")  # type: ignore[arg-type]
 
 
 def test_an_encoder_eds_is_not_a_valve() -> None:

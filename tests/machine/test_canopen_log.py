@@ -1,7 +1,8 @@
 """The bus log of a paced run, read back with python-can's LogReader in each format and
 decoded here from the frames alone (COB-IDs and byte layouts of CiA 301/408/406, not the
 backend's code): heartbeats of every node, SYNC at the loop period, start-up checks before
-NMT start, one RPDO per valve and SYNC with the commanded set-points, TPDOs of every node."""
+NMT start, one RPDO per valve and SYNC with the commanded set-points, TPDOs of every node,
+the pump controller's pressure and flow (CiA 404 process values, two REAL32)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ PERIOD_S = 0.005
 TICKS = 120
 VALVES = range(0x10, 0x18)
 ENCODERS = range(0x20, 0x28)
+PUMP = 0x30
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
@@ -38,7 +40,7 @@ def test_the_bus_log_reads_back_and_decodes(
 
     # start-up: the device type (SDO upload of 0x1000) of every node before NMT start
     start = next(i for i, m in enumerate(frames) if m.arbitration_id == 0 and m.data[0] == 0x01)
-    for node in (*VALVES, *ENCODERS):
+    for node in (*VALVES, *ENCODERS, PUMP):
         asked = [m for m in frames[:start] if m.arbitration_id == 0x600 + node and m.data[0] == 0x40]
         assert any(struct.unpack_from("<HB", m.data, 1) == (0x1000, 0) for m in asked), hex(node)
     assert not any(0x210 <= i <= 0x217 for i in ids[:start])  # no valve command before NMT start
@@ -48,7 +50,7 @@ def test_the_bus_log_reads_back_and_decodes(
     for m in frames[start:]:
         if 0x700 < m.arbitration_id < 0x780 and m.data[0] == 0x05:
             beats[m.arbitration_id - 0x700].append(m.timestamp)
-    assert set(beats) == {*VALVES, *ENCODERS}
+    assert set(beats) == {*VALVES, *ENCODERS, PUMP}
     for node, times in beats.items():
         assert len(times) >= 3, hex(node)
         assert 0.035 <= float(np.median(np.diff(times))) <= 0.075, hex(node)
@@ -90,4 +92,9 @@ def test_the_bus_log_reads_back_and_decodes(
         assert len(answers) >= len(syncs) - 1 and all(m.dlc == 4 for m in answers)
         states = {struct.unpack("<Hh", m.data)[0] & 0x0F for m in answers}
         assert 0b1111 in states and states <= {0b1000, 0b1111, 0b1011, 0b1001}  # INIT, ACTIVE, HOLD, DISABLED
+    pump = [struct.unpack("<ff", m.data) for m in frames if m.arbitration_id == 0x180 + PUMP]
+    assert len(pump) >= len(syncs) - 1 and all(m.dlc == 8 for m in frames if m.arbitration_id == 0x1B0)
+    pressures, flows = np.array(pump).T
+    assert pressures.max() == pytest.approx(200.0) and (pressures > 0).all()  # the sc30's pump: 200 bar
+    assert flows.max() > 1.0 and (flows >= 0).all() and flows.max() <= 160.0 * (1 + 1e-6)  # L/min
     assert result.pacing.ticks == TICKS and result.nan_reads == 0

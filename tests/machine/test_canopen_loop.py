@@ -26,8 +26,9 @@ def test_a_paced_run_counts_the_bus(make_machine: Callable[..., CanopenMachine])
     result = loop.paced_run(machine, period_s=0.005, ticks=50, realtime_priority=None)
     assert result.machine == "canopen" and result.pacing.ticks == 50
     assert result.bus.syncs == 51 and result.bus.rpdos_sent == 8 * 50
-    # SYNCs, RPDOs, NMT pre-operational and start, 3 expedited SDO requests to each of 16 nodes
-    assert result.bus.frames_sent == 51 + 8 * 50 + 2 + 3 * 16
+    # SYNCs, RPDOs, NMT pre-operational and start, 3 expedited SDO requests to each of 16
+    # nodes and 2 to the pump controller (device type, heartbeat time)
+    assert result.bus.frames_sent == 51 + 8 * 50 + 2 + 3 * 16 + 2
     assert result.nan_reads == 0 and result.fault is None
 
 

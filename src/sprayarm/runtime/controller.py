@@ -379,6 +379,7 @@ class LiveController:
             )
             self._encoder_check.check(q0, np.zeros(n))  # the first reading
         self._written = np.zeros(n)  # the valve commands written to the machine last [-1, 1]
+        self._supply = math.nan  # the pump's supply factor the machine reported with them (NaN: none)
         q_start = _validate.vector("q0", q0, n)
         self.q3 = float(q3)
         self.q_start = q_start.copy()  # the joints at the start [rad, m]
@@ -1040,6 +1041,7 @@ class LiveController:
             self._written[:] = logs.valve_command[self.logs.row(k)]
             pumped = self.machine.write(self._written)
             demand, supply = getattr(pumped, "demand", math.nan), getattr(pumped, "supply", math.nan)
+            self._supply = float(supply)  # for the encoder check of the next reading
             if math.isfinite(demand) and math.isfinite(supply):  # the machine reports its pump
                 self.carry = self.carry._replace(demand=float(demand), supply=float(supply))
             self._pump_report(demand, supply)
@@ -1197,10 +1199,11 @@ class LiveController:
 
     def _check_encoders(self, check: EncoderCheck, q: FloatArray) -> None:
         """The supervisor's encoder plausibility (control.plausibility) on the machine's
-        reading q (n,) against the valve commands written since the last one: a jump, a
-        frozen reading or one against the commanded motion is a fault (the valves closed,
+        reading q (n,) against the valve commands written since the last one and the pump's
+        supply factor reported with them: a jump, a frozen reading, one against the
+        commanded motion or a joint that moves less than its valve asks is a fault (the valves closed,
         the operator's reset needed); a missing reading is left to _read_machine's patience."""
-        found = check.check(q, self._written)
+        found = check.check(q, self._written, self._supply)
         if found is None or found.kind == "unread":
             return
         if self.output.fault is None and not self.output.estop_latched:

@@ -1,4 +1,4 @@
-"""The `canopen` machine backend: the arm's valves and encoders over a CAN bus.
+"""The `canopen` machine backend: the arm's valves, encoders and pump controller over a CAN bus.
 
 `CanopenMachine` is the CANopen master of the arm. Start-up, before any valve is enabled:
 
@@ -6,7 +6,8 @@
 2. the bus is opened (python-can interface and channel by name; `virtual` by default,
    where the simulated nodes of machine.canopen.nodes answer in the same process);
 3. NMT PRE-OPERATIONAL to all; each node's device type 0x1000 is read by SDO and checked
-   (a CiA 408 valve, a CiA 406 encoder of the joint's kind: rotary or linear), the
+   (a CiA 408 valve, a CiA 406 encoder of the joint's kind: rotary or linear, the CiA 404
+   pump controller), the
    encoders' resolution (0x6001 or 0x6005) against the description's, the valves' RPDO
    deadline (0x1400 sub 5) and every node's heartbeat time (0x1017) written;
 4. the first heartbeat of every node is awaited (heartbeat consumer, receiver's clock);
@@ -21,7 +22,11 @@ Each tick, as the `sim` backend: `read()` returns the encoders' positions (n,) [
 from the TPDOs of the last SYNC; `write(command)` puts the valve set-points (n,) in [-1, 1]
 into the valves' RPDOs (control word ACTIVE) and sends the SYNC, at which the valves take
 them (synchronous RPDOs) and the encoders sample. The plant therefore sees a command one
-period later than with `sim`: the bus adds exactly one period of delay.
+period later than with `sim`: the bus adds exactly one period of delay. The pump
+controller (node 0x30) answers each SYNC with the pump's pressure [bar] and flow [L/min];
+read() turns them into the pump's figures as `sim` reports them (`pump`, a PlantOutcome:
+the supply factor its pressure reveals, profiles.supply_from_pressure, and the demand it
+is the share of), and write() returns them for the supervisor's pump monitor.
 
 Faults are results, not exceptions: a lost heartbeat (or a first one that never came), an
 EMCY, a valve reporting a fault state, a missing TPDO (the joint reads NaN: never a stale
@@ -59,6 +64,7 @@ from sprayarm.machine.canopen.bus import BusRecorder, open_bus
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.nodes import (
     NMT_OPERATIONAL,
+    PUMP_NODE_ID,
     NodeFaults,
     SimulatedNodes,
     encoder_device_type,
@@ -106,8 +112,8 @@ class BusFigures:
 class _Node:
     node_id: int
     label: str
-    kind: str  # "valve" or "encoder"
-    joint: int
+    kind: str  # "valve", "encoder" or "pump"
+    joint: int  # -1 for the pump controller
     remote: canopen.RemoteNode
     tx: PdoLayout
     rx: PdoLayout | None
@@ -175,6 +181,7 @@ class CanopenMachine:
         can_log: str | Path | None = None,
         valve_eds: str | Path | None = None,
         encoder_eds: str | Path | None = None,
+        pump_eds: str | Path | None = None,
         node_faults: NodeFaults | None = None,
         heartbeat_s: float = 0.05,
         heartbeat_timeout_s: float | None = None,
@@ -228,14 +235,19 @@ class CanopenMachine:
         simulate = interface == "virtual" if simulate is None else simulate
         valve_file = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
         encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
+        pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
         names = list(hydraulics.joint_names)
-        dictionaries = [
-            (load_dictionary(valve_file, node_id, "valve"), valve_file, node_id, "valve", joint)
-            for joint, node_id in enumerate(valve_node_ids(self.n))
-        ] + [
-            (load_dictionary(encoder_file, node_id, "encoder"), encoder_file, node_id, "encoder", joint)
-            for joint, node_id in enumerate(encoder_node_ids(self.n))
-        ]
+        dictionaries = (
+            [
+                (load_dictionary(valve_file, node_id, "valve"), valve_file, node_id, "valve", joint)
+                for joint, node_id in enumerate(valve_node_ids(self.n))
+            ]
+            + [
+                (load_dictionary(encoder_file, node_id, "encoder"), encoder_file, node_id, "encoder", joint)
+                for joint, node_id in enumerate(encoder_node_ids(self.n))
+            ]
+            + [(load_dictionary(pump_file, PUMP_NODE_ID, "pump"), pump_file, PUMP_NODE_ID, "pump", -1)]
+        )
 
         self.closed = False
         self.faults: list[BusFault] = []
@@ -259,6 +271,8 @@ class CanopenMachine:
         self._answered = 0  # nodes whose TPDO answered the last SYNC
         self._counter = _Counter()
         self._q = np.full(self.n, np.nan)
+        self._nominal_pa = float(hydraulics.pump.pressure_pa)
+        self.pump = PlantOutcome(math.nan, math.nan)  # the pump's figures of the last SYNC (NaN: none)
         self.emergencies: list[profiles.Emergency] = []
         self.nodes_sim: SimulatedNodes | None = None
         self.recorder: BusRecorder | None = None
@@ -278,15 +292,20 @@ class CanopenMachine:
                 remote.sdo.MAX_RETRIES = 1  # one attempt (0 would retry for ever)
                 tx = pdo_layout(dictionary, "tx", 1, file=file)
                 rx = pdo_layout(dictionary, "rx", 1, file=file) if kind == "valve" else None
-                expected = (
-                    profiles.VALVE_DEVICE_TYPE
-                    if kind == "valve"
-                    else encoder_device_type(bool(hydraulics.prismatic[joint]))
-                )
-                node = _Node(node_id, f"{kind} {names[joint]}", kind, joint, remote, tx, rx, expected)
+                if kind == "valve":
+                    expected = profiles.VALVE_DEVICE_TYPE
+                elif kind == "encoder":
+                    expected = encoder_device_type(bool(hydraulics.prismatic[joint]))
+                else:
+                    expected = profiles.PUMP_DEVICE_TYPE
+                label = f"{kind} {names[joint]}" if joint >= 0 else "pump controller"
+                node = _Node(node_id, label, kind, joint, remote, tx, rx, expected)
                 if kind == "encoder":
                     node.at_value = tx.objects.index((0x6004, 0))
                     node.at_flags = tx.objects.index((0x6503, 0)) if (0x6503, 0) in tx.objects else -1
+                elif kind == "pump":
+                    node.at_value = tx.objects.index((0x6130, 1))
+                    node.at_flags = tx.objects.index((0x6130, 2))
                 else:
                     node.at_value = tx.objects.index((0x6041, 0))
                 self.nodes.append(node)
@@ -295,6 +314,7 @@ class CanopenMachine:
                 self.network.subscribe(tx.cob_id, self._tpdo_handler(node))
             self.valves = [node for node in self.nodes if node.kind == "valve"]
             self.encoders = [node for node in self.nodes if node.kind == "encoder"]
+            self.pump_node = next(node for node in self.nodes if node.kind == "pump")
             self._rx_layouts = [node.rx for node in self.valves if node.rx is not None]
             self._rx_structs = [struct.Struct(rx.fmt) for rx in self._rx_layouts]
             self._rx_at = [
@@ -304,7 +324,8 @@ class CanopenMachine:
             if simulate:
                 self.nodes_sim = SimulatedNodes(
                     hydraulics, q_start, dt=self.dt, substeps=substeps, seed=seed, interface=interface,
-                    channel=self.channel, valve_eds=valve_file, encoder_eds=encoder_file, faults=node_faults,
+                    channel=self.channel, valve_eds=valve_file, encoder_eds=encoder_file, pump_eds=pump_file,
+                    faults=node_faults,
                     realtime_priority=nodes_priority,
                 )  # fmt: skip
                 self.nodes_sim.start()
@@ -361,7 +382,7 @@ class CanopenMachine:
                 )
             if node.kind == "encoder":
                 self._check_resolution(node)
-            else:
+            elif node.kind == "valve":
                 deadline_ms = max(1, round(self.rpdo_deadline_s * 1000))
                 self._sdo_write(node, 0x1400, 5, deadline_ms, 2, "RPDO1 deadline")
             self._sdo_write(node, 0x1017, 0, max(1, round(self.heartbeat_s * 1000)), 2, "heartbeat time")
@@ -391,7 +412,10 @@ class CanopenMachine:
             missing = [node for node in self.nodes if node.sync != self._sync]
         if missing:
             node = missing[0]
-            what = "position (object 0x6004)" if node.kind == "encoder" else "status word (object 0x6041)"
+            what = {
+                "encoder": "position (object 0x6004)", "valve": "status word (object 0x6041)",
+                "pump": "pressure and flow (object 0x6130)",
+            }[node.kind]  # fmt: skip
             raise InputError(
                 f"node 0x{node.node_id:02X} ({node.label}) sent no TPDO1 with its {what} at start-up "
                 f"within {timeout_s} s"
@@ -548,6 +572,12 @@ class CanopenMachine:
                         self._record(node.node_id, node.label, "encoder_alarm", detail)
                 else:
                     q[node.joint] = np.nan
+            pump = self.pump_node
+            if pump.sync == self._sync and pump.values is not None:
+                pressure, flow = float(pump.values[pump.at_value]), float(pump.values[pump.at_flags])
+                self.pump = self._pump_figures(pressure, flow)
+            else:
+                self.pump = PlantOutcome(math.nan, math.nan)
             for node in self.valves:
                 if node.sync == self._sync and node.values is not None and self._sync >= self._reset_sync:
                     state = _valve_state(int(node.values[node.at_value]))
@@ -566,6 +596,18 @@ class CanopenMachine:
             self._check_heartbeats(time.monotonic())
             return q.copy()
 
+    def _pump_figures(self, pressure_bar: float, flow_lpm: float) -> PlantOutcome:
+        """The pump controller's pressure [bar] and flow [L/min] as the plant reports its
+        pump: the supply factor the pressure reveals (profiles.supply_from_pressure) and the
+        demand it was the share of (the flow delivered / the factor)."""
+        if not (math.isfinite(pressure_bar) and math.isfinite(flow_lpm)):
+            return PlantOutcome(math.nan, math.nan)
+        supply = profiles.supply_from_pressure(self._nominal_pa, pressure_bar)
+        flow_m3s = max(flow_lpm, 0.0) / profiles.LPM_PER_M3S
+        if supply <= 0.0:  # no pressure at all: whatever was asked, nothing is delivered
+            return PlantOutcome(max(flow_m3s, 1e-12), 0.0)
+        return PlantOutcome(flow_m3s / supply, supply)
+
     def _check_heartbeats(self, now: float) -> None:
         for node in self.nodes:
             last = node.heartbeat_s
@@ -582,8 +624,9 @@ class CanopenMachine:
 
     def write(self, command: Any) -> PlantOutcome:
         """Put the valve commands (n,) in [-1, 1] into the valves' RPDOs and send the SYNC.
-        After a fault, or after shutdown, every valve is commanded HOLD (centred). The
-        pump's figures are not on this bus: the outcome's demand and supply are NaN."""
+        After a fault, or after shutdown, every valve is commanded HOLD (centred). Returns
+        the pump's figures as its controller reported them at the last SYNC read (`pump`:
+        the period before the one these commands start; NaN when its TPDO was missing)."""
         checked = _validate.vector("command", command, self.n)
         if (np.abs(checked) > 1.0).any():
             raise InputError(f"command: {checked.tolist()} is not valid; expected values in [-1, 1]")
@@ -600,7 +643,7 @@ class CanopenMachine:
         else:
             self._send_rpdos(checked, profiles.CONTROL_ACTIVE)
         self._send_sync()
-        return PlantOutcome(math.nan, math.nan)
+        return self.pump
 
     def reset_faults(self) -> bool:
         """An operator's fault reset: clears the latched fault when no cause is left (every

@@ -24,9 +24,11 @@ from canopen.objectdictionary import datatypes
 from sprayarm.errors import InputError
 from sprayarm.robot.model import descriptions_dir
 
-NodeKind = Literal["valve", "encoder"]
+NodeKind = Literal["valve", "encoder", "pump"]
 #: the shipped EDS files of the sc30's nodes (in descriptions/sc30/)
-EDS_NAMES: dict[NodeKind, str] = {"valve": "sc30_valve.eds", "encoder": "sc30_encoder.eds"}
+EDS_NAMES: dict[NodeKind, str] = {
+    "valve": "sc30_valve.eds", "encoder": "sc30_encoder.eds", "pump": "sc30_pump.eds",
+}  # fmt: skip
 
 #: (index, subindex) -> (name, data type) each node kind needs
 REQUIRED: dict[NodeKind, dict[tuple[int, int], tuple[str, int]]] = {
@@ -54,11 +56,20 @@ REQUIRED: dict[NodeKind, dict[tuple[int, int], tuple[str, int]]] = {
         (0x6500, 0): ("operating status", datatypes.UNSIGNED16),
         (0x6503, 0): ("alarms", datatypes.UNSIGNED16),
     },
+    "pump": {  # CiA 404 analog inputs: the pump's pressure [bar] and flow [L/min]
+        (0x1000, 0): ("device type", datatypes.UNSIGNED32),
+        (0x1017, 0): ("producer heartbeat time", datatypes.UNSIGNED16),
+        (0x1800, 1): ("TPDO1 COB-ID", datatypes.UNSIGNED32),
+        (0x1800, 2): ("TPDO1 transmission type", datatypes.UNSIGNED8),
+        (0x6130, 1): ("AI input process value: pump pressure", datatypes.REAL32),
+        (0x6130, 2): ("AI input process value: pump flow", datatypes.REAL32),
+    },
 }
 #: the PDO each node kind needs: (direction, number 1..4, the objects it must carry in order)
 REQUIRED_PDOS: dict[NodeKind, tuple[tuple[str, int, tuple[tuple[int, int], ...]], ...]] = {
     "valve": (("rx", 1, ((0x6040, 0), (0x6300, 1))), ("tx", 1, ((0x6041, 0), (0x6301, 1)))),
     "encoder": (("tx", 1, ((0x6004, 0), (0x6030, 1), (0x6503, 0))),),
+    "pump": (("tx", 1, ((0x6130, 1), (0x6130, 2))),),
 }
 
 _STRUCT = {

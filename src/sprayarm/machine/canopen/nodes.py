@@ -1,5 +1,6 @@
-"""Simulated CANopen nodes of the arm: one CiA 408 valve and one CiA 406 encoder per joint,
-driven by the hydraulic plant and answering on a CAN bus in the same process.
+"""Simulated CANopen nodes of the arm: one CiA 408 valve and one CiA 406 encoder per joint
+and a CiA 404 pump controller, driven by the hydraulic plant and answering on a CAN bus in
+the same process.
 
 `SimulatedNodes` opens its own bus handle on the channel, builds a canopen `LocalNode` per
 node from its EDS (SDO server, NMT slave, EMCY producer) and serves them from one thread
@@ -15,6 +16,10 @@ producers, RPDO deadlines). The nodes speak the synchronous cycle of CiA 301:
          -> the valves take the RPDOs received before this SYNC (the DSM applies the
             control word; ACTIVE opens the spool to the set-point for the next period) and
             send TPDO1 (status word 0x6041, spool actual value 0x6301)
+         -> the pump controller (CiA 404, node PUMP_NODE_ID) sends TPDO1 with the plant's
+            pump of the period just simulated: its pressure [bar] (profiles.pump_pressure_bar:
+            nominal while it keeps up, falling with the square of the valves' share when it
+            cannot) and its flow [L/min] (0x6130 sub 1 and 2, REAL32)
 
 Between SYNCs a valve in HOLD or ACTIVE whose RPDO does not arrive within its deadline
 (0x1400 sub 5, on the node's own clock) enters FAULT_REACTION -> FAULT_HOLD (spool
@@ -23,7 +28,7 @@ centred) and sends EMCY 0x8250; it leaves the fault only on a reset (profiles).
 Fault injection for tests and the fault campaign: `NodeFaults` at start-up (silent nodes,
 nodes that never send their first heartbeat, a wrong device type) and methods at run time
 (`stop_heartbeat`, `valve_fault`, `freeze_encoder`, `jump_encoder`, `restore_encoder`,
-`encoder_alarm`).
+`encoder_alarm`, `stick_joint`, `free_joint`, `set_pump_flow`).
 """
 
 from __future__ import annotations
@@ -53,9 +58,11 @@ from sprayarm.machine.kernels import PlantParams, plant_read, plant_state, plant
 
 FloatArray = NDArray[np.float64]
 
-#: node ids of the sc30: valve of joint i at VALVE_NODE_BASE + i, its encoder at ENCODER_NODE_BASE + i
+#: node ids of the sc30: valve of joint i at VALVE_NODE_BASE + i, its encoder at ENCODER_NODE_BASE + i,
+#: the pump controller at PUMP_NODE_ID
 VALVE_NODE_BASE = 0x10
 ENCODER_NODE_BASE = 0x20
+PUMP_NODE_ID = 0x30
 NMT_OPERATIONAL = 5
 NMT_PRE_OPERATIONAL = 127
 _NMT_CODES = {"INITIALISING": 0, "STOPPED": 4, "OPERATIONAL": 5, "PRE-OPERATIONAL": 127}
@@ -163,6 +170,23 @@ class _Encoder:
         self.at_alarms = _position(tx, (0x6503, 0))
 
 
+class _Pump:
+    """The pump controller (CiA 404): the plant's pump pressure and flow in TPDO1."""
+
+    def __init__(self, node: canopen.LocalNode, tx: PdoLayout) -> None:
+        self.node = node
+        self.node_id = int(node.id or 0)
+        self.tx = tx
+        self.tx_struct = struct.Struct(tx.fmt)
+        self.syncs = 0
+        self.every = _every(tx)
+        self.values = [0.0] * len(tx.objects)
+        self.at_pressure = tx.objects.index((0x6130, 1))
+        self.at_flow = tx.objects.index((0x6130, 2))
+        self.pressure_bar = 0.0
+        self.flow_lpm = 0.0
+
+
 class SimulatedNodes:
     """The valves and encoders of an arm with its hydraulic plant, on bus `channel` of
     python-can interface `interface` (the `virtual` one by default), served by one thread.
@@ -185,6 +209,7 @@ class SimulatedNodes:
         channel: str = "sprayarm",
         valve_eds: str | Path | None = None,
         encoder_eds: str | Path | None = None,
+        pump_eds: str | Path | None = None,
         faults: NodeFaults | None = None,
         realtime_priority: int | None = None,
     ) -> None:
@@ -221,12 +246,14 @@ class SimulatedNodes:
         self._sync_callbacks: list[Callable[[int], None]] = []
         valve_file = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
         encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
+        pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
+        self._stuck: dict[int, float] = {}  # joint -> the position it is jammed at
         self._warm_up()
         self.bus = open_bus(interface, channel)
         self.network = canopen.Network(self.bus)
         self.valves: list[_Valve] = []
         self.encoders: list[_Encoder] = []
-        self._devices: list[_Valve | _Encoder] = []
+        self._devices: list[_Valve | _Encoder | _Pump] = []
         try:
             for joint, node_id in enumerate(valve_node_ids(self.n)):
                 dictionary = load_dictionary(valve_file, node_id, "valve")
@@ -250,10 +277,14 @@ class SimulatedNodes:
                 else:
                     node.data_store[0x6001] = {0: struct.pack("<I", round(2.0 * math.pi / step))}
                 self.encoders.append(encoder)
+            dictionary = load_dictionary(pump_file, PUMP_NODE_ID, "pump")
+            tx = pdo_layout(dictionary, "tx", 1, file=pump_file)
+            self.pump = _Pump(_local_node(PUMP_NODE_ID, dictionary), tx)
+            self.pump.pressure_bar = profiles.pump_pressure_bar(hydraulics.pump.pressure_pa, 1.0)
         except BaseException:
             self.bus.shutdown()
             raise
-        self._devices = [*self.valves, *self.encoders]
+        self._devices = [*self.valves, *self.encoders, self.pump]
         for node_id, value in self.faults.device_type.items():
             self._node(node_id).data_store[0x1000] = {0: struct.pack("<I", value)}
         for valve in self.valves:
@@ -264,6 +295,8 @@ class SimulatedNodes:
         for encoder in self.encoders:
             self._attach(encoder.node)
             encoder.node.add_read_callback(self._encoder_reader(encoder))  # type: ignore[no-untyped-call]
+        self._attach(self.pump.node)
+        self.pump.node.add_read_callback(self._pump_reader(self.pump))  # type: ignore[no-untyped-call]
         self.network.subscribe(0x080, self._on_sync)
         self.network.subscribe(0x000, self._on_nmt)
 
@@ -368,6 +401,28 @@ class SimulatedNodes:
             encoder = self.encoders[joint]
             encoder.frozen = None
             encoder.offset_counts = 0
+
+    def stick_joint(self, joint: int) -> None:
+        """Joint `joint` jams where it stands (a stuck cylinder): its valve still passes oil
+        into it, the joint no longer moves; the encoder reads the truth."""
+        with self._lock:
+            self._stuck[joint] = float(self.plant.q[joint])
+
+    def free_joint(self, joint: int) -> None:
+        """Joint `joint` moves again."""
+        with self._lock:
+            self._stuck.pop(joint, None)
+
+    def set_pump_flow(self, max_flow_m3s: float) -> None:
+        """The plant's pump gives at most `max_flow_m3s` [m^3/s] from the next SYNC on (a
+        worn pump, a pressure drop; the master is not told)."""
+        if not (math.isfinite(max_flow_m3s) and max_flow_m3s >= 0.0):
+            raise InputError(f"max_flow_m3s: {max_flow_m3s!r} is not valid; expected a flow >= 0")
+        packed = self.params.hydraulics.copy()
+        packed[1] = float(max_flow_m3s)  # hydraulics.pack_hydraulics: the pump's flow limit
+        packed.setflags(write=False)
+        with self._lock:
+            self.params = self.params._replace(hydraulics=packed)
 
     def encoder_alarm(self, joint: int) -> None:
         """The encoder of `joint` raises its position alarm (0x6503 bit 0) and sends EMCY."""
@@ -477,7 +532,13 @@ class SimulatedNodes:
         if self.sync_count > 0:
             for valve in self.valves:
                 self._command[valve.joint] = valve.command()
-            plant_write(self.plant, self.params, self._command)
+            outcome = plant_write(self.plant, self.params, self._command)
+            for joint, held in self._stuck.items():
+                self.plant.q[joint] = held
+                self.plant.qdot[joint] = 0.0
+            pump = self.pump
+            pump.pressure_bar = profiles.pump_pressure_bar(self.hydraulics.pump.pressure_pa, outcome.supply)
+            pump.flow_lpm = outcome.demand * outcome.supply * profiles.LPM_PER_M3S
         self.sync_count += 1
         if self.record_truth:
             self.true_q.append(self.plant.q.copy())
@@ -509,6 +570,12 @@ class SimulatedNodes:
             if valve.at_actual >= 0:
                 values[valve.at_actual] = profiles.spool_to_bus(spool[valve.joint])
             self._send(valve.tx.cob_id, valve.tx_struct.pack(*values))
+        pump = self.pump
+        pump.syncs += 1
+        if pump.node_id in operational and not pump.syncs % pump.every:
+            pump.values[pump.at_pressure] = pump.pressure_bar
+            pump.values[pump.at_flow] = pump.flow_lpm
+            self._send(pump.tx.cob_id, pump.tx_struct.pack(*pump.values))
         for callback in self._sync_callbacks:
             callback(self.sync_count)
 
@@ -550,6 +617,14 @@ class SimulatedNodes:
                 valve.deadline_s = struct.unpack("<H", data)[0] / 1000.0
 
         return write
+
+    def _pump_reader(self, pump: _Pump) -> Callable[..., float | None]:
+        def read(index: int, subindex: int, od: object) -> float | None:
+            if index == 0x6130 and subindex in (1, 2):
+                return pump.pressure_bar if subindex == 1 else pump.flow_lpm
+            return None
+
+        return read
 
     def _encoder_reader(self, encoder: _Encoder) -> Callable[..., int | None]:
         def read(index: int, subindex: int, od: object) -> int | None:

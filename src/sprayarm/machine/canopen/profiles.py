@@ -39,6 +39,11 @@ ENCODER_LINEAR_ABSOLUTE = 0x0007
 VALVE_DEVICE_TYPE = PROFILE_VALVE
 ROTARY_ENCODER_DEVICE_TYPE = (ENCODER_ROTARY_MULTI_TURN << 16) | PROFILE_ENCODER
 LINEAR_ENCODER_DEVICE_TYPE = (ENCODER_LINEAR_ABSOLUTE << 16) | PROFILE_ENCODER
+#: the pump controller: a CiA 404 measuring device (two analog inputs: pressure, flow)
+PROFILE_MEASURING = 404
+PUMP_DEVICE_TYPE = PROFILE_MEASURING
+#: flow on the bus [L/min] per flow inside [m^3/s]
+LPM_PER_M3S = 60_000.0
 
 #: spool set-point and actual value on the bus: 0x4000 = 100 % (CiA 408)
 SPOOL_FULL_SCALE = 0x4000
@@ -213,3 +218,24 @@ def spool_to_bus(command: float) -> int:
 def spool_from_bus(value: int) -> float:
     """The INTEGER16 set-point or actual value as a fraction in [-1, 1]."""
     return value / SPOOL_FULL_SCALE
+
+
+# -- the pump controller's process values ---------------------------------------------------------
+
+
+def pump_pressure_bar(nominal_pa: float, supply: float) -> float:
+    """The simulated pump's outlet pressure [bar] for its supply factor (1: it keeps up).
+
+    A load-sensing pump holds its pressure while it delivers what the valves ask; at its
+    flow limit the valves share less oil than they ask and the pressure across them falls
+    with the square of that share (the orifice law, flow ~ sqrt(pressure)):
+    p = p_nominal * supply^2. `supply_from_pressure` is its inverse, the master's side."""
+    share = min(max(supply, 0.0), 1.0)
+    return nominal_pa * share * share / 1e5
+
+
+def supply_from_pressure(nominal_pa: float, pressure_bar: float) -> float:
+    """The supply factor in [0, 1] that the pump's pressure [bar] reveals (the inverse of
+    `pump_pressure_bar`; 1 at or above the nominal pressure)."""
+    ratio = pressure_bar * 1e5 / nominal_pa
+    return 1.0 if ratio >= 1.0 else (max(ratio, 0.0) ** 0.5)

@@ -71,6 +71,8 @@ class _Run:
         self.protocol = ProtocolWriter(protocol_path, session=info)
         self.k = 0
         self.stopped: str | None = None  # the campaign's own stop (encoder plausibility)
+        self._written = np.zeros(machine.n)  # the commands of the period the next reading follows
+        self._supply = float("nan")  # the pump's supply factor the machine reported for them
         self._recorded = 0
 
     @property
@@ -87,13 +89,14 @@ class _Run:
                     self.k * DT, "machine_fault", who="machine", detail=f"{fault.kind}: {fault.node}"
                 )
             self._recorded = len(faults)
-            found = self.check.check(q, command)
+            found = self.check.check(q, self._written, self._supply)
             if found is not None and self.stopped is None:
                 self.stopped = found.detail
                 self.protocol.event(self.k * DT, "machine_fault", who="supervisor", detail=found.detail)
             if self.stopped is not None:
                 command = np.zeros(self.machine.n)  # a controlled stop
-            self.machine.write(command)
+            outcome = self.machine.write(command)
+            self._written, self._supply = command, float(getattr(outcome, "supply", float("nan")))
             self.k += 1
 
     def until_fault(self) -> int | None:
