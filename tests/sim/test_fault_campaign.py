@@ -65,6 +65,16 @@ def test_what_the_passing_cases_measured(campaign: tuple[Path, list[FaultRecord]
     stop = by_name[(17, "mode switch while moving")].detected_after_ticks
     assert stop is not None and stop > 300  # the mode changes after the controlled stop, not at once
     assert "0 of them missing" in by_name[(23, "power loss while logging")].detail
+    # a stuck joint: the supervisor's stuck check (encoder plausibility), not the following
+    # error after 507 ticks, on the sim machine and over the bus
+    stuck = [r for r in records if r.case == 14]
+    assert {r.backend for r in stuck} == {"sim machine", "canopen live"}
+    for record in stuck:
+        assert record.detected_after_ticks is not None and record.detected_after_ticks <= 60, record
+        assert "moves less than its valve asks (stuck)" in record.detail
+    # the pump's drop seen on both backends: over the bus by its CiA 404 pump controller
+    pump = {r.backend: r for r in records if r.case == 13}
+    assert set(pump) == {"sim", "canopen live"} and all(r.passed for r in pump.values())
 
 
 def test_the_cli_writes_the_table_and_says_how_many_passed(

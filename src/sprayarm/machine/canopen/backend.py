@@ -40,6 +40,7 @@ commands every valve HOLD, then DISABLED, stops the nodes and closes the bus; id
 from __future__ import annotations
 
 import contextlib
+import gc
 import math
 import struct
 import threading
@@ -273,6 +274,7 @@ class CanopenMachine:
         self._q = np.full(self.n, np.nan)
         self._nominal_pa = float(hydraulics.pump.pressure_pa)
         self.pump = PlantOutcome(math.nan, math.nan)  # the pump's figures of the last SYNC (NaN: none)
+        self._freeze_at_first_write = bool(simulate)
         self.emergencies: list[profiles.Emergency] = []
         self.nodes_sim: SimulatedNodes | None = None
         self.recorder: BusRecorder | None = None
@@ -632,6 +634,9 @@ class CanopenMachine:
             raise InputError(f"command: {checked.tolist()} is not valid; expected values in [-1, 1]")
         if self.closed:
             return PlantOutcome(math.nan, math.nan)
+        if self._freeze_at_first_write:  # the controller is built: its objects too (SimulatedNodes.start)
+            self._freeze_at_first_write = False
+            gc.freeze()
         with self._lock:
             holding = self.fault is not None
             reset = self._reset_pending

@@ -33,6 +33,7 @@ nodes that never send their first heartbeat, a wrong device type) and methods at
 
 from __future__ import annotations
 
+import gc
 import math
 import struct
 import threading
@@ -332,9 +333,16 @@ class SimulatedNodes:
         self.stop()
 
     def start(self) -> None:
-        """Boot every node (boot-up message, PRE-OPERATIONAL, heartbeats) and serve the bus."""
+        """Boot every node (boot-up message, PRE-OPERATIONAL, heartbeats) and serve the bus.
+
+        The objects of the process so far (modules, compiled kernels, the arm's models) are
+        moved out of the garbage collector's reach (gc.freeze): its full collections of
+        them took 140 to 170 ms on the 2-core machine, during which these nodes, standing
+        for hardware but sharing the process, would send no heartbeat (the master's
+        consumer time is 150 ms by default)."""
         if self._thread is not None:
             return
+        gc.freeze()
         now = time.monotonic()
         for item in self._devices:
             if not self._live(item.node):
@@ -453,6 +461,9 @@ class SimulatedNodes:
                     while message is not None:  # the frames waiting, then the timers
                         if not message.is_error_frame:
                             self.network.notify(message.arbitration_id, message.data, message.timestamp)
+                        now = time.monotonic()
+                        if now >= next_timer:  # a master that never pauses must not starve the heartbeats
+                            next_timer = self._timers(now)
                         message = self.bus.recv(timeout=0.0)
                     now = time.monotonic()
                     if now >= next_timer:

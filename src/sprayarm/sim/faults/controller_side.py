@@ -274,6 +274,9 @@ def _estop_automatic(ctx: Context) -> FaultRecord:
 # -- cases 14 and 16: a machine backend with a fault of its own --------------------------------
 
 MACHINE_DT = 2e-3  # [s] the controller's period over a machine backend (the canopen default)
+#: Ticks within which the supervisor's stuck check (control.plausibility: the joint moves
+#: less than a quarter of what its open valve asks over 0.1 s) must see a jammed joint.
+STUCK_WITHIN = 60
 
 
 class _Stuck:
@@ -306,22 +309,57 @@ class _Stuck:
         self.machine.shutdown()
 
 
-def _stuck_joint(ctx: Context) -> FaultRecord:
+def _stuck_joint(backend: str) -> CaseFunction:
+    """Case 14 on `backend` ("sim": a `sim` machine stepped by the live controller;
+    "canopen": the plant behind the virtual bus, the joint jammed in the simulated nodes)."""
+
+    def run_case(ctx: Context) -> FaultRecord:
+        if backend == "sim":
+            stuck = _Stuck(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT), 0)
+            session = _session(ctx, "case14-stuck-joint", period_s=MACHINE_DT, machine=stuck)
+            session.truth = stuck.truth
+
+            def jam(on: bool) -> None:
+                stuck.on = on
+
+            return _stuck_joint_on(session, "sim machine", jam)
+        from sprayarm.machine.canopen.backend import CanopenMachine
+
+        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
+                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
+        nodes = machine.nodes_sim
+        if nodes is None:
+            machine.shutdown()
+            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
+        session = _session(ctx, "case14-canopen-stuck-joint", period_s=MACHINE_DT, machine=machine)
+        plant = nodes.plant
+        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+
+        def jam_node(on: bool) -> None:
+            if on:
+                nodes.stick_joint(0)
+            else:
+                nodes.free_joint(0)
+
+        return _stuck_joint_on(session, "canopen live", jam_node)
+
+    return run_case
+
+
+def _stuck_joint_on(session: Session, backend: str, jam: Callable[[bool], None]) -> FaultRecord:
     """Case 14: boom_slew jams while the nozzle moves across the tunnel."""
-    machine = _Stuck(SimulatedMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT), 0)
-    session = _session(ctx, "case14-stuck-joint", period_s=MACHINE_DT, machine=machine)
-    session.truth = machine.truth
     _start_cartesian(session)
     across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
     session.step(300, axes=across, every=10)
     start = session.k
-    machine.on = True
+    jam(True)
     session.step(1500, axes=across, every=10)
     fault = session.first_event(("fault",), start)
     detected = None if fault is None else fault.tick - start
     settled = start + (detected or 0) + 400
     safe = detected is not None and session.still(settled) and not np.array(session.valves[settled:]).any()
-    machine.on = False  # freed: still nothing moves before a reset
+    safe = safe and detected is not None and detected <= STUCK_WITHIN
+    jam(False)  # freed: still nothing moves before a reset
     back = len(session.x)
     session.step(HOLD_TICKS, axes=across, every=10)
     held = session.moved(back) < UNMOVED_M
@@ -330,11 +368,20 @@ def _stuck_joint(ctx: Context) -> FaultRecord:
     error = last.tracking_error_m if last is not None else math.nan
     detail = (
         f"{fault.detail if fault else 'not detected'} after {detected} ticks"
-        f" ({(detected or 0) * MACHINE_DT:.2f} s; the supervisor's bound 0.2 m;"
+        f" ({(detected or 0) * MACHINE_DT:.3f} s; the following error's bound 0.2 m needed 507 ticks;"
         f" tracking error {error:.3f} m at the end)"
     )
+    missing = "" if safe else f"the supervisor does not see the stuck joint within {STUCK_WITHIN} ticks"
     return judged(
-        14, "joint mechanically stuck", "sim machine", detected, safe, held, "fault" in kinds, detail
+        14,
+        "joint mechanically stuck",
+        backend,
+        detected,
+        safe,
+        held,
+        "fault" in kinds,
+        detail,
+        missing=missing,
     )
 
 
@@ -490,19 +537,45 @@ PUMP_LEFT = 0.3
 LAG_M = 0.02
 
 
-def _pump_drop(ctx: Context) -> FaultRecord:
+def _pump_drop(backend: str) -> CaseFunction:
+    """Case 13 on `backend` ("sim": the plant in the compiled tick at 1 ms; "canopen": the
+    plant behind the virtual bus at 2 ms, its pump reported by the CiA 404 pump controller)."""
+
+    def run_case(ctx: Context) -> FaultRecord:
+        if backend == "sim":
+            session = _session(ctx, "case13-pump-drop")
+            return _pump_drop_on(session, ctx, backend, lambda share: _set_pump(session.controller, share))
+        from sprayarm.machine.canopen.backend import CanopenMachine
+
+        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
+                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
+        nodes = machine.nodes_sim
+        if nodes is None:
+            machine.shutdown()
+            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
+        session = _session(ctx, "case13-canopen-pump-drop", period_s=MACHINE_DT, machine=machine)
+        plant = nodes.plant
+        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+        top = ctx.hydraulics.pump.max_flow_m3s
+        return _pump_drop_on(session, ctx, f"{backend} live", lambda share: nodes.set_pump_flow(top * share))
+
+    return run_case
+
+
+def _pump_drop_on(
+    session: Session, ctx: Context, backend: str, set_pump: Callable[[float], None]
+) -> FaultRecord:
     """Case 13: the nozzle moving across and up at its full speed, the pump's flow falls
     to PUMP_LEFT of its maximum (a pressure drop: the plant's pump, the controller not
     told). The controller must slow the nozzle to the flow there is (its lag bounded),
     and say so in the protocol. Then the flow falls to PUMP_DEAD, below the minimum: the
     arm holds with a fault; the pump back, nothing moves before the operator's reset."""
-    session = _session(ctx, "case13-pump-drop")
     controller = session.controller
     _start_cartesian(session)
     push = (0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
     session.step(MOVE_TICKS, axes=push)
     before = session.speed(len(session.x) - 100)
-    _set_pump(controller, PUMP_LEFT)
+    set_pump(PUMP_LEFT)
     start = session.k
     session.step(1500, axes=push)
     logs = controller.logs
@@ -517,14 +590,14 @@ def _pump_drop(ctx: Context) -> FaultRecord:
     back = len(session.x)
     session.step(HOLD_TICKS, axes=NEUTRAL)  # released: the nozzle stops within the ramp
     held = session.moved(back + 300) < UNMOVED_M
-    _set_pump(controller, PUMP_DEAD)  # below the minimum
+    set_pump(PUMP_DEAD)  # below the minimum
     dead_from = session.k
     session.step(200, axes=NEUTRAL)
     session.step(800, axes=push)
     dead = session.first_event(("fault",), dead_from)
     closed = not np.array(session.valves[-300:]).any()
     stopped = dead is not None and session.still(dead.tick + 300) and closed
-    _set_pump(controller, 1.0)  # the pump back, still pushed: nothing without a reset
+    set_pump(1.0)  # the pump back, still pushed: nothing without a reset
     back = len(session.x)
     session.step(HOLD_TICKS, axes=push)
     unmoved = session.moved(back) < UNMOVED_M
@@ -554,7 +627,7 @@ def _pump_drop(ctx: Context) -> FaultRecord:
     return judged(
         13,
         "pump pressure drop",
-        "sim",
+        backend,
         detected,
         safe and stopped,
         held and unmoved and resumed,
@@ -722,8 +795,10 @@ def cases() -> list[tuple[int, str, str, CaseFunction]]:
         ),
         (4, "NaN or inf in any command field", "sim", _poisoned),
         (8, "joint starts outside its limit", "sim", _outside_at_start),
-        (13, "pump pressure drop", "sim", _pump_drop),
-        (14, "joint mechanically stuck", "sim machine", _stuck_joint),
+        (13, "pump pressure drop", "sim", _pump_drop("sim")),
+        (13, "pump pressure drop", "canopen live", _pump_drop("canopen")),
+        (14, "joint mechanically stuck", "sim machine", _stuck_joint("sim")),
+        (14, "joint mechanically stuck", "canopen live", _stuck_joint("canopen")),
         (15, "approach, start inside and leave a singularity", "sim", _singularity),
         (16, "hardware error then recovery", "sim machine", _recovery),
         (17, "mode switch while moving", "sim", _mode_switch),
