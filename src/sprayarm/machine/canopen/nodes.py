@@ -461,9 +461,6 @@ class SimulatedNodes:
                     while message is not None:  # the frames waiting, then the timers
                         if not message.is_error_frame:
                             self.network.notify(message.arbitration_id, message.data, message.timestamp)
-                        now = time.monotonic()
-                        if now >= next_timer:  # a master that never pauses must not starve the heartbeats
-                            next_timer = self._timers(now)
                         message = self.bus.recv(timeout=0.0)
                     now = time.monotonic()
                     if now >= next_timer:
