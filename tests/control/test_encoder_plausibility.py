@@ -349,3 +349,54 @@ def test_the_live_controller_stops_on_an_implausible_encoder(
         controller.tick()
     np.testing.assert_allclose(machine.machine.state.q, truth, rtol=0.0, atol=1e-6)
     controller.shutdown()
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    hold=st.integers(1, 150),
+    size=st.floats(0.0, 1.0),
+    fault=st.sampled_from(["none", "frozen", "jump", "unread", "stuck"]),
+    report=st.booleans(),
+    pump=st.sampled_from([1.0, 0.3]),
+)
+def test_the_kernel_agrees_with_its_numpy_reference(
+    robot: sprayarm.Robot, hydraulics: HydraulicParams, q0: np.ndarray,
+    seed: int, hold: int, size: float, fault: str, report: bool, pump: float,
+) -> None:  # fmt: skip
+    """The compiled check (control._plausibility_kernel) and the NumPy reference
+    (control.reference.EncoderCheckReference) give the same finding and joints at every
+    reading: random valve commands, a pump at full or reduced flow, reported or not, and
+    a fault of one joint's reading or of the joint itself from tick 200 on."""
+    from sprayarm.control.reference import EncoderCheckReference
+
+    rng = np.random.default_rng(seed)
+    machine = SimulatedMachine(hydraulics, q0, dt=DT, seed=seed)
+    if pump < 1.0:
+        _weak_pump(machine, pump)
+    jammed = _Jammed(machine, 1)
+    check = _check(robot, hydraulics)
+    reference = EncoderCheckReference(hydraulics, robot.velocity_limits, dt=DT)
+    command = written = np.zeros(hydraulics.n_joints)
+    supply = 1.0
+    held: float | None = None
+    for tick in range(400):
+        if tick % hold == 0:
+            command = rng.uniform(-size, size, hydraulics.n_joints)
+        q = machine.read()
+        if tick >= 200:
+            if fault == "frozen":
+                held = q[4] if held is None else held
+                q[4] = held
+            elif fault == "jump":
+                q[4] += 0.05
+            elif fault == "unread" and tick % 3:
+                q[4] = np.nan
+            jammed.on = fault == "stuck"
+        given_supply = supply if report else np.nan
+        found = check.check(q, written, given_supply)
+        kind, joints = reference.check(q, written, given_supply)
+        assert (found.kind if found else None) == kind, tick
+        if found is not None:
+            assert found.joints == tuple(int(i) for i in np.flatnonzero(joints)), tick
+        supply, written = jammed.write(command).supply, command

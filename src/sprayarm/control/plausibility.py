@@ -90,7 +90,7 @@ SPOOL_SETTLE = 3.0
 KINDS = ("jump", "frozen", "reversed", "stuck", "unread")
 #: The pump flow the check's model plans with [m^3/s]: unlimited (the machine's supply
 #: factor, or the nominal pump's sharing, scales the motion afterwards).
-_UNLIMITED_PUMP = 1e30
+UNLIMITED_PUMP_M3S = 1e30
 
 
 class EncoderFinding(NamedTuple):
@@ -178,7 +178,7 @@ class EncoderCheck:
         settings.setflags(write=False)
         self._settings = settings
         packed = pack_hydraulics(hydraulics).copy()
-        packed[1] = _UNLIMITED_PUMP  # hydraulics.kernels' layout: the pump's flow limit
+        packed[1] = UNLIMITED_PUMP_M3S  # hydraulics.kernels' layout: the pump's flow limit
         packed.setflags(write=False)
         self._packed = packed
         self._length = max(self.frozen_ticks, self.stuck_ticks) + 1

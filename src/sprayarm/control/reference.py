@@ -1,5 +1,6 @@
 """Plain NumPy references of the compiled tick parts in control.kernels: the controller
-step (null-space method) and the supervisor. Same equations, written for clarity; the
+step (null-space method) and the supervisor; and of the encoder plausibility
+(control._plausibility_kernel: EncoderCheckReference). Same equations, written for clarity; the
 path-keeping scale is found by bisection on the feasibility of each sigma instead of the
 kernel's closed form, so the two are independent where it matters."""
 
@@ -152,3 +153,104 @@ def supervise(
     if blocked_ticks > settle_ticks:
         return FAULT_BLOCKED, failed_ticks, blocked_ticks
     return FAULT_NONE, failed_ticks, blocked_ticks
+
+
+class EncoderCheckReference:
+    """The encoder plausibility of control.plausibility.EncoderCheck in plain NumPy, for
+    the tests: the same findings from the same readings, the model advanced with
+    hydraulics.reference.advance (one sub-step, the pump unlimited) instead of the
+    kernel's, the history kept as whole arrays of every reading instead of a ring.
+    `check(q, command, supply)` returns (kind or None, the joints (n,) of the finding)."""
+
+    def __init__(self, hydraulics: HydraulicParams, speed_limits: Any, *, dt: float) -> None:
+        import dataclasses
+
+        from sprayarm.control import plausibility as plaus
+        from sprayarm.hydraulics import Pump
+
+        self.p = plaus
+        self.hydraulics = hydraulics
+        self.unlimited = dataclasses.replace(
+            hydraulics, pump=Pump(plaus.UNLIMITED_PUMP_M3S, hydraulics.pump.pressure_pa)
+        )
+        steps = np.asarray(hydraulics.encoder_step, dtype=np.float64)
+        self.dt = float(dt)
+        self.steps = steps
+        self.max_step = 2.0 * np.asarray(speed_limits, dtype=np.float64) * self.dt
+        self.open = np.asarray(hydraulics.deadband) + plaus.OPEN_MARGIN
+        self.frozen_ticks = max(round(plaus.FROZEN_S / self.dt), 1)
+        self.settle_ticks = max(round(plaus.SETTLE_S / self.dt), self.frozen_ticks)
+        self.stuck_ticks = max(round(plaus.STUCK_S / self.dt), 1)
+        self.spool_ticks = round(
+            plaus.SPOOL_SETTLE * float(np.max(hydraulics.spool_time_constant_s)) / self.dt
+        )
+        n = hydraulics.n_joints
+        self.last = np.full(n, np.nan)
+        self.missed = np.zeros(n)
+        self.same = np.zeros(n)
+        self.since = np.zeros(n)
+        self.open_ticks = np.zeros(n)
+        self.direction = np.zeros(n)
+        self.spool = np.zeros(n)
+        self.cumulative = np.zeros(n)
+        self.readings: list[FloatArray] = []
+        self.asked: list[FloatArray] = []
+
+    def check(self, q: Any, command: Any, supply: float = float("nan")) -> tuple[str | None, FloatArray]:
+        p, h = self.p, self.hydraulics
+        q = np.asarray(q, dtype=np.float64)
+        command = np.asarray(command, dtype=np.float64)
+        known_last = np.isfinite(self.last)
+        start = np.where(known_last, self.last, 0.0)
+        step = hyd.advance(self.unlimited, start, np.zeros_like(q), self.spool, command, self.dt, 1)
+        self.spool = step.spool
+        share = supply
+        if not np.isfinite(share):
+            demand = step.pump_demand_m3s
+            share = h.pump.max_flow_m3s / demand if demand > h.pump.max_flow_m3s else 1.0
+        expected = np.where(known_last, (step.q - start) * share, 0.0)
+        near_upper = np.asarray(h.upper) - p.STOP_COUNTS * self.steps
+        near_lower = np.asarray(h.lower) + p.STOP_COUNTS * self.steps
+        on_stop = ((expected > 0) & (self.last >= near_upper)) | ((expected < 0) & (self.last <= near_lower))
+        expected = np.where(on_stop, 0.0, expected)
+        self.cumulative = self.cumulative + expected
+        read = np.isfinite(q)
+        known = read & known_last
+        direction = np.where(command > self.open, 1.0, np.where(command < -self.open, -1.0, 0.0))
+        along = (direction != 0) & (direction == self.direction)
+        self.open_ticks = np.where(along, self.open_ticks + 1, np.where(direction != 0, 1.0, 0.0))
+        self.direction = direction
+        bound = self.max_step * (self.missed + 1) + p.JUMP_COUNTS * self.steps
+        jumped = known & (np.abs(np.where(known, q - self.last, 0.0)) > bound)
+        unchanged = known & (q == np.where(known, self.last, np.nan)) & (direction != 0)
+        self.same = np.where(unchanged, self.same + 1, np.where(read, 0.0, self.same))
+        self.since = np.where(unchanged, self.since + np.abs(expected), np.where(read, 0.0, self.since))
+        frozen = (self.same >= self.frozen_ticks) & (self.since >= p.FROZEN_COUNTS * self.steps)
+        self.readings.append(q.copy())
+        self.asked.append(self.cumulative.copy())
+        k = len(self.readings) - 1
+        reversed_ = np.zeros(len(q), dtype=bool)
+        if k >= self.frozen_ticks:
+            moved = q - self.readings[k - self.frozen_ticks]
+            settled = self.open_ticks >= self.settle_ticks
+            reversed_ = (
+                read & np.isfinite(moved) & settled & (moved * direction < -p.REVERSE_COUNTS * self.steps)
+            )
+        stuck = np.zeros(len(q), dtype=bool)
+        followers = 0
+        if k >= self.stuck_ticks:
+            moved = (q - self.readings[k - self.stuck_ticks]) * direction
+            asked = self.cumulative - self.asked[k - self.stuck_ticks]
+            judged = read & np.isfinite(moved) & (self.open_ticks > self.stuck_ticks + self.spool_ticks)
+            judged &= asked * direction >= p.STUCK_COUNTS * self.steps
+            stuck = judged & (moved < p.STUCK_SHARE * np.abs(asked))
+            followers = int((judged & ~stuck & (moved >= p.FOLLOW_SHARE * np.abs(asked))).sum())
+        if stuck.any() and not np.isfinite(supply) and followers == 0:
+            stuck[:] = False
+        self.last = np.where(read, q, self.last)
+        self.missed = np.where(read, 0.0, self.missed + 1)
+        for kind, mask in (("jump", jumped), ("frozen", frozen), ("reversed", reversed_), ("stuck", stuck),
+                           ("unread", ~read)):  # fmt: skip
+            if mask.any():
+                return kind, mask
+        return None, np.zeros(len(q), dtype=bool)
