@@ -125,10 +125,14 @@ def test_the_pump_figures_come_over_the_bus(hydraulics: HydraulicParams, q0: np.
     sim_figures, bus_figures = np.array(sim_out), np.array(bus_out)  # (ticks, 2): demand, supply
     assert np.isfinite(bus_figures).all()
     # bus_out[k] is what the controller reported at the read before write k: the period
-    # the plant behind the bus ran up to that SYNC, sim's period k - 2 (but at the switch:
-    # the nodes' thread serves the SYNC of write 99 before or after the pump weakens)
-    same = np.r_[2:100, 104 : len(sequence)]
-    np.testing.assert_allclose(bus_figures[same], sim_figures[same - 2], rtol=2e-6)
+    # the plant behind the bus ran up to that SYNC, sim's period k - 2, or the one before
+    # when the pump controller's TPDO (the last of a SYNC, not waited for) came after the
+    # read (but at the switch: the nodes' thread serves the SYNC of write 99 before or
+    # after the pump weakens)
+    same = np.r_[3:100, 105 : len(sequence)]
+    lag2 = np.isclose(bus_figures[same], sim_figures[same - 2], rtol=2e-6, atol=0).all(axis=1)
+    lag3 = np.isclose(bus_figures[same], sim_figures[same - 3], rtol=2e-6, atol=0).all(axis=1)
+    assert (lag2 | lag3).all(), np.flatnonzero(~(lag2 | lag3))
     assert bus_figures[:10, 1].min() == 1.0  # the spools still opening: the pump keeps up
     assert 0.5 < bus_figures[99, 1] < 1.0  # every valve open: the valves share the pump's flow
     delivered = bus_figures[-1, 0] * bus_figures[-1, 1]  # what the pump gives [m^3/s]

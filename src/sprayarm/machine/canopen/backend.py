@@ -24,9 +24,10 @@ into the valves' RPDOs (control word ACTIVE) and sends the SYNC, at which the va
 them (synchronous RPDOs) and the encoders sample. The plant therefore sees a command one
 period later than with `sim`: the bus adds exactly one period of delay. The pump
 controller (node 0x30) answers each SYNC with the pump's pressure [bar] and flow [L/min];
-read() turns them into the pump's figures as `sim` reports them (`pump`, a PlantOutcome:
-the supply factor its pressure reveals, profiles.supply_from_pressure, and the demand it
-is the share of), and write() returns them for the supervisor's pump monitor.
+read() does not wait for its TPDO (it takes the newest: this SYNC's or the one before),
+turns it into the pump's figures as `sim` reports them (`pump`, a PlantOutcome: the
+supply factor its pressure reveals, profiles.supply_from_pressure, and the demand it is
+the share of), and write() returns them for the supervisor's pump monitor.
 
 Faults are results, not exceptions: a lost heartbeat (or a first one that never came), an
 EMCY, a valve reporting a fault state, a missing TPDO (the joint reads NaN: never a stale
@@ -270,6 +271,7 @@ class CanopenMachine:
         self._operational = False
         self._polling = False  # read() takes the frames from the bus itself (after start-up)
         self._answered = 0  # nodes whose TPDO answered the last SYNC
+        self._awaited = 0  # the nodes whose TPDO read() waits for (set with the nodes)
         self._counter = _Counter()
         self._q = np.full(self.n, np.nan)
         self._nominal_pa = float(hydraulics.pump.pressure_pa)
@@ -317,6 +319,9 @@ class CanopenMachine:
             self.valves = [node for node in self.nodes if node.kind == "valve"]
             self.encoders = [node for node in self.nodes if node.kind == "encoder"]
             self.pump_node = next(node for node in self.nodes if node.kind == "pump")
+            # the SYNC's answers read() waits for: the encoders' and valves'; the pump
+            # controller's is taken when it is there (its figures may be a SYNC older)
+            self._awaited = len(self.nodes) - 1
             self._rx_layouts = [node.rx for node in self.valves if node.rx is not None]
             self._rx_structs = [struct.Struct(rx.fmt) for rx in self._rx_layouts]
             self._rx_at = [
@@ -410,6 +415,10 @@ class CanopenMachine:
         self._send_sync()
         self._stop_notifier()
         self._await(self._sync, timeout_s)
+        end = time.monotonic() + timeout_s
+        while self.pump_node.sync != self._sync and time.monotonic() < end:  # not awaited by _await
+            time.sleep(0.001)
+            self._await(self._sync, 0.0)
         with self._lock:
             missing = [node for node in self.nodes if node.sync != self._sync]
         if missing:
@@ -493,7 +502,7 @@ class CanopenMachine:
         self._send(0x080, b"")
 
     def _complete(self, sync: int) -> bool:
-        return sync == self._sync and self._answered == len(self.nodes)
+        return sync == self._sync and self._answered == self._awaited
 
     def _heartbeat_handler(self, node: _Node) -> Any:
         def on_heartbeat(can_id: int, data: bytearray, timestamp: float) -> None:
@@ -531,6 +540,7 @@ class CanopenMachine:
 
     def _tpdo_handler(self, node: _Node) -> Any:
         unpacker = struct.Struct(node.tx.fmt)
+        waited = 0 if node.kind == "pump" else 1
 
         def on_tpdo(can_id: int, data: bytearray, timestamp: float) -> None:
             if len(data) != unpacker.size:
@@ -540,9 +550,9 @@ class CanopenMachine:
                 node.values = values
                 if node.sync != self._sync:
                     node.sync = self._sync
-                    self._answered += 1
+                    self._answered += waited
                 self._tpdos += 1
-                if self._answered == len(self.nodes):
+                if self._answered == self._awaited:
                     self._lock.notify_all()
 
         return on_tpdo
@@ -575,7 +585,7 @@ class CanopenMachine:
                 else:
                     q[node.joint] = np.nan
             pump = self.pump_node
-            if pump.sync == self._sync and pump.values is not None:
+            if pump.sync >= self._sync - 1 and pump.values is not None:  # this SYNC's or the one before
                 pressure, flow = float(pump.values[pump.at_value]), float(pump.values[pump.at_flags])
                 self.pump = self._pump_figures(pressure, flow)
             else:
@@ -587,7 +597,8 @@ class CanopenMachine:
                         node.alarmed = True
                         self._record(node.node_id, node.label, "valve_fault", f"state {state.name}")
             for node in self.nodes:
-                if node.sync == self._sync or self.closed:
+                late = 1 if node.kind == "pump" else 0  # the pump controller's answer may come after read()
+                if node.sync >= self._sync - late or self.closed:
                     node.missed = 0
                     continue
                 self._pdo_timeouts += 1
@@ -627,8 +638,8 @@ class CanopenMachine:
     def write(self, command: Any) -> PlantOutcome:
         """Put the valve commands (n,) in [-1, 1] into the valves' RPDOs and send the SYNC.
         After a fault, or after shutdown, every valve is commanded HOLD (centred). Returns
-        the pump's figures as its controller reported them at the last SYNC read (`pump`:
-        the period before the one these commands start; NaN when its TPDO was missing)."""
+        the pump's figures as its controller reported them in its newest TPDO at the last
+        read (`pump`: one or two periods before these commands; NaN when missing)."""
         checked = _validate.vector("command", command, self.n)
         if (np.abs(checked) > 1.0).any():
             raise InputError(f"command: {checked.tolist()} is not valid; expected values in [-1, 1]")

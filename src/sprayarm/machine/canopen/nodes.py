@@ -552,12 +552,6 @@ class SimulatedNodes:
             self.true_q.append(self.plant.q.copy())
         plant_read(self.plant, self.params, self._rng.standard_normal(self.n), self._q_meas)
         operational = self._operational - self._muted
-        pump = self.pump  # first: the master's wait for the encoders and valves ends as before
-        pump.syncs += 1
-        if pump.node_id in operational and not pump.syncs % pump.every:
-            pump.values[pump.at_pressure] = pump.pressure_bar
-            pump.values[pump.at_flow] = pump.flow_lpm
-            self._send(pump.tx.cob_id, pump.tx_struct.pack(*pump.values))
         qdot = self.plant.qdot.tolist()
         for encoder in self.encoders:
             encoder.syncs += 1
@@ -584,6 +578,12 @@ class SimulatedNodes:
             if valve.at_actual >= 0:
                 values[valve.at_actual] = profiles.spool_to_bus(spool[valve.joint])
             self._send(valve.tx.cob_id, valve.tx_struct.pack(*values))
+        pump = self.pump  # last: the master does not wait for it (its figures may be a SYNC older)
+        pump.syncs += 1
+        if pump.node_id in operational and not pump.syncs % pump.every:
+            pump.values[pump.at_pressure] = pump.pressure_bar
+            pump.values[pump.at_flow] = pump.flow_lpm
+            self._send(pump.tx.cob_id, pump.tx_struct.pack(*pump.values))
         for callback in self._sync_callbacks:
             callback(self.sync_count)
 
