@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from sprayarm._memo import note_read
 from sprayarm.errors import InputError
 
 
@@ -245,6 +246,7 @@ def read_bytes(path: Path) -> bytes:
             f"is larger than {MAX_FILE_BYTES // (1024 * 1024)} MiB, the largest input file read;"
             " expected a text file of a few kB",
         )
+    note_read(path, data)  # a dependency of the values a memo makes now (sprayarm._memo)
     return data
 
 

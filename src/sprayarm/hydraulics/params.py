@@ -10,6 +10,7 @@ source of every number of the reference robot.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -18,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._memo import Memo
 from sprayarm.errors import DescriptionError
 from sprayarm.hydraulics._actuators import BAR, LPM, MIN_PIVOT_ANGLE_DEG, Columns, parse_actuator, positive
 from sprayarm.hydraulics.geometry import LEVER, ROTARY, TELESCOPE
@@ -94,6 +96,10 @@ class HydraulicParams:
         return np.asarray(self.geometry != ROTARY)
 
 
+#: The hydraulics of the robots of this process (kept while their files are unchanged).
+_HYDRAULICS: Memo[HydraulicParams] = Memo()
+
+
 def load_hydraulics(robot: Robot) -> HydraulicParams:
     """The hydraulic parameters of `robot`, from the `hydraulics:` section of its file.
 
@@ -105,6 +111,10 @@ def load_hydraulics(robot: Robot) -> HydraulicParams:
             robot.urdf_path, "hydraulics", "a bare URDF has no hydraulic parameters; load a parameter file"
         )
     file = robot.parameter_path
+    return _HYDRAULICS.get((robot, os.getcwd()), lambda: _read_hydraulics(file, robot))
+
+
+def _read_hydraulics(file: Path, robot: Robot) -> HydraulicParams:
     node = read_parameter_file(file).raw_hydraulics
     if node is None:
         raise DescriptionError(file, "hydraulics", "the section is missing (needed by the hydraulic plant)")

@@ -7,6 +7,7 @@ prismatic joints; unit weights and no constraints then).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
+from sprayarm._memo import Memo
 from sprayarm.errors import DescriptionError, InputError
 from sprayarm.robot import kernels, reference
 from sprayarm.robot.description import (
@@ -32,6 +34,9 @@ FloatArray = NDArray[np.float64]
 
 _NDARRAY = np.ndarray  # the kernels' fast path takes plain arrays only
 
+#: The robots loaded in this process, by their file (kept while their files are unchanged).
+_ROBOTS: Memo[Robot] = Memo()
+
 #: |cos(beta)| below this counts as near the beta = +-90 deg singularity (about 2.6 deg).
 NEAR_SINGULAR_COS_BETA = 0.045
 
@@ -42,10 +47,13 @@ def _readonly(array: NDArray[Any]) -> NDArray[Any]:
     return array
 
 
+_PACKAGE = Path(__file__).resolve().parent.parent  # src/sprayarm or the installed package
+
+
 def descriptions_dir() -> Path:
     """Where the shipped robot descriptions are: inside the installed package, or the
     repository's descriptions/ folder for an editable install."""
-    here = Path(__file__).resolve().parent.parent
+    here = _PACKAGE
     for candidate in (here / "descriptions", here.parent.parent / "descriptions"):
         if (candidate / "sc30" / "sc30.yaml").is_file():
             return candidate
@@ -261,6 +269,12 @@ def load_robot(path: str | Path | None = None) -> Robot:
                 f"expected one *.yaml parameter file (format: {FORMAT}), found {len(found)}",
             )
         path = found[0]
+    # by the path as given from this directory: the robot names its files that way
+    return _ROBOTS.get((str(path), os.getcwd()), lambda: _load_file(path))
+
+
+def _load_file(path: Path) -> Robot:
+    """The robot of a parameter file or a URDF (load_robot)."""
     if path.suffix.lower() == ".urdf":
         return _from_chain(
             path,

@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
+from sprayarm._memo import Memo
 from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
 from sprayarm.control.clearance import WallClearance
@@ -95,6 +96,10 @@ FloatArray = NDArray[np.float64]
 BUFFER_SAMPLES = 4096
 #: Ticks of encoder noise drawn at once (the same draws however a run is cut into calls).
 NOISE_BLOCK = 5_000
+#: Blocks of each seed's noise drawn once in a process and shared by its runs (1.3 MB a
+#: seed for 8 joints: the first 20 s at 1 kHz).
+NOISE_KEPT_BLOCKS = 4
+_NOISE: Memo[_SeedNoise] = Memo(8)  # the kept blocks of the latest seeds (sprayarm._memo)
 #: Rows of the logs of a live controller (a window; a batch run keeps all rows).
 WINDOW_ROWS = 4_096
 #: How long a live controller's supervisor lets a failed solve or a blocked path pass [s].
@@ -183,27 +188,68 @@ class ControllerEvent:
 
 class _Noise:
     """Encoder noise in blocks of NOISE_BLOCK rows drawn in order from the seed, so that
-    tick k gets the same draw however the run is cut into calls."""
+    tick k gets the same draw however the run is cut into calls. The first
+    NOISE_KEPT_BLOCKS blocks of a seed are drawn once in a process and shared by its runs
+    (read-only, handed out as copies; _SeedNoise), the later ones drawn by each run on."""
 
-    def __init__(self, rng: np.random.Generator, n: int) -> None:
-        self.rng, self.n = rng, n
+    def __init__(self, seed: int, n: int) -> None:
+        self.n = n
+        self.kept = _seed_noise(seed, n)
+        self.rng: np.random.Generator | None = None  # after the kept blocks, once needed
         self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
-        self.drawn = 0  # blocks drawn so far
+        self.drawn = len(self.kept.blocks)  # blocks drawn so far
+
+    def _block(self, index: int) -> FloatArray:
+        if index < len(self.kept.blocks):
+            return self.kept.blocks[index]
+        while self.drawn <= index:
+            if self.rng is None:
+                self.rng = self.kept.after()
+            self.blocks[self.drawn] = self.rng.standard_normal((NOISE_BLOCK, self.n))
+            self.drawn += 1
+        return self.blocks[index]
 
     def rows(self, k: int, k_stop: int) -> FloatArray:
         """The rows of ticks k .. k_stop - 1 (at least one); k never decreases."""
-        while self.drawn * NOISE_BLOCK < k_stop + 1:
-            self.blocks[self.drawn] = self.rng.standard_normal((NOISE_BLOCK, self.n))
-            self.drawn += 1
-        first, last = k // NOISE_BLOCK, k_stop // NOISE_BLOCK
+        count = max(k_stop - k, 1)
+        first, last = k // NOISE_BLOCK, (k + count - 1) // NOISE_BLOCK
         for old in [b for b in self.blocks if b < first]:
             del self.blocks[old]
-        if first == last:
-            offset = k - first * NOISE_BLOCK
-            return self.blocks[first][offset : offset + max(k_stop - k, 1)]
-        stacked = np.vstack([self.blocks[b] for b in range(first, last + 1)])
         offset = k - first * NOISE_BLOCK
-        return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
+        if first == last:
+            rows = self._block(first)[offset : offset + count]
+            return rows.copy() if first < len(self.kept.blocks) else rows  # the kept: shared
+        parts = [self._block(b) for b in range(first, last + 1)]
+        parts[0] = parts[0][offset:]
+        parts[-1] = parts[-1][: k + count - last * NOISE_BLOCK]
+        return np.concatenate(parts)
+
+
+class _SeedNoise:
+    """The first blocks of a seed's encoder noise (read-only) and the generator's state
+    after them."""
+
+    def __init__(self, seed: int, n: int) -> None:
+        rng = np.random.default_rng(seed)
+        self.blocks: list[FloatArray] = []
+        for _ in range(NOISE_KEPT_BLOCKS):
+            block = rng.standard_normal((NOISE_BLOCK, n))
+            block.setflags(write=False)
+            self.blocks.append(block)
+        self._bit_generator = type(rng.bit_generator)
+        self._state = rng.bit_generator.state
+
+    def after(self) -> np.random.Generator:
+        """A generator that draws on from the end of the kept blocks."""
+        bit_generator = self._bit_generator()
+        bit_generator.state = self._state
+        return np.random.Generator(bit_generator)
+
+
+def _seed_noise(seed: int, n: int) -> _SeedNoise:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        return _SeedNoise(seed, n)  # a seed of another kind (a SeedSequence): not kept
+    return _NOISE.get((int(seed), n), lambda: _SeedNoise(seed, n))
 
 
 class _Buffer:
@@ -433,7 +479,7 @@ class LiveController:
         )  # fmt: skip
         self.carry = loop.initial_carry()
         self.logs = _Logs(WINDOW_ROWS if not keep_logs else max(self.settle_ticks * 2 + 2, 2), n, keep_logs)
-        self._noise = _Noise(np.random.default_rng(seed), n)
+        self._noise = _Noise(seed, n)
         self.sums = RunningFigures(
             self.dt, self.robot.joint_names, paper_coefficients(self.robot), self.hydraulics.pump.max_flow_m3s
         )

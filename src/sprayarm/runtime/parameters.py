@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
@@ -32,6 +33,7 @@ from typing import Any, Literal, NamedTuple
 import yaml
 
 from sprayarm import _validate
+from sprayarm._memo import Memo, Same
 from sprayarm.errors import DescriptionError, InputError, UnitError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.robot import Robot
@@ -475,6 +477,10 @@ def _may_change(role: str, needed: Role) -> bool:
 # -- the set -----------------------------------------------------------------------------
 
 
+#: The default parameters of the robots of this process (kept while their files are unchanged).
+_DEFAULTS: Memo[HostParameters] = Memo()
+
+
 class HostParameters(Mapping[str, Value]):
     """An immutable set of host parameters: name -> value (SI), in the order of its specs.
 
@@ -618,6 +624,12 @@ class HostParameters(Mapping[str, Value]):
         the pump's max flow as pump limit and the top of its range, the beams of the
         description's `scanner:`). A description value outside the table's range raises
         DescriptionError naming the file, the element, the value and the range."""
+        return _DEFAULTS.get(  # the same for every run of the robot: made once (sprayarm._memo)
+            (cls, robot, Same(hydraulics), os.getcwd()), lambda: cls._from_description(robot, hydraulics)
+        )
+
+    @classmethod
+    def _from_description(cls, robot: Robot, hydraulics: HydraulicParams) -> HostParameters:
         if tuple(hydraulics.joint_names) != tuple(robot.joint_names):
             raise InputError(
                 f"hydraulics of joints {list(hydraulics.joint_names)} do not belong to robot"

@@ -9,14 +9,17 @@ with the time series and the summary. The same scenario and seed give the same r
 from __future__ import annotations
 
 import dataclasses
+import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._memo import Memo
 from sprayarm.control.mode_kernels import (
     CARTESIAN,
     NOZZLE_FRAME,
@@ -31,7 +34,7 @@ from sprayarm.control.mode_kernels import (
 from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
-from sprayarm.io.streams import read_stream
+from sprayarm.io.streams import Stream, read_stream
 from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, settle_on_constraints, solve_constrained
 from sprayarm.robot import Robot, load_robot
@@ -46,6 +49,10 @@ CHUNK_TICKS = 5_000
 #: How long a batch run over a bus waits for a tick's encoders [s].
 BUS_WAIT_S = 0.03  # below the valves' RPDO deadline (50 ms at least)
 PROGRESS_AFTER_TICKS = 120_000  # runs longer than this show a progress bar
+# what is the same for every run of a robot, a trajectory, a stream file (sprayarm._memo)
+_START_POSES: Memo[FloatArray] = Memo(64)
+_PATHS: Memo[PathTable] = Memo()
+_STREAMS: Memo[Stream] = Memo()
 
 
 @dataclass(frozen=True)
@@ -99,6 +106,50 @@ def _settled(resolver: NullSpaceResolver, q: FloatArray, x_ref: FloatArray) -> F
     return q
 
 
+def _run_start(robot: Robot, x_start: FloatArray, scenario: Scenario) -> FloatArray:
+    """The joints at the start of a run (n,): the start pose solved from the home pose
+    (paper 3.1), settled onto the null-space constraints for that method. The same for
+    every run of the robot from that pose: solved once in a process (sprayarm._memo)."""
+    q3, method, motion = float(scenario.q3_start_m), scenario.method, scenario.constraint_motion
+    x_start = np.array(x_start, dtype=np.float64)
+
+    def solve() -> FloatArray:
+        q0 = _start_pose(robot, x_start, q3)
+        if method == "nullspace" and len(robot.redundancy.nullspace_constraints):
+            q0 = _settled(NullSpaceResolver(robot, constraint_motion=motion), q0, x_start)
+        q0 = np.array(q0, dtype=np.float64)
+        q0.setflags(write=False)
+        return q0
+
+    key = (robot, x_start.tobytes(), q3, method, motion)
+    return np.array(_START_POSES.get(key, solve))
+
+
+def _path_table(scenario: Scenario) -> PathTable:
+    """The scenario's path table (read-only arrays): the same for every run of its
+    trajectory, built once in a process (sprayarm._memo); a recorded stream's is not kept."""
+    spec = scenario.trajectory
+    if isinstance(spec, StreamPath):
+        return scenario.path_table()
+    try:
+        hash(spec)
+    except TypeError:
+        return scenario.path_table()
+    return _PATHS.get(spec, scenario.path_table)
+
+
+def _stream(file: Path) -> Stream:
+    """The recorded stream of a file (read-only arrays), read once while the file is unchanged."""
+
+    def read() -> Stream:
+        stream = read_stream(file)
+        for array in (stream.time_s, stream.deflections):
+            array.setflags(write=False)
+        return stream
+
+    return _STREAMS.get((str(file), os.getcwd()), read, files=[file])
+
+
 def _start_pose(robot: Robot, x_start: FloatArray, q3: float) -> FloatArray:
     result = solve_constrained(robot, x_start, constrained_seed(robot, q3), q3=q3)
     if not result.converged:
@@ -149,11 +200,8 @@ def run_scenario(
     elif path is not None:
         table = path
     else:
-        table = scenario.path_table()
-    q0 = _start_pose(robot, table.x[0], scenario.q3_start_m)
-    if scenario.method == "nullspace" and len(robot.redundancy.nullspace_constraints):
-        resolver = NullSpaceResolver(robot, constraint_motion=scenario.constraint_motion)
-        q0 = _settled(resolver, q0, table.x[0])
+        table = _path_table(scenario)
+    q0 = _run_start(robot, table.x[0], scenario)
     settle = round(scenario.settle_s / dt)
     # at most: the path at a fifth of its nominal speed (a live stream runs on the
     # clock), plus settling at both ends
@@ -318,7 +366,7 @@ def _drive(
 def cartesian_input(spec: StreamPath, dt: float) -> LiveInput:
     """The Cartesian mode driven by the space-mouse stream of a scenario, from its start
     pose; the operator starts after the settling time of the run."""
-    stream = read_stream(spec.file)
+    stream = _stream(spec.file)
     params = cartesian_params(
         max_linear_speed=spec.max_linear_speed_m_s,
         max_angular_speed=spec.max_angular_speed_rad_s,
