@@ -35,6 +35,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import UNCOUNTED
 from sprayarm.tunnel.wall_model import surface_inline
 
 FloatArray = NDArray[np.float64]
@@ -158,8 +159,10 @@ def _lose(counts):  # type: ignore[no-untyped-def]
 
 
 # called, not inlined into the modes' Numba IR: the three modes have it, and it compiles
-# once; the fast loop's error model (numpy: a division by zero gives inf, not an exception)
-@nb.njit(cache=True, error_model="numpy")
+# once; the fast loop's error model (numpy: a division by zero gives inf, not an exception).
+# Without reference counting (sprayarm._jit.UNCOUNTED: it allocates nothing): a call
+# counted each array of the stream and the mode state in and out, most of its time
+@nb.njit(cache=True, error_model="numpy", **UNCOUNTED)
 def watchdog_inline(stream, now, deadbands, state):  # type: ignore[no-untyped-def]
     """The command in force at receiver time now into state.command: 1 fresh and
     accepted, 0 none (zeros: stale, waiting for neutral, or none yet), -1 rejected.

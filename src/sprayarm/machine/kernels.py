@@ -17,6 +17,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import UNCOUNTED
 from sprayarm.hydraulics.kernels import encoder_read_inline, plant_advance_inline
 
 FloatArray = NDArray[np.float64]
@@ -53,15 +54,17 @@ def plant_state(q0: FloatArray) -> PlantState:
 
 
 # called by the fast loop, not inlined into its Numba IR (that cost compile time on a first
-# run); the loop's error model (numpy: a division by zero gives inf, not an exception)
-@nb.njit(cache=True, error_model="numpy")
+# run); the loop's error model (numpy: a division by zero gives inf, not an exception);
+# without reference counting (sprayarm._jit.UNCOUNTED: they allocate nothing): counting
+# each array of their tuples in and out cost the two about 0.1 us a tick
+@nb.njit(cache=True, error_model="numpy", **UNCOUNTED)
 def plant_read_inline(plant, params, noise, q_meas):  # type: ignore[no-untyped-def]
     """The encoders (n,) into q_meas: the true joints quantised, with noise (n,) of
     standard normals drawn beforehand (a seed fixes the run)."""
     encoder_read_inline(plant.q, noise, params.hydraulics, q_meas)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", **UNCOUNTED)
 def plant_write_inline(plant, params, command):  # type: ignore[no-untyped-def]
     """Apply the valve commands (n,) in [-1, 1] for one control period: the plant
     advances by params.dt. Returns the PlantOutcome of the period."""

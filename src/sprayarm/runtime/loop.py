@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import UNCOUNTED
 from sprayarm.control.kernels import (
     FAULT_NONE,
     controller_step_inline,
@@ -312,8 +313,11 @@ def run_loop(  # type: ignore[no-untyped-def]
 
 
 # called, not inlined into run_loop's Numba IR: the live modes' references (each with the
-# command watchdog) compile once, beside the tick, and a programmed path never runs them
-@nb.njit(cache=True, error_model="numpy")
+# command watchdog) compile once, beside the tick, and a programmed path never runs them.
+# Without reference counting (sprayarm._jit.UNCOUNTED: it allocates nothing): counting
+# the 21 arrays of `live` in and out of each call was two thirds of its time, 0.6 us a
+# tick of the Cartesian mode
+@nb.njit(cache=True, error_model="numpy", **UNCOUNTED)
 def _live_reference(live, now, dt, moving):  # type: ignore[no-untyped-def]
     """The live mode's reference of this tick; while no motion is allowed the input is
     still received, but the commanded motion is reset (nothing inherited on resume)."""
