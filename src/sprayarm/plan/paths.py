@@ -16,6 +16,7 @@ points outwards, d = (0, sin theta, cos theta), so alpha = -theta and beta = 0.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from dataclasses import dataclass
@@ -55,9 +56,9 @@ class PathTable:
         """Duration at the nominal speed [s]."""
         return float(self.s[-1])
 
-    @property
+    @functools.cached_property
     def length_m(self) -> float:
-        """Length of the nozzle path [m]."""
+        """Length of the nozzle path [m] (computed once: the table is read-only)."""
         return float(np.linalg.norm(np.diff(self.x[:, :3], axis=0), axis=1).sum())
 
 
