@@ -28,3 +28,12 @@ def test_the_rows_are_the_seeds_draws_in_order(cuts: tuple[int, ...]) -> None:
             rows[:] = 0.0  # a run's rows are its own: the kept blocks are not touched
             k, index = stop, index + 1
     assert noise.rows(TICKS - 1, TICKS - 1).shape == (1, 8)  # at least one row
+
+
+def test_a_short_run_then_a_long_one_of_a_new_seed() -> None:
+    expected = np.random.default_rng(12).standard_normal((TICKS, 8))
+    short = _Noise(12, 8)
+    assert short.rows(0, NOISE_BLOCK + 10).tobytes() == expected[: NOISE_BLOCK + 10].tobytes()
+    long = _Noise(12, 8)  # the kept blocks not all drawn yet: drawn in order, then on
+    assert long.rows(0, 3).tobytes() == expected[:3].tobytes()
+    assert long.rows(3, TICKS - 1).tobytes() == expected[3 : TICKS - 1].tobytes()

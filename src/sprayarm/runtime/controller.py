@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
@@ -189,19 +190,20 @@ class ControllerEvent:
 class _Noise:
     """Encoder noise in blocks of NOISE_BLOCK rows drawn in order from the seed, so that
     tick k gets the same draw however the run is cut into calls. The first
-    NOISE_KEPT_BLOCKS blocks of a seed are drawn once in a process and shared by its runs
-    (read-only, handed out as copies; _SeedNoise), the later ones drawn by each run on."""
+    NOISE_KEPT_BLOCKS blocks of a seed are drawn once in a process, as a run first needs
+    them, and shared by its runs (read-only, handed out as copies; _SeedNoise); the later
+    ones each run draws on from there."""
 
     def __init__(self, seed: int, n: int) -> None:
         self.n = n
         self.kept = _seed_noise(seed, n)
         self.rng: np.random.Generator | None = None  # after the kept blocks, once needed
         self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
-        self.drawn = len(self.kept.blocks)  # blocks drawn so far
+        self.drawn = NOISE_KEPT_BLOCKS  # blocks drawn so far (the kept ones by the seed's)
 
     def _block(self, index: int) -> FloatArray:
-        if index < len(self.kept.blocks):
-            return self.kept.blocks[index]
+        if index < NOISE_KEPT_BLOCKS:
+            return self.kept.block(index)
         while self.drawn <= index:
             if self.rng is None:
                 self.rng = self.kept.after()
@@ -218,7 +220,7 @@ class _Noise:
         offset = k - first * NOISE_BLOCK
         if first == last:
             rows = self._block(first)[offset : offset + count]
-            return rows.copy() if first < len(self.kept.blocks) else rows  # the kept: shared
+            return rows.copy() if first < NOISE_KEPT_BLOCKS else rows  # the kept: shared
         parts = [self._block(b) for b in range(first, last + 1)]
         parts[0] = parts[0][offset:]
         parts[-1] = parts[-1][: k + count - last * NOISE_BLOCK]
@@ -226,23 +228,30 @@ class _Noise:
 
 
 class _SeedNoise:
-    """The first blocks of a seed's encoder noise (read-only) and the generator's state
-    after them."""
+    """The first NOISE_KEPT_BLOCKS blocks of a seed's encoder noise (read-only), drawn in
+    order as they are first needed, and the generator that draws on after them."""
 
-    def __init__(self, seed: int, n: int) -> None:
-        rng = np.random.default_rng(seed)
-        self.blocks: list[FloatArray] = []
-        for _ in range(NOISE_KEPT_BLOCKS):
-            block = rng.standard_normal((NOISE_BLOCK, n))
-            block.setflags(write=False)
-            self.blocks.append(block)
-        self._bit_generator = type(rng.bit_generator)
-        self._state = rng.bit_generator.state
+    def __init__(self, seed: Any, n: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._n = n
+        self._blocks: list[FloatArray] = []
+        self._lock = threading.Lock()  # runs in threads share the generator
+
+    def block(self, index: int) -> FloatArray:
+        """Block `index` < NOISE_KEPT_BLOCKS."""
+        with self._lock:
+            while len(self._blocks) <= index:
+                block = self._rng.standard_normal((NOISE_BLOCK, self._n))
+                block.setflags(write=False)
+                self._blocks.append(block)
+            return self._blocks[index]
 
     def after(self) -> np.random.Generator:
         """A generator that draws on from the end of the kept blocks."""
-        bit_generator = self._bit_generator()
-        bit_generator.state = self._state
+        self.block(NOISE_KEPT_BLOCKS - 1)
+        with self._lock:
+            bit_generator = type(self._rng.bit_generator)()
+            bit_generator.state = self._rng.bit_generator.state
         return np.random.Generator(bit_generator)
 
 
