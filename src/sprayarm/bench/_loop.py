@@ -67,6 +67,7 @@ def bench_closed_loop(*, runs: int) -> Outcome:
 
 SHORT_SCENARIOS = ("side-wall-stroke", "space-mouse", "tunnel-translation")
 # a shipped scenario file (SCENARIO_FILE), run twice in one process: the first loads the compile cache
+# and makes what every later run of the process keeps (sprayarm._memo: description, start pose, path)
 SHORT_CODE = """
 import json, time
 from sprayarm.sim.run import run_scenario
