@@ -14,20 +14,24 @@ ROOT = Path(__file__).resolve().parents[1] / "src" / "sprayarm"
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
     "_warmup": set(),  # the compile events of this process (the standard library only)
-    "_validate": {"errors"},
+    "_memo": set(),  # per-process memos of what every run shares (the standard library only)
+    "_jit": set(),  # options of the compiled kernels (nothing)
+    "_validate": {"errors", "_memo"},  # the files read are a memo's dependencies
     "units": {"errors", "_validate"},
-    "robot": {"errors", "_validate"},
+    "robot": {"errors", "_validate", "_memo"},
     "resolve": {"errors", "_validate", "robot"},
-    "hydraulics": {"errors", "_validate", "robot"},
+    "hydraulics": {"errors", "_validate", "_memo", "robot"},
     "tunnel": {"errors", "_validate", "robot"},
     "spray": {"errors", "_validate", "robot", "tunnel"},
     "plan": {"errors", "_validate", "robot", "resolve", "tunnel", "spray"},
-    "control": {"errors", "_validate", "robot", "resolve", "hydraulics", "tunnel"},
-    "machine": {"errors", "_validate", "robot", "hydraulics"},
+    "control": {"errors", "_validate", "_jit", "robot", "resolve", "hydraulics", "tunnel"},
+    "machine": {"errors", "_validate", "_jit", "robot", "hydraulics"},
     "io": {"errors", "_validate", "spray"},
     "runtime": {
         "errors",
         "_validate",
+        "_memo",
+        "_jit",
         "units",
         "robot",
         "resolve",
