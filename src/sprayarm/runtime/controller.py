@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
@@ -38,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
+from sprayarm._memo import Memo
 from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
 from sprayarm.control.clearance import WallClearance
@@ -96,6 +98,10 @@ BUFFER_SAMPLES = 4096
 #: Ticks of encoder noise drawn at once (the same draws however a run is cut into calls;
 #: 250 ticks of 8 joints take about 25 us, 5,000 took 0.4 to 1 ms inside one live tick).
 NOISE_BLOCK = 250
+#: Blocks of each seed's noise drawn once in a process and shared by its runs (1.3 MB a
+#: seed for 8 joints: the first 20 s at 1 kHz).
+NOISE_KEPT_BLOCKS = 80
+_NOISE: Memo[_SeedNoise] = Memo(8)  # the kept blocks of the latest seeds (sprayarm._memo)
 #: Rows of the logs of a live controller (a window; a batch run keeps all rows).
 WINDOW_ROWS = 4_096
 #: How long a live controller's supervisor lets a failed solve or a blocked path pass [s].
@@ -184,27 +190,76 @@ class ControllerEvent:
 
 class _Noise:
     """Encoder noise in blocks of NOISE_BLOCK rows drawn in order from the seed, so that
-    tick k gets the same draw however the run is cut into calls."""
+    tick k gets the same draw however the run is cut into calls. The first
+    NOISE_KEPT_BLOCKS blocks of a seed are drawn once in a process, as a run first needs
+    them, and shared by its runs (read-only, handed out as copies; _SeedNoise); the later
+    ones each run draws on from there."""
 
-    def __init__(self, rng: np.random.Generator, n: int) -> None:
-        self.rng, self.n = rng, n
+    def __init__(self, seed: int, n: int) -> None:
+        self.n = n
+        self.kept = _seed_noise(seed, n)
+        self.rng: np.random.Generator | None = None  # after the kept blocks, once needed
         self.blocks: dict[int, FloatArray] = {}  # block index -> its rows; the old ones dropped
-        self.drawn = 0  # blocks drawn so far
+        self.drawn = NOISE_KEPT_BLOCKS  # blocks drawn so far (the kept ones by the seed's)
+
+    def _block(self, index: int) -> FloatArray:
+        if index < NOISE_KEPT_BLOCKS:
+            return self.kept.block(index)
+        while self.drawn <= index:
+            if self.rng is None:
+                self.rng = self.kept.after()
+            self.blocks[self.drawn] = self.rng.standard_normal((NOISE_BLOCK, self.n))
+            self.drawn += 1
+        return self.blocks[index]
 
     def rows(self, k: int, k_stop: int) -> FloatArray:
         """The rows of ticks k .. k_stop - 1 (at least one); k never decreases."""
-        while self.drawn * NOISE_BLOCK < k_stop + 1:
-            self.blocks[self.drawn] = self.rng.standard_normal((NOISE_BLOCK, self.n))
-            self.drawn += 1
-        first, last = k // NOISE_BLOCK, k_stop // NOISE_BLOCK
+        count = max(k_stop - k, 1)
+        first, last = k // NOISE_BLOCK, (k + count - 1) // NOISE_BLOCK
         for old in [b for b in self.blocks if b < first]:
             del self.blocks[old]
-        if first == last:
-            offset = k - first * NOISE_BLOCK
-            return self.blocks[first][offset : offset + max(k_stop - k, 1)]
-        stacked = np.vstack([self.blocks[b] for b in range(first, last + 1)])
         offset = k - first * NOISE_BLOCK
-        return np.ascontiguousarray(stacked[offset : offset + max(k_stop - k, 1)])
+        if first == last:
+            rows = self._block(first)[offset : offset + count]
+            return rows.copy() if first < NOISE_KEPT_BLOCKS else rows  # the kept: shared
+        parts = [self._block(b) for b in range(first, last + 1)]
+        parts[0] = parts[0][offset:]
+        parts[-1] = parts[-1][: k + count - last * NOISE_BLOCK]
+        return np.concatenate(parts)
+
+
+class _SeedNoise:
+    """The first NOISE_KEPT_BLOCKS blocks of a seed's encoder noise (read-only), drawn in
+    order as they are first needed, and the generator that draws on after them."""
+
+    def __init__(self, seed: Any, n: int) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._n = n
+        self._blocks: list[FloatArray] = []
+        self._lock = threading.Lock()  # runs in threads share the generator
+
+    def block(self, index: int) -> FloatArray:
+        """Block `index` < NOISE_KEPT_BLOCKS."""
+        with self._lock:
+            while len(self._blocks) <= index:
+                block = self._rng.standard_normal((NOISE_BLOCK, self._n))
+                block.setflags(write=False)
+                self._blocks.append(block)
+            return self._blocks[index]
+
+    def after(self) -> np.random.Generator:
+        """A generator that draws on from the end of the kept blocks."""
+        self.block(NOISE_KEPT_BLOCKS - 1)
+        with self._lock:
+            bit_generator = type(self._rng.bit_generator)()
+            bit_generator.state = self._rng.bit_generator.state
+        return np.random.Generator(bit_generator)
+
+
+def _seed_noise(seed: int, n: int) -> _SeedNoise:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        return _SeedNoise(seed, n)  # a seed of another kind (a SeedSequence): not kept
+    return _NOISE.get((int(seed), n), lambda: _SeedNoise(seed, n))
 
 
 class _Buffer:
@@ -436,7 +491,7 @@ class LiveController:
         )  # fmt: skip
         self.carry = loop.initial_carry()
         self.logs = _Logs(WINDOW_ROWS if not keep_logs else max(self.settle_ticks * 2 + 2, 2), n, keep_logs)
-        self._noise = _Noise(np.random.default_rng(seed), n)
+        self._noise = _Noise(seed, n)
         self.sums = RunningFigures(
             self.dt, self.robot.joint_names, paper_coefficients(self.robot), self.hydraulics.pump.max_flow_m3s
         )
