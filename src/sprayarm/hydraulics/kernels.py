@@ -53,6 +53,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.hydraulics._joint import displacement_of, length_rate_of, spool_target_of, valve_flow_of
 from sprayarm.hydraulics.geometry import LEVER, ROTARY, TELESCOPE
 from sprayarm.hydraulics.params import HydraulicParams
@@ -309,31 +310,31 @@ def encoder_read_inline(q, noise, packed, out):  # type: ignore[no-untyped-def]
 # -- typed entry points --------------------------------------------------------------------------
 
 
-@nb.njit(PAIR(F1, F1, F1, RO1, F64, I64, PACKED, F1), cache=True)
+@njit_on_first_call(PAIR(F1, F1, F1, RO1, F64, I64, PACKED, F1))
 def plant_advance(q, qdot, spool, command, dt, substeps, packed, flows):  # type: ignore[no-untyped-def]
     """See `plant_advance_inline`."""
     return plant_advance_inline(q, qdot, spool, command, dt, substeps, packed, flows)
 
 
-@nb.njit(I64(RO1, RO1, PACKED, F1), cache=True)
+@njit_on_first_call(I64(RO1, RO1, PACKED, F1))
 def valve_command_for_velocity(q, qdot_wanted, packed, out):  # type: ignore[no-untyped-def]
     """See `valve_command_for_velocity_inline`."""
     return valve_command_for_velocity_inline(q, qdot_wanted, packed, out)
 
 
-@nb.njit(I64(RO1, PACKED, F1), cache=True)
+@njit_on_first_call(I64(RO1, PACKED, F1))
 def velocity_capacity(q, packed, out):  # type: ignore[no-untyped-def]
     """See `velocity_capacity_inline`."""
     return velocity_capacity_inline(q, packed, out)
 
 
-@nb.njit(F64(RO1, RO1, PACKED, F1), cache=True)
+@njit_on_first_call(F64(RO1, RO1, PACKED, F1))
 def flow_for_velocity(q, qdot, packed, out):  # type: ignore[no-untyped-def]
     """See `flow_for_velocity_inline`."""
     return flow_for_velocity_inline(q, qdot, packed, out)
 
 
-@nb.njit(I64(RO1, RO1, PACKED, F1), cache=True)
+@njit_on_first_call(I64(RO1, RO1, PACKED, F1))
 def encoder_read(q, noise, packed, out):  # type: ignore[no-untyped-def]
     """See `encoder_read_inline`."""
     return encoder_read_inline(q, noise, packed, out)

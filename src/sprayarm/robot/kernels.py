@@ -25,6 +25,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.robot.urdf import PRISMATIC
 
 JOINT_STRIDE = 17
@@ -45,6 +46,7 @@ MODEL = nb.types.Array(nb.float64, 1, "C", readonly=True)  # the packed chain, r
 # inputs that are only read: read-only types accept writable and read-only arrays alike
 IN1 = nb.types.Array(nb.float64, 1, "C", readonly=True)
 IN2 = nb.types.Array(nb.float64, 2, "C", readonly=True)
+POSE = nb.types.UniTuple(nb.float64, 12)  # type: ignore[no-untyped-call]  # the tip pose of chain_inline
 
 
 def model_length(n: int) -> int:
@@ -124,9 +126,11 @@ def _compose(model, b, r00, r01, r02, r10, r11, r12, r20, r21, r22, px, py, pz):
 # (inline="always"): every kernel of the chain (the steps, Newton-Raphson, the control
 # loop) calls them, and inlining their IR at each call site cost more compile time than
 # anything else on a first run; LLVM still inlines the compiled code where it pays.
+# Its explicit signature (q read-only) serves callers with writable q as well: one
+# compile instead of one per mutability of q.
 
 
-@nb.njit(cache=True)
+@nb.njit(POSE(IN1, MODEL, F2), cache=True)
 def chain_inline(q, model, jac6):  # type: ignore[no-untyped-def]
     """Walk the chain. Fills jac6 (6, n) (rows [v; omega] in O, v of the tip origin) and
     returns the tip pose as (r00, r01, ..., r22, px, py, pz)."""
@@ -292,7 +296,7 @@ def forward_kernel(q, model, pose_out):  # type: ignore[no-untyped-def]
     return OK
 
 
-@nb.njit(I64(IN1, MODEL, F2), cache=True)
+@njit_on_first_call(I64(IN1, MODEL, F2))
 def geometric_jacobian_kernel(q, model, jac6_out):  # type: ignore[no-untyped-def]
     """Geometric Jacobian (6, n), rows [v; omega] in O. Returns a status."""
     status = check_vector(q, int(model[0]))
@@ -314,11 +318,7 @@ def task_kernel(q, model, x_out, jac5_out):  # type: ignore[no-untyped-def]
     return OK
 
 
-@nb.njit(
-    nb.void(IN2, MODEL, F2, F3, I64),
-    cache=True,
-    parallel=True,
-)
+@njit_on_first_call(nb.void(IN2, MODEL, F2, F3, I64), parallel=True)
 def task_batch_kernel(qs, model, xs_out, jacs_out, blocks):  # type: ignore[no-untyped-def]
     """Task coordinates (B, 5) and Jacobians (B, 5, n) of B configurations (B, n).
 

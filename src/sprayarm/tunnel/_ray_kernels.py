@@ -27,6 +27,7 @@ from typing import Any
 
 import numba as nb
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.tunnel._exact import sign_of_products
 
 I64 = nb.int64
@@ -189,7 +190,7 @@ def _cast_shapes_ok(origins, directions, tris, grid, t_out, tri_out):  # type: i
     )
 
 
-@nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, parallel=True)
+@njit_on_first_call(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), parallel=True)
 def cast_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, t_out, tri_out):  # type: ignore[no-untyped-def]
     """Closest hit of N rays (origins, directions (N, 3)) in (0, t_max): t in units of
     each direction's length (inf for none) and the triangle index (-1 for none)."""

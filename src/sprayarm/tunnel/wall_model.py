@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
+from sprayarm._jit import njit_on_first_call
 from sprayarm.errors import InputError
 from sprayarm.robot.kernels import IN1, IN2
 
@@ -109,6 +110,8 @@ class JetHit(NamedTuple):
 
 # -- compiled queries -------------------------------------------------------------------
 
+TRIPLE = nb.types.UniTuple(nb.float64, 3)  # type: ignore[no-untyped-call]
+
 
 @nb.njit(inline="always", cache=True)
 def _cylindrical(grid, x, y, z):  # type: ignore[no-untyped-def]
@@ -119,8 +122,9 @@ def _cylindrical(grid, x, y, z):  # type: ignore[no-untyped-def]
 # _radius, surface_inline and _jet are called, not inlined into their callers' Numba IR:
 # _radius sits five times in surface_inline, which sits in _jet and in the automatic
 # mode of the control loop, and inlining that IR at every call site made most of the
-# compile time of a first run; LLVM still inlines the compiled code where it pays.
-@nb.njit(cache=True)
+# compile time of a first run; LLVM still inlines the compiled code where it pays. Their
+# explicit signatures (the grid read-only) serve writable grids as well: one compile each.
+@nb.njit(TRIPLE(IN2, IN1, nb.float64, nb.float64), cache=True)
 def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     """Bilinear r(x, theta) between cell centres; NaN outside the area or next to a cell
     without data. Returns (r, dr/dx, dr/dtheta)."""
@@ -142,7 +146,7 @@ def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     return r, drdu / grid[1], drdv / grid[4]
 
 
-@nb.njit(cache=True)
+@nb.njit(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
 def surface_inline(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
     """Wall point and inward unit normal at (x, theta); False when unknown. The slopes
     are central differences over one cell each way, so that the normal, like the point,
@@ -264,7 +268,7 @@ def _jet(radii, grid, origin, direction, max_range, point, normal):  # type: ign
     return t_hit
 
 
-@nb.njit(nb.float64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
+@njit_on_first_call(nb.float64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1], nb.float64[::1]))
 def jet_kernel(radii, grid, origin, direction, max_range, point, normal):  # type: ignore[no-untyped-def]
     """Entry point of _jet."""
     return _jet(radii, grid, origin, direction, max_range, point, normal)
