@@ -101,12 +101,15 @@ def _tick() -> None:
 
 
 def _start(event: Any) -> None:
+    _started(_name_of(event))
+
+
+def _started(name: str | None) -> None:
     state = _STATE
     with state.lock:
         state.depth += 1
         if state.depth != 1:
             return
-        name = _name_of(event)
         state.current = name or ""
         state.started = time.perf_counter()
         if name is None or not _on_terminal():
@@ -119,16 +122,33 @@ def _start(event: Any) -> None:
 
 
 def _end(event: Any) -> None:
+    _ended(None if _name_of(event) is None else [_STATE.current])
+
+
+def _ended(names: list[str] | None) -> None:
+    """The outermost compile ended: `names` are the kernels it compiled (None: not sprayarm's)."""
     state = _STATE
     with state.lock:
         state.depth = max(state.depth - 1, 0)
-        if state.depth or _name_of(event) is None:
+        if state.depth or names is None:
             return
-        state.count += 1
+        state.count += len(names)
         state.seconds += time.perf_counter() - state.started
-        state.names.append(state.current)
+        state.names.extend(names)
         if state.shown:
             _write("\r\x1b[K")  # the line erased: what the program prints next starts clean
+
+
+def waiting(what: str) -> None:
+    """This process waits for kernels compiled in a second one (sprayarm._parallel_compile):
+    shown and timed as a compile of `what` until `waited`."""
+    _started(what)
+
+
+def waited(names: list[str]) -> None:
+    """The wait begun by `waiting` ended; `names` are the kernels the second process
+    compiled meanwhile (counted here: this process loads them from the cache)."""
+    _ended(names)
 
 
 def watch() -> None:

@@ -29,7 +29,7 @@ with contextlib.redirect_stdout(io.StringIO()):
     code = main(sys.argv[1:])
 done = _warmup.compiled()
 print(json.dumps({"code": code, "kernels": done.kernels, "compile_s": done.seconds,
-                  "wall_s": time.perf_counter() - started, "cpu_s": time.process_time()}))
+                  "wall_s": time.perf_counter() - started, "main_cpu_s": time.process_time()}))
 """
 
 
@@ -55,23 +55,29 @@ def cold_copy(package: Path, into: Path) -> Path:
 
 
 def _one_pass(path: Path, commands: list[tuple[str, list[str]]]) -> list[dict[str, Any]]:
-    """Each command in a fresh process with `path` first on PYTHONPATH; its figures."""
+    """Each command in a fresh process with `path` first on PYTHONPATH; its figures (the
+    CPU time is that of the process and of the second one compiling beside it on a first
+    run, sprayarm._parallel_compile; the kernels and seconds compiling count both)."""
     import os
+    import resource
 
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}  # the in-tree cache
     env["PYTHONPATH"] = str(path) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     figures = []
     for name, argv in commands:
         started = time.perf_counter()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(
             [sys.executable, "-c", CHILD, *argv], capture_output=True, text=True, env=env, check=False
         )
         process_s = time.perf_counter() - started
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu_s = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
         lines = done.stdout.strip().splitlines()
         ran = json.loads(lines[-1]) if done.returncode == 0 and lines else {"code": done.returncode}
         if ran["code"] != 0:  # the command failed: its time would not be a first run's
             raise RuntimeError(f"{name}: exit {ran['code']}: {done.stderr.strip()[-400:]}")
-        figures.append({"command": name, "process_s": process_s, **ran})
+        figures.append({"command": name, "process_s": process_s, **ran, "cpu_s": cpu_s})
     return figures
 
 
