@@ -3,7 +3,7 @@
 Numba compiles one kernel after the other on one core, and the kernels with explicit
 signatures compile when their module is imported. On a first run (their disk cache
 empty) `start()` lets a second Python process import the modules of `SECOND` (the ones
-a command imports last: the limits QP, the spray and the tunnel kernels) while this
+a command imports last: the limits QP and the tunnel's kernels) while this
 process compiles the others; when this process comes to import one of them, it waits
 until the second process has compiled it, copies the cache files it wrote, and loads
 the kernels from them in milliseconds.
@@ -15,7 +15,8 @@ that this process's cache does not hold yet are copied, each index after its dat
 missing data file makes Numba compile again: never a wrong kernel). The second process
 runs the kernel modules alone, without the package's `__init__` (which would compile
 this process's share too). If it fails or is slow, nothing changes but the time: this
-process compiles whatever was not copied.
+process compiles whatever was not copied. SPRAYARM_PARALLEL_COMPILE=0 in the environment
+compiles everything in this process, as before.
 """
 
 from __future__ import annotations
@@ -32,11 +33,14 @@ import threading
 from pathlib import Path
 from typing import IO, Any
 
-# the modules compiled in the second process, in the order a command imports them
+# the modules compiled in the second process, in the order a command imports them. The
+# split balances the two: this process compiles the robot's, the null-space, Newton-
+# Raphson, settling and wall-model kernels (about 17 s of CPU on the 2-core machine),
+# the second one the limits QP (about 9 s, and the robot kernels it imports again) and,
+# while this one compiles the spray kernels (modules between them in the import order,
+# 4 s), the tunnel wall's and the ray cast's (about 9 s)
 SECOND = (
     "sprayarm.resolve.limits",
-    "sprayarm.spray.kernels",
-    "sprayarm.spray._tree",
     "sprayarm.tunnel._wall_kernels",
     "sprayarm.tunnel._ray_kernels",
 )
@@ -47,8 +51,6 @@ FIRST = ("sprayarm.resolve.kernels", "kernels.newton_kernel-")
 # one of each SECOND module: its index file tells a warm cache
 PROBE = {
     "sprayarm.resolve.limits": "limits.limits_step_kernel-",
-    "sprayarm.spray.kernels": "kernels.deposit_series-",
-    "sprayarm.spray._tree": "_tree._build_kernel-",
     "sprayarm.tunnel._wall_kernels": "_wall_kernels.wall_cast_kernel-",
     "sprayarm.tunnel._ray_kernels": "_ray_kernels.cast_serial_kernel-",
 }
@@ -205,7 +207,7 @@ def start() -> None:
     the cache is warm or once the modules are imported."""
     if _STARTED or any(module in sys.modules for module in SECOND):
         return
-    if os.environ.get("SPRAYARM_COMPILE_BESIDE", "1") == "0" or not _cold():
+    if os.environ.get("SPRAYARM_PARALLEL_COMPILE", "1") == "0" or not _cold():
         return
     second = _Second()
     _STARTED.append(second)
