@@ -102,3 +102,14 @@ def test_a_warm_cache_starts_no_second_process() -> None:
     import sprayarm.resolve.limits  # noqa: F401  (its kernels cached by now)
 
     assert not _parallel_compile._cold()
+
+
+def test_a_silent_second_process_is_stopped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    package = _package(tmp_path)
+    (package / "sub" / "kern.py").write_text("import time\ntime.sleep(60)\n")
+    monkeypatch.setattr(_parallel_compile, "SILENT_S", 2.0)
+    second = _parallel_compile._Second(package, ("pkg_beside.sub.kern",))
+    second.wait_for("pkg_beside.sub.kern")  # returns after SILENT_S, not after the 60 s
+    assert second.process.returncode is not None
+    assert second.done == set()
+    assert not second.folder.exists()

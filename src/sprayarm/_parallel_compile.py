@@ -25,6 +25,7 @@ import atexit
 import importlib.abc
 import json
 import os
+import queue
 import shutil
 import subprocess
 import sys
@@ -44,6 +45,7 @@ SECOND = (
     "sprayarm.tunnel._wall_kernels",
     "sprayarm.tunnel._ray_kernels",
 )
+SILENT_S = 600.0  # [s] the longest wait for the second process's next module, then this one compiles
 PACKAGE = Path(__file__).parent  # as this process imports the package (the cache files are per path)
 # a kernel with a signature of the modules this process compiles first: when its cache
 # entry is missing, this is a first run (a fresh install, another Numba)
@@ -128,6 +130,18 @@ class _Second(importlib.abc.MetaPathFinder):
         self.names: list[str] = []  # the kernels it compiled, as far as this process knows
         self.counted = 0  # of which this process's _warmup counts so many
         self.lock = threading.Lock()
+        self.lines: queue.Queue[str] = queue.Queue()  # its output, '' at its end
+        threading.Thread(target=self._pump, name="sprayarm-compile-beside", daemon=True).start()
+
+    def _pump(self) -> None:
+        stdout: IO[str] | None = self.process.stdout
+        if stdout is not None:
+            try:
+                for line in stdout:
+                    self.lines.put(line)
+            except (OSError, ValueError):  # closed by close()
+                pass
+        self.lines.put("")
 
     def find_spec(self, fullname: str, path: Any, target: Any = None) -> None:  # type: ignore[override]
         if fullname in self.modules:
@@ -148,10 +162,14 @@ class _Second(importlib.abc.MetaPathFinder):
                 self.close()
 
     def read(self, module: str) -> None:
-        """The second process's lines until `module` is done (or it ended: failed)."""
-        stdout: IO[str] | None = self.process.stdout
-        while module not in self.done and stdout is not None:
-            line = stdout.readline()
+        """The second process's lines until `module` is done (or it ended: failed; or it
+        printed nothing for SILENT_S: stopped, this process compiles what is missing)."""
+        while module not in self.done:
+            try:
+                line = self.lines.get(timeout=SILENT_S)
+            except queue.Empty:
+                line = ""
+                self.process.kill()
             if not line:  # ended: this process compiles what was not passed on
                 self.process.wait()
                 return
