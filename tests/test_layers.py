@@ -16,12 +16,13 @@ ALLOWED: dict[str, set[str]] = {
     "_warmup": set(),  # the compile events of this process (the standard library only)
     "_memo": set(),  # per-process memos of what every run shares (the standard library only)
     "_jit": set(),  # options of the compiled kernels (nothing)
+    "_parallel_compile": {"_warmup"},  # a first run's second compiling process (its kernels are counted)
     "_validate": {"errors", "_memo"},  # the files read are a memo's dependencies
     "units": {"errors", "_validate"},
-    "robot": {"errors", "_validate", "_memo"},
+    "robot": {"errors", "_validate", "_memo", "_jit"},
     "resolve": {"errors", "_validate", "robot"},
-    "hydraulics": {"errors", "_validate", "_memo", "robot"},
-    "tunnel": {"errors", "_validate", "robot"},
+    "hydraulics": {"errors", "_validate", "_memo", "_jit", "robot"},
+    "tunnel": {"errors", "_validate", "_jit", "robot"},
     "spray": {"errors", "_validate", "robot", "tunnel"},
     "plan": {"errors", "_validate", "robot", "resolve", "tunnel", "spray"},
     "control": {"errors", "_validate", "_jit", "robot", "resolve", "hydraulics", "tunnel"},
@@ -43,7 +44,7 @@ ALLOWED: dict[str, set[str]] = {
         "machine",
         "io",
     },
-    "sprayarm": {"errors", "robot", "resolve", "_warmup"},  # the public face: __init__.py
+    "sprayarm": {"errors", "robot", "resolve", "_warmup", "_parallel_compile"},  # the public face: __init__.py
 }
 #: sim/ knows every domain layer and runtime/; bench/ also sim/; the CLI also bench/
 ALLOWED["sim"] = set(ALLOWED)  # every layer above and the public face
