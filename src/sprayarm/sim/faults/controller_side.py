@@ -46,6 +46,23 @@ def _session(ctx: Context, label: str, **options: Any) -> Session:
     return Session(ctx.work / f"{label}.db", seed=1, **options)
 
 
+def _canopen_session(ctx: Context, label: str) -> tuple[Session, Any]:
+    """A live session over the virtual bus at MACHINE_DT with the simulated nodes, the
+    plant behind them giving the session's truth; the session and the nodes."""
+    from sprayarm.machine.canopen.backend import CanopenMachine
+
+    machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
+                             rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
+    nodes = machine.nodes_sim
+    if nodes is None:
+        machine.shutdown()
+        raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
+    session = _session(ctx, label, period_s=MACHINE_DT, machine=machine)
+    plant = nodes.plant
+    session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+    return session, nodes
+
+
 def _start_cartesian(session: Session) -> None:
     session.request("mode_cartesian", "press_enable")
     session.step(ARM_TICKS, axes=NEUTRAL)
@@ -323,17 +340,7 @@ def _stuck_joint(backend: str) -> CaseFunction:
                 stuck.on = on
 
             return _stuck_joint_on(session, "sim machine", jam)
-        from sprayarm.machine.canopen.backend import CanopenMachine
-
-        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
-                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
-        nodes = machine.nodes_sim
-        if nodes is None:
-            machine.shutdown()
-            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
-        session = _session(ctx, "case14-canopen-stuck-joint", period_s=MACHINE_DT, machine=machine)
-        plant = nodes.plant
-        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+        session, nodes = _canopen_session(ctx, "case14-canopen-stuck-joint")
 
         def jam_node(on: bool) -> None:
             if on:
@@ -545,17 +552,7 @@ def _pump_drop(backend: str) -> CaseFunction:
         if backend == "sim":
             session = _session(ctx, "case13-pump-drop")
             return _pump_drop_on(session, ctx, backend, lambda share: _set_pump(session.controller, share))
-        from sprayarm.machine.canopen.backend import CanopenMachine
-
-        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
-                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
-        nodes = machine.nodes_sim
-        if nodes is None:
-            machine.shutdown()
-            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
-        session = _session(ctx, "case13-canopen-pump-drop", period_s=MACHINE_DT, machine=machine)
-        plant = nodes.plant
-        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+        session, nodes = _canopen_session(ctx, "case13-canopen-pump-drop")
         top = ctx.hydraulics.pump.max_flow_m3s
         return _pump_drop_on(session, ctx, f"{backend} live", lambda share: nodes.set_pump_flow(top * share))
 
@@ -720,18 +717,7 @@ def _live_encoder(case: int, name: str, jump: bool) -> CaseFunction:
     here the controller's own supervisor judges them."""
 
     def run_case(ctx: Context) -> FaultRecord:
-        from sprayarm.machine.canopen.backend import CanopenMachine
-
-        machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
-                                 rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
-        nodes = machine.nodes_sim
-        if nodes is None:
-            machine.shutdown()
-            raise InputError("the fault campaign needs the simulated nodes (the virtual interface)")
-        plant = nodes.plant
-        label = f"case{case}-live-{name.replace(' ', '-')}"
-        session = _session(ctx, label, period_s=MACHINE_DT, machine=machine)
-        session.truth = lambda: plant.q.copy()  # noqa: PLW0108 (the plant's array, read each tick)
+        session, nodes = _canopen_session(ctx, f"case{case}-live-{name.replace(' ', '-')}")
         _start_cartesian(session)
         across = (0.0, 0.8, 0.0, 0.0, 0.0, 0.0)
         session.step(300, axes=across, every=10)
