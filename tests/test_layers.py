@@ -44,7 +44,8 @@ ALLOWED: dict[str, set[str]] = {
         "machine",
         "io",
     },
-    "sprayarm": {"errors", "robot", "resolve", "_warmup", "_parallel_compile"},  # the public face: __init__.py
+    # the public face: __init__.py
+    "sprayarm": {"errors", "robot", "resolve", "_warmup", "_parallel_compile"},
 }
 #: sim/ knows every domain layer and runtime/; bench/ also sim/; the CLI also bench/
 ALLOWED["sim"] = set(ALLOWED)  # every layer above and the public face
