@@ -417,6 +417,24 @@ def test_a_defect_in_the_writer_process_is_raised_by_close(db: Path) -> None:
         writer.close()
 
 
+def test_the_status_stays_current_over_thousands_of_commits(db: Path) -> None:
+    """Events one at a time (a commit each, a status report after each) and no status()
+    asked meanwhile: the process's status pipe (64 KiB, about 2,800 reports) must not
+    fill, else its newest reports are lost and the counts read later are old ones."""
+    events = 4000
+    writer = ProtocolWriter(db, session=info())
+    for i in range(events):
+        writer.event(0.001 * i, "button", detail=str(i))
+        time.sleep(0.0006)  # about one commit an event
+    writer.close(t_s=5.0)
+    status = writer.status()
+    with ProtocolReader(db) as reader:
+        stored = len(reader.events(writer.session_id, "button"))
+    assert stored == events
+    assert status.events_written == events + 1  # and the session's end
+    assert status.queued == 0
+
+
 def test_the_caller_may_reuse_its_arrays(db: Path) -> None:
     q = np.zeros(len(JOINTS))
     rng = np.random.default_rng(8)

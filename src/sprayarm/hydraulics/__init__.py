@@ -7,6 +7,7 @@
 Numba kernels for a compiled loop: `sprayarm.hydraulics.kernels` (packed layout there).
 """
 
+from sprayarm.hydraulics._actuators import M3S_TO_LPM
 from sprayarm.hydraulics.kernels import pack_hydraulics
 from sprayarm.hydraulics.oil import (
     OilUse,
@@ -22,6 +23,7 @@ from sprayarm.hydraulics.plant import FlowDemand, Plant, PlantStep
 
 __all__ = [
     "LEVER",
+    "M3S_TO_LPM",
     "ROTARY",
     "TELESCOPE",
     "FlowDemand",

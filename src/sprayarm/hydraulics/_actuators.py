@@ -26,6 +26,7 @@ FloatArray = NDArray[np.float64]
 MIN_PIVOT_ANGLE_DEG = 10.0
 
 LPM = 1e-3 / 60.0  # 1 L/min in [m^3/s]
+M3S_TO_LPM = 60_000.0  # 1 m^3/s in [L/min]: flows as reports and the bus give them
 BAR = 1e5  # [Pa]
 MM = 1e-3  # [m]
 CM3 = 1e-6  # [m^3]

@@ -11,8 +11,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm.hydraulics import M3S_TO_LPM
+
+__all__ = ["M3S_TO_LPM", "RunningFigures"]  # M3S_TO_LPM: the flow unit of the figures
+
 FloatArray = NDArray[np.float64]
-M3S_TO_LPM = 60_000.0
 
 
 class RunningFigures:

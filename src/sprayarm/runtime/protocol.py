@@ -75,6 +75,9 @@ TELEMETRY_CHUNK = 200  # telemetry rows at most in one commit (a few ms of the p
 BUSY_TIMEOUT_S = 0.1  # [s] the wait on a locked database before the batch is retried
 RETRY_MAX_S = 1.0  # [s] the longest pause between two tries of a batch
 PIPE_BYTES = 1 << 20  # the pipe to the writer's process (Linux: F_SETPIPE_SZ; 64 KiB elsewhere)
+#: items handed between two reads of the process's status pipe: it never fills (a full pipe
+#: drops the newest status, and counts read later would be stale)
+STATUS_EVERY = 64
 #: The event kinds sprayarm knows (docs/protocol.md says what their columns hold); any
 #: other short identifier is accepted too.
 EVENT_KINDS = (
@@ -327,11 +330,6 @@ def _json(value: Any) -> str:
         return json.dumps(finite(json.loads(json.dumps(value, default=plain))), allow_nan=False)
 
 
-def _float_list(values: list[float]) -> str:
-    text = json.dumps(values)
-    return _json(values) if "N" in text or "I" in text else text  # NaN, Infinity
-
-
 def _schema_of(db: sqlite3.Connection, path: Path) -> bool:
     """True for a sprayarm protocol, False for an empty database; InputError otherwise."""
     try:
@@ -518,7 +516,8 @@ class ProtocolWriter:
         device name and its values (a few numbers in [-1, 1], NaN and inf kept as null).
         Never dropped; waits only when `event_backlog` samples wait."""
         try:
-            item = ("i", float(t_s), int(tick), str(device), _float_list(np.asarray(values, float).tolist()))
+            axes = _child.float_list(np.asarray(values, float).tolist())
+            item = ("i", float(t_s), int(tick), str(device), axes)
         except (TypeError, ValueError) as err:
             raise InputError(f"input at {t_s!r} s: {err}") from None
         if not math.isfinite(item[1]):
@@ -568,7 +567,7 @@ class ProtocolWriter:
         limit = self._queue_size if kind == 1 else self._event_backlog
         with self._lock:
             self._check_open()
-            if self._accepted[kind] - self._status[kind] >= limit:
+            if self._accepted[kind] - self._status[kind] >= limit or sum(self._accepted) % STATUS_EVERY == 0:
                 self._read_status()
             if kind == 1:
                 if self._accepted[1] - self._status[1] >= limit:

@@ -34,6 +34,7 @@ from sprayarm.control.params import CAP_MARGIN
 from sprayarm.errors import ScenarioError
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, solve_constrained
 from sprayarm.robot import Robot, load_robot
+from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.sim.output import write_summary
 from sprayarm.sim.run import RunResult, run_scenario
 from sprayarm.sim.scenario import (
@@ -287,7 +288,7 @@ def compare(
 def _pump_supply_lpm(robot: Robot) -> float:
     from sprayarm.hydraulics import load_hydraulics
 
-    return float(load_hydraulics(robot).pump.max_flow_m3s * 60_000.0)
+    return float(load_hydraulics(robot).pump.max_flow_m3s * M3S_TO_LPM)
 
 
 class _ProgressBar:

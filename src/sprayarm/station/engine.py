@@ -25,7 +25,6 @@ closed pipe (the parent gone) ends the child's session.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import signal
 import sys
@@ -42,8 +41,8 @@ from sprayarm.control import Lamp, Mode, UnitState
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import Pacer
-from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
-from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S, recorder
+from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo
+from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S, recorder, telemetry_row
 from sprayarm.station import jog
 from sprayarm.station.adapter import ControllerLink, UnitView
 from sprayarm.station.scene import model_mesh
@@ -58,7 +57,6 @@ HELPERS_PRIORITY = REALTIME_PRIORITY - 1  # SCHED_FIFO of the process's other th
 LIFT_EVERY = 1000  # new threads of the process are looked for every this many ticks
 MODEL_INWARD_M = 0.045  # the wall model is drawn this far in front of the rock it fits [m]
 # (in front of the page's coarser wall, scene.WALL_SHOWN_SPACING_M, behind the layer)
-M3S_TO_LPM = 60_000.0
 MODES = (*(mode.value for mode in Mode), "programmed")
 STATES = tuple(state.value for state in UnitState)
 LAMPS = tuple(lamp.value for lamp in Lamp)
@@ -220,12 +218,13 @@ def run_engine(
 
 
 def lift_helpers(priority: int, lifted: set[int]) -> set[int]:
-    """Run this process's Python threads other than the caller (the protocol writer, the
-    scanner's worker) SCHED_FIFO at `priority`, below the tick's: the tick waits for the
-    interpreter lock that one of them may hold, and a holder preempted by the browser's
-    threads (software WebGL keeps both cores busy) would hold it for a scheduler slice,
-    milliseconds. Lifted, it runs until it lets the lock go. Threads in `lifted` (native
-    ids) are skipped, a refusal (no permission) leaves a thread as it was; the ids tried."""
+    """Run this process's Python threads other than the caller (the scanner's worker; the
+    protocol writer is a process of its own) SCHED_FIFO at `priority`, below the tick's:
+    the tick waits for the interpreter lock that one of them may hold, and a holder
+    preempted by the browser's threads (software WebGL keeps both cores busy) would hold
+    it for a scheduler slice, milliseconds. Lifted, it runs until it lets the lock go.
+    Threads in `lifted` (native ids) are skipped, a refusal (no permission) leaves a thread
+    as it was; the ids tried."""
     me = threading.get_native_id()
     for thread in threading.enumerate():
         native = thread.native_id
@@ -302,7 +301,7 @@ def _loop(conn: Connection, link: ControllerLink, writer: ProtocolWriter, pacer:
                 fault = unit.fault
                 conn.send(("fault", fault))
             if k % TELEMETRY_EVERY == 0:
-                writer.telemetry(_row(telemetry, tick.lateness_s))
+                writer.telemetry(telemetry_row(telemetry, tick.lateness_s))
             spray = link.controller.spray
             if k % LAYER_EVERY == 0 and spray is not None and spray.blocks != layer_blocks:
                 layer_blocks = spray.blocks
@@ -352,13 +351,3 @@ def _forward(
             empty = (np.zeros((0, 3)), np.zeros((0, 3)))
             vertices, faces = model_mesh(model, inward_m=MODEL_INWARD_M) if model is not None else empty
             conn.send(("scan", points, vertices.astype(np.float32), faces.astype(np.uint32)))
-
-
-def _row(telemetry: Telemetry, lateness_s: float) -> TelemetryRow:
-    return TelemetryRow(
-        t_s=telemetry.t_s, mode=telemetry.mode, q=telemetry.q, q_set=telemetry.q_set,
-        valve_command=telemetry.valve_command, flow_lpm=telemetry.flows_m3s * M3S_TO_LPM,
-        pump_demand_lpm=telemetry.pump_demand_m3s * M3S_TO_LPM, tracking_error_m=telemetry.tracking_error_m,
-        angle_error_rad=telemetry.angle_error_rad, limited_by=telemetry.limited_by, fault=telemetry.fault,
-        jitter_s=lateness_s if math.isfinite(lateness_s) else 0.0,
-    )  # fmt: skip

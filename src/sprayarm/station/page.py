@@ -32,6 +32,7 @@ import viser.uplot
 
 from sprayarm.errors import InputError
 from sprayarm.io.pointcloud import PointCloud, write_las, write_ply
+from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
@@ -54,7 +55,6 @@ PLOT_WINDOW_S = 20.0
 PLOT_SAMPLE_HZ = 10.0
 #: Protocol lines in the page's table.
 TABLE_LINES = 12
-M3S_TO_LPM = 60_000.0
 _LAMPS = (
     ("mode_off", "OFF"),
     ("mode_manual", "MANUAL"),

@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from sprayarm import _validate
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import HydraulicParams
+from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams
 from sprayarm.machine.canopen import profiles
 from sprayarm.machine.canopen.bus import BusRecorder, open_bus
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
@@ -616,7 +616,7 @@ class CanopenMachine:
         if not (math.isfinite(pressure_bar) and math.isfinite(flow_lpm)):
             return PlantOutcome(math.nan, math.nan)
         supply = profiles.supply_from_pressure(self._nominal_pa, pressure_bar)
-        flow_m3s = max(flow_lpm, 0.0) / profiles.LPM_PER_M3S
+        flow_m3s = max(flow_lpm, 0.0) / M3S_TO_LPM
         if supply <= 0.0:  # no pressure at all: whatever was asked, nothing is delivered
             return PlantOutcome(max(flow_m3s, 1e-12), 0.0)
         return PlantOutcome(flow_m3s / supply, supply)

@@ -50,7 +50,7 @@ from canopen.nmt import NmtBase
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.hydraulics import HydraulicParams, pack_hydraulics
+from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams, pack_hydraulics
 from sprayarm.machine.canopen import profiles
 from sprayarm.machine.canopen.bus import open_bus, realtime
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
@@ -546,7 +546,7 @@ class SimulatedNodes:
                 self.plant.qdot[joint] = 0.0
             pump = self.pump
             pump.pressure_bar = profiles.pump_pressure_bar(self.hydraulics.pump.pressure_pa, outcome.supply)
-            pump.flow_lpm = outcome.demand * outcome.supply * profiles.LPM_PER_M3S
+            pump.flow_lpm = outcome.demand * outcome.supply * M3S_TO_LPM
         self.sync_count += 1
         if self.record_truth:
             self.true_q.append(self.plant.q.copy())

@@ -42,8 +42,6 @@ LINEAR_ENCODER_DEVICE_TYPE = (ENCODER_LINEAR_ABSOLUTE << 16) | PROFILE_ENCODER
 #: the pump controller: a CiA 404 measuring device (two analog inputs: pressure, flow)
 PROFILE_MEASURING = 404
 PUMP_DEVICE_TYPE = PROFILE_MEASURING
-#: flow on the bus [L/min] per flow inside [m^3/s]
-LPM_PER_M3S = 60_000.0
 
 #: spool set-point and actual value on the bus: 0x4000 = 100 % (CiA 408)
 SPOOL_FULL_SCALE = 0x4000
