@@ -16,14 +16,15 @@ ALLOWED: dict[str, set[str]] = {
     "_warmup": set(),  # the compile events of this process (the standard library only)
     "_memo": set(),  # per-process memos of what every run shares (the standard library only)
     "_jit": set(),  # options of the compiled kernels (nothing)
-    "_parallel_compile": {"_warmup"},  # a first run's second compiling process (its kernels are counted)
+    # a first run's second compiling process (its kernels counted; it waits in _jit's hook)
+    "_parallel_compile": {"_warmup", "_jit"},
     "_validate": {"errors", "_memo"},  # the files read are a memo's dependencies
     "units": {"errors", "_validate"},
     "robot": {"errors", "_validate", "_memo", "_jit"},
-    "resolve": {"errors", "_validate", "robot"},
+    "resolve": {"errors", "_validate", "_jit", "robot"},
     "hydraulics": {"errors", "_validate", "_memo", "_jit", "robot"},
     "tunnel": {"errors", "_validate", "_jit", "robot"},
-    "spray": {"errors", "_validate", "robot", "tunnel"},
+    "spray": {"errors", "_validate", "_jit", "robot", "tunnel"},
     "plan": {"errors", "_validate", "robot", "resolve", "tunnel", "spray"},
     "control": {"errors", "_validate", "_jit", "robot", "resolve", "hydraulics", "tunnel"},
     "machine": {"errors", "_validate", "_jit", "robot", "hydraulics"},

@@ -30,6 +30,8 @@ import math
 
 import numba as nb
 
+from sprayarm._jit import njit_on_first_call
+
 # Explicit signatures where a caller passes a counter that starts as a constant (k = 0,
 # leaving = -1): without them, Numba's type inference compiles a copy for the literal
 # first (Literal[int](0)) and then the int64 one, a second compile for nothing.
@@ -85,7 +87,7 @@ def _cho_solve(chol, k, b, y, out):  # type: ignore[no-untyped-def]
         out[q] = s / chol[q, q]
 
 
-@nb.njit(PAIR(F2, I1, I64, F1, F2, I64, F1, F1, F1, F1), cache=True, error_model="numpy")
+@njit_on_first_call(PAIR(F2, I1, I64, F1, F2, I64, F1, F1, F1, F1), live=True, error_model="numpy")
 def _direction(rows, active, k, hinv, chol, p, w, y, r, z):  # type: ignore[no-untyped-def]
     """For adding row p to the k active rows: w = A H^-1 a_p, y = L^-1 w, r = S^-1 w and
     the primal direction z = H^-1 (a_p - A^T r). Returns z . a_p and a_p H^-1 a_p."""
@@ -129,7 +131,7 @@ def _refactor(gram, k, chol):  # type: ignore[no-untyped-def]
     return True
 
 
-@nb.njit(nb.void(I1, F1, F2, F2, I64, I64, F64, F1, F1, F64, F64), cache=True, error_model="numpy")
+@njit_on_first_call(nb.void(I1, F1, F2, F2, I64, I64, F64, F1, F1, F64, F64), live=True, error_model="numpy")
 def _append(active, u, gram, chol, k, p, u_p, w, y, zz, norm):  # type: ignore[no-untyped-def]
     """Row p joins the k active rows with multiplier u_p: S grows by the column w and the
     diagonal norm, its factor by the row y and sqrt(zz) (zz = norm - y . y)."""
@@ -178,7 +180,7 @@ def _add_facet(rows, rhs, n_rows, n_fixed, x, n_joints, d_plus, d_minus):  # typ
     return n_rows, n_rows + 1
 
 
-@nb.njit(nb.void(I1, F1, F2, I64, I64), cache=True, error_model="numpy")
+@njit_on_first_call(nb.void(I1, F1, F2, I64, I64), live=True, error_model="numpy")
 def _drop(active, u, gram, k, q):  # type: ignore[no-untyped-def]
     """Active row at position q leaves: the list, the multipliers and S close up."""
     nv = u.shape[0]

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numba as nb
 
+from sprayarm._jit import njit_on_first_call
+
 # (a (k, k) block, b (k,), k, relative tolerance) -> solved
 SOLVE = nb.boolean(nb.float64[:, ::1], nb.float64[::1], nb.int64, nb.float64)
 
@@ -55,7 +57,7 @@ def cholesky_substitute(a, b, k):  # type: ignore[no-untyped-def]
 # Newton-Raphson kernel solves in five places, and inlining each cost compile time on a
 # first run (every division is behind a pivot check: no error model to match); their
 # explicit signatures keep a literal k (lu_solve(..., 5, ...)) from compiling a second copy
-@nb.njit(SOLVE, cache=True)
+@njit_on_first_call(SOLVE, live=True)
 def cholesky_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     """Solve a x = b for a symmetric positive definite (k, k) block of `a`, in place:
     `a` becomes its Cholesky factor and `b` becomes x. False when singular."""
@@ -65,7 +67,7 @@ def cholesky_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     return True
 
 
-@nb.njit(SOLVE, cache=True)
+@njit_on_first_call(SOLVE, live=True)
 def lu_solve(a, b, k, relative_tolerance):  # type: ignore[no-untyped-def]
     """Solve a x = b for a square (k, k) block of `a` by Gaussian elimination with partial
     pivoting, in place (b becomes x). Returns False when the matrix is singular to

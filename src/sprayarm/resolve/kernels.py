@@ -11,6 +11,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.resolve._linalg import cholesky_factor, cholesky_solve, cholesky_substitute, lu_solve
 from sprayarm.robot.kernels import (
     BAD_LENGTH,
@@ -92,7 +93,7 @@ def _step_inputs(q, xdot, x_ref, qdot, n):  # type: ignore[no-untyped-def]
 STEPS_RESULT = nb.types.UniTuple(nb.int64, 2)  # type: ignore[no-untyped-call]
 
 
-@nb.njit(STEPS_RESULT(IN1, IN1, IN1, MODEL, F1, IN1, F1, nb.boolean), cache=True)
+@njit_on_first_call(STEPS_RESULT(IN1, IN1, IN1, MODEL, F1, IN1, F1, nb.boolean), live=True)
 def nullspace_steps_kernel(q, xdot, x_ref, packed, qdot, xdot2, qdot2, both):  # type: ignore[no-untyped-def]
     """nullspace_step_kernel(q, xdot, x_ref, packed, qdot) and, with `both`,
     nullspace_step_kernel(q, xdot2, x_ref, packed, qdot2): two task velocities at the
@@ -273,7 +274,7 @@ def nullspace_steps_kernel(q, xdot, x_ref, packed, qdot, xdot2, qdot2, both):  #
     return (status if first else status1), (status if second else status2)
 
 
-@nb.njit(I64(IN1, IN1, IN1, MODEL, F1), cache=True)
+@njit_on_first_call(I64(IN1, IN1, IN1, MODEL, F1), live=True)
 def nullspace_step_kernel(q, xdot, x_ref, packed, qdot):  # type: ignore[no-untyped-def]
     """qdot = Jw# xc + (I - J# J) phi_dot  (paper eq. 10), into qdot (n,).
 
@@ -425,7 +426,7 @@ def _damped_step(jac, f, rows, n, system, rhs, step):  # type: ignore[no-untyped
     return True
 
 
-@nb.njit(NEWTON_RESULT(IN1, IN1, nb.float64, MODEL, F1), cache=True)
+@njit_on_first_call(NEWTON_RESULT(IN1, IN1, nb.float64, MODEL, F1), live=True)
 def newton_kernel(x_target, q_seed, hold_value, packed, q_out):  # type: ignore[no-untyped-def]
     """Newton-Raphson on the 5 task equations and the m static constraints (paper 3.1).
 

@@ -41,6 +41,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.resolve._active_set import MAX_FACETS, OK, SINGULAR, solve_oil_qp
 from sprayarm.robot.kernels import (
     F1,
@@ -266,9 +267,9 @@ TICK_RESULT = nb.types.Tuple((nb.int64, nb.float64, nb.float64, nb.int64, nb.int
 # the controller step (control.kernels) calls this compiled kernel rather than inlining
 # limits_step_inline: the QP compiles once; the fast loop's error model (numpy: a
 # division by zero gives inf, not an exception)
-@nb.njit(
+@njit_on_first_call(
     TICK_RESULT(IN1, IN1, IN1, nb.boolean, MODEL, IN1, IN1, IN1, IN1, nb.float64, IN1, IN1, F1),
-    cache=True,
+    live=True,
     error_model="numpy",
 )
 def limits_step_kernel(  # type: ignore[no-untyped-def]

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm import _validate
+from sprayarm._jit import njit_on_first_call
 from sprayarm.errors import InputError
 from sprayarm.resolve.kernels import nullspace_step_kernel
 from sprayarm.resolve.nullspace import NullSpaceResolver
@@ -33,7 +34,7 @@ FloatArray = NDArray[np.float64]
 MAX_STEPS = 10_000_000
 
 
-@nb.njit(I64(F1, IN1, MODEL, I64, nb.float64), cache=True)
+@njit_on_first_call(I64(F1, IN1, MODEL, I64, nb.float64), live=False)
 def settle_kernel(q, x_ref, packed, steps, dt):  # type: ignore[no-untyped-def]
     """q (n,) moved in place by `steps` Euler steps of dt [s] of the null-space step with
     xdot = 0 and the reference x_ref (5,). Returns OK, or the first step's input status

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from sprayarm import _validate
+from sprayarm import _jit, _validate
 from sprayarm._memo import Memo
 from sprayarm.control import ControlUnit, Mode, Reply, UnitConfig, UnitOutput
 from sprayarm.control._unit_types import EventName
@@ -937,10 +937,15 @@ class LiveController:
 
     def warm(self) -> None:
         """Load every kernel a live tick or the scanner's thread may call beyond the loop
-        itself (compile it on a first run): the automatic mode's entry, the deposition,
-        the measuring run. Called before a paced loop starts, so that none of them loads
-        or compiles inside it (holding the interpreter lock for tens of milliseconds)."""
+        itself (compile it on a first run), so that none loads or compiles inside a paced
+        loop (holding the interpreter lock for milliseconds): the kernels compiled at
+        their first call that are marked live (sprayarm._jit.load_live; on a first run
+        some come from a second process), the automatic mode's entry, the Cartesian
+        mode's intent (the wall clearance asks it from Python), the deposition, the
+        measuring run. Called before a paced loop starts."""
+        _jit.load_live()
         wall_pose(no_wall(), 0.0, 0.0, np.empty(5))
+        cartesian_xdot(self._cartesian, np.zeros(6), 0.0, 0.0, np.zeros(5))  # the clearance's intent
         if self.spray is not None:
             self.spray.warm()
         if self.site is not None:

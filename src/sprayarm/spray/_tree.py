@@ -17,6 +17,7 @@ import numba as nb
 import numpy as np
 from numpy.typing import NDArray
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.robot.kernels import IN2
 
 FloatArray = NDArray[np.float64]
@@ -81,7 +82,7 @@ def _select(centres, order, axis, start, end, middle):  # type: ignore[no-untype
             break
 
 
-@nb.njit(nb.void(IN2, I1, I2, F2), cache=True)
+@njit_on_first_call(nb.void(IN2, I1, I2, F2), live=True)
 def _build_kernel(centres, order, ranges, spheres):  # type: ignore[no-untyped-def]
     nodes = ranges.shape[0]
     first_leaf = (nodes - 1) // 2

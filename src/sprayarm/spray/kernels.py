@@ -41,6 +41,7 @@ import math
 import numba as nb
 import numpy as np
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.robot.kernels import IN1, IN2
 from sprayarm.spray.model import (
     P_ANGLE_GAIN,
@@ -250,7 +251,9 @@ def _jet_at(params, dx, dy, dz, time):  # type: ignore[no-untyped-def]
     return dx, dy, dz
 
 
-@nb.njit(I64(IN2, RO_I1, IN2, RO_I2, IN1, IN1, IN1, F64, F64, F1, F1), cache=True, error_model="numpy")
+@njit_on_first_call(
+    I64(IN2, RO_I1, IN2, RO_I2, IN1, IN1, IN1, F64, F64, F1, F1), live=True, error_model="numpy"
+)
 def deposit_step(cells, order, spheres, ranges, params, position, jet, volume, time, thickness, totals):  # type: ignore[no-untyped-def]
     """One deposit of `volume` [m^3] >= 0 from position (3,) [m] along the unit jet (3,)
     at `time` [s] (the circling angle when explicit). Returns a status (OK, BAD_*,
@@ -289,9 +292,9 @@ def deposit_step(cells, order, spheres, ranges, params, position, jet, volume, t
     return OK
 
 
-@nb.njit(
+@njit_on_first_call(
     I64(IN2, RO_I1, IN2, RO_I2, IN1, IN2, IN2, IN1, IN1, F64, F64, I64, F1, F1),
-    cache=True,
+    live=False,
     error_model="numpy",
 )
 def deposit_series(  # type: ignore[no-untyped-def]

@@ -203,7 +203,7 @@ def cast_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, 
     return OK
 
 
-@nb.njit(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), cache=True, nogil=True)
+@njit_on_first_call(I64(IN2, IN2, F64, IN2, IN1, INI1, INI1, F1, I1), live=True, nogil=True)
 def cast_serial_kernel(origins, directions, t_max, tris, grid, cell_start, cell_items, t_out, tri_out):  # type: ignore[no-untyped-def]
     """cast_kernel on the calling thread alone, without the interpreter lock: for a
     thread beside a real-time loop (the live scanner), where a parallel launch would

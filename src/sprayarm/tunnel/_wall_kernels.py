@@ -34,6 +34,7 @@ import math
 import numba as nb
 import numpy as np
 
+from sprayarm._jit import njit_on_first_call
 from sprayarm.tunnel._polar import SEG_STRIDE
 
 H_SEGMENTS, H_MODES, H_POLE_Y, H_POLE_Z, H_PERIMETER, H_MEAN = 0, 1, 2, 3, 4, 5
@@ -187,7 +188,7 @@ def wall_radius_at(x, theta, packed):  # type: ignore[no-untyped-def]
     return r + w * field_value_at(x, s, packed)
 
 
-@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True, nogil=True)
+@njit_on_first_call(I64(IN1, IN1, IN1, F2), live=True, parallel=True, nogil=True)
 def wall_eval_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-def]
     """Rows [r, dr/dtheta, s, R, R_x, R_theta] (N, 6) at N (station, angle) pairs."""
     n = stations.shape[0]
@@ -200,7 +201,7 @@ def wall_eval_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-
     return OK
 
 
-@nb.njit(I64(IN1, IN1, IN1, F2), cache=True, parallel=True, nogil=True)
+@njit_on_first_call(I64(IN1, IN1, IN1, F2), live=True, parallel=True, nogil=True)
 def wall_radius_kernel(stations, angles, packed, out):  # type: ignore[no-untyped-def]
     """Rows [r, R] (N, 2) at N (station, angle) pairs: wall_eval_kernel's columns 0 and 3
     for half the work."""
@@ -325,7 +326,7 @@ def _cast_one(ox, oy, oz, dx, dy, dz, max_distance, packed):  # type: ignore[no-
     return hi, WALL
 
 
-@nb.njit(I64(IN2, IN2, F64, IN1, F1, F2, F2, I1), cache=True, parallel=True, nogil=True)
+@njit_on_first_call(I64(IN2, IN2, F64, IN1, F1, F2, F2, I1), live=True, parallel=True, nogil=True)
 def wall_cast_kernel(  # type: ignore[no-untyped-def]
     origins, directions, max_distance, packed, distance_out, points_out, normals_out, surface_out
 ):

@@ -124,7 +124,7 @@ def _cylindrical(grid, x, y, z):  # type: ignore[no-untyped-def]
 # mode of the control loop, and inlining that IR at every call site made most of the
 # compile time of a first run; LLVM still inlines the compiled code where it pays. Their
 # explicit signatures (the grid read-only) serve writable grids as well: one compile each.
-@nb.njit(TRIPLE(IN2, IN1, nb.float64, nb.float64), cache=True)
+@njit_on_first_call(TRIPLE(IN2, IN1, nb.float64, nb.float64), live=True)
 def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     """Bilinear r(x, theta) between cell centres; NaN outside the area or next to a cell
     without data. Returns (r, dr/dx, dr/dtheta)."""
@@ -146,7 +146,7 @@ def _radius(radii, grid, station, angle):  # type: ignore[no-untyped-def]
     return r, drdu / grid[1], drdv / grid[4]
 
 
-@nb.njit(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
+@njit_on_first_call(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), live=True)
 def surface_inline(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
     """Wall point and inward unit normal at (x, theta); False when unknown. The slopes
     are central differences over one cell each way, so that the normal, like the point,
@@ -177,13 +177,13 @@ def surface_inline(radii, grid, station, angle, point, normal):  # type: ignore[
     return True
 
 
-@nb.njit(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), cache=True)
+@njit_on_first_call(nb.boolean(IN2, IN1, nb.float64, nb.float64, nb.float64[::1], nb.float64[::1]), live=True)
 def surface_kernel(radii, grid, station, angle, point, normal):  # type: ignore[no-untyped-def]
     """Entry point of surface_inline."""
     return surface_inline(radii, grid, station, angle, point, normal)
 
 
-@nb.njit(nb.boolean[::1](IN2, IN1, IN1, IN1, nb.float64[:, ::1], nb.float64[:, ::1]), cache=True)
+@njit_on_first_call(nb.boolean[::1](IN2, IN1, IN1, IN1, nb.float64[:, ::1], nb.float64[:, ::1]), live=True)
 def surfaces_kernel(radii, grid, stations, angles, points, normals):  # type: ignore[no-untyped-def]
     """surface_inline at every (stations[k], angles[k]); rows left NaN where unknown."""
     count = stations.shape[0]
@@ -279,7 +279,7 @@ JET_BAD_DIRECTION = 2
 JET_ZERO_DIRECTION = 3
 
 
-@nb.njit(nb.int64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1]), cache=True)
+@njit_on_first_call(nb.int64(IN2, IN1, IN1, IN1, nb.float64, nb.float64[::1]), live=True)
 def jet_query_kernel(radii, grid, origin, direction, max_range, out):  # type: ignore[no-untyped-def]
     """WallModel.jet in one call: checks the inputs (a JET_* status, 0 when good), then
     out = [distance, point (3), normal (3), incidence], NaN when unknown or missed."""
