@@ -187,6 +187,42 @@ def test_a_key_jogs_the_arm(operator: Any, served: Served) -> None:
     assert np.abs(nozzle(served)[:3] - still[:3]).max() < 5e-3
 
 
+def channel_open(page: Any) -> None:
+    """Wait until the page's jog channel (station.jog_channel) is open."""
+    page.wait_for_function("window.__sprayarmJog && window.__sprayarmJog.readyState === 1", polling=100)
+
+
+def test_a_key_moves_the_arm_through_the_page_s_jog_channel(operator: Any, served: Served) -> None:
+    channel_open(operator)
+    channel = served.page.channel
+    messages, hold_messages = channel.messages, served.station.jog_hold_messages
+    click(operator, "Cartesian")
+    click(operator, "Enable")
+    lamp(operator, "enable", True)
+    before = nozzle(served)
+    assert hold_key_until_moved(operator, "r", served, 0.05, timeout_s=20.0) >= 0.05
+    assert nozzle(served)[2] - before[2] > 0.04  # R: up
+    assert channel.messages > messages  # through the channel
+    assert served.station.jog_hold_messages == hold_messages  # not through the buttons
+    time.sleep(0.5)
+
+
+def test_without_its_channel_a_key_presses_its_button(operator: Any, served: Served) -> None:
+    channel_open(operator)
+    operator.evaluate("window.__sprayarmJog.close()")
+    operator.wait_for_function("window.__sprayarmJog === null", polling=50)
+    messages, hold_messages = served.page.channel.messages, served.station.jog_hold_messages
+    click(operator, "Cartesian")
+    click(operator, "Enable")
+    lamp(operator, "enable", True)
+    before = nozzle(served)
+    assert hold_key_until_moved(operator, "f", served, 0.05, timeout_s=20.0) >= 0.05
+    assert nozzle(served)[2] - before[2] < -0.04  # F: down
+    assert served.station.jog_hold_messages > hold_messages  # the button's hold messages
+    assert served.page.channel.messages == messages
+    time.sleep(0.5)
+
+
 def test_estop_stops_the_arm_and_reset_does_not_restart_it(operator: Any, served: Served) -> None:
     click(operator, "Cartesian")
     click(operator, "Enable")
@@ -215,6 +251,26 @@ def test_a_viewer_cannot_move_the_arm(browser: Any, served: Served) -> None:
         assert np.abs(nozzle(served)[:3] - before[:3]).max() < 5e-3
         refused = [line for line in served.station.protocol_lines(100) if line.kind == "access_refused"]
         assert any(line.who.startswith("viewer") for line in refused)
+    finally:
+        viewer.close()
+
+
+def test_a_viewers_key_is_refused_on_the_jog_channel(browser: Any, served: Served) -> None:
+    viewer = open_page(browser, served)
+    try:
+        channel_open(viewer)
+        messages = served.page.channel.messages
+        logged = sum(line.kind == "access_refused" for line in served.station.protocol_lines(500))
+        before = nozzle(served)
+        hold_key(viewer, "d", 1.0)
+        assert np.abs(nozzle(served)[:3] - before[:3]).max() < 5e-3
+        assert served.page.channel.messages > messages  # the key went through the channel
+        assert "jog: role viewer may not" in viewer.evaluate("window.__sprayarmJogRefused")
+        reply_text(viewer, "jog: refused")
+        time.sleep(0.2)
+        refused = [line for line in served.station.protocol_lines(500) if line.kind == "access_refused"]
+        assert len(refused) == logged + 1  # one press, one refusal in the protocol
+        assert refused[-1].who.startswith("viewer") and "jog" in refused[-1].detail
     finally:
         viewer.close()
 

@@ -9,7 +9,9 @@ that hold them, and the deflection (6,) the held buttons make together.
     I/K   +ry/-ry  jet tilts about y
     U/O   +rz/-rz  jet turns about z
 
-A key held in the page holds its button (the page's keyboard script presses the button
+A key held in the page goes through the page's jog channel (station.jog_channel: its
+own WebSocket, the set of keys held at each change and HOLD_HZ while one is held) or,
+while that is closed, holds its button (the page's keyboard script presses the button
 the way a pointer does), so keys and pad are one input: the button's hold messages
 (HOLD_HZ, fewer from a page that draws slowly) reach the server, which submits the sum of
 the buttons held (each deflected by the jog speed, in [0, 1]) to the controller, a fresh
@@ -71,23 +73,56 @@ def deflection(held: set[str] | frozenset[str], speed: float) -> FloatArray:
 
 def keyboard_script() -> str:
     """HTML whose script makes the page's keys hold the jog buttons (installed once per
-    page; keys typed into a text field are left alone; leaving the page releases all)."""
+    page; keys typed into a text field are left alone; leaving the page releases all).
+    With the page's jog channel open (channel_script) a key goes through it: the set of
+    keys held is sent at each change and every 1/HOLD_HZ while one is held; without it
+    the key presses its button the way a pointer does. window.__sprayarmLastKey and
+    __sprayarmSent are the page's times [ms] of the newest keydown and of its message."""
     keys = {button.key.lower(): button.label for button in JOG_BUTTONS}
     code = (
         "(function(){if(window.__sprayarmKeys)return;window.__sprayarmKeys=1;"
-        f"var map={json.dumps(keys)};var down={{}};"
-        "function btn(l){var b=document.querySelectorAll('button');"
-        "for(var i=0;i<b.length;i++){if(b[i].textContent.trim()===l)return b[i];}return null;}"
+        f"var map={json.dumps(keys)};var down={{}};var buttons={{}};var timer=null;var n=0;"
+        "function btn(l){var c=buttons[l];if(c&&c.isConnected)return c;"
+        "var b=document.querySelectorAll('button');"
+        "for(var i=0;i<b.length;i++){if(b[i].textContent.trim()===l){buttons[l]=b[i];return b[i];}}"
+        "return null;}"
         "function fire(l,kind){var b=btn(l);if(!b)return;"
         "b.dispatchEvent(new PointerEvent(kind,{bubbles:true,button:0,pointerId:77,isPrimary:true}));}"
         "function typing(e){var t=e.target;return t&&(t.tagName==='INPUT'||t.tagName==='TEXTAREA');}"
+        "function channel(){var c=window.__sprayarmJog;return c&&c.readyState===1?c:null;}"
+        "function held(){return Object.keys(down).filter(function(l){return down[l]==='c';});}"
+        "function send(){var c=channel();if(!c)return;"
+        "c.send(JSON.stringify({held:held(),n:++n}));window.__sprayarmSent=performance.now();}"
+        "function keep(){if(timer!==null)return;timer=setInterval(function(){"
+        "if(!held().length){clearInterval(timer);timer=null;return;}send();},"
+        f"{1000.0 / HOLD_HZ:.1f});}}"
         "window.addEventListener('keydown',function(e){var l=map[e.key.toLowerCase()];"
-        "if(!l||typing(e)||e.repeat||down[l])return;down[l]=1;window.__sprayarmLastKey=performance.now();"
-        "fire(l,'pointerdown');});"
-        "function up(l){fire(l,'pointerup');var b=btn(l);if(b)b.click();}"
+        "if(!l||typing(e)||e.repeat||down[l])return;window.__sprayarmLastKey=performance.now();"
+        "if(channel()){down[l]='c';send();keep();}else{down[l]='b';fire(l,'pointerdown');}});"
+        "function up(l){var via=down[l];delete down[l];if(via==='c'){send();return;}"
+        "fire(l,'pointerup');var b=btn(l);if(b)b.click();}"
         "window.addEventListener('keyup',function(e){var l=map[e.key.toLowerCase()];"
-        "if(!l||!down[l])return;delete down[l];up(l);});"
-        "window.addEventListener('blur',function(){for(var l in down){up(l);}down={};});"
+        "if(!l||!down[l])return;up(l);});"
+        "window.addEventListener('blur',function(){for(var l in down){up(l);}});"
+        "})()"
+    )
+    return f'<img src="data:," alt="" style="display:none" onerror="{_attribute(code)}">'
+
+
+def channel_script(port: int, nonce: str) -> str:
+    """HTML whose script opens this page's jog channel (station.jog_channel) on `port`
+    of the page's host with its nonce; window.__sprayarmJog is the open channel
+    (null while closed: the keys then press the buttons), __sprayarmJogRefused the
+    newest refusal."""
+    code = (
+        "(function(){var old=window.__sprayarmJog;if(old)old.close();window.__sprayarmJog=null;"
+        "var proto=location.protocol==='https:'?'wss://':'ws://';"
+        f"var s=new WebSocket(proto+location.hostname+':{int(port)}/');"
+        f"s.onopen=function(){{s.send(JSON.stringify({{hello:{json.dumps(nonce)}}}));}};"
+        "s.onmessage=function(e){var m=JSON.parse(e.data);"
+        "if(m.client!==undefined){window.__sprayarmJog=s;}"
+        "else if(m.refused!==undefined){window.__sprayarmJogRefused=m.reason;}};"
+        "s.onclose=function(){if(window.__sprayarmJog===s)window.__sprayarmJog=null;};"
         "})()"
     )
     return f'<img src="data:," alt="" style="display:none" onerror="{_attribute(code)}">'

@@ -36,6 +36,7 @@ from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.runtime.protocol import ProtocolReader, export
 from sprayarm.station import jog
 from sprayarm.station.adapter import MODE_BUTTONS, Reply
+from sprayarm.station.jog_channel import JogChannel
 from sprayarm.station.server import Frame, Station
 from sprayarm.station.training import EXERCISES, SprayRun
 from sprayarm.station.view import TunnelView
@@ -111,6 +112,7 @@ class Page:
         self._rows = 0
         self._resting = False  # the last period found the arm where it is drawn
         self.view = TunnelView(server)
+        self.channel: JogChannel | None = None  # the pages' jog channel, once started
         self._build_gui()
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
@@ -130,9 +132,10 @@ class Page:
         with self.server.atomic():
             self.view.draw(frame.telemetry.q, spraying=frame.unit.pump_on)
             x = frame.telemetry.x
+            jogging = int(bool(np.any(frame.jog)))  # 1 from the first tick given a jog sample on
             self._pose.content = (
                 f'<span id="sprayarm-pose" data-k="{frame.k}" data-x="{x[0]:.5f}" data-y="{x[1]:.5f}"'
-                f' data-z="{x[2]:.5f}"></span>'
+                f' data-z="{x[2]:.5f}" data-jog="{jogging}"></span>'
             )
         self.server.flush()  # now, not at the end of viser's window (up to 1/60 s)
         self.frames_sent += 1
@@ -303,6 +306,9 @@ class Page:
         station = self.station
         station.connect(client.client_id)
         gui = client.gui
+        if self.channel is not None:  # this page's own jog channel, its nonce for it alone
+            nonce = self.channel.admit(client.client_id)
+            gui.add_html(jog.channel_script(self.channel.port, nonce), order=-2)
         with gui.add_folder("Access", order=-1):
             role = gui.add_markdown(f"role: **viewer** ({client.client_id})")
             key = gui.add_text("Access key", "", visible=station.access.needs_key)
@@ -327,22 +333,34 @@ class Page:
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:
         self._replies.pop(client.client_id, None)
+        if self.channel is not None:
+            self.channel.forget(client.client_id)
         self.station.disconnect(client.client_id)
 
     # -- the publisher ------------------------------------------------------------------
 
     def start(self) -> None:
-        """Start drawing."""
+        """Start drawing, and the pages' jog channel (StationConfig.jog_port)."""
+        port = self.station.config.jog_port
+        if self.channel is None and port is not None:
+            channel = JogChannel(
+                self.station, host=self.station.config.host, port=port,
+                on_refused=lambda client_id, reply: self._reply(client_id, reply, "jog"),
+            )  # fmt: skip
+            channel.start()
+            self.channel = channel
         if self._thread is None:
             self.started_at = time.monotonic()
             self._thread = threading.Thread(target=self._publish, name="sprayarm-page", daemon=True)
             self._thread.start()
 
     def stop(self) -> None:
-        """Stop drawing (idempotent)."""
+        """Stop drawing and close the jog channel (idempotent)."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        if self.channel is not None:
+            self.channel.stop()
 
     def _publish(self) -> None:
         period = 1.0 / SCENE_HZ

@@ -104,7 +104,9 @@ class StationConfig:
     (out/protocol.sqlite); token: the access key (module station.access); period_s:
     the control period [s]; seed: of the simulated machine; device: an input device of
     io.devices (its name, and its options) that is the Cartesian and automatic modes'
-    input instead of the page's jog pad and keys."""
+    input instead of the page's jog pad and keys; jog_port: the port of the pages' jog
+    channel on the same host (station.jog_channel; 0 any free one, None none: the keys
+    then press the jog buttons)."""
 
     host: str = "127.0.0.1"
     port: int = 8080
@@ -114,6 +116,7 @@ class StationConfig:
     seed: int = 0
     device: str | None = None
     device_options: tuple[tuple[str, Any], ...] = ()
+    jog_port: int | None = 0
 
 
 class Station:
@@ -125,6 +128,10 @@ class Station:
     def __init__(self, config: StationConfig) -> None:
         if not (isinstance(config.port, int) and 0 <= config.port <= 65535):
             raise InputError(f"port: {config.port!r} is not valid; expected 0 to 65535")
+        if config.jog_port is not None and not (
+            isinstance(config.jog_port, int) and 0 <= config.jog_port <= 65535
+        ):
+            raise InputError(f"jog_port: {config.jog_port!r} is not valid; expected 0 to 65535 or None")
         self.config = config
         self.access = Access(host=config.host, token=config.token)
         self.database = Path(config.out) / "protocol.sqlite"
@@ -156,8 +163,11 @@ class Station:
         self._lock = threading.Lock()  # access rules, jog state, protocol lines
         self._held: dict[str, float] = {}  # jog button label -> last hold message [monotonic s]
         self._jog_holder: int | None = None
+        self._channel_held: frozenset[str] = frozenset()  # the holder's buttons held by its jog channel
+        self._channel_refused: dict[int, frozenset[str]] = {}  # the set last refused, per client
         self._jog_axes = np.zeros(6)
         self.jog_speed = 0.5
+        self.jog_hold_messages = 0  # the jog buttons' hold messages taken (viser's path)
         self.training: TrainingRun | SprayRun | None = None  # the attempt under way
         self.attempts: list[Score] = []  # the attempts of this session, oldest first
         self._stop = threading.Event()
@@ -259,6 +269,7 @@ class Station:
         jog.RELEASE_S more."""
         if label not in _JOG_LABELS:
             raise InputError(f"jog button {label!r} is not valid; expected one of {sorted(_JOG_LABELS)}")
+        self.jog_hold_messages += 1
         verdict, _, _ = self._check(client_id, "jog")
         if not verdict.allowed:
             return Reply(False, verdict.reason)
@@ -267,6 +278,7 @@ class Station:
         with self._lock:
             if self._jog_holder not in (None, client_id):
                 self._held.clear()
+                self._channel_held = frozenset()
             self._jog_holder = client_id
             now = time.monotonic()
             self._held[label] = now
@@ -274,6 +286,54 @@ class Station:
                 del self._held[stale]  # a button whose hold messages stopped
             self._update_jog()
         return Reply(True, "jog")
+
+    def jog_hold(self, client_id: int, labels: frozenset[str]) -> Reply:
+        """The jog buttons a page's jog channel (station.jog_channel) holds now: those
+        not in `labels` that it held before are released at once, those in it count as
+        held for jog.RELEASE_S more. The access rules are the buttons'; a refused set is
+        logged once, not with every message that repeats it."""
+        unknown = sorted(labels - _JOG_LABELS)
+        if unknown:
+            valid = sorted(_JOG_LABELS)
+            return Reply(False, f"jog buttons {unknown} are not valid; expected some of {valid}")
+        if not labels:
+            self.jog_channel_closed(client_id)  # letting go is never refused
+            return Reply(True, "released")
+        with self._lock:
+            repeated = self._channel_refused.get(client_id) == labels
+        verdict, _, _ = self._check(client_id, "jog", log=not repeated)
+        if not verdict.allowed:
+            with self._lock:
+                self._channel_refused[client_id] = labels
+            return Reply(False, verdict.reason)
+        if self.config.device is not None:
+            return Reply(False, f"the input is the {self.config.device} (--device): the jog pad is off")
+        with self._lock:
+            self._channel_refused.pop(client_id, None)
+            if self._jog_holder not in (None, client_id):
+                self._held.clear()
+                self._channel_held = frozenset()
+            self._jog_holder = client_id
+            now = time.monotonic()
+            for label in self._channel_held - labels:
+                self._held.pop(label, None)
+            for label in labels:
+                self._held[label] = now
+            self._channel_held = labels
+            for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
+                del self._held[stale]
+            self._update_jog()
+        return Reply(True, "jog")
+
+    def jog_channel_closed(self, client_id: int) -> None:
+        """A page's jog channel let go of everything (or closed): its buttons released."""
+        with self._lock:
+            self._channel_refused.pop(client_id, None)
+            if self._jog_holder == client_id and self._channel_held:
+                for label in self._channel_held:
+                    self._held.pop(label, None)
+                self._channel_held = frozenset()
+                self._update_jog()
 
     def jog_release(self, client_id: int, label: str) -> None:
         """A jog button let go (its click, or the key's release): released at once."""
@@ -357,11 +417,11 @@ class Station:
             thickness[np.asarray(layer.faces, dtype=np.int64)] = layer.thickness_m
         return thickness
 
-    def _check(self, client_id: int, request: str) -> tuple[Verdict, str, str]:
+    def _check(self, client_id: int, request: str, *, log: bool = True) -> tuple[Verdict, str, str]:
         with self._lock:
             verdict = self.access.check(client_id, request)
             who, role = self.access.who(client_id), self.access.role(client_id)
-        if not verdict.allowed:
+        if not verdict.allowed and log:
             self._event("access_refused", who, verdict.reason)
         return verdict, who, role
 
@@ -408,6 +468,7 @@ class Station:
         with self._lock:
             if self._jog_holder == client_id:
                 self._held.clear()
+                self._channel_held = frozenset()
                 self._update_jog()
 
     # -- protocol ---------------------------------------------------------------------

@@ -22,6 +22,15 @@ the same browser draws of an empty viser scene that moves a box at 60 Hz (the so
 renderer with nothing to draw); and the controller's own response, the time from a jog
 sample to the nozzle 0.5 mm away in a LiveController stepped without pacing, which is
 part of every keypress-to-screen figure and none of the station's doing.
+
+A keypress (LATENCY_TRIALS of them, W and S in turn, each from rest) is timed from the
+keydown's event time, when the browser took the key, in the page's clock (_LATENCY): to
+its handler in the page (the browser's input delay: the page's main thread may be busy
+with a frame), to the first scene update from a tick that had the key's jog sample (the
+station's path: page, channel, controller process, publisher, the page applying it;
+the arm has not moved visibly yet), to the first update that shows the nozzle 0.5 mm
+away (the target's figure: that path and the controller's own response), and to the
+animation frame after that update (the frame that drew it done).
 """
 
 from __future__ import annotations
@@ -97,24 +106,50 @@ _COUNT = """([ms, jog]) => new Promise((resolve) => {
     resolve({ticks: seen.size, frames: window.__frames - frames, poseFrames: window.__poseFrames - poses});
   }, ms);
 })"""
-#: page script: from the keydown of `key` (its event time) to the first scene update that
-#: shows the nozzle 0.5 mm away [ms]; -1 after 10 s
+#: page script: the times [ms] from the keydown of `key` (its event time, when the browser
+#: took the key) to: its handler running in the page ("handled"); the first scene update
+#: from a tick that had the key's jog sample ("acted", the pose element's data-jog; -1
+#: where the page does not say); the first scene update that shows the nozzle 0.5 mm
+#: away ("moved", the figure of the target); the animation frame after that one, which
+#: begins once the frame that drew it is done ("drawn"); all -1 after 10 s
 _LATENCY = """(key) => { window.__latency = new Promise((resolve) => {
   const pose = () => document.querySelector('#sprayarm-pose');
   const start = [pose().dataset.x, pose().dataset.y, pose().dataset.z].map(Number);
+  const times = {handled: -1, acted: -1, moved: -1, drawn: -1};
   let t0 = null;
   const obs = new MutationObserver(() => {
     const e = pose(); if (!e || t0 === null) return;
+    const now = performance.now();
+    if (times.acted < 0 && e.dataset.jog === '1') times.acted = now - t0;
     const d = Math.hypot(e.dataset.x - start[0], e.dataset.y - start[1], e.dataset.z - start[2]);
-    if (d > 0.0005) { obs.disconnect(); resolve(performance.now() - t0); }
+    if (d > 0.0005) {
+      obs.disconnect(); times.moved = now - t0;
+      requestAnimationFrame(() => { times.drawn = performance.now() - t0; resolve(times); });
+    }
   });
   obs.observe(document.body, {subtree: true, childList: true, attributes: true});
   const down = (e) => {
-    if (e.key === key) { t0 = e.timeStamp; window.removeEventListener('keydown', down, true); }
+    if (e.key === key) {
+      t0 = e.timeStamp; times.handled = performance.now() - t0;
+      window.removeEventListener('keydown', down, true);
+    }
   };
   window.addEventListener('keydown', down, true);
-  setTimeout(() => { obs.disconnect(); resolve(-1); }, 10000);
+  setTimeout(() => { obs.disconnect(); resolve(times); }, 10000);
 }); return 0; }"""
+
+
+#: Keypresses timed (the medians of these are the figures).
+LATENCY_TRIALS = 8
+
+
+def _median(values: list[float]) -> float | None:
+    """The median of the valid (>= 0) values, None without one."""
+    valid = sorted(value for value in values if value >= 0)
+    if not valid:
+        return None
+    middle = len(valid) // 2
+    return valid[middle] if len(valid) % 2 else 0.5 * (valid[middle - 1] + valid[middle])
 
 
 def _free_port() -> int:
@@ -289,18 +324,25 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
                 figures[f"{phase}_websocket_kb_per_s"] = kb_s
                 time.sleep(1.0)  # the last key's release reaches the arm
             figures["scene_updates_per_s_in_page"] = figures["rest_pose_ticks_per_s"]  # as before
-            latencies = []
-            for trial in range(6):
+            figures["jog_channel_open"] = bool(
+                page.evaluate("!!(window.__sprayarmJog && window.__sprayarmJog.readyState === 1)")
+            )
+            trials: list[dict[str, float]] = []
+            for trial in range(LATENCY_TRIALS):
                 key = "w" if trial % 2 == 0 else "s"
                 page.evaluate(_LATENCY, key)
                 page.keyboard.down(key)
-                latencies.append(float(page.evaluate("window.__latency")))
+                times = page.evaluate("window.__latency")
+                trials.append({name: float(value) for name, value in times.items()})
                 time.sleep(0.3)
                 page.keyboard.up(key)
                 time.sleep(1.0)
-            valid = sorted(v for v in latencies if v >= 0)
-            figures["input_to_screen_ms"] = latencies
-            figures["input_to_screen_median_ms"] = valid[len(valid) // 2] if valid else None
+            for name in ("handled", "acted", "moved", "drawn"):
+                values = [each[name] for each in trials]
+                figures[f"key_{name}_ms"] = values
+                figures[f"key_{name}_median_ms"] = _median(values)
+            figures["input_to_screen_ms"] = figures["key_moved_ms"]  # the names of before
+            figures["input_to_screen_median_ms"] = figures["key_moved_median_ms"]
             figures["browser_connected_s"] = time.monotonic() - connected
             figures["station_peak_rss_mb"] = _peak_rss_mb(process.pid)
             page.close()  # the anchor draws alone, beside the running controller
@@ -354,11 +396,19 @@ def main(argv: list[str] | None = None) -> int:
         ("jogging: websocket frames received [1/s]", figures.get("jog_websocket_frames_per_s"), ""),
         ("jogging: websocket data received [kB/s]", figures.get("jog_websocket_kb_per_s"), ""),
         ("anchor: frames drawn of an empty scene [1/s]", figures.get("anchor_empty_scene_frames_per_s"), ""),
+        ("keypress to its handler in the page, median [ms]", figures.get("key_handled_median_ms"), ""),
         (
-            "keypress to the arm moving in the page, median [ms]",
-            figures.get("input_to_screen_median_ms"),
+            "keypress to the first update from a tick with its jog [ms]",
+            figures.get("key_acted_median_ms"),
+            "",
+        ),
+        (
+            "keypress to the nozzle 0.5 mm away in the page, median [ms]",
+            figures.get("key_moved_median_ms"),
             "<= 50",
         ),
+        ("  and to the next animation frame, median [ms]", figures.get("key_drawn_median_ms"), ""),
+        ("the page's jog channel open", figures.get("jog_channel_open"), ""),
         ("anchor: the controller's own response to 0.5 mm [ms]", figures.get("controller_response_ms"), ""),
         ("station processes, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
         ("tick lateness p99 with a browser [us]", figures.get("jitter_p99_us"), ""),
