@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from sprayarm.station.jog import HOLD_HZ, JOG_BUTTONS, RELEASE_S, deflection, keyboard_script, keys_markdown
+from sprayarm.station.jog import (
+    HOLD_HZ,
+    JOG_BUTTONS,
+    RELEASE_S,
+    channel_script,
+    deflection,
+    keyboard_script,
+    keys_markdown,
+)
 
 
 def test_every_axis_has_two_buttons_and_every_key_one() -> None:
@@ -37,3 +45,10 @@ def test_the_keyboard_script_knows_every_key_and_the_table_lists_them() -> None:
         assert f"&quot;{button.key.lower()}&quot;: &quot;{button.label}&quot;" in script
         assert f"| {button.key} |" in table
     assert 'onerror="' in script and "<script" not in script
+
+
+def test_the_channel_script_names_its_port_and_nonce_inside_its_attribute() -> None:
+    html = channel_script(40123, 'a"b<c')
+    assert ":40123/" in html
+    assert '"' not in html.split('onerror="', 1)[1].rstrip('">')  # the attribute stays whole
+    assert "&quot;a\\&quot;b&lt;c&quot;" in html  # the nonce as a JSON string, escaped for the attribute

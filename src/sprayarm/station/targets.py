@@ -3,7 +3,7 @@ process, scene and telemetry updates reaching the page, keypress to the arm movi
 page, the station process's memory, and the controller's tick lateness while a browser
 is connected (from the protocol's session figures).
 
-    python -m sprayarm.station.targets [--seconds 20] [--out DIR]
+    python -m sprayarm.station.targets [--seconds 20] [--out DIR] [--graphics software|swiftshader]
 
 The station runs in a process of its own (`python -m sprayarm.station`), the page in
 Debian's headless chromium driven by playwright (a test dependency). Every figure is
@@ -54,13 +54,22 @@ CHROMIUM = "/usr/bin/chromium"
 BROWSER_ARGS = [
     "--headless",
     "--no-sandbox",
-    "--disable-gpu",
     "--disable-quic",
     "--no-first-run",
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
 ]
+#: The browser's graphics paths (--graphics): "software", Chromium without its GPU
+#: process's GL (WebGL in SwiftShader, composited in software: every frame is read back
+#: on the page's main thread, which meanwhile takes no key and applies no message), the
+#: figures of before; "swiftshader", the GPU path an operator's browser takes, WebGL and
+#: compositing both in the GPU process, on SwiftShader for want of a GPU (chrome://gpu:
+#: "Compositing: Hardware accelerated").
+GRAPHICS = {
+    "software": ["--disable-gpu"],
+    "swiftshader": ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist"],
+}
 #: init script: count WebGL draw calls and the animation frames that draw, and of those
 #: the frames whose pose element shows a new tick number
 _DRAWN = """(() => {
@@ -269,7 +278,7 @@ def controller_response_s(*, speed: float = 0.5, distance_m: float = 5e-4) -> fl
     return math.nan
 
 
-def measure(seconds: float, out: Path) -> dict[str, Any]:
+def measure(seconds: float, out: Path, *, graphics: str = "software") -> dict[str, Any]:
     """Start a station, drive its page, stop it; the figures (module docstring)."""
     from playwright.sync_api import sync_playwright
 
@@ -297,7 +306,7 @@ def measure(seconds: float, out: Path) -> dict[str, Any]:
         with sync_playwright() as playwright:
             context = playwright.chromium.launch_persistent_context(
                 tempfile.mkdtemp(prefix="sprayarm-chromium-"), executable_path=CHROMIUM, headless=True,
-                args=BROWSER_ARGS, viewport={"width": 900, "height": 620},
+                args=BROWSER_ARGS + GRAPHICS[graphics], viewport={"width": 900, "height": 620},
             )  # fmt: skip
             context.set_default_timeout(120_000)
             context.add_init_script(_DRAWN)
@@ -376,11 +385,16 @@ def main(argv: list[str] | None = None) -> int:
     """Measure and print the table."""
     parser = argparse.ArgumentParser(prog="python -m sprayarm.station.targets")
     parser.add_argument("--seconds", type=float, default=20.0, help="how long to count scene updates [s]")
+    parser.add_argument(
+        "--graphics", choices=sorted(GRAPHICS), default="software",
+        help="the browser's graphics path (GRAPHICS; default software, as before)",
+    )  # fmt: skip
     parser.add_argument("--out", type=Path, default=None, help="folder for the protocol and targets.json")
     args = parser.parse_args(argv)
     out = args.out if args.out is not None else Path(tempfile.mkdtemp(prefix="sprayarm-targets-"))
     out.mkdir(parents=True, exist_ok=True)
-    figures = measure(args.seconds, out)
+    figures = measure(args.seconds, out, graphics=args.graphics)
+    figures["graphics"] = args.graphics
     (out / "targets.json").write_text(json.dumps(figures, indent=2) + "\n", encoding="utf-8")
     rows = [
         ("page served after the start [s]", figures.get("page_served_s"), "<= 10"),
