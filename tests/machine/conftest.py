@@ -25,12 +25,14 @@ _PATIENT = {"pdo_timeout_s": 2.0, "rpdo_deadline_s": 5.0, "startup_timeout_s": 3
 
 @pytest.fixture
 def make_machine(hydraulics: HydraulicParams, q0: np.ndarray) -> Iterator[Callable[..., CanopenMachine]]:
-    """make_machine(**options) -> a CanopenMachine at q0 (shut down after the test)."""
+    """make_machine(**options) -> a CanopenMachine at q0 (shut down after the test); its
+    simulated nodes in a thread of the test's process unless `nodes="process"` (the tests
+    reach into them and listen on their virtual channel)."""
     made: list[CanopenMachine] = []
 
     def make(**options: Any) -> CanopenMachine:
         start = options.pop("q0", q0)
-        settings: dict[str, Any] = {"dt": 0.002, "seed": 0, **_PATIENT, **options}
+        settings: dict[str, Any] = {"dt": 0.002, "seed": 0, "nodes": "thread", **_PATIENT, **options}
         machine = CanopenMachine(hydraulics, start, **settings)
         made.append(machine)
         return machine

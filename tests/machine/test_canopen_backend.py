@@ -41,7 +41,7 @@ def run_both(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, CanopenMachine]:
     """The reads and true joints of SimulatedMachine and CanopenMachine for `sequence`."""
     sim = SimulatedMachine(hydraulics, q0, dt=DT, seed=7)
-    bus = CanopenMachine(hydraulics, q0, dt=DT, seed=7, **PATIENT, **options)
+    bus = CanopenMachine(hydraulics, q0, dt=DT, seed=7, nodes="thread", **PATIENT, **options)
     assert bus.nodes_sim is not None
     bus.nodes_sim.record_truth = True
     sim_reads, bus_reads, sim_true = [], [], []

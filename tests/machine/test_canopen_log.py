@@ -25,12 +25,15 @@ ENCODERS = range(0x20, 0x28)
 PUMP = 0x30
 
 
+@pytest.mark.parametrize("nodes", ["process", "thread"])
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".log"])
 def test_the_bus_log_reads_back_and_decodes(
-    make_machine: Callable[..., CanopenMachine], tmp_path: Path, suffix: str
+    make_machine: Callable[..., CanopenMachine], tmp_path: Path, suffix: str, nodes: str
 ) -> None:
+    """The nodes in their own process record the bus from their end of the pipe; in a
+    thread of this process a recorder's handle on the virtual channel does."""
     path = tmp_path / f"bus{suffix}"
-    machine = make_machine(dt=PERIOD_S, can_log=path)
+    machine = make_machine(dt=PERIOD_S, can_log=path, nodes=nodes)
     result = paced_run(machine, period_s=PERIOD_S, ticks=TICKS, realtime_priority=None)
     machine.shutdown()
     figures = machine.figures()

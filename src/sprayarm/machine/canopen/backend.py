@@ -73,6 +73,7 @@ from sprayarm.machine.canopen.nodes import (
     encoder_node_ids,
     valve_node_ids,
 )
+from sprayarm.machine.canopen.nodes_process import NodesProcess
 from sprayarm.machine.canopen.profiles import ValveState
 from sprayarm.machine.kernels import PlantOutcome
 
@@ -80,6 +81,9 @@ FloatArray = NDArray[np.float64]
 #: file extensions can.Logger writes (and can.LogReader reads back)
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".csv", ".trc")
 _channels = count(1)
+#: where the simulated nodes run: a process of their own on a pipe bus, or a thread of the
+#: master's process on the virtual bus (the fault campaign reaches into their internals)
+NODES_PLACES = ("process", "thread")
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,7 @@ class CanopenMachine:
         sdo_timeout_s: float = 0.5,
         startup_timeout_s: float = 1.0,
         nodes_priority: int | None = None,
+        nodes: str = "process",
     ) -> None:
         self.n = hydraulics.n_joints
         self.hydraulics = hydraulics
@@ -235,6 +240,9 @@ class CanopenMachine:
             valid = ", ".join(LOG_SUFFIXES)
             raise InputError(f"can_log: {str(log_path)!r}: the extension is not valid; valid: {valid}")
         simulate = interface == "virtual" if simulate is None else simulate
+        if nodes not in NODES_PLACES:
+            raise InputError(f"nodes: {nodes!r} is not valid; valid: {', '.join(NODES_PLACES)}")
+        in_process = simulate and nodes == "process" and interface == "virtual"
         valve_file = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
         encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
         pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
@@ -270,6 +278,7 @@ class CanopenMachine:
         self._monitor_start_s = 0.0
         self._operational = False
         self._polling = False  # read() takes the frames from the bus itself (after start-up)
+        self._bus_gone = False  # the bus can no longer be read (the nodes' process ended)
         self._answered = 0  # nodes whose TPDO answered the last SYNC
         self._awaited = 0  # the nodes whose TPDO read() waits for (set with the nodes)
         self._counter = _Counter()
@@ -278,16 +287,25 @@ class CanopenMachine:
         self.pump = PlantOutcome(math.nan, math.nan)  # the pump's figures of the last SYNC (NaN: none)
         self._freeze_at_first_write = bool(simulate)
         self.emergencies: list[profiles.Emergency] = []
-        self.nodes_sim: SimulatedNodes | None = None
+        self.nodes_sim: SimulatedNodes | NodesProcess | None = None
         self.recorder: BusRecorder | None = None
         self.network = _Network()
         self.network.NOTIFIER_SHUTDOWN_TIMEOUT = 1.0
         self.network.NOTIFIER_CYCLE = 0.02  # the start-up notifier stops within this
         self.network.listeners.append(self._counter)  # type: ignore[arg-type]  # any can.Listener
         try:
-            if log_path is not None:
-                self._open_log(log_path, None if nodes_priority is None else max(nodes_priority - 1, 1))
-            self.network.bus = open_bus(interface, self.channel)
+            if in_process:  # the nodes (and the bus log) in their own process, on a pipe bus
+                self.nodes_sim = NodesProcess(
+                    hydraulics, q_start, dt=self.dt, substeps=substeps, seed=seed, valve_eds=valve_file,
+                    encoder_eds=encoder_file, pump_eds=pump_file, faults=node_faults,
+                    realtime_priority=nodes_priority, can_log=log_path,
+                )  # fmt: skip
+                self.channel = self.nodes_sim.bus.channel_info
+                self.network.bus = self.nodes_sim.bus
+            else:
+                if log_path is not None:
+                    self._open_log(log_path, None if nodes_priority is None else max(nodes_priority - 1, 1))
+                self.network.bus = open_bus(interface, self.channel)
             self.network.connect()
             self.nodes: list[_Node] = []
             for dictionary, file, node_id, kind, joint in dictionaries:
@@ -328,13 +346,14 @@ class CanopenMachine:
                 (rx.objects.index((0x6040, 0)), rx.objects.index((0x6300, 1))) for rx in self._rx_layouts
             ]
             self._steps = np.asarray(hydraulics.encoder_step, dtype=np.float64)
-            if simulate:
+            if simulate and not in_process:
                 self.nodes_sim = SimulatedNodes(
                     hydraulics, q_start, dt=self.dt, substeps=substeps, seed=seed, interface=interface,
                     channel=self.channel, valve_eds=valve_file, encoder_eds=encoder_file, pump_eds=pump_file,
                     faults=node_faults,
                     realtime_priority=nodes_priority,
                 )  # fmt: skip
+            if self.nodes_sim is not None:
                 self.nodes_sim.start()
             self._start_up(float(startup_timeout_s))
         except BaseException:
@@ -738,20 +757,31 @@ class CanopenMachine:
                     self._lock.wait(timeout=max(end - time.monotonic(), 0.0))
                 return
             notify = self.network.notify
-            while True:
-                message = bus.recv(timeout=0.0)
-                if message is None:
-                    remaining = end - time.monotonic()
-                    if self._complete(sync) or remaining <= 0.0:
-                        return
-                    message = bus.recv(timeout=remaining)
+            while not self._bus_gone:
+                try:
+                    message = bus.recv(timeout=0.0)
                     if message is None:
-                        return
+                        remaining = end - time.monotonic()
+                        if self._complete(sync) or remaining <= 0.0:
+                            return
+                        message = bus.recv(timeout=remaining)
+                        if message is None:
+                            return
+                except can.CanError as err:  # the nodes' process ended: its end of the pipe closed
+                    self._bus_lost(err)
+                    return
                 self._counter.received += 1
                 if message.is_error_frame:
                     self._counter.error_frames += 1
                     continue
                 notify(message.arbitration_id, message.data, message.timestamp)
+
+    def _bus_lost(self, err: can.CanError) -> None:
+        """A bus that can no longer be read: one bus error, then no more reads (the
+        heartbeats and TPDOs missing from then on are the faults they are)."""
+        self._send_errors += 1
+        self._record(0, "bus", "bus_error", f"receiving failed: {err}")
+        self._bus_gone = True
 
     def _close(self) -> None:
         self.closed = True

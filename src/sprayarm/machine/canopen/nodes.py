@@ -1,6 +1,7 @@
 """Simulated CANopen nodes of the arm: one CiA 408 valve and one CiA 406 encoder per joint
-and a CiA 404 pump controller, driven by the hydraulic plant and answering on a CAN bus in
-the same process.
+and a CiA 404 pump controller, driven by the hydraulic plant and answering on a CAN bus: in
+the master's process (a thread on the `virtual` bus) or in a process of their own
+(nodes_process, on the pipe bus).
 
 `SimulatedNodes` opens its own bus handle on the channel, builds a canopen `LocalNode` per
 node from its EDS (SDO server, NMT slave, EMCY producer) and serves them from one thread
@@ -54,6 +55,7 @@ from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams, pack_hydraulics
 from sprayarm.machine.canopen import profiles
 from sprayarm.machine.canopen.bus import open_bus, realtime
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
+from sprayarm.machine.canopen.pipe_bus import PeerClosed
 from sprayarm.machine.canopen.profiles import ValveState, ValveStateMachine
 from sprayarm.machine.kernels import PlantParams, plant_read, plant_state, plant_write
 
@@ -196,7 +198,9 @@ class SimulatedNodes:
     at rest at q0, one period of dt per SYNC). Call `start()` to boot the nodes (boot-up
     messages, then heartbeats) and `stop()` to end; a context manager does both.
     realtime_priority: run the nodes' thread SCHED_FIFO at this priority (1-99) when the
-    system allows it (`realtime_policy` says what it got); None: the default scheduling."""
+    system allows it (`realtime_policy` says what it got); None: the default scheduling.
+    bus: an opened bus to serve instead of interface and channel (the nodes' process
+    serves its end of the pipe bus, nodes_process); the nodes own it (stop closes it)."""
 
     def __init__(
         self,
@@ -213,6 +217,7 @@ class SimulatedNodes:
         pump_eds: str | Path | None = None,
         faults: NodeFaults | None = None,
         realtime_priority: int | None = None,
+        bus: can.BusABC | None = None,
     ) -> None:
         self.n = hydraulics.n_joints
         if realtime_priority is not None and not (
@@ -250,7 +255,7 @@ class SimulatedNodes:
         pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
         self._stuck: dict[int, float] = {}  # joint -> the position it is jammed at
         self._warm_up()
-        self.bus = open_bus(interface, channel)
+        self.bus = bus if bus is not None else open_bus(interface, channel)
         self.network = canopen.Network(self.bus)
         self.valves: list[_Valve] = []
         self.encoders: list[_Encoder] = []
@@ -352,6 +357,12 @@ class SimulatedNodes:
             self._heartbeat_due[item.node_id] = now
         self._thread = threading.Thread(target=self._serve, name="canopen-nodes", daemon=True)
         self._thread.start()
+
+    def wait_closed(self, timeout_s: float) -> None:
+        """Wait up to timeout_s [s] for the serving thread to end by itself: on a pipe bus
+        when the master closed its end, after the frames it sent before were served."""
+        if self._thread is not None:
+            self._thread.join(timeout=timeout_s)
 
     def stop(self) -> None:
         """Stop serving and close the bus handle (idempotent)."""
@@ -465,6 +476,8 @@ class SimulatedNodes:
                     now = time.monotonic()
                     if now >= next_timer:
                         next_timer = self._timers(now)
+            except PeerClosed:
+                return  # the master closed its end of the pipe bus: nothing left to serve
             except can.CanError:
                 continue
 

@@ -52,7 +52,7 @@ def _canopen_session(ctx: Context, label: str) -> tuple[Session, Any]:
     from sprayarm.machine.canopen.backend import CanopenMachine
 
     machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
-                             rpdo_deadline_s=2.0, sdo_timeout_s=1.0)  # fmt: skip
+                             rpdo_deadline_s=2.0, sdo_timeout_s=1.0, nodes="thread")  # fmt: skip
     nodes = machine.nodes_sim
     if nodes is None:
         machine.shutdown()

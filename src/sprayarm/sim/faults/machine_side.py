@@ -164,6 +164,7 @@ def _run(ctx: Context, machine: Any, label: str) -> _Run:
 def _canopen(ctx: Context, **options: Any) -> CanopenMachine:
     settings: dict[str, Any] = {
         "dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0, "sdo_timeout_s": 1.0,
+        "nodes": "thread",  # the cases reach into the nodes (an encoder's raw word, a bus-off)
     }  # fmt: skip
     return CanopenMachine(ctx.hydraulics, ctx.q0, **{**settings, **options})
 
