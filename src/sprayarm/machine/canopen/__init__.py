@@ -4,7 +4,8 @@
   (read/write/shutdown), with NMT start-up, device checks, heartbeat consumer, SYNC, PDOs,
   EMCY decoding and the bus counts.
 - `SimulatedNodes` (nodes): the arm's valves and encoders driven by the hydraulic plant,
-  answering on the bus in the same process.
+  answering on the bus; `NodesProcess` (nodes_process) runs them in a process of their
+  own on a pipe bus (pipe_bus.PipeBus), the default of the virtual interface.
 - dictionary: the EDS files (descriptions/sc30/*.eds) and the PDO layouts; profiles: the
   CiA 408 device state machine, EMCY codes and scaling.
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 from sprayarm.machine.canopen.backend import BusFault, BusFigures, CanopenMachine
 from sprayarm.machine.canopen.nodes import NodeFaults, SimulatedNodes
+from sprayarm.machine.canopen.nodes_process import NodesProcess, NodesProcessError
 from sprayarm.machine.canopen.profiles import Emergency, ValveState, ValveStateMachine
 
 __all__ = [
@@ -23,6 +25,8 @@ __all__ = [
     "CanopenMachine",
     "Emergency",
     "NodeFaults",
+    "NodesProcess",
+    "NodesProcessError",
     "SimulatedNodes",
     "ValveState",
     "ValveStateMachine",

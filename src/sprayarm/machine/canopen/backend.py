@@ -4,7 +4,9 @@
 
 1. the EDS files are read and checked (dictionary.load_dictionary);
 2. the bus is opened (python-can interface and channel by name; `virtual` by default,
-   where the simulated nodes of machine.canopen.nodes answer in the same process);
+   where the simulated nodes of machine.canopen.nodes answer: by default in a process of
+   their own on a pipe bus (nodes_process), with `nodes="thread"` in a thread of this
+   process on a virtual channel);
 3. NMT PRE-OPERATIONAL to all; each node's device type 0x1000 is read by SDO and checked
    (a CiA 408 valve, a CiA 406 encoder of the joint's kind: rotary or linear, the CiA 404
    pump controller), the
@@ -169,7 +171,10 @@ class CanopenMachine:
     joint whose TPDO is missing reads NaN, and pdo_misses_allowed + 1 misses in a row of a
     node are a fault (default: the third).
     nodes_priority: SCHED_FIFO priority of the simulated nodes' thread, and one less for the
-    bus recorder's (None: the default scheduling)."""
+    bus recorder's (None: the default scheduling).
+    nodes: where the simulated nodes run on the virtual interface: "process" (default: a
+    process of their own on a pipe bus, the bus log written there; nodes_process) or
+    "thread" (this process, a virtual channel; the fault campaign reaches into them)."""
 
     name = "canopen"
 

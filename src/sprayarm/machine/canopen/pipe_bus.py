@@ -65,7 +65,7 @@ def decode(raw: bytes, channel: str) -> can.Message:
         is_remote_frame=bool(flags & FLAG_REMOTE),
         is_error_frame=bool(flags & FLAG_ERROR),
         dlc=dlc,
-        data=data[: min(dlc, 8)],
+        data=b"" if flags & FLAG_REMOTE else data[: min(dlc, 8)],
         channel=channel,
         is_rx=True,
         check=False,
