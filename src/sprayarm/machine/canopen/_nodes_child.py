@@ -84,7 +84,10 @@ def _plant_in(memory: mmap.mmap, plant: PlantState) -> PlantState:
 
 def _build(config: dict[str, Any], bus_fd: int, plant_fd: int) -> tuple[SimulatedNodes, _Log | None]:
     log = _Log(Path(config["can_log"])) if config.get("can_log") is not None else None
-    bus = PipeBus(socket.socket(fileno=bus_fd), channel="nodes", tap=log.tap if log is not None else None)
+    # the nodes never wait for room (a frame the master cannot take is a send error, as a
+    # node's full transmit queue): a waiting nodes' thread would stop serving the master's frames
+    tap = log.tap if log is not None else None
+    bus = PipeBus(socket.socket(fileno=bus_fd), channel="nodes", send_timeout_s=0.0, tap=tap)
     try:
         nodes = SimulatedNodes(
             config["hydraulics"], config["q0"], dt=config["dt"], substeps=config["substeps"],

@@ -477,7 +477,9 @@ class SimulatedNodes:
                     if now >= next_timer:
                         next_timer = self._timers(now)
             except PeerClosed:
-                return  # the master closed its end of the pipe bus: nothing left to serve
+                if getattr(self.bus, "eof", True):
+                    return  # the master closed its end of the pipe bus and every frame is served
+                continue  # a send to a master that closed its end (canopen's own sends: SDO, EMCY)
             except can.CanError:
                 continue
 

@@ -2,8 +2,9 @@
 in the controller's process, the simulated nodes in a process of their own (nodes_process).
 
 Each frame is one datagram of an AF_UNIX SOCK_SEQPACKET socket pair (boundaries kept, in
-order, never lost; the sender blocks while the receiver's buffer is full, as a CAN
-controller holds its frame until the bus takes it): 24 bytes of `FRAME` (send time [s]
+order, never lost while there is room: 4 MiB a direction; when there is none the sender
+waits up to its send_timeout_s, then the send fails as a CAN controller's full transmit
+queue): 24 bytes of `FRAME` (send time [s]
 since the epoch, identifier, flags, DLC, 8 data bytes). The pair belongs to the two
 processes alone: no address, no port, no multicast group, so two sessions on one machine
 never hear each other. When one end closes (its process ended or died), the other's recv
@@ -21,6 +22,7 @@ address, so a second session on the same port hears the first, whatever its grou
 
 from __future__ import annotations
 
+import contextlib
 import select
 import socket
 import struct
@@ -40,9 +42,19 @@ class PeerClosed(can.CanOperationError):
     """The other end of the pipe closed: its process ended."""
 
 
+#: send buffer of each end [bytes] (the kernel caps it at net.core.wmem_max): 10,923 frames
+#: waiting on the 2-core machine, half a minute of the nodes' heartbeats while the master
+#: does not read (a first tick that compiles, a run's report); the default 208 KiB held 278
+BUFFER_BYTES = 1 << 22
+
+
 def socket_pair() -> tuple[socket.socket, socket.socket]:
     """Two connected ends for two PipeBus handles (one for each process)."""
-    return socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    ends = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    for end in ends:
+        with contextlib.suppress(OSError):
+            end.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, BUFFER_BYTES)
+    return ends
 
 
 def encode(msg: can.Message, timestamp: float) -> bytes:
@@ -77,7 +89,8 @@ class PipeBus(can.BusABC):
     (the bus owns it from now on: shutdown closes it). send_timeout_s [s]: how long a send
     waits for room in the peer's buffer when no timeout is given (then CanOperationError:
     a stalled peer must not stall the sender's loop). tap: a deque that every frame sent
-    and received is appended to (the nodes' process records the bus from it)."""
+    (as sent, taken by the peer or not) and received is appended to (the nodes' process
+    records the bus from it)."""
 
     def __init__(
         self,
@@ -89,6 +102,7 @@ class PipeBus(can.BusABC):
         **kwargs: object,
     ) -> None:
         self._sock = sock
+        self.eof = False  # the peer's end closed and every frame it sent was received
         self.send_timeout_s = send_timeout_s
         self.tap = tap
         self._sock.setblocking(False)
@@ -100,6 +114,10 @@ class PipeBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send `msg` (blocks while the peer's buffer is full, up to `timeout` [s])."""
         data = encode(msg, time.time())
+        if self.tap is not None:  # on the bus as its sender sees it, whether the peer takes it or not
+            sent = decode(data, self._channel)
+            sent.is_rx = False
+            self.tap.append(sent)
         try:
             try:
                 self._sock.send(data)
@@ -113,10 +131,6 @@ class PipeBus(can.BusABC):
             raise PeerClosed(f"pipe bus {self._channel}: the peer closed") from err
         except OSError as err:
             raise can.CanOperationError(f"pipe bus {self._channel}: send failed: {err}") from err
-        if self.tap is not None:
-            sent = decode(data, self._channel)
-            sent.is_rx = False
-            self.tap.append(sent)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         try:
@@ -132,12 +146,15 @@ class PipeBus(can.BusABC):
             except BlockingIOError:
                 return None, False
             except ConnectionResetError as err:
+                self.eof = True
                 raise PeerClosed(f"pipe bus {self._channel}: the peer closed") from err
         except ConnectionResetError as err:
+            self.eof = True
             raise PeerClosed(f"pipe bus {self._channel}: the peer closed") from err
         except OSError as err:
             raise can.CanOperationError(f"pipe bus {self._channel}: receive failed: {err}") from err
         if not raw:
+            self.eof = True
             raise PeerClosed(f"pipe bus {self._channel}: the peer closed")
         if len(raw) != FRAME.size:
             raise can.CanOperationError(f"pipe bus {self._channel}: a datagram of {len(raw)} bytes")
