@@ -89,6 +89,22 @@ def test_the_pipe_bus_says_when_its_peer_closed_or_stalls() -> None:
     bus.shutdown()  # idempotent
 
 
+def test_a_peer_that_closes_with_our_frames_unread_still_delivers_its_last_frames() -> None:
+    """Linux reports ECONNRESET once before the frames still queued (the master closing
+    with the nodes' last answers unread): its last SYNC must still be served and logged."""
+    ours, theirs = socket_pair()
+    bus, peer = PipeBus(ours), PipeBus(theirs)
+    bus.send(can.Message(arbitration_id=0x700 + 0x10, data=[5], is_extended_id=False))  # never read
+    for k in range(3):
+        peer.send(can.Message(arbitration_id=0x80, data=[k], is_extended_id=False))
+    peer.shutdown()
+    got = [bus.recv(timeout=0.1) for _ in range(3)]
+    assert [(m.arbitration_id, m.data[0]) for m in got if m is not None] == [(0x80, 0), (0x80, 1), (0x80, 2)]
+    with pytest.raises(PeerClosed):
+        bus.recv(timeout=0.1)
+    bus.shutdown()
+
+
 # -- the nodes' process ---------------------------------------------------------------------------
 
 

@@ -41,7 +41,6 @@ from typing import Any
 
 import numpy as np
 
-import sprayarm
 from sprayarm.errors import InputError, SprayarmError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import profiles
@@ -230,9 +229,11 @@ class NodesProcess:
 
 def _child_environment() -> dict[str, str]:
     """The environment with this sprayarm first on the child's path (a source tree run
-    without installing it imports the same package)."""
-    env = dict(os.environ)
-    root = str(Path(sprayarm.__file__).resolve().parents[1])
+    without installing it imports the same package); on a first run the child compiles
+    what it needs itself, without a compiling process of its own beside it
+    (sprayarm._parallel_compile)."""
+    env = dict(os.environ, SPRAYARM_PARALLEL_COMPILE="0")
+    root = str(Path(__file__).resolve().parents[3])  # .../src: the folder of the package
     env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
     return env
 

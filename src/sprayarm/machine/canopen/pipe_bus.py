@@ -132,27 +132,33 @@ class PipeBus(can.BusABC):
         except OSError as err:
             raise can.CanOperationError(f"pipe bus {self._channel}: send failed: {err}") from err
 
-    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+    def _read(self) -> bytes | None:
+        """One datagram; None when none waits, b"" at the end of the peer's frames. A peer
+        that closed with frames of ours unread makes Linux report ECONNRESET once, before
+        the frames still queued here: those are read after it, then the end."""
         try:
-            raw = self._sock.recv(FRAME.size)
+            return self._sock.recv(FRAME.size)
         except BlockingIOError:
+            return None
+        except ConnectionResetError:
+            try:
+                return self._sock.recv(FRAME.size)
+            except (BlockingIOError, ConnectionResetError):
+                return b""
+        except OSError as err:
+            raise can.CanOperationError(f"pipe bus {self._channel}: receive failed: {err}") from err
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        raw = self._read()
+        if raw is None:
             if timeout is not None and timeout <= 0.0:
                 return None, False
             readable, _, _ = select.select([self._sock], [], [], timeout)
             if not readable:
                 return None, False
-            try:
-                raw = self._sock.recv(FRAME.size)
-            except BlockingIOError:
+            raw = self._read()
+            if raw is None:
                 return None, False
-            except ConnectionResetError as err:
-                self.eof = True
-                raise PeerClosed(f"pipe bus {self._channel}: the peer closed") from err
-        except ConnectionResetError as err:
-            self.eof = True
-            raise PeerClosed(f"pipe bus {self._channel}: the peer closed") from err
-        except OSError as err:
-            raise can.CanOperationError(f"pipe bus {self._channel}: receive failed: {err}") from err
         if not raw:
             self.eof = True
             raise PeerClosed(f"pipe bus {self._channel}: the peer closed")
