@@ -276,15 +276,7 @@ class Station:
         if self.config.device is not None:
             return Reply(False, f"the input is the {self.config.device} (--device): the jog pad is off")
         with self._lock:
-            if self._jog_holder not in (None, client_id):
-                self._held.clear()
-                self._channel_held = frozenset()
-            self._jog_holder = client_id
-            now = time.monotonic()
-            self._held[label] = now
-            for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
-                del self._held[stale]  # a button whose hold messages stopped
-            self._update_jog()
+            self._hold(client_id, frozenset({label}))
         return Reply(True, "jog")
 
     def jog_hold(self, client_id: int, labels: frozenset[str]) -> Reply:
@@ -310,20 +302,26 @@ class Station:
             return Reply(False, f"the input is the {self.config.device} (--device): the jog pad is off")
         with self._lock:
             self._channel_refused.pop(client_id, None)
-            if self._jog_holder not in (None, client_id):
-                self._held.clear()
-                self._channel_held = frozenset()
-            self._jog_holder = client_id
-            now = time.monotonic()
-            for label in self._channel_held - labels:
-                self._held.pop(label, None)
-            for label in labels:
-                self._held[label] = now
+            self._hold(client_id, labels, released=self._channel_held - labels)
             self._channel_held = labels
-            for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
-                del self._held[stale]
-            self._update_jog()
         return Reply(True, "jog")
+
+    def _hold(self, client_id: int, labels: frozenset[str], released: frozenset[str] = frozenset()) -> None:
+        """Under the lock: client_id holds motion (another holder's buttons let go), the
+        buttons `released` let go, those of `labels` held for jog.RELEASE_S more, and a
+        button whose hold messages stopped that long released."""
+        if self._jog_holder not in (None, client_id):
+            self._held.clear()
+            self._channel_held = frozenset()
+        self._jog_holder = client_id
+        now = time.monotonic()
+        for label in released:
+            self._held.pop(label, None)
+        for label in labels:
+            self._held[label] = now
+        for stale in [other for other, t in self._held.items() if now - t > jog.RELEASE_S]:
+            del self._held[stale]
+        self._update_jog()
 
     def jog_channel_closed(self, client_id: int) -> None:
         """A page's jog channel let go of everything (or closed): its buttons released."""

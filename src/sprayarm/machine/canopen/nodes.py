@@ -99,6 +99,16 @@ def _no_heartbeat_thread(heartbeat_time_ms: int) -> None:
     """The heartbeat is sent by SimulatedNodes._timers, from the 0x1017 of the node."""
 
 
+def checked_start(q0: Any, n: int, dt: float) -> FloatArray:
+    """The nodes' start pose q0 as (n,) float64, and the period dt [s], checked (InputError)."""
+    q_start = np.array(q0, dtype=np.float64).reshape(-1)
+    if q_start.shape != (n,) or not np.isfinite(q_start).all():
+        raise InputError(f"q0: {np.asarray(q0).tolist()!r} is not valid; expected {n} finite values")
+    if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
+        raise InputError(f"dt: {dt!r} is not valid; expected a period in (0, 0.1] s")
+    return q_start
+
+
 @dataclass(frozen=True)
 class NodeFaults:
     """Faults of the simulated nodes from their start: node ids that never answer
@@ -226,11 +236,7 @@ class SimulatedNodes:
             raise InputError(f"realtime_priority: {realtime_priority!r}; valid: None or an integer 1-99")
         self.realtime_priority = realtime_priority
         self.realtime_policy = "default"
-        q_start = np.array(q0, dtype=np.float64).reshape(-1)
-        if q_start.shape != (self.n,) or not np.isfinite(q_start).all():
-            raise InputError(f"q0: {np.asarray(q0).tolist()!r} is not valid; expected {self.n} finite values")
-        if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
-            raise InputError(f"dt: {dt!r} is not valid; expected a period in (0, 0.1] s")
+        q_start = checked_start(q0, self.n, dt)
         self.hydraulics = hydraulics
         self.params = PlantParams(pack_hydraulics(hydraulics), float(dt), int(substeps))
         self.plant = plant_state(q_start)

@@ -27,7 +27,6 @@ nodes in the master's process (CanopenMachine(nodes="thread")).
 from __future__ import annotations
 
 import contextlib
-import math
 import mmap
 import os
 import socket
@@ -44,7 +43,7 @@ import numpy as np
 from sprayarm.errors import InputError, SprayarmError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.nodes import NodeFaults
+from sprayarm.machine.canopen.nodes import NodeFaults, checked_start
 from sprayarm.machine.canopen.pipe_bus import PipeBus, socket_pair
 from sprayarm.machine.canopen.profiles import ValveState
 from sprayarm.machine.kernels import PlantState
@@ -86,11 +85,7 @@ class NodesProcess:
         can_log: str | Path | None = None,
     ) -> None:
         self.n = hydraulics.n_joints
-        q_start = np.array(q0, dtype=np.float64).reshape(-1)
-        if q_start.shape != (self.n,) or not np.isfinite(q_start).all():
-            raise InputError(f"q0: {np.asarray(q0).tolist()!r} is not valid; expected {self.n} finite values")
-        if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
-            raise InputError(f"dt: {dt!r} is not valid; expected a period in (0, 0.1] s")
+        q_start = checked_start(q0, self.n, dt)
         self.closed = False
         master_end, nodes_end = socket_pair()
         control, child_control = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
