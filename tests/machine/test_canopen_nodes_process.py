@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,7 +26,7 @@ from sprayarm.errors import InputError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import CanopenMachine, NodeFaults, ValveState
 from sprayarm.machine.canopen.nodes_process import NodesProcess
-from sprayarm.machine.canopen.pipe_bus import PeerClosed, PipeBus, decode, encode, socket_pair
+from sprayarm.machine.canopen.pipe_bus import BATCH_FRAMES, FRAME, PeerClosed, PipeBus, decode, encode, socket_pair
 
 VALVE_RPDOS = range(0x210, 0x218)
 
@@ -100,6 +102,60 @@ def test_a_peer_that_closes_with_our_frames_unread_still_delivers_its_last_frame
     peer.shutdown()
     got = [bus.recv(timeout=0.1) for _ in range(3)]
     assert [(m.arbitration_id, m.data[0]) for m in got if m is not None] == [(0x80, 0), (0x80, 1), (0x80, 2)]
+    with pytest.raises(PeerClosed):
+        bus.recv(timeout=0.1)
+    bus.shutdown()
+
+
+@given(batches=st.lists(st.integers(0, 2 * BATCH_FRAMES + 1), min_size=1, max_size=5))
+def test_frames_sent_together_arrive_one_by_one_in_order(batches: list[int]) -> None:
+    """send_many's frames, between single sends, arrive as if each were sent alone: all
+    of them, in order, and the tap of either end sees the same frames."""
+    ours, theirs = socket_pair()
+    sent_tap: deque[can.Message] = deque()
+    received_tap: deque[can.Message] = deque()
+    bus, peer = PipeBus(ours, tap=sent_tap), PipeBus(theirs, tap=received_tap)
+    expected = []
+    k = 0
+    for size in batches:
+        batch = [can.Message(arbitration_id=0x180 + i % 64, data=[k + i & 0xFF, i & 0xFF], is_extended_id=False)
+                 for i in range(size)]  # fmt: skip
+        bus.send_many(batch)
+        bus.send(can.Message(arbitration_id=0x80, data=[], is_extended_id=False))  # a SYNC alone
+        expected += [(m.arbitration_id, bytes(m.data)) for m in batch] + [(0x80, b"")]
+        k += size
+    got = []
+    while (message := peer.recv(timeout=0.0)) is not None:
+        got.append((message.arbitration_id, bytes(message.data)))
+    assert got == expected
+    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in sent_tap] == [(i, d, False) for i, d in expected]
+    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in received_tap] == [(i, d, True) for i, d in expected]
+    bus.shutdown()
+    peer.shutdown()
+
+
+def test_a_batch_is_one_datagram_and_a_torn_one_is_refused() -> None:
+    ours, theirs = socket_pair()
+    bus = PipeBus(ours)
+    bus.send_many([can.Message(arbitration_id=0x200 + i, is_extended_id=False) for i in range(9)])
+    assert len(theirs.recv(1 << 16)) == 9 * FRAME.size  # the RPDOs and their SYNC: one system call
+    peer = PipeBus(theirs)
+    ours_raw = socket.socket(fileno=os.dup(bus.fileno()))
+    ours_raw.send(encode(can.Message(arbitration_id=0x80, is_extended_id=False), 1.0) + b"\0" * 5)
+    with pytest.raises(can.CanOperationError, match=f"{FRAME.size + 5} bytes; expected a multiple of {FRAME.size}"):
+        peer.recv(timeout=0.1)
+    ours_raw.close()
+    bus.shutdown()
+    peer.shutdown()
+
+
+def test_frames_of_a_batch_still_queued_are_delivered_before_the_peer_closed() -> None:
+    ours, theirs = socket_pair()
+    bus, peer = PipeBus(ours), PipeBus(theirs)
+    peer.send_many([can.Message(arbitration_id=0x190 + i, is_extended_id=False) for i in range(4)])
+    peer.shutdown()
+    got = [bus.recv(timeout=0.1) for _ in range(4)]
+    assert [m.arbitration_id for m in got if m is not None] == [0x190, 0x191, 0x192, 0x193]
     with pytest.raises(PeerClosed):
         bus.recv(timeout=0.1)
     bus.shutdown()

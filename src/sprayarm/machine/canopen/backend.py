@@ -494,36 +494,64 @@ class CanopenMachine:
             return False
         return True
 
-    def _send_rpdos(self, command: FloatArray, control_word: int) -> None:
-        bus = self.network.bus
-        if bus is None:
-            return
+    def _rpdo_messages(self, command: FloatArray, control_word: int) -> list[can.Message]:
+        """The valves' RPDOs: `control_word` and the spool set-points `command` (n,) in [-1, 1]."""
         full = profiles.SPOOL_FULL_SCALE
+        messages = []
         layouts = zip(self._rx_layouts, self._rx_structs, self._rx_at, command.tolist(), strict=True)
         for rx, packer, (at_control, at_setpoint), value in layouts:
             fields = [0] * len(rx.objects)
             fields[at_control] = control_word
             fields[at_setpoint] = max(-full, min(full, round(value * full)))
             data = packer.pack(*fields)
-            message = can.Message(arbitration_id=rx.cob_id, data=data, is_extended_id=False, check=False)
-            try:
-                bus.send(message)
-            except can.CanError as err:
-                self._send_errors += 1
-                self._record(0, "bus", "bus_error", f"sending RPDO 0x{rx.cob_id:03X} failed: {err}")
-                continue
-            self._sent += 1
-            self._rpdos += 1
+            messages.append(can.Message(arbitration_id=rx.cob_id, data=data, is_extended_id=False, check=False))
+        return messages
+
+    def _send_cycle(self, command: FloatArray, control_word: int) -> None:
+        """The valves' RPDOs, then the SYNC at which they take effect. On a bus that sends
+        frames together (pipe_bus.PipeBus.send_many: the nodes in their own process) all of
+        them go in one batch, else frame by frame."""
+        bus = self.network.bus
+        if bus is None:  # disconnected: the SYNC's send records the bus error
+            self._send_sync()
+            return
+        rpdos = self._rpdo_messages(command, control_word)
+        send_many = getattr(bus, "send_many", None)
+        if send_many is None:
+            for message in rpdos:
+                try:
+                    bus.send(message)
+                except can.CanError as err:
+                    self._send_errors += 1
+                    self._record(0, "bus", "bus_error", f"sending RPDO 0x{message.arbitration_id:03X} failed: {err}")
+                    continue
+                self._sent += 1
+                self._rpdos += 1
+            self._send_sync()
+            return
+        self._next_sync()
+        try:
+            send_many([*rpdos, can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, check=False)])
+        except can.CanError as err:
+            self._send_errors += 1
+            self._record(0, "bus", "bus_error", f"sending the RPDOs and the SYNC failed: {err}")
+            return
+        self._sent += len(rpdos) + 1
+        self._rpdos += len(rpdos)
 
     def _send_sync(self) -> None:
-        """The next SYNC. A TPDO counts as the answer to the last SYNC sent before it was
-        taken from the bus, so the frames received so far are taken first."""
+        """The next SYNC alone."""
+        self._next_sync()
+        self._send(0x080, b"")
+
+    def _next_sync(self) -> None:
+        """Count the next SYNC. A TPDO counts as the answer to the last SYNC sent before it
+        was taken from the bus, so the frames received so far are taken first."""
         with self._lock:
             if self._polling:
                 self._await(self._sync, 0.0)
             self._sync += 1
             self._answered = 0
-        self._send(0x080, b"")
 
     def _complete(self, sync: int) -> bool:
         return sync == self._sync and self._answered == self._awaited
@@ -677,12 +705,11 @@ class CanopenMachine:
             reset = self._reset_pending
             self._reset_pending = False
         if reset:
-            self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD | profiles.CW_RESET_FAULT)
+            self._send_cycle(np.zeros(self.n), profiles.CONTROL_HOLD | profiles.CW_RESET_FAULT)
         elif holding:
-            self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD)
+            self._send_cycle(np.zeros(self.n), profiles.CONTROL_HOLD)
         else:
-            self._send_rpdos(checked, profiles.CONTROL_ACTIVE)
-        self._send_sync()
+            self._send_cycle(checked, profiles.CONTROL_ACTIVE)
         return self.pump
 
     def reset_faults(self) -> bool:
@@ -741,10 +768,8 @@ class CanopenMachine:
         self.closed = True
         try:
             if self.network.bus is not None:
-                self._send_rpdos(np.zeros(self.n), profiles.CONTROL_HOLD)
-                self._send_sync()
-                self._send_rpdos(np.zeros(self.n), profiles.CONTROL_DISABLED)
-                self._send_sync()
+                self._send_cycle(np.zeros(self.n), profiles.CONTROL_HOLD)
+                self._send_cycle(np.zeros(self.n), profiles.CONTROL_DISABLED)
                 self._await(self._sync, 0.1)
                 self._nmt(0x80)
         finally:

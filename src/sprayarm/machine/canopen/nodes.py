@@ -574,6 +574,7 @@ class SimulatedNodes:
         plant_read(self.plant, self.params, self._rng.standard_normal(self.n), self._q_meas)
         operational = self._operational - self._muted
         qdot = self.plant.qdot.tolist()
+        answers: list[can.Message] = []
         for encoder in self.encoders:
             encoder.syncs += 1
             if encoder.node_id not in operational or encoder.syncs % encoder.every:
@@ -585,7 +586,7 @@ class SimulatedNodes:
                 values[encoder.at_speed] = speed
             if encoder.at_alarms >= 0:
                 values[encoder.at_alarms] = encoder.alarms
-            self._send(encoder.tx.cob_id, encoder.tx_struct.pack(*values))
+            answers.append(self._pdo(encoder.tx.cob_id, encoder.tx_struct.pack(*values)))
         spool = self.plant.spool.tolist()
         for valve in self.valves:
             valve.syncs += 1
@@ -598,23 +599,44 @@ class SimulatedNodes:
             values[valve.at_status] = valve.dsm.status_word
             if valve.at_actual >= 0:
                 values[valve.at_actual] = profiles.spool_to_bus(spool[valve.joint])
-            self._send(valve.tx.cob_id, valve.tx_struct.pack(*values))
+            answers.append(self._pdo(valve.tx.cob_id, valve.tx_struct.pack(*values)))
         pump = self.pump  # last: the master does not wait for it (its figures may be a SYNC older)
         pump.syncs += 1
         if pump.node_id in operational and not pump.syncs % pump.every:
             pump.values[pump.at_pressure] = pump.pressure_bar
             pump.values[pump.at_flow] = pump.flow_lpm
-            self._send(pump.tx.cob_id, pump.tx_struct.pack(*pump.values))
+            answers.append(self._pdo(pump.tx.cob_id, pump.tx_struct.pack(*pump.values)))
+        self._send_answers(answers)
         for callback in self._sync_callbacks:
             callback(self.sync_count)
 
+    @staticmethod
+    def _pdo(cob_id: int, data: bytes) -> can.Message:
+        return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
+
     def _send(self, cob_id: int, data: bytes) -> None:
-        """A PDO straight to the bus (canopen's send_message adds a checked Message and a lock
-        that only this thread would take)."""
+        """A frame straight to the bus (canopen's send_message adds a checked Message and a
+        lock that only this thread would take)."""
         try:
-            self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False))
+            self.bus.send(self._pdo(cob_id, data))
         except can.CanError:
             self.send_errors += 1
+
+    def _send_answers(self, answers: list[can.Message]) -> None:
+        """The TPDOs that answer one SYNC: in one batch on a bus that sends frames together
+        (pipe_bus.PipeBus.send_many: these nodes in their own process), else one by one."""
+        send_many = getattr(self.bus, "send_many", None)
+        if send_many is None:
+            for message in answers:
+                try:
+                    self.bus.send(message)
+                except can.CanError:
+                    self.send_errors += 1
+            return
+        try:
+            send_many(answers)
+        except can.CanError:
+            self.send_errors += len(answers)
 
     def _counts(self, encoder: _Encoder) -> int:
         if encoder.frozen is not None:

@@ -1,11 +1,16 @@
 """A python-can bus between two processes over a connected socket pair: the CANopen master
 in the controller's process, the simulated nodes in a process of their own (nodes_process).
 
-Each frame is one datagram of an AF_UNIX SOCK_SEQPACKET socket pair (boundaries kept, in
+Frames travel as datagrams of an AF_UNIX SOCK_SEQPACKET socket pair (boundaries kept, in
 order, never lost while there is room: 4 MiB a direction; when there is none the sender
 waits up to its send_timeout_s, then the send fails as a CAN controller's full transmit
-queue): 24 bytes of `FRAME` (send time [s]
-since the epoch, identifier, flags, DLC, 8 data bytes). The pair belongs to the two
+queue), each frame 24 bytes of `FRAME` (send time [s] since the epoch, identifier, flags,
+DLC, 8 data bytes). `send` puts one frame in a datagram; `send_many` puts up to
+`BATCH_FRAMES` frames sent together in one (a SYNC with the RPDOs before it, a node
+set's answers to a SYNC), as a USB CAN adapter carries several frames per transfer:
+one system call for all, and one release of the interpreter's lock instead of one per
+frame, where another thread of the process could take it for a switch interval. The
+receiver takes them one at a time, in order, as if sent one by one. The pair belongs to the two
 processes alone: no address, no port, no multicast group, so two sessions on one machine
 never hear each other. When one end closes (its process ended or died), the other's recv
 raises `PeerClosed`.
@@ -46,6 +51,10 @@ class PeerClosed(can.CanOperationError):
 #: waiting on the 2-core machine, half a minute of the nodes' heartbeats while the master
 #: does not read (a first tick that compiles, a run's report); the default 208 KiB held 278
 BUFFER_BYTES = 1 << 22
+
+#: frames in one datagram at most (send_many)
+BATCH_FRAMES = 64
+DATAGRAM_BYTES = BATCH_FRAMES * FRAME.size
 
 
 def socket_pair() -> tuple[socket.socket, socket.socket]:
@@ -109,15 +118,27 @@ class PipeBus(can.BusABC):
         self.channel_info = f"socket pair {channel}"
         self._channel = channel
         self._closed = False
+        self._received: deque[can.Message] = deque()  # the rest of the last datagram's frames
         super().__init__(channel=channel, **kwargs)  # type: ignore[arg-type]
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Send `msg` (blocks while the peer's buffer is full, up to `timeout` [s])."""
-        data = encode(msg, time.time())
+        self._send_datagram(encode(msg, time.time()), timeout)
+
+    def send_many(self, messages: list[can.Message], timeout: float | None = None) -> None:
+        """Send `messages` in this order, in one datagram (up to BATCH_FRAMES; more go in
+        as many datagrams as they need); blocks and fails as `send`."""
+        now = time.time()
+        for start in range(0, len(messages), BATCH_FRAMES):
+            chunk = messages[start : start + BATCH_FRAMES]
+            self._send_datagram(b"".join([encode(msg, now) for msg in chunk]), timeout)
+
+    def _send_datagram(self, data: bytes, timeout: float | None) -> None:
         if self.tap is not None:  # on the bus as its sender sees it, whether the peer takes it or not
-            sent = decode(data, self._channel)
-            sent.is_rx = False
-            self.tap.append(sent)
+            for at in range(0, len(data), FRAME.size):
+                sent = decode(data[at : at + FRAME.size], self._channel)
+                sent.is_rx = False
+                self.tap.append(sent)
         try:
             try:
                 self._sock.send(data)
@@ -137,18 +158,20 @@ class PipeBus(can.BusABC):
         that closed with frames of ours unread makes Linux report ECONNRESET once, before
         the frames still queued here: those are read after it, then the end."""
         try:
-            return self._sock.recv(FRAME.size)
+            return self._sock.recv(DATAGRAM_BYTES)
         except BlockingIOError:
             return None
         except ConnectionResetError:
             try:
-                return self._sock.recv(FRAME.size)
+                return self._sock.recv(DATAGRAM_BYTES)
             except (BlockingIOError, ConnectionResetError):
                 return b""
         except OSError as err:
             raise can.CanOperationError(f"pipe bus {self._channel}: receive failed: {err}") from err
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._received:
+            return self._received.popleft(), False
         raw = self._read()
         if raw is None:
             if timeout is not None and timeout <= 0.0:
@@ -162,11 +185,19 @@ class PipeBus(can.BusABC):
         if not raw:
             self.eof = True
             raise PeerClosed(f"pipe bus {self._channel}: the peer closed")
-        if len(raw) != FRAME.size:
-            raise can.CanOperationError(f"pipe bus {self._channel}: a datagram of {len(raw)} bytes")
-        message = decode(raw, self._channel)
+        size = FRAME.size
+        if len(raw) % size:
+            raise can.CanOperationError(
+                f"pipe bus {self._channel}: a datagram of {len(raw)} bytes; expected a multiple of {size}"
+            )
+        message = decode(raw[:size], self._channel)
         if self.tap is not None:
             self.tap.append(message)
+        for at in range(size, len(raw), size):
+            later = decode(raw[at : at + size], self._channel)
+            self._received.append(later)
+            if self.tap is not None:
+                self.tap.append(later)
         return message, False
 
     def fileno(self) -> int:
