@@ -26,7 +26,15 @@ from sprayarm.errors import InputError
 from sprayarm.hydraulics import HydraulicParams
 from sprayarm.machine.canopen import CanopenMachine, NodeFaults, ValveState
 from sprayarm.machine.canopen.nodes_process import NodesProcess
-from sprayarm.machine.canopen.pipe_bus import BATCH_FRAMES, FRAME, PeerClosed, PipeBus, decode, encode, socket_pair
+from sprayarm.machine.canopen.pipe_bus import (
+    BATCH_FRAMES,
+    FRAME,
+    PeerClosed,
+    PipeBus,
+    decode,
+    encode,
+    socket_pair,
+)
 
 VALVE_RPDOS = range(0x210, 0x218)
 
@@ -118,8 +126,10 @@ def test_frames_sent_together_arrive_one_by_one_in_order(batches: list[int]) -> 
     expected = []
     k = 0
     for size in batches:
-        batch = [can.Message(arbitration_id=0x180 + i % 64, data=[k + i & 0xFF, i & 0xFF], is_extended_id=False)
-                 for i in range(size)]  # fmt: skip
+        batch = [
+            can.Message(arbitration_id=0x180 + i % 64, data=[(k + i) & 0xFF, i & 0xFF], is_extended_id=False)
+            for i in range(size)
+        ]
         bus.send_many(batch)
         bus.send(can.Message(arbitration_id=0x80, data=[], is_extended_id=False))  # a SYNC alone
         expected += [(m.arbitration_id, bytes(m.data)) for m in batch] + [(0x80, b"")]
@@ -128,8 +138,12 @@ def test_frames_sent_together_arrive_one_by_one_in_order(batches: list[int]) -> 
     while (message := peer.recv(timeout=0.0)) is not None:
         got.append((message.arbitration_id, bytes(message.data)))
     assert got == expected
-    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in sent_tap] == [(i, d, False) for i, d in expected]
-    assert [(m.arbitration_id, bytes(m.data), m.is_rx) for m in received_tap] == [(i, d, True) for i, d in expected]
+
+    def seen(tap: deque[can.Message]) -> list[tuple[int, bytes, bool]]:
+        return [(m.arbitration_id, bytes(m.data), m.is_rx) for m in tap]
+
+    assert seen(sent_tap) == [(i, d, False) for i, d in expected]
+    assert seen(received_tap) == [(i, d, True) for i, d in expected]
     bus.shutdown()
     peer.shutdown()
 
@@ -142,7 +156,8 @@ def test_a_batch_is_one_datagram_and_a_torn_one_is_refused() -> None:
     peer = PipeBus(theirs)
     ours_raw = socket.socket(fileno=os.dup(bus.fileno()))
     ours_raw.send(encode(can.Message(arbitration_id=0x80, is_extended_id=False), 1.0) + b"\0" * 5)
-    with pytest.raises(can.CanOperationError, match=f"{FRAME.size + 5} bytes; expected a multiple of {FRAME.size}"):
+    torn = f"{FRAME.size + 5} bytes; expected a multiple of {FRAME.size}"
+    with pytest.raises(can.CanOperationError, match=torn):
         peer.recv(timeout=0.1)
     ours_raw.close()
     bus.shutdown()

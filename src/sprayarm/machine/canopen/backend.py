@@ -503,8 +503,7 @@ class CanopenMachine:
             fields = [0] * len(rx.objects)
             fields[at_control] = control_word
             fields[at_setpoint] = max(-full, min(full, round(value * full)))
-            data = packer.pack(*fields)
-            messages.append(can.Message(arbitration_id=rx.cob_id, data=data, is_extended_id=False, check=False))
+            messages.append(_frame(rx.cob_id, packer.pack(*fields)))
         return messages
 
     def _send_cycle(self, command: FloatArray, control_word: int) -> None:
@@ -523,7 +522,8 @@ class CanopenMachine:
                     bus.send(message)
                 except can.CanError as err:
                     self._send_errors += 1
-                    self._record(0, "bus", "bus_error", f"sending RPDO 0x{message.arbitration_id:03X} failed: {err}")
+                    detail = f"sending RPDO 0x{message.arbitration_id:03X} failed: {err}"
+                    self._record(0, "bus", "bus_error", detail)
                     continue
                 self._sent += 1
                 self._rpdos += 1
@@ -531,7 +531,7 @@ class CanopenMachine:
             return
         self._next_sync()
         try:
-            send_many([*rpdos, can.Message(arbitration_id=0x080, data=b"", is_extended_id=False, check=False)])
+            send_many([*rpdos, _frame(0x080, b"")])
         except can.CanError as err:
             self._send_errors += 1
             self._record(0, "bus", "bus_error", f"sending the RPDOs and the SYNC failed: {err}")
@@ -827,6 +827,11 @@ class CanopenMachine:
 
     def __exit__(self, *exc: object) -> None:
         self.shutdown()
+
+
+def _frame(cob_id: int, data: bytes) -> can.Message:
+    """A standard frame, unchecked (its fields are this module's own)."""
+    return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
 
 
 def _valve_state(status_word: int) -> ValveState | None:
