@@ -47,12 +47,13 @@ def _session(ctx: Context, label: str, **options: Any) -> Session:
 
 
 def _canopen_session(ctx: Context, label: str) -> tuple[Session, Any]:
-    """A live session over the virtual bus at MACHINE_DT with the simulated nodes, the
-    plant behind them giving the session's truth; the session and the nodes."""
+    """A live session over the virtual bus at MACHINE_DT with the simulated nodes in their
+    own process (as by default), the plant behind them giving the session's truth; the
+    session and the nodes (faults injected over their control socket)."""
     from sprayarm.machine.canopen.backend import CanopenMachine
 
     machine = CanopenMachine(ctx.hydraulics, _start_q(ctx), dt=MACHINE_DT, seed=0, pdo_timeout_s=0.5,
-                             rpdo_deadline_s=2.0, sdo_timeout_s=1.0, nodes="thread")  # fmt: skip
+                             rpdo_deadline_s=2.0, sdo_timeout_s=1.0, nodes="process")  # fmt: skip
     nodes = machine.nodes_sim
     if nodes is None:
         machine.shutdown()

@@ -162,9 +162,15 @@ def _run(ctx: Context, machine: Any, label: str) -> _Run:
 
 
 def _canopen(ctx: Context, **options: Any) -> CanopenMachine:
+    """The machine over the virtual bus, the simulated nodes in their own process as by
+    default (faults injected over their control socket, taking effect at a SYNC the nodes
+    have not answered yet); `nodes="thread"` for the cases that reach into the nodes or
+    the bus (an encoder's raw word, a bus-off, the frames of a refused start heard on a
+    virtual channel) or count the ticks from the very SYNC after the fault (the encoder's
+    jump seen at the next reading)."""
     settings: dict[str, Any] = {
         "dt": DT, "seed": 0, "pdo_timeout_s": 0.5, "rpdo_deadline_s": 2.0, "sdo_timeout_s": 1.0,
-        "nodes": "thread",  # the cases reach into the nodes (an encoder's raw word, a bus-off)
+        "nodes": "process",
     }  # fmt: skip
     return CanopenMachine(ctx.hydraulics, ctx.q0, **{**settings, **options})
 
@@ -198,8 +204,8 @@ def _encoder_case(case: int, name: str, backend: str, jump: bool) -> CaseFunctio
             run = _run(ctx, corrupt, f"case{case}-{backend}-{name}")
             run.step(RUN_IN_TICKS)
             corrupt.on = True
-        else:
-            machine = _canopen(ctx)
+        else:  # the nodes in this process: the fault is in the very next SYNC's answer
+            machine = _canopen(ctx, nodes="thread")
             run = _run(ctx, machine, f"case{case}-{backend}-{name}")
             run.step(RUN_IN_TICKS)
             assert_nodes(machine)
@@ -218,7 +224,7 @@ def _stuck_word(case: int, name: str, joint: int, word: int) -> CaseFunction:
     its all-zero word is a plausible position until the joint moves."""
 
     def run_case(ctx: Context) -> FaultRecord:
-        machine = _canopen(ctx)
+        machine = _canopen(ctx, nodes="thread")
         run = _run(ctx, machine, f"case{case}-canopen-{name.replace(' ', '-')}")
         run.step(RUN_IN_TICKS)
         assert_nodes(machine)
@@ -277,7 +283,7 @@ def _valve_emcy(ctx: Context) -> FaultRecord:
 
 
 def _bus_off(ctx: Context) -> FaultRecord:
-    machine = _canopen(ctx, rpdo_deadline_s=0.03)
+    machine = _canopen(ctx, rpdo_deadline_s=0.03, nodes="thread")
     assert_nodes(machine)
     run = _run(ctx, machine, "case9-bus-off")
     run.step(RUN_IN_TICKS)
@@ -297,7 +303,8 @@ def _refused_at_start(case: int, name: str, faults: NodeFaults, expect: str) -> 
         channel = f"campaign-{case}-{name.replace(' ', '-')}"
         listen = can.Bus(interface="virtual", channel=channel)
         try:
-            _canopen(ctx, channel=channel, node_faults=faults, sdo_timeout_s=0.5, startup_timeout_s=0.5)
+            _canopen(ctx, channel=channel, node_faults=faults, sdo_timeout_s=0.5, startup_timeout_s=0.5,
+                     nodes="thread")  # fmt: skip
         except InputError as err:
             detail = str(err)
         else:
