@@ -45,10 +45,13 @@ import sqlite3
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.request
 from pathlib import Path
 from typing import Any
+
+from sprayarm.station.adapter import Reply
 
 CHROMIUM = "/usr/bin/chromium"
 BROWSER_ARGS = [
@@ -216,39 +219,160 @@ SETTLE_S = 3.0
 ANCHOR_HZ = 60.0
 
 
-def _anchor(context: Any, seconds: float) -> float:
-    """Frames a second with a new pose the browser draws of an empty viser scene that
-    moves a box ANCHOR_HZ times a second (the renderer with next to nothing to draw)."""
-    import threading
+class AnchorScene:
+    """The anchors' empty viser scene: a box, the pose element #sprayarm-pose, the
+    station's keyboard script (station.jog) and, once `serve_keys()` started it, a jog
+    channel of the station's kind (station.jog_channel) whose messages move the box at
+    once. `sway()` moves the box as the frames anchor does (the pose element's tick
+    number, not its position); a message with W or S held moves it ANCHOR_STEP_M along
+    x (S back) and shows that, and the key, in the pose element, flushed at once: the
+    shortest path from a key to the scene, with no controller and no publisher's clock.
+    `stop()` ends it (idempotent)."""
 
+    def __init__(self, server: Any) -> None:
+        from sprayarm.station import jog
+
+        self.server = server
+        self.box = server.scene.add_box("/box", color=(200, 60, 60), dimensions=(0.5, 0.5, 0.5))
+        self.pose = server.gui.add_html("")
+        server.gui.add_html(jog.keyboard_script())
+        self.channel: Any = None
+        self.k = 0  # updates shown
+        self.sway_m = 0.0  # the frames anchor's motion [m]
+        self.x_m = 0.0  # the keys' motion along x [m]
+        self.jogging = False  # the newest message held a key
+        self.messages = 0  # the channel's messages taken
+        self._lock = threading.Lock()
+
+    def serve_keys(self) -> None:
+        """Start the jog channel; each page connected from now on opens it."""
+        from sprayarm.station import jog
+        from sprayarm.station.jog_channel import JogChannel
+
+        self.channel = JogChannel(self, host="127.0.0.1", port=0)
+        self.channel.start()
+
+        @self.server.on_client_connect
+        def _(client: Any) -> None:
+            nonce = self.channel.admit(client.client_id)
+            client.gui.add_html(jog.channel_script(self.channel.port, nonce))
+
+    def sway(self) -> None:
+        """One step of the frames anchor's motion (sent with viser's own window)."""
+        with self._lock:
+            self.k += 1
+            self.sway_m = math.sin(self.k / 10.0)
+            self._show()
+
+    def jog_hold(self, client_id: int, labels: frozenset[str]) -> Reply:
+        """A message of the page's jog channel: the box moved at once (class docstring)."""
+        with self._lock:
+            self.messages += 1
+            self.k += 1
+            self.x_m += ANCHOR_STEP_M * anchor_step(labels)
+            self.jogging = bool(labels)
+            self._show()
+        self.server.flush()  # now, not at the end of viser's window
+        return Reply(True, "moved")
+
+    def jog_channel_closed(self, client_id: int) -> None:
+        with self._lock:
+            self.jogging = False
+
+    def _show(self) -> None:
+        with self.server.atomic():
+            self.box.position = (2.0 + self.sway_m + self.x_m, 0.0, 1.0)
+            self.pose.content = (
+                f'<span id="sprayarm-pose" data-k="{self.k}" data-x="{self.x_m:.5f}" data-y="0"'
+                f' data-z="0" data-jog="{int(self.jogging)}"></span>'
+            )
+
+    def stop(self) -> None:
+        if self.channel is not None:
+            self.channel.stop()
+            self.channel = None
+
+
+#: The box's step along x for each message of a held W or S [m]: far above the 0.5 mm a
+#: keypress trial waits for, so that the first message shows.
+ANCHOR_STEP_M = 0.01
+
+
+def anchor_step(labels: frozenset[str]) -> float:
+    """The keypress anchor's step along x for the jog buttons held: +1 for W (+x), -1
+    for S (-x), their sum; the other keys do not move the box."""
+    from sprayarm.station import jog
+
+    return sum(button.sign for button in jog.JOG_BUTTONS if button.axis == 0 and button.label in labels)
+
+
+def _anchor(context: Any, seconds: float) -> dict[str, Any]:
+    """The anchors of the page, on an empty viser scene (AnchorScene) in the same
+    browser: the frames a second with a new pose it draws while the box moves ANCHOR_HZ
+    times a second (the renderer with next to nothing to draw); then LATENCY_TRIALS
+    keypresses through the jog channel with the box still moving ("busy", a page that
+    draws all the time, as the station's does) and as many with the box at rest ("still":
+    the shortest path a page on this machine takes from a key to a drawn frame)."""
     import viser
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    box = server.scene.add_box("/box", color=(200, 60, 60), dimensions=(0.5, 0.5, 0.5))
-    pose = server.gui.add_html("")
+    scene = AnchorScene(server)
+    scene.serve_keys()
     stop = threading.Event()
 
     def publish() -> None:
-        k = 0
         while not stop.wait(1.0 / ANCHOR_HZ):
-            k += 1
-            with server.atomic():
-                box.position = (2.0 + math.sin(k / 10.0), 0.0, 1.0)
-                pose.content = f'<span id="sprayarm-pose" data-k="{k}"></span>'
+            scene.sway()
 
     thread = threading.Thread(target=publish, daemon=True)
     thread.start()
     page = context.new_page()
+    figures: dict[str, Any] = {}
     try:
         page.goto(f"http://127.0.0.1:{server.get_port()}/")
         page.wait_for_function("document.querySelector('#sprayarm-pose') !== null", polling=100)
+        page.wait_for_function(_CHANNEL_OPEN, polling=100)
         time.sleep(1.0)
-        return _count(page, seconds, jog=False)["poseFrames"]
+        figures["anchor_empty_scene_frames_per_s"] = _count(page, seconds, jog=False)["poseFrames"]
+        figures.update(_trials(page, "anchor_busy_key"))
+        stop.set()
+        thread.join()
+        time.sleep(1.0)  # the page's last frames of the motion are drawn
+        figures.update(_trials(page, "anchor_key"))
+        figures["anchor_channel_messages"] = scene.messages
+        return figures
     finally:
         page.close()
         stop.set()
         thread.join()
+        scene.stop()
         server.stop()
+
+
+#: page script: the page's jog channel is open
+_CHANNEL_OPEN = "!!(window.__sprayarmJog && window.__sprayarmJog.readyState === 1)"
+
+
+def _trials(page: Any, prefix: str) -> dict[str, Any]:
+    """LATENCY_TRIALS keypresses (W and S in turn, each held 0.3 s, 1 s apart) timed by
+    _LATENCY: each figure's times and median [ms] under prefix_NAME_ms and
+    prefix_NAME_median_ms."""
+    trials: list[dict[str, float]] = []
+    for trial in range(LATENCY_TRIALS):
+        key = "w" if trial % 2 == 0 else "s"
+        page.evaluate(_LATENCY, key)
+        page.keyboard.down(key)
+        times = page.evaluate("window.__latency")
+        trials.append({name: float(value) for name, value in times.items()})
+        time.sleep(0.3)
+        page.keyboard.up(key)
+        time.sleep(1.0)
+    figures: dict[str, Any] = {}
+    for name in ("handled", "acted", "moved", "drawn"):
+        values = [each[name] for each in trials]
+        figures[f"{prefix}_{name}_ms"] = values
+        figures[f"{prefix}_{name}_median_ms"] = _median(values)
+    return figures
 
 
 def controller_response_s(*, speed: float = 0.5, distance_m: float = 5e-4) -> float:
@@ -333,29 +457,14 @@ def measure(seconds: float, out: Path, *, graphics: str = "software") -> dict[st
                 figures[f"{phase}_websocket_kb_per_s"] = kb_s
                 time.sleep(1.0)  # the last key's release reaches the arm
             figures["scene_updates_per_s_in_page"] = figures["rest_pose_ticks_per_s"]  # as before
-            figures["jog_channel_open"] = bool(
-                page.evaluate("!!(window.__sprayarmJog && window.__sprayarmJog.readyState === 1)")
-            )
-            trials: list[dict[str, float]] = []
-            for trial in range(LATENCY_TRIALS):
-                key = "w" if trial % 2 == 0 else "s"
-                page.evaluate(_LATENCY, key)
-                page.keyboard.down(key)
-                times = page.evaluate("window.__latency")
-                trials.append({name: float(value) for name, value in times.items()})
-                time.sleep(0.3)
-                page.keyboard.up(key)
-                time.sleep(1.0)
-            for name in ("handled", "acted", "moved", "drawn"):
-                values = [each[name] for each in trials]
-                figures[f"key_{name}_ms"] = values
-                figures[f"key_{name}_median_ms"] = _median(values)
+            figures["jog_channel_open"] = bool(page.evaluate(_CHANNEL_OPEN))
+            figures.update(_trials(page, "key"))
             figures["input_to_screen_ms"] = figures["key_moved_ms"]  # the names of before
             figures["input_to_screen_median_ms"] = figures["key_moved_median_ms"]
             figures["browser_connected_s"] = time.monotonic() - connected
             figures["station_peak_rss_mb"] = _peak_rss_mb(process.pid)
             page.close()  # the anchor draws alone, beside the running controller
-            figures["anchor_empty_scene_frames_per_s"] = _anchor(context, seconds)
+            figures.update(_anchor(context, seconds))
             context.close()
     finally:
         process.send_signal(signal.SIGINT)
@@ -423,6 +532,20 @@ def main(argv: list[str] | None = None) -> int:
         ),
         ("  and to the next animation frame, median [ms]", figures.get("key_drawn_median_ms"), ""),
         ("the page's jog channel open", figures.get("jog_channel_open"), ""),
+        (
+            "anchor, box at rest: keypress to its handler [ms]",
+            figures.get("anchor_key_handled_median_ms"),
+            "",
+        ),
+        ("  to the page applying the box's move [ms]", figures.get("anchor_key_moved_median_ms"), ""),
+        ("  and to the next animation frame [ms]", figures.get("anchor_key_drawn_median_ms"), ""),
+        (
+            "anchor, box moving: keypress to its handler [ms]",
+            figures.get("anchor_busy_key_handled_median_ms"),
+            "",
+        ),
+        ("  to the page applying the box's move [ms]", figures.get("anchor_busy_key_moved_median_ms"), ""),
+        ("  and to the next animation frame [ms]", figures.get("anchor_busy_key_drawn_median_ms"), ""),
         ("anchor: the controller's own response to 0.5 mm [ms]", figures.get("controller_response_ms"), ""),
         ("station processes, peak memory [MB]", figures.get("station_peak_rss_mb"), "< 1024"),
         ("tick lateness p99 with a browser [us]", figures.get("jitter_p99_us"), ""),
