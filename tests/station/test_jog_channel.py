@@ -189,3 +189,36 @@ def test_a_malformed_message_is_not_read(raw: str) -> None:
 
 def test_a_message_reads_back() -> None:
     assert _held_labels('{"held": ["+x [W]", "-z [F]"], "n": 3}') == (frozenset({"+x [W]", "-z [F]"}), 3.0)
+
+
+class Recording:
+    """A JogTarget that takes every set (for the channel's own logic)."""
+
+    def __init__(self) -> None:
+        self.sets: list[frozenset[str]] = []
+
+    def jog_hold(self, client_id: int, labels: frozenset[str]) -> Reply:
+        self.sets.append(labels)
+        return Reply(True, "jog")
+
+    def jog_channel_closed(self, client_id: int) -> None: ...
+
+
+def test_each_accepted_change_is_told_once_not_each_repeat() -> None:
+    target, changes = Recording(), []
+    channel = JogChannel(target, on_changed=lambda client, labels: changes.append((client, labels)))
+    channel.start()
+    try:
+        socket = open_channel(channel, OPERATOR)
+        for sequence, labels in enumerate([["+x [W]"], ["+x [W]"], ["+x [W]", "+z [R]"], [], []]):
+            socket.send(json.dumps({"held": labels, "n": sequence}))
+            assert json.loads(socket.recv(timeout=5.0)) == {"ok": sequence}
+        socket.close()
+    finally:
+        channel.stop()
+    assert len(target.sets) == 5  # the target takes every message
+    assert changes == [
+        (OPERATOR, frozenset({"+x [W]"})),
+        (OPERATOR, frozenset({"+x [W]", "+z [R]"})),
+        (OPERATOR, frozenset()),
+    ]

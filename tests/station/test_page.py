@@ -13,7 +13,7 @@ from sprayarm.robot import Robot, load_robot
 from sprayarm.runtime.controller import Telemetry
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.station.adapter import UnitView
-from sprayarm.station.page import PLOT_SAMPLE_HZ, PLOT_WINDOW_S, Page
+from sprayarm.station.page import JOG_WAIT_S, PLOT_SAMPLE_HZ, PLOT_WINDOW_S, Page
 from sprayarm.station.server import Frame, RemoteLink
 
 
@@ -83,13 +83,13 @@ def test_an_arm_at_rest_is_not_drawn_again_and_its_first_motion_is_drawn_at_once
     station.frame = frame_of(robot, 20, q.copy())  # the same pose, a later tick
     page_._publish_once(0.04)
     assert page_.frames_sent == 1 and page_._resting  # nothing to draw; it watches for motion
-    assert not page_._draw_motion()  # still at rest
+    assert not page_._draw_first()  # still at rest
     moved = q.copy()
     moved[0] += 1e-4
     station.frame = frame_of(robot, 25, moved)
-    assert page_._draw_motion()  # between two periods, as soon as it moves
+    assert page_._draw_first()  # between two periods, as soon as it moves
     assert page_.frames_sent == 2 and page_.last_frame_k == 25 and not page_._resting
-    assert not page_._draw_motion()  # once: the rest waits for the period
+    assert not page_._draw_first()  # once: the rest waits for the period
 
 
 def test_the_plots_keep_their_window_at_their_own_rate(page: tuple[Page, StubStation], robot: Robot) -> None:
@@ -101,3 +101,46 @@ def test_the_plots_keep_their_window_at_their_own_rate(page: tuple[Page, StubSta
     assert page_._ring is not None and page_._ring.shape[0] == int(PLOT_WINDOW_S * PLOT_SAMPLE_HZ)
     times = page_._ring[: page_._rows, 0]
     assert np.all(np.diff(times) >= 1.0 / PLOT_SAMPLE_HZ - 1e-9)
+
+
+def test_the_first_tick_with_a_changed_jog_is_drawn_at_once_and_once(
+    page: tuple[Page, StubStation], robot: Robot
+) -> None:
+    page_, station = page
+    q = 0.5 * (robot.lower + robot.upper)
+    station.frame = frame_of(robot, 10, q)
+    page_._publish_once(0.0)
+    moving = q.copy()
+    moving[0] += 1e-3
+    station.frame = frame_of(robot, 20, moving)
+    page_._publish_once(0.025)
+    assert page_.frames_sent == 2 and not page_._resting  # moving: drawn at the periods only
+    moving = moving.copy()
+    moving[0] += 1e-3
+    station.frame = frame_of(robot, 22, moving)
+    assert not page_._draw_first()  # no change of the keys: it waits for the period
+    page_.jog_changed()  # the page's channel took a key
+    assert not page_._draw_first()  # the controller has not taken it yet
+    jogged = frame_of(robot, 23, moving)
+    station.frame = jogged._replace(jog=np.r_[0.5, np.zeros(5)])
+    assert page_._draw_first()  # the first tick with the key's sample, at once
+    assert page_.frames_sent == 3 and page_.last_frame_k == 23
+    assert 'data-jog="1"' in page_._pose.content
+    station.frame = station.frame._replace(k=24)
+    assert not page_._draw_first()  # once: the next waits for the period
+
+
+def test_a_change_of_the_keys_no_tick_shows_is_given_up(page: tuple[Page, StubStation], robot: Robot) -> None:
+    page_, station = page
+    q = 0.5 * (robot.lower + robot.upper)
+    station.frame = frame_of(robot, 10, q)
+    page_._publish_once(0.0)
+    moved = q.copy()
+    moved[0] += 1e-3
+    station.frame = frame_of(robot, 20, moved)
+    page_._publish_once(0.025)
+    page_.jog_changed()
+    page_._jog_changed_at -= 2 * JOG_WAIT_S  # a key let go within one tick: no tick shows it
+    station.frame = frame_of(robot, 21, moved)
+    assert not page_._draw_first()
+    assert not page_._jog_changed.is_set()  # the publisher sleeps until the next change

@@ -47,7 +47,9 @@ class JogChannel:
     """The WebSocket server of the page's jog channel (module docstring) on host:port
     (port 0: a free one, `port` once started). `admit(client_id)` gives a page's nonce;
     `forget(client_id)` ends its channel; `stop()` closes all (idempotent).
-    on_refused(client_id, reply) is told of every refused change of a page's buttons."""
+    on_refused(client_id, reply) is told of every refused change of a page's buttons,
+    on_changed(client_id, labels) of every accepted one (the page's publisher draws the
+    first tick with it at once), after the target took it."""
 
     def __init__(
         self,
@@ -56,9 +58,10 @@ class JogChannel:
         host: str = "127.0.0.1",
         port: int = 0,
         on_refused: Callable[[int, Reply], None] | None = None,
+        on_changed: Callable[[int, frozenset[str]], None] | None = None,
     ) -> None:
         self._target, self._host, self._wanted_port = target, host, port
-        self._on_refused = on_refused
+        self._on_refused, self._on_changed = on_refused, on_changed
         self._lock = threading.Lock()
         self._clients: dict[str, int] = {}  # nonce -> viser client id
         self._sockets: dict[int, Any] = {}  # client id -> its open connection
@@ -114,6 +117,7 @@ class JogChannel:
         if client_id is None:
             return
         refused: frozenset[str] | None = None  # the set last refused, told once
+        accepted: frozenset[str] = frozenset()  # the set last accepted
         try:
             for raw in connection:
                 held = _held_labels(raw)
@@ -125,6 +129,9 @@ class JogChannel:
                 reply = self._target.jog_hold(client_id, labels)
                 if reply.accepted:
                     refused = None
+                    if labels != accepted and self._on_changed is not None:
+                        self._on_changed(client_id, labels)
+                    accepted = labels
                     connection.send(json.dumps({"ok": sequence}))
                     continue
                 connection.send(json.dumps({"refused": sequence, "reason": reply.reason}))

@@ -8,9 +8,11 @@ the newest Frame at SCENE_HZ (latest value wins: a slow page skips states, it ne
 queues them), the plots at PLOT_HZ and the protocol table when it grows. A scene update
 moves the arm's link frames (a transform each, no geometry) and the pose element
 #sprayarm-pose in one atomic block, sent at once (server.flush()), so the page applies
-them in the same animation frame; when the arm was at rest at the last update, the
-publisher looks every POLL_S and draws its first motion at once instead of at the next
-period (a keypress shows sooner). The control panel is docked
+them in the same animation frame. Two updates are drawn at once instead of at the next
+period (a keypress shows sooner): when the arm was at rest at the last update, its first
+motion (the publisher looks every POLL_S), and when a page's jog channel took a change
+of the keys held, the first tick with the new jog sample (the publisher looks every
+POLL_S from the change on, for JOG_WAIT_S at most). The control panel is docked
 beside the scene: a software WebGL renderer pays for every pixel of the scene, and
 those under a floating panel were drawn for nothing.
 """
@@ -50,6 +52,10 @@ SCENE_HZ = 40.0
 STILL = 1e-6
 #: While the drawn arm is at rest, the publisher looks for its first motion this often [s].
 POLL_S = 0.002
+#: After a change of the keys held, the publisher looks this long for the first tick with
+#: it [s] (the controller takes it within a few ticks; a change it never shows, such as
+#: a key let go within a tick, ends the look).
+JOG_WAIT_S = 0.05
 #: Plot updates per second (each carries PLOT_WINDOW_S of history sampled at PLOT_SAMPLE_HZ).
 PLOT_HZ = 2.0
 PLOT_WINDOW_S = 20.0
@@ -111,6 +117,9 @@ class Page:
         self._ring: np.ndarray | None = None  # the plots' history: t, flow, error, limiting, q (n)
         self._rows = 0
         self._resting = False  # the last period found the arm where it is drawn
+        self._shown_jog: np.ndarray | None = None  # the jog sample of the drawn tick (6,)
+        self._jog_changed = threading.Event()  # a page's keys changed, not drawn yet
+        self._jog_changed_at = 0.0  # when [monotonic s]
         self.view = TunnelView(server)
         self.channel: JogChannel | None = None  # the pages' jog channel, once started
         self._build_gui()
@@ -140,6 +149,9 @@ class Page:
         self.server.flush()  # now, not at the end of viser's window (up to 1/60 s)
         self.frames_sent += 1
         self.last_frame_k = frame.k
+        if self._shown_jog is None or not np.array_equal(frame.jog, self._shown_jog):
+            self._jog_changed.clear()  # the newest change of the keys is drawn
+        self._shown_jog = frame.jog
 
     # -- gui --------------------------------------------------------------------------
 
@@ -346,6 +358,7 @@ class Page:
             channel = JogChannel(
                 self.station, host=self.station.config.host, port=port,
                 on_refused=lambda client_id, reply: self._reply(client_id, reply, "jog"),
+                on_changed=lambda client_id, labels: self.jog_changed(),
             )  # fmt: skip
             channel.start()
             self.channel = channel
@@ -362,6 +375,12 @@ class Page:
         if self.channel is not None:
             self.channel.stop()
 
+    def jog_changed(self) -> None:
+        """A page's keys held changed (its jog channel took it): the first tick with the
+        new jog sample is drawn at once (module docstring)."""
+        self._jog_changed_at = time.monotonic()
+        self._jog_changed.set()
+
     def _publish(self) -> None:
         period = 1.0 / SCENE_HZ
         next_at = time.monotonic()
@@ -369,10 +388,7 @@ class Page:
             next_at += period
             try:
                 self._publish_once(time.monotonic())
-                while self._resting and not self._stop.is_set() and time.monotonic() < next_at - POLL_S:
-                    self._stop.wait(POLL_S)  # the arm at rest: its first motion is drawn at once
-                    if self._draw_motion():
-                        next_at = time.monotonic() + period
+                next_at = self._watch(next_at, period)
             except Exception as err:  # a failed update is retried by the next one
                 self.publish_errors += 1
                 self.last_publish_error = repr(err)
@@ -391,10 +407,38 @@ class Page:
             or not np.allclose(drawn.telemetry.q, frame.telemetry.q, rtol=0.0, atol=STILL)
         )
 
-    def _draw_motion(self) -> bool:
-        """Draw the newest frame if the arm moved since the drawn one; True when drawn."""
+    def _watch(self, next_at: float, period: float) -> float:
+        """Until POLL_S before next_at [monotonic s]: while the arm rests or the keys
+        changed, look every POLL_S for a frame to draw at once (_draw_first), else sleep
+        until the keys change. The time of the next period, a period after a frame drawn
+        here."""
+        while not self._stop.is_set():
+            left = next_at - POLL_S - time.monotonic()
+            if left <= 0:
+                break
+            if not self._resting and not self._jog_changed.is_set():
+                self._jog_changed.wait(left)
+                continue
+            self._stop.wait(min(POLL_S, left))
+            if self._draw_first():
+                next_at = time.monotonic() + period
+        return next_at
+
+    def _draw_first(self) -> bool:
+        """Draw the newest frame if it is the first with a changed jog sample after
+        jog_changed (for JOG_WAIT_S), or the arm moved since the drawn frame while at
+        rest; True when drawn."""
         frame = self.station.frame
-        if frame is None or self.view.arm is None or frame.k == self.last_frame_k or not self._moved(frame):
+        if frame is None or self.view.arm is None or frame.k == self.last_frame_k:
+            return False
+        if self._jog_changed.is_set():
+            if self._shown_jog is None or not np.array_equal(frame.jog, self._shown_jog):
+                self._draw(frame)
+                self._drawn, self._resting = frame, False
+                return True
+            if time.monotonic() - self._jog_changed_at > JOG_WAIT_S:
+                self._jog_changed.clear()  # a change no tick shows
+        if not self._resting or not self._moved(frame):
             return False
         self._draw(frame)
         self._drawn, self._resting = frame, False

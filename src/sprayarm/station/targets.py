@@ -23,6 +23,15 @@ renderer with nothing to draw); and the controller's own response, the time from
 sample to the nozzle 0.5 mm away in a LiveController stepped without pacing, which is
 part of every keypress-to-screen figure and none of the station's doing.
 
+The keypress anchor (AnchorScene) is the shortest path a page on this machine takes from
+a key to a drawn frame: the same empty scene with the station's keyboard script and a
+jog channel of the station's kind (station.jog_channel: the path the station's keys
+take, so that the two differ only by what is behind the channel), whose server moves the
+box at once on each message. Its keypresses are timed as the station's, with the box
+still moving at 60 Hz (a page that draws all the time, as the station's does) and with
+it at rest (viser then draws only on demand): to the handler, to the page applying the
+box's move (its "acted" and "moved" are one update) and to the next animation frame.
+
 A keypress (LATENCY_TRIALS of them, W and S in turn, each from rest) is timed from the
 keydown's event time, when the browser took the key, in the page's clock (_LATENCY): to
 its handler in the page (the browser's input delay: the page's main thread may be busy
@@ -249,13 +258,14 @@ class AnchorScene:
         from sprayarm.station import jog
         from sprayarm.station.jog_channel import JogChannel
 
-        self.channel = JogChannel(self, host="127.0.0.1", port=0)
-        self.channel.start()
+        channel = JogChannel(self, host="127.0.0.1", port=0)
+        channel.start()
+        self.channel = channel
 
-        @self.server.on_client_connect
-        def _(client: Any) -> None:
-            nonce = self.channel.admit(client.client_id)
-            client.gui.add_html(jog.channel_script(self.channel.port, nonce))
+        def connected(client: Any) -> None:  # this page's own nonce, as the station's pages
+            client.gui.add_html(jog.channel_script(channel.port, channel.admit(client.client_id)))
+
+        self.server.on_client_connect(connected)
 
     def sway(self) -> None:
         """One step of the frames anchor's motion (sent with viser's own window)."""
