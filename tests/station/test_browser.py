@@ -187,6 +187,20 @@ def test_a_key_jogs_the_arm(operator: Any, served: Served) -> None:
     assert np.abs(nozzle(served)[:3] - still[:3]).max() < 5e-3
 
 
+def test_the_jog_keys_leave_the_view_alone(operator: Any, served: Served) -> None:
+    """viser's keyboard camera moves the view with W/A/S/D; the jog keys are the page's
+    alone (station.jog.keyboard_script), so the view stays where the operator put it."""
+    clients = list(served.server.get_clients().values())  # type: ignore[attr-defined]
+    assert clients
+    before = [np.asarray(client.camera.position, dtype=float).copy() for client in clients]
+    for key in ("w", "d"):  # forward and sideways, were the camera to take them
+        hold_key(operator, key, 1.0)
+    time.sleep(1.0)  # a camera moved would have told the server by now
+    after = [np.asarray(client.camera.position, dtype=float) for client in clients]
+    for was, now in zip(before, after, strict=True):
+        assert np.abs(now - was).max() < 1e-6, (was, now)
+
+
 def channel_open(page: Any) -> None:
     """Wait until the page's jog channel (station.jog_channel) is open."""
     page.wait_for_function("window.__sprayarmJog && window.__sprayarmJog.readyState === 1", polling=100)

@@ -74,6 +74,10 @@ def deflection(held: set[str] | frozenset[str], speed: float) -> FloatArray:
 def keyboard_script() -> str:
     """HTML whose script makes the page's keys hold the jog buttons (installed once per
     page; keys typed into a text field are left alone; leaving the page releases all).
+    The jog keys are the page's alone: taken before the page's other handlers see them
+    (window, capture phase), so that viser's keyboard camera (W/A/S/D move the view) does
+    not move the view with the arm, nor draws a frame for it before the key's message
+    is answered.
     With the page's jog channel open (channel_script) a key goes through it: the set of
     keys held is sent at each change and every 1/HOLD_HZ while one is held; without it
     the key presses its button the way a pointer does. window.__sprayarmLastKey and
@@ -97,12 +101,13 @@ def keyboard_script() -> str:
         "if(!held().length){clearInterval(timer);timer=null;return;}send();},"
         f"{1000.0 / HOLD_HZ:.1f});}}"
         "window.addEventListener('keydown',function(e){var l=map[e.key.toLowerCase()];"
-        "if(!l||typing(e)||e.repeat||down[l])return;window.__sprayarmLastKey=performance.now();"
-        "if(channel()){down[l]='c';send();keep();}else{down[l]='b';fire(l,'pointerdown');}});"
+        "if(!l||typing(e))return;e.stopPropagation();"
+        "if(e.repeat||down[l])return;window.__sprayarmLastKey=performance.now();"
+        "if(channel()){down[l]='c';send();keep();}else{down[l]='b';fire(l,'pointerdown');}},true);"
         "function up(l){var via=down[l];delete down[l];if(via==='c'){send();return;}"
         "fire(l,'pointerup');var b=btn(l);if(b)b.click();}"
         "window.addEventListener('keyup',function(e){var l=map[e.key.toLowerCase()];"
-        "if(!l||!down[l])return;up(l);});"
+        "if(!l)return;if(!typing(e))e.stopPropagation();if(down[l])up(l);},true);"
         "window.addEventListener('blur',function(){for(var l in down){up(l);}});"
         "})()"
     )
