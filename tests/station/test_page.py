@@ -103,10 +103,8 @@ def test_the_plots_keep_their_window_at_their_own_rate(page: tuple[Page, StubSta
     assert np.all(np.diff(times) >= 1.0 / PLOT_SAMPLE_HZ - 1e-9)
 
 
-def test_the_first_tick_with_a_changed_jog_is_drawn_at_once_and_once(
-    page: tuple[Page, StubStation], robot: Robot
-) -> None:
-    page_, station = page
+def _drawn_moving(page_: Page, station: StubStation, robot: Robot) -> np.ndarray:
+    """Two periods drawn, the arm moving between them (tick 10, then 20); its pose at 20."""
     q = 0.5 * (robot.lower + robot.upper)
     station.frame = frame_of(robot, 10, q)
     page_._publish_once(0.0)
@@ -114,6 +112,14 @@ def test_the_first_tick_with_a_changed_jog_is_drawn_at_once_and_once(
     moving[0] += 1e-3
     station.frame = frame_of(robot, 20, moving)
     page_._publish_once(0.025)
+    return moving
+
+
+def test_the_first_tick_with_a_changed_jog_is_drawn_at_once_and_once(
+    page: tuple[Page, StubStation], robot: Robot
+) -> None:
+    page_, station = page
+    moving = _drawn_moving(page_, station, robot)
     assert page_.frames_sent == 2 and not page_._resting  # moving: drawn at the periods only
     moving = moving.copy()
     moving[0] += 1e-3
@@ -132,13 +138,7 @@ def test_the_first_tick_with_a_changed_jog_is_drawn_at_once_and_once(
 
 def test_a_change_of_the_keys_no_tick_shows_is_given_up(page: tuple[Page, StubStation], robot: Robot) -> None:
     page_, station = page
-    q = 0.5 * (robot.lower + robot.upper)
-    station.frame = frame_of(robot, 10, q)
-    page_._publish_once(0.0)
-    moved = q.copy()
-    moved[0] += 1e-3
-    station.frame = frame_of(robot, 20, moved)
-    page_._publish_once(0.025)
+    moved = _drawn_moving(page_, station, robot)
     page_.jog_changed()
     page_._jog_changed_at -= 2 * JOG_WAIT_S  # a key let go within one tick: no tick shows it
     station.frame = frame_of(robot, 21, moved)
