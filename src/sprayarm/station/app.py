@@ -28,9 +28,14 @@ def serve(config: StationConfig) -> tuple[Station, object, object]:
 
     station = Station(config)
     server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
-    page = Page(station, server)
-    station.start()
-    page.start()
+    try:
+        station.start()  # first: on a first run the controller's kernels compile meanwhile
+        page = Page(station, server)
+        page.start()
+    except BaseException:  # a Ctrl-C while the page builds its scene, or a failure
+        station.stop(wait_s=2.0)
+        server.stop()
+        raise
     return station, page, server
 
 
@@ -54,7 +59,11 @@ def run_station(
 
         open_device(device).close()  # its library and the device are there
     config = StationConfig(host=host, port=port, out=Path(out), token=token, device=device)
-    station, page, server = serve(config)
+    try:
+        station, page, server = serve(config)
+    except KeyboardInterrupt:
+        print("sprayarm station: stopped while starting", flush=True)
+        return 130
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

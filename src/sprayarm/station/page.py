@@ -120,11 +120,13 @@ class Page:
         self._shown_jog: np.ndarray | None = None  # the jog sample of the drawn tick (6,)
         self._jog_changed = threading.Event()  # a page's keys changed, not drawn yet
         self._jog_changed_at = 0.0  # when [monotonic s]
-        self.view = TunnelView(server)
         self.channel: JogChannel | None = None  # the pages' jog channel, once started
+        # the panel first: on a first run the tunnel's wall waits for its compiled kernels,
+        # and a page that connects meanwhile shows the panel and its status
         self._build_gui()
         server.on_client_connect(self._on_connect)
         server.on_client_disconnect(self._on_disconnect)
+        self.view = TunnelView(server)
 
     # -- scene ------------------------------------------------------------------------
 
@@ -159,7 +161,11 @@ class Page:
         gui = self.server.gui
         gui.configure_theme(control_width="large")
         gui.main_panel.dock_right()  # beside the scene, not over it (module docstring)
-        self._status = gui.add_markdown("**sprayarm station**: starting", order=0)
+        self._status = gui.add_markdown(
+            "**sprayarm station**: starting: building the tunnel's scene (on a first run its kernels"
+            " compile first)",
+            order=0,
+        )
         self._lamps = gui.add_html(lamps_html(frozenset(), None), order=1)
         self._pose = gui.add_html("", order=1.5)  # the nozzle's position with each scene update
         gui.add_html(jog.keyboard_script(), order=2)

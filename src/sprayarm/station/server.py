@@ -194,12 +194,14 @@ class Station:
             time.sleep(0.01)
         return False
 
-    def stop(self) -> None:
-        """End the session: the engine closes the protocol with its figures (idempotent)."""
+    def stop(self, wait_s: float = 30.0) -> None:
+        """End the session: the engine closes the protocol with its figures (idempotent);
+        an engine that has not ended within wait_s [s] is terminated (a start given up:
+        the engine still compiling)."""
         self._stop.set()
         self._send(("stop",))
         if self._thread is not None:
-            self._thread.join(timeout=30.0)
+            self._thread.join(timeout=wait_s)
         if self._process is not None and self._process.is_alive():
             self._process.terminate()
 
