@@ -4,8 +4,9 @@ same URDF, and random configurations within the joint limits."""
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -15,6 +16,9 @@ from hypothesis import strategies as st
 
 import sprayarm
 from sprayarm.hydraulics import HydraulicParams, load_hydraulics
+
+if TYPE_CHECKING:
+    from sprayarm.station import Frame, Station
 
 # Property tests draw the same examples in every run (a suite that lands or not must not
 # depend on the draw); SPRAYARM_HYPOTHESIS=explore draws new ones, as a search for more
@@ -89,6 +93,17 @@ def q_within_limits(robot: sprayarm.Robot) -> st.SearchStrategy[np.ndarray]:
     return st.tuples(
         *(st.floats(float(lo), float(hi)) for lo, hi in zip(robot.lower, robot.upper, strict=True))
     ).map(np.array)
+
+
+def fresh_frame(station: Station) -> Frame:
+    """A frame of the station's from a tick after this call (a reply comes before its
+    tick's frame)."""
+    first = station.frame
+    assert first is not None
+    while (frame := station.frame) is not None and frame.k < first.k + 2:
+        time.sleep(0.001)
+    assert frame is not None
+    return frame
 
 
 @pytest.fixture(scope="session")

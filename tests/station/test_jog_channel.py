@@ -13,7 +13,8 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from sprayarm.station import Frame, Station, StationConfig
+from conftest import fresh_frame as fresh
+from sprayarm.station import Station, StationConfig
 from sprayarm.station.adapter import Reply
 from sprayarm.station.jog import HOLD_HZ, RELEASE_S
 from sprayarm.station.jog_channel import JogChannel, _held_labels
@@ -72,15 +73,6 @@ def hold(socket: Any, labels: list[str], seconds: float) -> list[dict[str, Any]]
         replies.append(json.loads(socket.recv(timeout=5.0)))
         time.sleep(1.0 / HOLD_HZ)
     return replies
-
-
-def fresh(station: Station) -> Frame:
-    first = station.frame
-    assert first is not None
-    while (frame := station.frame) is not None and frame.k < first.k + 2:
-        time.sleep(0.001)
-    assert frame is not None
-    return frame
 
 
 def enable(station: Station, client: int) -> None:

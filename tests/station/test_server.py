@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import fresh_frame as fresh
 from sprayarm.errors import InputError
-from sprayarm.station import Frame, Station, StationConfig
+from sprayarm.station import Station, StationConfig
 from sprayarm.station.jog import HOLD_HZ, RELEASE_S
 
 VIEWER, OPERATOR, SECOND, ENGINEER = 1, 2, 3, 4
@@ -48,16 +49,6 @@ def hold(station: Station, client: int, label: str, seconds: float, rate_hz: flo
     while time.monotonic() < end:
         station.jog(client, label)
         time.sleep(1.0 / rate_hz)
-
-
-def fresh(station: Station) -> Frame:
-    """A frame of a tick after this call (a reply comes before its tick's frame)."""
-    first = station.frame
-    assert first is not None
-    while (frame := station.frame) is not None and frame.k < first.k + 2:
-        time.sleep(0.001)
-    assert frame is not None
-    return frame
 
 
 def nozzle(station: Station) -> np.ndarray:

@@ -64,7 +64,7 @@ from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.bus import BusRecorder, open_bus
+from sprayarm.machine.canopen.bus import BusRecorder, open_bus, standard_frame
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.nodes import (
     NMT_OPERATIONAL,
@@ -503,7 +503,7 @@ class CanopenMachine:
             fields = [0] * len(rx.objects)
             fields[at_control] = control_word
             fields[at_setpoint] = max(-full, min(full, round(value * full)))
-            messages.append(_frame(rx.cob_id, packer.pack(*fields)))
+            messages.append(standard_frame(rx.cob_id, packer.pack(*fields)))
         return messages
 
     def _send_cycle(self, command: FloatArray, control_word: int) -> None:
@@ -531,7 +531,7 @@ class CanopenMachine:
             return
         self._next_sync()
         try:
-            send_many([*rpdos, _frame(0x080, b"")])
+            send_many([*rpdos, standard_frame(0x080, b"")])
         except can.CanError as err:
             self._send_errors += 1
             self._record(0, "bus", "bus_error", f"sending the RPDOs and the SYNC failed: {err}")
@@ -827,11 +827,6 @@ class CanopenMachine:
 
     def __exit__(self, *exc: object) -> None:
         self.shutdown()
-
-
-def _frame(cob_id: int, data: bytes) -> can.Message:
-    """A standard frame, unchecked (its fields are this module's own)."""
-    return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
 
 
 def _valve_state(status_word: int) -> ValveState | None:

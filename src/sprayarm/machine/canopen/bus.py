@@ -63,6 +63,12 @@ class LightVirtualBus(VirtualBus):
                 raise can.CanOperationError("Could not send message to one or more recipients") from None
 
 
+def standard_frame(cob_id: int, data: bytes) -> can.Message:
+    """A frame with an 11-bit identifier, unchecked (the master's and the nodes' own PDOs
+    and SYNC, whose fields their callers build)."""
+    return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
+
+
 def open_bus(interface: str, channel: str, **options: Any) -> can.BusABC:
     """A bus on `channel` of python-can `interface`; InputError naming both when it cannot
     be opened (an unknown interface, a missing driver, a channel that is not there)."""

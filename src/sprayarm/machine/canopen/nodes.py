@@ -53,7 +53,7 @@ from numpy.typing import NDArray
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams, pack_hydraulics
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.bus import open_bus, realtime
+from sprayarm.machine.canopen.bus import open_bus, realtime, standard_frame
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.pipe_bus import PeerClosed
 from sprayarm.machine.canopen.profiles import ValveState, ValveStateMachine
@@ -586,7 +586,7 @@ class SimulatedNodes:
                 values[encoder.at_speed] = speed
             if encoder.at_alarms >= 0:
                 values[encoder.at_alarms] = encoder.alarms
-            answers.append(self._pdo(encoder.tx.cob_id, encoder.tx_struct.pack(*values)))
+            answers.append(standard_frame(encoder.tx.cob_id, encoder.tx_struct.pack(*values)))
         spool = self.plant.spool.tolist()
         for valve in self.valves:
             valve.syncs += 1
@@ -599,26 +599,22 @@ class SimulatedNodes:
             values[valve.at_status] = valve.dsm.status_word
             if valve.at_actual >= 0:
                 values[valve.at_actual] = profiles.spool_to_bus(spool[valve.joint])
-            answers.append(self._pdo(valve.tx.cob_id, valve.tx_struct.pack(*values)))
+            answers.append(standard_frame(valve.tx.cob_id, valve.tx_struct.pack(*values)))
         pump = self.pump  # last: the master does not wait for it (its figures may be a SYNC older)
         pump.syncs += 1
         if pump.node_id in operational and not pump.syncs % pump.every:
             pump.values[pump.at_pressure] = pump.pressure_bar
             pump.values[pump.at_flow] = pump.flow_lpm
-            answers.append(self._pdo(pump.tx.cob_id, pump.tx_struct.pack(*pump.values)))
+            answers.append(standard_frame(pump.tx.cob_id, pump.tx_struct.pack(*pump.values)))
         self._send_answers(answers)
         for callback in self._sync_callbacks:
             callback(self.sync_count)
-
-    @staticmethod
-    def _pdo(cob_id: int, data: bytes) -> can.Message:
-        return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
 
     def _send(self, cob_id: int, data: bytes) -> None:
         """A frame straight to the bus (canopen's send_message adds a checked Message and a
         lock that only this thread would take)."""
         try:
-            self.bus.send(self._pdo(cob_id, data))
+            self.bus.send(standard_frame(cob_id, data))
         except can.CanError:
             self.send_errors += 1
 
