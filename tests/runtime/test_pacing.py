@@ -9,7 +9,9 @@ import gc
 import math
 import os
 import random
+import sys
 from itertools import pairwise
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sprayarm.errors import InputError
+from sprayarm.runtime import pacing
 from sprayarm.runtime.pacing import JitterStats, Pacer, PacingFigures, Tick
 
 PERIOD_NS = 1_000_000  # 1 kHz
@@ -54,7 +57,9 @@ class FakeTime:
         return self.cpu
 
 
-def fake_pacer(fake: FakeTime, *, spin_s: float = 100e-6, gc_mode: str = "keep") -> Pacer:
+def fake_pacer(
+    fake: FakeTime, *, spin_s: float = 100e-6, gc_mode: str = "keep", cpu_latency_us: int | None = None
+) -> Pacer:
     return Pacer(
         PERIOD_NS / 1e9,
         clock=fake.clock,
@@ -62,6 +67,7 @@ def fake_pacer(fake: FakeTime, *, spin_s: float = 100e-6, gc_mode: str = "keep")
         cpu_clock=fake.cpu_clock,
         spin_s=spin_s,
         timer_slack_ns=None,
+        cpu_latency_us=cpu_latency_us,
         gc_mode=gc_mode,  # type: ignore[arg-type]
     )
 
@@ -285,6 +291,36 @@ def test_realtime_applied_or_refused_and_restored() -> None:
     assert after == before
 
 
+def _cpu_latency_now() -> int:
+    """The kernel's current CPU wake-up latency target [us]: reading the device gives it."""
+    with open(pacing.CPU_LATENCY_DEVICE, "rb") as device:
+        return int.from_bytes(device.read(4), sys.byteorder, signed=True)
+
+
+def test_cpu_latency_held_while_the_loop_runs_and_released() -> None:
+    try:
+        before = _cpu_latency_now()
+        os.close(os.open(pacing.CPU_LATENCY_DEVICE, os.O_WRONLY))
+    except OSError as err:
+        pytest.skip(f"{pacing.CPU_LATENCY_DEVICE} cannot be opened here: {err.strerror}")
+    assert before > 0, "another program already holds the CPUs at 0 us"
+    fake = FakeTime()
+    with fake_pacer(fake, cpu_latency_us=0) as pacer:
+        pacer.wait()
+        during = _cpu_latency_now()
+    assert (during, _cpu_latency_now()) == (0, before)
+    assert "CPU wake-up latency <= 0 us)" in pacer.figures().realtime_policy
+
+
+def test_cpu_latency_refused_is_reported_not_raised(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(pacing, "CPU_LATENCY_DEVICE", str(tmp_path / "absent" / "cpu_dma_latency"))
+    fake = FakeTime()
+    with fake_pacer(fake, cpu_latency_us=20) as pacer:
+        pacer.wait()
+    policy = pacer.figures().realtime_policy
+    assert "CPU wake-up latency <= 20 us refused: No such file or directory" in policy
+
+
 @pytest.mark.parametrize(("mode", "frozen", "enabled"), [("freeze", True, True), ("disable", False, False)])
 def test_gc_mode_during_the_loop_and_restored(mode: str, frozen: bool, enabled: bool) -> None:
     assert gc.isenabled() and gc.get_freeze_count() == 0
@@ -312,6 +348,9 @@ def test_gc_mode_during_the_loop_and_restored(mode: str, frozen: bool, enabled: 
         ({"cpus": []}, "cpus"),
         ({"cpus": [10_000]}, "cpus"),
         ({"timer_slack_ns": 0}, "timer_slack_ns"),
+        ({"cpu_latency_us": -1}, "cpu_latency_us"),
+        ({"cpu_latency_us": 1.5}, "cpu_latency_us"),
+        ({"cpu_latency_us": True}, "cpu_latency_us"),
         ({"gc_mode": "off"}, "gc_mode"),
     ],
 )

@@ -76,10 +76,13 @@ def _collection_s() -> tuple[float, float]:
 def _paced(seconds: float, work: Any, *, spin_s: float) -> dict[str, Any]:
     """The pacer for `seconds` with `work` every tick: its figures and the errors of the
     intervals between tick starts (against the whole periods between their deadlines)."""
-    from sprayarm.runtime.pacing import JitterStats, Pacer
+    from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, JitterStats, Pacer
 
     intervals = JitterStats(PERIOD_S)
-    pacer = Pacer(PERIOD_S, spin_s=spin_s, realtime_priority=PRIORITY, gc_mode="freeze")
+    pacer = Pacer(
+        PERIOD_S, spin_s=spin_s, realtime_priority=PRIORITY, cpu_latency_us=LOOP_CPU_LATENCY_US,
+        gc_mode="freeze",
+    )  # fmt: skip
     ticks = round(seconds / PERIOD_S)
     with pacer:
         previous = pacer.wait()

@@ -32,6 +32,15 @@ import numpy as np
 
 from sprayarm.errors import InputError
 
+#: the Linux PM QoS device for the CPUs' wake-up latency, and the largest request taken [us]
+CPU_LATENCY_DEVICE = "/dev/cpu_dma_latency"
+MAX_CPU_LATENCY_US = 2_000_000_000
+#: the wake-up latency the live loops ask for [us]: 0, the CPUs poll when idle instead of
+#: halting (root only; refused and reported elsewhere). On the 2-core virtual machine a
+#: halted CPU woken for the bus session's frames or its timer cost that session a quarter
+#: of its tick and most of its overruns (docs/realtime.md, "Idle CPUs").
+LOOP_CPU_LATENCY_US = 0
+
 GcMode = Literal["freeze", "disable", "keep"]
 GC_MODES: tuple[GcMode, ...] = ("freeze", "disable", "keep")
 
@@ -205,6 +214,11 @@ class Pacer:
     cpus: pin the loop's thread to these CPUs on start(); None: leave the affinity.
     timer_slack_ns: the thread's timer slack during the loop (Linux; SCHED_FIFO has none);
         None: leave it (50 us by default, added to every sleep).
+    cpu_latency_us: while the loop runs, ask the kernel (Linux PM QoS, /dev/cpu_dma_latency)
+        to keep every CPU out of idle states that take longer than this to leave [us]; 0:
+        idle CPUs poll instead of halting, so a wake-up (the pacer's timer, a frame from the
+        nodes) needs no halted CPU woken first. Costs the idle CPUs' power. None: leave it.
+        Refused (not root, not Linux) is reported, never raised.
     gc_mode: "freeze" (collect once, then gc.freeze(): the objects of the set-up are never
         traversed again, the tick's own garbage is still collected), "disable" (no automatic
         collection during the loop) or "keep".
@@ -226,6 +240,7 @@ class Pacer:
         realtime_priority: int | None = None,
         cpus: Collection[int] | None = None,
         timer_slack_ns: int | None = 1,
+        cpu_latency_us: int | None = None,
         gc_mode: GcMode = "freeze",
     ) -> None:
         period_s = _positive("period_s", period_s, MIN_PERIOD_S, MAX_PERIOD_S)
@@ -243,6 +258,14 @@ class Pacer:
             raise InputError(f"cpus: {cpus!r}; valid: None or CPU numbers 0-{(os.cpu_count() or 1) - 1}")
         if timer_slack_ns is not None and not (isinstance(timer_slack_ns, int) and timer_slack_ns >= 1):
             raise InputError(f"timer_slack_ns: {timer_slack_ns!r}; valid: None or an integer >= 1 [ns]")
+        if cpu_latency_us is not None and not (
+            isinstance(cpu_latency_us, int)
+            and not isinstance(cpu_latency_us, bool)
+            and 0 <= cpu_latency_us <= MAX_CPU_LATENCY_US
+        ):
+            raise InputError(
+                f"cpu_latency_us: {cpu_latency_us!r}; valid: None or an integer 0-{MAX_CPU_LATENCY_US} [us]"
+            )
         if gc_mode not in GC_MODES:
             raise InputError(f"gc_mode: {gc_mode!r}; valid: {', '.join(map(repr, GC_MODES))}")
         self.period_ns = max(1, round(period_s * 1e9))
@@ -251,6 +274,7 @@ class Pacer:
         self._clock, self._sleep = clock, sleep
         self.realtime_priority, self.cpus = realtime_priority, None if cpus is None else set(cpus)
         self.timer_slack_ns, self.gc_mode = timer_slack_ns, gc_mode
+        self.cpu_latency_us = cpu_latency_us
         self._cpu_clock = cpu_clock
         self.stats = JitterStats(self.period_s, clock=clock, cpu_clock=cpu_clock)
         self.origin_ns: int | None = None  # the deadline of tick 0 [ns]
@@ -314,6 +338,23 @@ class Pacer:
         return self.stats.figures()
 
 
+def _hold_cpu_latency(latency_us: int) -> tuple[str, Callable[[], None] | None]:
+    """Hold a PM QoS request for the CPUs' wake-up latency: the kernel keeps it while the
+    file stays open (Documentation/power/pm_qos_interface.rst). The note for the policy
+    text, and the step that ends the request (None: refused)."""
+    wanted = f"CPU wake-up latency <= {latency_us} us"
+    try:
+        fd = os.open(CPU_LATENCY_DEVICE, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as err:  # not root, no such device (not Linux, a container)
+        return f"{wanted} refused: {err.strerror or err}", None
+    try:
+        os.write(fd, latency_us.to_bytes(4, sys.byteorder, signed=True))
+    except OSError as err:
+        os.close(fd)
+        return f"{wanted} refused: {err.strerror or err}", None
+    return wanted, lambda: os.close(fd)
+
+
 def _positive(name: str, value: object, low: float, high: float) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
         raise InputError(
@@ -354,6 +395,11 @@ def _apply_settings(pacer: Pacer) -> tuple[str, list[Callable[[], None]]]:
                 undo.append(lambda: prctl(_PR_SET_TIMERSLACK, 0, 0, 0, 0))  # 0: the default again
         except (OSError, AttributeError):
             pass
+    if pacer.cpu_latency_us is not None:
+        note, close = _hold_cpu_latency(pacer.cpu_latency_us)
+        notes.append(note)
+        if close is not None:
+            undo.append(close)
     if pacer.gc_mode == "freeze":
         gc.collect()
         gc.freeze()

@@ -31,7 +31,7 @@ from sprayarm.errors import InputError
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.runtime.measuring import Site
-from sprayarm.runtime.pacing import Pacer
+from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, Pacer
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 
@@ -243,7 +243,7 @@ def _session(
     ticks = round(duration_s / period_s)
     with ProtocolWriter(database, session=info) as writer:
         controller.add_listener(recorder(writer))
-        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
+        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY, cpu_latency_us=LOOP_CPU_LATENCY_US)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)  # another thread hands the interpreter back soon
         try:

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
-from sprayarm.runtime.pacing import Pacer, PacingFigures
+from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, Pacer, PacingFigures
 
 FloatArray = NDArray[np.float64]
 #: the interpreter's switch interval during the loop [s] (the bus threads hand it back soon)
@@ -59,6 +59,7 @@ def paced_run(
     period_s: float,
     ticks: int,
     realtime_priority: int | None = LOOP_PRIORITY,
+    cpu_latency_us: int | None = LOOP_CPU_LATENCY_US,
     switch_interval_s: float = SWITCH_INTERVAL_S,
 ) -> LoopFigures:
     """Read and write `machine` once per period for `ticks` ticks on the wall clock; the
@@ -70,7 +71,7 @@ def paced_run(
     switch = sys.getswitchinterval()
     sys.setswitchinterval(switch_interval_s)
     try:
-        with Pacer(period_s, realtime_priority=realtime_priority) as pacer:
+        with Pacer(period_s, realtime_priority=realtime_priority, cpu_latency_us=cpu_latency_us) as pacer:
             for k in range(ticks):
                 pacer.wait()
                 q = machine.read()

@@ -40,7 +40,7 @@ from sprayarm._warmup import progress as compile_progress
 from sprayarm.control import Lamp, Mode, UnitState
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
-from sprayarm.runtime.pacing import Pacer
+from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, Pacer
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo
 from sprayarm.runtime.session import REALTIME_PRIORITY, SWITCH_INTERVAL_S, recorder, telemetry_row
 from sprayarm.station import jog
@@ -196,7 +196,7 @@ def run_engine(
     )  # fmt: skip
     with ProtocolWriter(database, session=info) as writer:
         conn.send(("ready", link.parameters))
-        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY)
+        pacer = Pacer(period_s, realtime_priority=REALTIME_PRIORITY, cpu_latency_us=LOOP_CPU_LATENCY_US)
         switch = sys.getswitchinterval()
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
