@@ -303,3 +303,36 @@ def test_an_error_during_the_work_leaves_out_as_it_was(
     assert "the start pose is not reachable" in capsys.readouterr().err
     assert {name: (out / name).read_bytes() for name in os.listdir(out)} == before
     assert sorted(os.listdir(tmp_path)) == ["out"]
+
+
+def _site(tmp_path: Path, section: str) -> Path:
+    text = (Path(__file__).resolve().parents[1] / "descriptions" / "sc30" / "site.yaml").read_text(
+        encoding="utf-8"
+    )
+    path = tmp_path / "site.yaml"
+    path.write_text(text[: -len("...\n")] + section + "...\n", encoding="utf-8")
+    return path
+
+
+def test_a_run_takes_the_machine_of_its_params_file_and_machine_sim_overrides_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    params = _site(tmp_path, "machine:\n  backend: canopen\n")
+    assert main(["run", str(SHORT), "--params", str(params), "--out", str(tmp_path / "bus")]) == 0
+    bus = json.loads((tmp_path / "bus" / "summary.json").read_text(encoding="utf-8"))
+    assert bus["machine"] == "canopen" and bus["bus"]["syncs"] > 1000 and bus["bus"]["bus_load"] is None
+    sim = ["run", str(SHORT), "--params", str(params), "--machine", "sim", "--out", str(tmp_path / "sim")]
+    assert main(sim) == 0
+    assert json.loads((tmp_path / "sim" / "summary.json").read_text(encoding="utf-8"))["machine"] == "sim"
+    capsys.readouterr()
+    slow_bus = _site(tmp_path, "machine:\n  backend: canopen\n  can_bitrate: 1 Mbit/s\n")  # the run's 1 kHz
+    assert main(["run", str(SHORT), "--params", str(slow_bus), "--out", str(tmp_path / "slow")]) == 2
+    assert "does not fit the bus" in capsys.readouterr().err
+
+
+def test_the_station_refuses_live_options_with_a_replay(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["demo", "--replay", str(tmp_path / "p.sqlite"), "--machine", "canopen"])
+    assert code == 2
+    assert "machine are for a live controller, not a replay" in capsys.readouterr().err

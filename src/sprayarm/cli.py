@@ -95,14 +95,15 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--site", type=Path, help="a site file of host parameters (docs/parameters.md)")
     demo.add_argument(
         "--machine",
-        default="sim",
-        help="the machine backend (with --headless): sim (default) or canopen (the virtual CAN bus)",
+        choices=("sim", "canopen"),
+        help="the machine backend: sim (the plant in process) or canopen (a CAN bus: the virtual one with"
+        " simulated nodes, or the site file's machine: section); default: the site file's, else sim",
     )
     demo.add_argument("--can-log", type=Path, help="record the bus traffic (.asc, .blf, .log; canopen)")
     demo.add_argument(
         "--rate",
         type=float,
-        help="[Hz] the control rate (with --headless; default 1000 with sim, 500 with canopen)",
+        help="[Hz] the control rate (default 1000 with sim, 500 on a bus)",
     )
     replay = command(
         "replay",
@@ -121,8 +122,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--machine",
         choices=("sim", "canopen"),
-        default="sim",
-        help="the machine backend: sim (the plant in process, default) or canopen (the virtual CAN bus)",
+        help="the machine backend: sim (the plant in process) or canopen (a CAN bus: the virtual one with"
+        " simulated nodes, or the --params file's machine: section); default: that file's, else sim",
     )
     run.add_argument("--can-log", type=Path, help="record the bus traffic (.asc, .blf, .log; canopen)")
     run.add_argument(
@@ -372,11 +373,19 @@ def stopped_message(summary: dict[str, Any]) -> str:
     )
 
 
+def _machine(name: str | None, site: Path | None) -> Any:
+    """The machine of a command: --machine over the site file's `machine:` section."""
+    from sprayarm.machine import settings
+    from sprayarm.runtime.parameters import site_machine
+
+    return settings(name, site_machine(site) if site is not None else None)
+
+
 def _run(
     scenario_path: Path,
     out: Path,
     fmt: str,
-    machine: str = "sim",
+    machine: str | None = None,
     can_log: Path | None = None,
     params: Path | None = None,
 ) -> _Outcome:
@@ -391,9 +400,13 @@ def _run(
     check_budget(scenario)  # refused before any work when too large
     area = isinstance(scenario.trajectory, AreaPath | AutomaticPath)
     check_writers(fmt=fmt, point_clouds=area)
-    if (machine != "sim" or can_log is not None) and area:
-        raise InputError("--machine canopen runs programmed and space-mouse scenarios, not area runs (yet)")
-    if can_log is not None and machine == "sim":
+    chosen = _machine(machine, params)
+    if (chosen.on_a_bus or can_log is not None) and area:
+        raise InputError(
+            "a machine on a bus (--machine canopen, or the site file's machine:) runs programmed and"
+            " space-mouse scenarios, not area runs (yet)"
+        )
+    if can_log is not None and not chosen.on_a_bus:
         raise InputError("--can-log: only a machine on a bus has one (--machine canopen)")
     parameters = None
     if params is not None:
@@ -407,7 +420,7 @@ def _run(
             return _run_area(scenario, folder, fmt)
         from sprayarm.sim.run import run_scenario
 
-        result = run_scenario(scenario, machine=machine, can_log=can_log, parameters=parameters)
+        result = run_scenario(scenario, machine=chosen, can_log=can_log, parameters=parameters)
         if params is not None and parameters is not None:
             from dataclasses import replace
 
@@ -482,12 +495,13 @@ def _headless(args: argparse.Namespace) -> int:
             from sprayarm.io.devices import open_device
 
             device = open_device(args.device)
-        rate = args.rate if args.rate is not None else (1000.0 if args.machine == "sim" else 500.0)
+        chosen = _machine(args.machine, args.site)
+        rate = args.rate if args.rate is not None else (500.0 if chosen.on_a_bus else 1000.0)
         if not (math.isfinite(rate) and 10.0 <= rate <= 10_000.0):
             raise InputError(f"--rate: {rate!r} Hz is not valid; expected 10 to 10000 Hz")
         duration = args.duration if args.duration is not None else BUILT_IN_DURATION_S
         summary = run_headless(
-            duration, args.out, script=script, site_file=args.site, device=device, machine=args.machine,
+            duration, args.out, script=script, site_file=args.site, device=device, machine=chosen,
             can_log=args.can_log, period_s=1.0 / rate,
         )  # fmt: skip
     except SprayarmError as err:
@@ -524,7 +538,7 @@ def _station(args: argparse.Namespace) -> int:
     """`sprayarm demo`: the operator station in the browser until Ctrl-C (sprayarm.station)."""
     import datetime
 
-    from sprayarm.errors import SprayarmError
+    from sprayarm.errors import InputError, SprayarmError
     from sprayarm.station.app import run_station
 
     out = args.out
@@ -532,7 +546,13 @@ def _station(args: argparse.Namespace) -> int:
         stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
         out = Path("runs") / f"station-{stamp}"
     try:
-        return run_station(args.host, args.port, out, args.token, args.replay, device=args.device)
+        machine = args.machine if args.replay is not None else _machine(args.machine, args.site)
+        if args.rate is not None and not (math.isfinite(args.rate) and 10.0 <= args.rate <= 10_000.0):
+            raise InputError(f"--rate: {args.rate!r} Hz is not valid; expected 10 to 10000 Hz")
+        return run_station(
+            args.host, args.port, out, args.token, args.replay, device=args.device, site=args.site,
+            machine=machine, can_log=args.can_log, period_s=None if args.rate is None else 1.0 / args.rate,
+        )  # fmt: skip
     except SprayarmError as err:
         print(f"sprayarm demo: {err}", file=sys.stderr)
         return BAD_INPUT

@@ -359,3 +359,59 @@ def test_the_page_waits_with_the_compiles_the_controller_reports(tmp_path: Path)
     )
     assert station._take(("compiling", 4, 50.0, ""), load_robot())
     assert station.status.endswith("4 done in 50 s")
+
+
+def test_the_station_drives_the_arm_over_the_can_bus(tmp_path: Path) -> None:
+    """`sprayarm demo --machine canopen`: the station's controller on the virtual CAN bus
+    (its nodes in their own process, the bus log written), a jog moves the arm, and the
+    protocol says which machine it was; stopping closes the bus."""
+    from sprayarm.machine import MachineSettings
+
+    log = tmp_path / "bus.blf"
+    config = StationConfig(
+        out=tmp_path / "out", period_s=0.002, machine=MachineSettings("canopen"), can_log=log
+    )
+    station = Station(config)
+    station.start()
+    try:
+        assert station.wait_ready(300.0), station.error
+        station.connect(OPERATOR)
+        assert station.login(OPERATOR, "operator").accepted
+        for action in ("mode_cartesian", "press_enable"):
+            assert station.press(OPERATOR, action).accepted
+        before = nozzle(station)
+        hold(station, OPERATOR, "+x [W]", 1.0)
+        assert nozzle(station)[0] - before[0] > 0.05
+    finally:
+        station.stop()
+    db = sqlite3.connect(station.database)
+    try:
+        machine, period = db.execute("SELECT machine, period_s FROM sessions").fetchone()
+    finally:
+        db.close()
+    assert (machine, period) == ("canopen", 0.002)
+    import can
+
+    from sprayarm.machine.canopen.nodes import encoder_node_ids, valve_node_ids
+
+    with can.LogReader(str(log)) as reader:
+        ids = {frame.arbitration_id for frame in reader}
+    n = station.robot.n_joints
+    assert 0x080 in ids  # the SYNC
+    assert {0x200 + node for node in valve_node_ids(n)} <= ids  # every valve's RPDO1
+    assert {0x180 + node for node in encoder_node_ids(n)} <= ids  # every encoder's TPDO1
+
+
+def test_a_station_on_a_bus_that_cannot_carry_its_loop_says_so(tmp_path: Path) -> None:
+    from sprayarm.machine import MachineSettings
+
+    config = StationConfig(
+        out=tmp_path / "out", period_s=0.002, machine=MachineSettings("canopen", can_bitrate_bps=500_000)
+    )
+    station = Station(config)
+    station.start()
+    try:
+        assert not station.wait_ready(300.0)
+        assert station.error is not None and "does not fit the bus" in station.error
+    finally:
+        station.stop()

@@ -36,6 +36,7 @@ from sprayarm import _validate
 from sprayarm._memo import Memo, Same
 from sprayarm.errors import DescriptionError, InputError, UnitError
 from sprayarm.hydraulics import HydraulicParams
+from sprayarm.machine import BACKENDS, BITRATE_RANGE_BPS, MachineSettings
 from sprayarm.robot import Robot
 from sprayarm.robot.description import read_parameter_file
 from sprayarm.tunnel import scanner_from_mapping
@@ -54,6 +55,10 @@ _OLD_SITE_FORMATS = {
     " smaller valid set; write format: sprayarm-site/2 and end the file with a line '...'",
 }
 MAX_SITE_FILE_BYTES = 1 << 20  # 1 MiB
+#: the keys of a site file's `machine:` section
+MACHINE_KEYS = ("backend", "can_interface", "can_channel", "can_bitrate")
+_BITRATE = re.compile(r"^([0-9]+(?:\.[0-9]+)?) ?(bit/s|kbit/s|Mbit/s)$")
+_BITRATE_UNITS = {"bit/s": 1.0, "kbit/s": 1e3, "Mbit/s": 1e6}
 #: while the arm moves, one accepted change of a live parameter per this time [s]: with
 #: max_step it bounds the rate of change (the stand-off by 0.2 m/s at most)
 MIN_CHANGE_INTERVAL_S = 1.0
@@ -938,11 +943,94 @@ def _site_value(path: Path, node: yaml.Node, key: str, spec: ParameterSpec) -> V
     return value
 
 
-def _read_site_file(path: Path, specs: Mapping[str, ParameterSpec]) -> dict[str, Value]:
-    """name -> SI value of every parameter a site file sets, all checked."""
+def site_machine(path: str | Path) -> MachineSettings:
+    """The machine a site file names in its `machine:` section (the defaults without one:
+    the `sim` backend); the whole file is checked as `with_site_file` checks it."""
+    path = Path(path)
     document = _site_root(path, _site_text(path))
+    _read_site_document(path, document, PARAMETERS)
+    top = _keys(path, document.root, "", SITE_KEYS)
+    return _site_machine(path, top["machine"][1]) if "machine" in top else MachineSettings()
+
+
+def _bitrate(path: Path, node: yaml.Node) -> int:
+    where = "machine.can_bitrate"
+    raw = _scalar(path, node, where)
+    low, high = BITRATE_RANGE_BPS
+    valid = f"valid: {low // 1000} kbit/s to {high // 1_000_000} Mbit/s with its unit (e.g. '500 kbit/s')"
+    match = _BITRATE.match(raw.strip()) if isinstance(raw, str) else None
+    if match is None:
+        raise _site_error(path, node, f"{where}: {raw!r} is not a bit rate; {valid}")
+    bps = float(match.group(1)) * _BITRATE_UNITS[match.group(2)]
+    if not (low <= bps <= high and bps == round(bps)):
+        raise _site_error(path, node, f"{where}: {raw} is outside the valid range; {valid}")
+    return int(bps)
+
+
+def _site_machine(path: Path, node: yaml.Node) -> MachineSettings:
+    """The `machine:` section: the backend, and the bus for `canopen` (a can_ key alone
+    means `canopen`); every value checked with the line it is on."""
+    found = _keys(path, node, "machine.", MACHINE_KEYS)
+    texts: dict[str, str] = {}
+    for key in ("backend", "can_interface", "can_channel"):
+        if key in found:
+            value = _scalar(path, found[key][1], f"machine.{key}")
+            if isinstance(value, bool) or not isinstance(value, str | int) or not str(value).strip():
+                raise _site_error(path, found[key][1], f"machine.{key}: {value!r} is not a name")
+            texts[key] = str(value).strip()
+    on_bus = [key for key in found if key.startswith("can_")]
+    backend = texts.get("backend", "canopen" if on_bus else "sim")
+    if backend not in BACKENDS:
+        raise _site_error(
+            path,
+            found["backend"][1],
+            f"machine.backend: {backend!r} is not known; valid: {', '.join(BACKENDS)}",
+        )
+    if backend == "sim" and on_bus:
+        key = on_bus[0]
+        why = f"machine.{key}: the sim backend has no bus (backend: canopen has one)"
+        raise _site_error(path, found[key][0], why)
+    if backend == "sim":
+        return MachineSettings()
+    interface = texts.get("can_interface", "virtual")
+    if "can_interface" in found:
+        import can  # python-can's names, checked here with the line
+
+        if interface not in can.interfaces.VALID_INTERFACES:
+            valid = ", ".join(sorted(can.interfaces.VALID_INTERFACES))
+            raise _site_error(
+                path, found["can_interface"][1],
+                f"machine.can_interface: {interface!r} is not a python-can interface; valid: {valid}",
+            )  # fmt: skip
+    channel = texts.get("can_channel")
+    if channel is None and interface != "virtual":
+        raise _site_error(
+            path, node, f"machine.can_channel: missing; the {interface!r} interface needs one (e.g. can0)"
+        )
+    bitrate = _bitrate(path, found["can_bitrate"][1]) if "can_bitrate" in found else None
+    return MachineSettings(backend, interface, channel, bitrate)
+
+
+SITE_KEYS = ("format", "name", "description", "parameters", "machine")
+
+
+def _read_site_file(path: Path, specs: Mapping[str, ParameterSpec]) -> dict[str, Value]:
+    """name -> SI value of every parameter a site file sets, all checked (the machine
+    section too)."""
+    document = _site_root(path, _site_text(path))
+    values = _read_site_document(path, document, specs)
+    top = _keys(path, document.root, "", SITE_KEYS)
+    if "machine" in top:
+        _site_machine(path, top["machine"][1])
+    return values
+
+
+def _read_site_document(
+    path: Path, document: _SiteDocument, specs: Mapping[str, ParameterSpec]
+) -> dict[str, Value]:
+    """The parameters of a composed site file (its format, end marker and parameters checked)."""
     root = document.root
-    top = _keys(path, root, "", ("format", "name", "description", "parameters"))
+    top = _keys(path, root, "", SITE_KEYS)
     for required in ("format", "parameters"):
         if required not in top:
             raise _site_error(path, root, f"missing key {required!r}")

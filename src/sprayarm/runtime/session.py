@@ -28,11 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sprayarm.errors import InputError
+from sprayarm.machine import MachineSettings, open_machine
+from sprayarm.machine import settings as machine_settings
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.figures import M3S_TO_LPM
 from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, Pacer
-from sprayarm.runtime.parameters import HostParameters
+from sprayarm.runtime.parameters import HostParameters, site_machine
 from sprayarm.runtime.protocol import ProtocolWriter, SessionFigures, SessionInfo, TelemetryRow
 
 FloatArray = NDArray[np.float64]
@@ -161,7 +163,7 @@ def run_headless(
     site_file: Path | None = None,
     device: Any = None,
     paced: bool = True,
-    machine: str = "sim",
+    machine: str | MachineSettings | None = None,
     can_log: Path | None = None,
 ) -> dict[str, Any]:
     """Run a live session for duration_s [s] on the wall clock; write out/protocol.sqlite
@@ -169,8 +171,9 @@ def run_headless(
     an opened input device (io.devices) whose newest sample is the operator's every tick,
     with the Cartesian mode selected and the enable pressed at the start. paced: False
     runs the ticks as fast as they go (a scripted session; the jitter figures then
-    measure nothing). machine: the backend ("sim": the plant in the compiled tick;
-    "canopen": valves and encoders over the virtual CAN bus, nodes driven by the plant),
+    measure nothing). machine: the backend's name ("sim": the plant in the compiled tick;
+    "canopen": valves and encoders over a CAN bus, the virtual one with nodes driven by the
+    plant by default) or whole settings; None: the site file's `machine:`, else "sim".
     can_log: a file of all bus traffic (canopen). Returns the summary."""
     if not (isinstance(duration_s, int | float) and math.isfinite(duration_s) and 0.0 < duration_s <= 3600.0):
         raise InputError(f"duration: {duration_s!r} s is not valid; expected 0 to 3600 s")
@@ -182,16 +185,11 @@ def run_headless(
     probe.tick()  # the compiled tick loaded before anything else
     site = Site.check_tunnel(probe.robot, seed=seed)
     parameters = probe.parameters.with_site_file(site_file) if site_file is not None else probe.parameters
-    backend = None
-    if machine != "sim":
-        from sprayarm.machine import backend as machine_backend
-
-        options: dict[str, Any] = {"can_log": can_log} if can_log is not None else {}
-        if paced:
-            options["nodes_priority"] = REALTIME_PRIORITY - 1
-        backend = machine_backend(machine)(probe.hydraulics, probe.q_start, dt=period_s, seed=seed, **options)
-    elif can_log is not None:
-        raise InputError("can_log: only a machine on a bus has one (machine 'canopen')")
+    chosen = machine_settings(machine, site_machine(site_file) if site_file is not None else None)
+    backend = open_machine(
+        chosen, probe.hydraulics, probe.q_start, dt=period_s, seed=seed, can_log=can_log,
+        nodes_priority=REALTIME_PRIORITY - 1 if paced else None,
+    )  # fmt: skip
     controller = None
     try:
         controller = LiveController(

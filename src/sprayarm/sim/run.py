@@ -35,6 +35,8 @@ from sprayarm.errors import ScenarioError
 from sprayarm.hydraulics import load_hydraulics
 from sprayarm.hydraulics.oil import paper_coefficients
 from sprayarm.io.streams import Stream, read_stream
+from sprayarm.machine import MachineSettings
+from sprayarm.machine import settings as machine_settings
 from sprayarm.plan.paths import MAX_ACCELERATION_M_S2, PathTable, path_table_from
 from sprayarm.resolve import NullSpaceResolver, constrained_seed, settle_on_constraints, solve_constrained
 from sprayarm.robot import Robot, load_robot
@@ -173,7 +175,7 @@ def run_scenario(
     pump: NDArray[np.bool_] | None = None,
     live: LiveInput | None = None,
     chunk_ticks: int = CHUNK_TICKS,
-    machine: str = "sim",
+    machine: str | MachineSettings = "sim",
     can_log: Any = None,
     parameters: HostParameters | None = None,
 ) -> RunResult:
@@ -183,11 +185,12 @@ def run_scenario(
     instead of a path (a space-mouse scenario builds its own). The run ends with a fault
     of the supervisor, or when the path (the stream) is done and the arm has held still.
     chunk_ticks: the most ticks per compiled call (1: tick by tick, as a live session;
-    the run is the same). machine: the backend ("sim": the plant in the compiled tick;
-    "canopen": the valves and encoders over the virtual CAN bus, one tick per call, as
-    fast as the bus answers), can_log: a file of the bus traffic (canopen). parameters:
-    the controller's host parameters (default: the robot's, runtime.parameters; a site
-    file's with sim.params_file); the scenario's method and servo_gain still apply."""
+    the run is the same). machine: the backend's name ("sim": the plant in the compiled
+    tick; "canopen": the valves and encoders over the virtual CAN bus, one tick per call,
+    as fast as the bus answers) or whole settings (a site file's bus), can_log: a file of
+    the bus traffic (canopen). parameters: the controller's host parameters (default: the
+    robot's, runtime.parameters; a site file's with sim.params_file); the scenario's method
+    and servo_gain still apply."""
     robot = robot if robot is not None else load_robot(scenario.robot)
     if path is None and live is None:
         check_budget(scenario, robot=robot)
@@ -219,15 +222,16 @@ def run_scenario(
     else:
         options = {"path": table, "pump": pump}
     backend = None
-    if machine != "sim":
+    chosen = machine_settings(machine)
+    if chosen.on_a_bus:
         from sprayarm.machine import backend as machine_backend
 
         # a batch run is not paced: each tick waits for its encoders (up to BUS_WAIT_S), so
         # that a busy machine slows the run instead of holding ticks that came late
-        bus: dict[str, Any] = {"pdo_timeout_s": BUS_WAIT_S}
+        bus: dict[str, Any] = {"pdo_timeout_s": BUS_WAIT_S, **chosen.options()}
         if can_log is not None:
             bus["can_log"] = can_log
-        backend = machine_backend(machine)(
+        backend = machine_backend(chosen.backend)(
             hydraulics, q0, dt=dt, substeps=int(scenario.plant_substeps), seed=scenario.seed, **bus
         )
     try:
@@ -243,7 +247,7 @@ def run_scenario(
         )
         if backend is not None and result.figures is not None:  # the bus counts, as a session's
             figures = dataclasses.replace(
-                result.figures, machine=machine, bus=dataclasses.asdict(backend.figures())
+                result.figures, machine=chosen.backend, bus=dataclasses.asdict(backend.figures())
             )
             result = dataclasses.replace(result, figures=figures, summary=figures.as_dict())
         return result

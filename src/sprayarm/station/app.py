@@ -15,7 +15,9 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import Any
 
+from sprayarm.errors import InputError
 from sprayarm.station.server import Station, StationConfig
 
 
@@ -46,19 +48,43 @@ def run_station(
     token: str | None = None,
     replay: Path | str | None = None,
     device: str | None = None,
+    *,
+    site: Path | str | None = None,
+    machine: Any = None,
+    can_log: Path | str | None = None,
+    period_s: float | None = None,
 ) -> int:
     """The station until Ctrl-C (module docstring); replay: a protocol database whose
     newest session with telemetry is replayed instead of a live controller; device: an
     input device (io.devices) as the operator's input instead of the page's jog, tried
     here first so that a missing one is a one-line error (DeviceError) before anything
-    starts."""
+    starts. site: a site file of host parameters; machine: the backend and its bus
+    (machine.MachineSettings; None: sim); can_log: a file of all bus traffic; period_s:
+    the control period (default 1 ms, 2 ms on a bus)."""
+    live_only = {"site": site, "machine": machine, "can_log": can_log, "period_s": period_s}
     if replay is not None:
+        given = [name for name, value in live_only.items() if value is not None]
+        if given:
+            raise InputError(f"replay: {', '.join(given)} are for a live controller, not a replay")
         return _replay(host, port, Path(replay), token)
+    from sprayarm.machine import MachineSettings
+    from sprayarm.runtime.parameters import site_machine
+
+    chosen = machine if machine is not None else MachineSettings()
+    if site is not None:
+        site_machine(site)  # the whole file checked here, before anything starts
+    if can_log is not None and not chosen.on_a_bus:
+        raise InputError("can_log: only a machine on a bus has one (machine 'canopen')")
+    period = period_s if period_s is not None else (2e-3 if chosen.on_a_bus else 1e-3)
     if device is not None:
         from sprayarm.io.devices import open_device
 
         open_device(device).close()  # its library and the device are there
-    config = StationConfig(host=host, port=port, out=Path(out), token=token, device=device)
+    config = StationConfig(
+        host=host, port=port, out=Path(out), token=token, device=device, period_s=period,
+        site=None if site is None else Path(site), machine=chosen,
+        can_log=None if can_log is None else Path(can_log),
+    )  # fmt: skip
     try:
         station, page, server = serve(config)
     except KeyboardInterrupt:

@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -38,6 +39,7 @@ from numpy.typing import NDArray
 
 from sprayarm._warmup import progress as compile_progress
 from sprayarm.control import Lamp, Mode, UnitState
+from sprayarm.machine import MachineSettings, open_machine
 from sprayarm.runtime.controller import ControllerEvent, LiveController, Telemetry
 from sprayarm.runtime.measuring import Site
 from sprayarm.runtime.pacing import LOOP_CPU_LATENCY_US, Pacer
@@ -148,12 +150,15 @@ def telemetry_of(copy: FloatArray, layout: FrameLayout, mode: str, fault: str | 
 def run_engine(
     conn: Connection, frame: Any, jog_state: Any, database: str, period_s: float, seed: int,
     device_name: str | None = None, device_options: dict[str, Any] | None = None,
+    site_file: Path | None = None, machine: MachineSettings | None = None, can_log: Path | None = None,
 ) -> None:  # fmt: skip
     """The child's main: build the controller, tell the parent, pace the ticks until told
     to stop or the parent is gone, close the protocol, send the figures. Ctrl-C in the
     terminal reaches the whole process group: the parent decides, the engine ignores it.
     device_name: an input device (io.devices, opened here, where it is polled) whose
-    newest sample is the operator's every tick, in place of the page's jog."""
+    newest sample is the operator's every tick, in place of the page's jog. site_file: a
+    site file of host parameters; machine: the backend (None: sim, the plant in the tick),
+    started here with its bus and closed at the end; can_log: a file of its bus traffic."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     device = None
     if device_name is not None:
@@ -174,8 +179,26 @@ def run_engine(
         LiveController(period_s=period_s, seed=seed).tick()  # the compiled tick loaded first
         probe = LiveController(period_s=period_s, seed=seed)
         site = Site.check_tunnel(probe.robot, seed=seed)
-        controller = LiveController(robot=probe.robot, period_s=period_s, seed=seed, site=site)
-        controller.warm()
+        parameters = probe.parameters.with_site_file(site_file) if site_file is not None else probe.parameters
+        chosen = machine if machine is not None else MachineSettings()
+        backend = open_machine(
+            chosen, probe.hydraulics, probe.q_start, dt=period_s, seed=seed, can_log=can_log,
+            nodes_priority=HELPERS_PRIORITY,
+        )  # fmt: skip
+        try:
+            controller = LiveController(
+                robot=probe.robot,
+                period_s=period_s,
+                seed=seed,
+                site=site,
+                parameters=parameters,
+                machine=backend,
+            )
+            controller.warm()
+        except BaseException:
+            if backend is not None:
+                backend.shutdown()
+            raise
     except Exception as err:
         done.set()
         reporter.join()
@@ -183,6 +206,17 @@ def run_engine(
         return
     done.set()
     reporter.join()  # no compile message after "ready"
+    try:
+        _session(conn, controller, frame, jog_state, database, period_s, seed, device, chosen)
+    finally:
+        controller.shutdown()  # the valves closed, the bus and the scanner's thread stopped
+
+
+def _session(
+    conn: Connection, controller: LiveController, frame: Any, jog_state: Any, database: str,
+    period_s: float, seed: int, device: Any, chosen: MachineSettings,
+) -> None:  # fmt: skip
+    """run_engine's session on its started controller."""
     robot = controller.robot
     link = ControllerLink(controller)
     pending: list[ControllerEvent] = []
@@ -191,8 +225,9 @@ def run_engine(
     shared = np.frombuffer(frame, dtype=np.float64)
     jogs = np.frombuffer(jog_state, dtype=np.float64)
     info = SessionInfo(
-        machine="sim", robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
-        joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=seed, site=site.name,
+        machine=chosen.backend, robot=robot.name, period_s=period_s, joint_names=robot.joint_names,
+        joint_units=tuple("m" if p else "rad" for p in robot.prismatic), seed=seed,
+        site=controller.site.name if controller.site is not None else "",
     )  # fmt: skip
     with ProtocolWriter(database, session=info) as writer:
         conn.send(("ready", link.parameters))

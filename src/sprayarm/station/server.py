@@ -106,7 +106,9 @@ class StationConfig:
     io.devices (its name, and its options) that is the Cartesian and automatic modes'
     input instead of the page's jog pad and keys; jog_port: the port of the pages' jog
     channel on the same host (station.jog_channel; 0 any free one, None none: the keys
-    then press the jog buttons)."""
+    then press the jog buttons). site: a site file (its host parameters); machine: the
+    backend and its bus (machine.MachineSettings; None: sim); can_log: a file of all bus
+    traffic (a machine on a bus)."""
 
     host: str = "127.0.0.1"
     port: int = 8080
@@ -117,6 +119,9 @@ class StationConfig:
     device: str | None = None
     device_options: tuple[tuple[str, Any], ...] = ()
     jog_port: int | None = 0
+    site: Path | None = None
+    machine: Any = None
+    can_log: Path | None = None
 
 
 class Station:
@@ -509,7 +514,8 @@ class Station:
         process = context.Process(
             target=engine.run_engine, name="sprayarm-controller", daemon=True,
             args=(theirs, frame, jogs, str(self.database), self.config.period_s, self.config.seed,
-                  self.config.device, dict(self.config.device_options)),
+                  self.config.device, dict(self.config.device_options), self.config.site,
+                  self.config.machine, self.config.can_log),
         )  # fmt: skip
         process.start()
         theirs.close()

@@ -63,8 +63,9 @@ from numpy.typing import NDArray
 from sprayarm import _validate
 from sprayarm.errors import InputError
 from sprayarm.hydraulics import M3S_TO_LPM, HydraulicParams
+from sprayarm.machine import BITRATE_RANGE_BPS
 from sprayarm.machine.canopen import profiles
-from sprayarm.machine.canopen.bus import BusRecorder, open_bus, standard_frame
+from sprayarm.machine.canopen.bus import BusRecorder, frame_bits, open_bus, standard_frame
 from sprayarm.machine.canopen.dictionary import PdoLayout, load_dictionary, pdo_layout, shipped_eds
 from sprayarm.machine.canopen.nodes import (
     NMT_OPERATIONAL,
@@ -114,6 +115,9 @@ class BusFigures:
     pdo_timeouts: int  # TPDOs of a SYNC that had not arrived when read() needed them
     bus_errors: int  # send errors and error frames
     faults: int
+    cycle_bits: int  # the longest the frames of one SYNC cycle take on the bus [bit times]
+    bitrate_bps: int | None  # the bus's bit rate [bit/s] (None: not given, a virtual bus)
+    bus_load: float | None  # share of the bit rate the loop's traffic needs at most (None: no rate)
 
 
 @dataclass
@@ -147,6 +151,17 @@ class _Network(canopen.Network):
         self.sent += 1
 
 
+def _bitrate(value: object) -> int | None:
+    if value is None:
+        return None
+    low, high = BITRATE_RANGE_BPS
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise InputError(
+            f"bitrate: {value!r} is not valid; expected None or {low} to {high} bit/s (classic CAN)"
+        )
+    return value
+
+
 class _Counter(can.Listener):
     def __init__(self) -> None:
         self.received = 0
@@ -174,7 +189,11 @@ class CanopenMachine:
     bus recorder's (None: the default scheduling).
     nodes: where the simulated nodes run on the virtual interface: "process" (default: a
     process of their own on a pipe bus, the bus log written there; nodes_process) or
-    "thread" (this process, a virtual channel; the fault campaign reaches into them)."""
+    "thread" (this process, a virtual channel; the fault campaign reaches into them).
+    bitrate: the bus's bit rate [bit/s], handed to the interface (socketcan's is set with
+    `ip link`); the traffic of a SYNC cycle at the period dt (SYNC, RPDOs, TPDOs, at their
+    longest with stuff bits) and the heartbeats must fit in it, or InputError before the bus
+    is opened. None: not checked (the virtual bus has no bit rate)."""
 
     name = "canopen"
 
@@ -203,6 +222,7 @@ class CanopenMachine:
         startup_timeout_s: float = 1.0,
         nodes_priority: int | None = None,
         nodes: str = "process",
+        bitrate: int | None = None,
     ) -> None:
         self.n = hydraulics.n_joints
         self.hydraulics = hydraulics
@@ -263,6 +283,19 @@ class CanopenMachine:
             ]
             + [(load_dictionary(pump_file, PUMP_NODE_ID, "pump"), pump_file, PUMP_NODE_ID, "pump", -1)]
         )
+        self.cycle_bits = (
+            frame_bits(0)
+            + sum(  # the SYNC, each node's TPDO1, each valve's RPDO1
+                frame_bits(pdo_layout(d, "tx", 1, file=f).size) for d, f, *_ in dictionaries
+            )
+            + sum(
+                frame_bits(pdo_layout(d, "rx", 1, file=f).size)
+                for d, f, _, kind, _ in dictionaries
+                if kind == "valve"
+            )
+        )
+        self.bitrate_bps = _bitrate(bitrate)
+        self.bus_load = self._bus_load(len(dictionaries))
 
         self.closed = False
         self.faults: list[BusFault] = []
@@ -310,7 +343,12 @@ class CanopenMachine:
             else:
                 if log_path is not None:
                     self._open_log(log_path, None if nodes_priority is None else max(nodes_priority - 1, 1))
-                self.network.bus = open_bus(interface, self.channel)
+                bus_options = (
+                    {}
+                    if self.bitrate_bps is None or interface == "virtual"
+                    else {"bitrate": self.bitrate_bps}
+                )
+                self.network.bus = open_bus(interface, self.channel, **bus_options)
             self.network.connect()
             self.nodes: list[_Node] = []
             for dictionary, file, node_id, kind, joint in dictionaries:
@@ -364,6 +402,25 @@ class CanopenMachine:
         except BaseException:
             self._close()
             raise
+
+    def _bus_load(self, nodes: int) -> float | None:
+        """The share of the bit rate the loop's traffic needs at most (None without a bit
+        rate); InputError when it does not fit, naming the figures and what would fit."""
+        if self.bitrate_bps is None:
+            return None
+        heartbeats_bps = nodes * frame_bits(1) / self.heartbeat_s
+        need_bps = self.cycle_bits / self.dt + heartbeats_bps
+        load = need_bps / self.bitrate_bps
+        if load > 1.0:
+            shortest = self.cycle_bits / max(self.bitrate_bps - heartbeats_bps, 1.0)
+            raise InputError(
+                f"the loop's traffic does not fit the bus: each period of {self.dt * 1e3:g} ms its SYNC,"
+                f" {self.n} RPDOs and {nodes} TPDOs take up to {self.cycle_bits} bit"
+                f" times, with the heartbeats {need_bps / 1e6:.2f} Mbit/s, {100 * load:.0f} % of the bus's"
+                f" {self.bitrate_bps / 1e3:g} kbit/s; valid: a period of at least {shortest * 1e3:.2f} ms"
+                f" ({1.0 / shortest:.0f} Hz) at this bit rate, or a faster bus"
+            )
+        return load
 
     # -- start-up -------------------------------------------------------------------------
 
@@ -747,6 +804,9 @@ class CanopenMachine:
                 pdo_timeouts=self._pdo_timeouts,
                 bus_errors=self._send_errors + self._counter.error_frames,
                 faults=len(self.faults),
+                cycle_bits=self.cycle_bits,
+                bitrate_bps=self.bitrate_bps,
+                bus_load=self.bus_load,
             )
 
     def valve_states(self) -> Sequence[ValveState | None]:

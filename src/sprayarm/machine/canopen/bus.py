@@ -69,6 +69,18 @@ def standard_frame(cob_id: int, data: bytes) -> can.Message:
     return can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, check=False)
 
 
+def frame_bits(data_bytes: int) -> int:
+    """The longest time a classic CAN frame with an 11-bit identifier and `data_bytes` of
+    data (0-8) takes on the bus [bit times]: 47 bits of frame (the interframe space
+    included) and 8 per byte, and the worst case of stuff bits in the 34 + 8n bits that are
+    stuffed (Davis, Burns, Bril, Lukkien: "Controller Area Network (CAN) schedulability
+    analysis", Real-Time Systems 35, 2007, eq. 4). 55 for a SYNC, 135 for 8 bytes."""
+    if isinstance(data_bytes, bool) or not isinstance(data_bytes, int) or not 0 <= data_bytes <= 8:
+        raise InputError(f"data_bytes: {data_bytes!r}; a classic CAN frame has 0 to 8")
+    stuffed = 34 + 8 * data_bytes
+    return 13 + stuffed + (stuffed - 1) // 4
+
+
 def open_bus(interface: str, channel: str, **options: Any) -> can.BusABC:
     """A bus on `channel` of python-can `interface`; InputError naming both when it cannot
     be opened (an unknown interface, a missing driver, a channel that is not there)."""
