@@ -323,6 +323,7 @@ def test_cpu_latency_refused_is_reported_not_raised(monkeypatch: pytest.MonkeyPa
 
 @pytest.mark.parametrize(("mode", "frozen", "enabled"), [("freeze", True, True), ("disable", False, False)])
 def test_gc_mode_during_the_loop_and_restored(mode: str, frozen: bool, enabled: bool) -> None:
+    gc.unfreeze()  # a simulated machine on the bus, started by an earlier test, froze its objects
     assert gc.isenabled() and gc.get_freeze_count() == 0
     fake = FakeTime()
     with fake_pacer(fake, gc_mode=mode) as pacer:

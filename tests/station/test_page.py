@@ -14,7 +14,7 @@ from sprayarm.runtime.controller import Telemetry
 from sprayarm.runtime.parameters import HostParameters
 from sprayarm.station.adapter import UnitView
 from sprayarm.station.page import JOG_WAIT_S, PLOT_SAMPLE_HZ, PLOT_WINDOW_S, Page
-from sprayarm.station.server import Frame, RemoteLink
+from sprayarm.station.server import Frame, RemoteLink, StationConfig
 
 
 class StubAccess:
@@ -34,6 +34,7 @@ class StubStation:
         self.training, self.attempts, self.layer, self.scan = None, [], None, None
         self.layers = self.scans = self.protocol_count = 0
         self.status, self.started_at, self.database = "running", 0.0, None
+        self.config = StationConfig()
 
     def connect(self, client_id: int) -> None: ...
     def disconnect(self, client_id: int) -> None: ...

@@ -71,6 +71,15 @@ class MachineSettings:
             return {}
         return {"interface": self.can_interface, "channel": self.can_channel, "bitrate": self.can_bitrate_bps}
 
+    def describe(self) -> str:
+        """A line for an operator: the backend and its bus."""
+        if not self.on_a_bus:
+            return "sim (the simulated plant)"
+        if self.can_interface == "virtual":
+            return f"{self.backend} on the virtual bus (simulated nodes)"
+        rate = "" if self.can_bitrate_bps is None else f" at {self.can_bitrate_bps / 1e3:g} kbit/s"
+        return f"{self.backend} on {self.can_interface} {self.can_channel}{rate}"
+
     @property
     def on_a_bus(self) -> bool:
         """True for a backend on a bus (it has bus counts and can record a bus log)."""

@@ -99,6 +99,8 @@ class Page:
 
     def __init__(self, station: Station, server: viser.ViserServer) -> None:
         self.station, self.server = station, server
+        machine = station.config.machine
+        self._machine = machine.describe() if machine is not None else "sim (the simulated plant)"
         self._replies: dict[int, viser.GuiMarkdownHandle] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -533,7 +535,7 @@ class Page:
             f"**sprayarm station** t = {telemetry.t_s:.1f} s, mode **{unit.mode}** ({unit.state}),"
             f" motion held by **{html.escape(self.station.access.holder_text())}**  \n"
             f"nozzle x {x[0]:.3f} m, y {x[1]:.3f} m, z {x[2]:.3f} m;"
-            f" tick {frame.k} (late by {frame.lateness_s * 1e6:.0f} us)"
+            f" tick {frame.k} (late by {frame.lateness_s * 1e6:.0f} us); machine {html.escape(self._machine)}"
         )
 
     def _remember(self, frame: Frame) -> None:
