@@ -336,3 +336,13 @@ def test_the_station_refuses_live_options_with_a_replay(
     code = main(["demo", "--replay", str(tmp_path / "p.sqlite"), "--machine", "canopen"])
     assert code == 2
     assert "machine are for a live controller, not a replay" in capsys.readouterr().err
+
+
+def test_the_station_on_a_bus_too_slow_for_its_rate_is_refused_before_it_serves(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    site = _site(tmp_path, "machine:\n  can_bitrate: 1 Mbit/s\n")
+    assert main(["demo", "--site", str(site), "--port", "0", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "does not fit the bus" in err and "at least 2.85 ms (351 Hz)" in err
+    assert not (tmp_path / "out").exists()

@@ -151,6 +151,75 @@ class _Network(canopen.Network):
         self.sent += 1
 
 
+_Dictionary = tuple[Any, Path, int, str, int]  # object dictionary, its file, node id, kind, joint
+
+
+def _dictionaries(n: int, valve_file: Path, encoder_file: Path, pump_file: Path) -> list[_Dictionary]:
+    """The object dictionary of every node of an arm of n joints, from its EDS file."""
+    return (
+        [
+            (load_dictionary(valve_file, node_id, "valve"), valve_file, node_id, "valve", joint)
+            for joint, node_id in enumerate(valve_node_ids(n))
+        ]
+        + [
+            (load_dictionary(encoder_file, node_id, "encoder"), encoder_file, node_id, "encoder", joint)
+            for joint, node_id in enumerate(encoder_node_ids(n))
+        ]
+        + [(load_dictionary(pump_file, PUMP_NODE_ID, "pump"), pump_file, PUMP_NODE_ID, "pump", -1)]
+    )
+
+
+def _traffic(
+    dictionaries: list[_Dictionary], dt: float, heartbeat_s: float, bitrate_bps: int | None
+) -> tuple[int, float | None]:
+    """The longest a SYNC cycle's frames take (the SYNC, each node's TPDO1, each valve's
+    RPDO1) [bit times] and the share of the bit rate the loop needs with the heartbeats
+    (None without a bit rate); InputError when it does not fit, naming what would."""
+    valves = sum(1 for *_, kind, _ in dictionaries if kind == "valve")
+    cycle_bits = frame_bits(0) + sum(
+        frame_bits(pdo_layout(d, "tx", 1, file=f).size) for d, f, *_ in dictionaries
+    )
+    cycle_bits += sum(
+        frame_bits(pdo_layout(d, "rx", 1, file=f).size)
+        for d, f, _, kind, _ in dictionaries
+        if kind == "valve"
+    )
+    if bitrate_bps is None:
+        return cycle_bits, None
+    heartbeats_bps = len(dictionaries) * frame_bits(1) / heartbeat_s
+    need_bps = cycle_bits / dt + heartbeats_bps
+    load = need_bps / bitrate_bps
+    if load > 1.0:
+        shortest = cycle_bits / max(bitrate_bps - heartbeats_bps, 1.0)
+        raise InputError(
+            f"the loop's traffic does not fit the bus: each period of {dt * 1e3:g} ms its SYNC,"
+            f" {valves} RPDOs and {len(dictionaries)} TPDOs take up to {cycle_bits} bit times, with the"
+            f" heartbeats {need_bps / 1e6:.2f} Mbit/s, {100 * load:.0f} % of the bus's"
+            f" {bitrate_bps / 1e3:g} kbit/s; valid: a period of at least {shortest * 1e3:.2f} ms"
+            f" ({1.0 / shortest:.0f} Hz) at this bit rate, or a faster bus"
+        )
+    return cycle_bits, load
+
+
+def check_traffic(
+    n_joints: int,
+    *,
+    dt: float,
+    bitrate: int | None,
+    heartbeat_s: float = 0.05,
+    valve_eds: str | Path | None = None,
+    encoder_eds: str | Path | None = None,
+    pump_eds: str | Path | None = None,
+) -> float | None:
+    """The share of the bit rate a loop of an arm of n_joints at the period dt needs (None
+    without a bit rate), from the EDS files alone, without a bus: InputError when it does
+    not fit, as CanopenMachine refuses it (for a command to say so before it starts)."""
+    valve = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
+    encoder = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
+    pump = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
+    return _traffic(_dictionaries(n_joints, valve, encoder, pump), dt, heartbeat_s, _bitrate(bitrate))[1]
+
+
 def _bitrate(value: object) -> int | None:
     if value is None:
         return None
@@ -272,30 +341,9 @@ class CanopenMachine:
         encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
         pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
         names = list(hydraulics.joint_names)
-        dictionaries = (
-            [
-                (load_dictionary(valve_file, node_id, "valve"), valve_file, node_id, "valve", joint)
-                for joint, node_id in enumerate(valve_node_ids(self.n))
-            ]
-            + [
-                (load_dictionary(encoder_file, node_id, "encoder"), encoder_file, node_id, "encoder", joint)
-                for joint, node_id in enumerate(encoder_node_ids(self.n))
-            ]
-            + [(load_dictionary(pump_file, PUMP_NODE_ID, "pump"), pump_file, PUMP_NODE_ID, "pump", -1)]
-        )
-        self.cycle_bits = (
-            frame_bits(0)
-            + sum(  # the SYNC, each node's TPDO1, each valve's RPDO1
-                frame_bits(pdo_layout(d, "tx", 1, file=f).size) for d, f, *_ in dictionaries
-            )
-            + sum(
-                frame_bits(pdo_layout(d, "rx", 1, file=f).size)
-                for d, f, _, kind, _ in dictionaries
-                if kind == "valve"
-            )
-        )
+        dictionaries = _dictionaries(self.n, valve_file, encoder_file, pump_file)
         self.bitrate_bps = _bitrate(bitrate)
-        self.bus_load = self._bus_load(len(dictionaries))
+        self.cycle_bits, self.bus_load = _traffic(dictionaries, self.dt, self.heartbeat_s, self.bitrate_bps)
 
         self.closed = False
         self.faults: list[BusFault] = []
@@ -402,25 +450,6 @@ class CanopenMachine:
         except BaseException:
             self._close()
             raise
-
-    def _bus_load(self, nodes: int) -> float | None:
-        """The share of the bit rate the loop's traffic needs at most (None without a bit
-        rate); InputError when it does not fit, naming the figures and what would fit."""
-        if self.bitrate_bps is None:
-            return None
-        heartbeats_bps = nodes * frame_bits(1) / self.heartbeat_s
-        need_bps = self.cycle_bits / self.dt + heartbeats_bps
-        load = need_bps / self.bitrate_bps
-        if load > 1.0:
-            shortest = self.cycle_bits / max(self.bitrate_bps - heartbeats_bps, 1.0)
-            raise InputError(
-                f"the loop's traffic does not fit the bus: each period of {self.dt * 1e3:g} ms its SYNC,"
-                f" {self.n} RPDOs and {nodes} TPDOs take up to {self.cycle_bits} bit"
-                f" times, with the heartbeats {need_bps / 1e6:.2f} Mbit/s, {100 * load:.0f} % of the bus's"
-                f" {self.bitrate_bps / 1e3:g} kbit/s; valid: a period of at least {shortest * 1e3:.2f} ms"
-                f" ({1.0 / shortest:.0f} Hz) at this bit rate, or a faster bus"
-            )
-        return load
 
     # -- start-up -------------------------------------------------------------------------
 
