@@ -3,6 +3,7 @@ through the access rules to the live controller paced in its thread, and the pro
 
 from __future__ import annotations
 
+import contextlib
 import sqlite3
 import time
 from collections.abc import Iterator
@@ -53,6 +54,20 @@ def hold(station: Station, client: int, label: str, seconds: float, rate_hz: flo
 
 def nozzle(station: Station) -> np.ndarray:
     return fresh(station).telemetry.x.copy()
+
+
+@contextlib.contextmanager
+def operated(config: StationConfig) -> Iterator[Station]:
+    """A station of its own, started, with OPERATOR logged in; stopped at the end."""
+    station = Station(config)
+    station.start()
+    try:
+        assert station.wait_ready(300.0), station.error
+        station.connect(OPERATOR)
+        assert station.login(OPERATOR, "operator").accepted
+        yield station
+    finally:
+        station.stop()
 
 
 def settle(station: Station, seconds: float = 0.5) -> None:
@@ -317,12 +332,7 @@ def test_an_input_device_drives_the_station_and_turns_the_jog_pad_off(tmp_path: 
     ]
     stream.write_text("\n".join(rows) + "\n", encoding="utf-8")
     config = StationConfig(out=tmp_path / "out", device="recorded", device_options=(("source", str(stream)),))
-    station = Station(config)
-    station.start()
-    try:
-        assert station.wait_ready(300.0), station.error
-        station.connect(OPERATOR)
-        assert station.login(OPERATOR, "operator").accepted
+    with operated(config) as station:
         reply = station.jog(OPERATOR, "+x [W]")
         assert not reply.accepted and "recorded" in reply.reason
         for action in ("mode_cartesian", "press_enable"):
@@ -332,8 +342,6 @@ def test_an_input_device_drives_the_station_and_turns_the_jog_pad_off(tmp_path: 
         while time.monotonic() < deadline and nozzle(station)[0] - before[0] < 0.05:
             time.sleep(0.1)
         assert nozzle(station)[0] - before[0] >= 0.05  # the device's push along x
-    finally:
-        station.stop()
 
 
 def test_a_missing_device_is_one_line_before_the_station_starts(
@@ -371,19 +379,12 @@ def test_the_station_drives_the_arm_over_the_can_bus(tmp_path: Path) -> None:
     config = StationConfig(
         out=tmp_path / "out", period_s=0.002, machine=MachineSettings("canopen"), can_log=log
     )
-    station = Station(config)
-    station.start()
-    try:
-        assert station.wait_ready(300.0), station.error
-        station.connect(OPERATOR)
-        assert station.login(OPERATOR, "operator").accepted
+    with operated(config) as station:
         for action in ("mode_cartesian", "press_enable"):
             assert station.press(OPERATOR, action).accepted
         before = nozzle(station)
         hold(station, OPERATOR, "+x [W]", 1.0)
         assert nozzle(station)[0] - before[0] > 0.05
-    finally:
-        station.stop()
     db = sqlite3.connect(station.database)
     try:
         machine, period = db.execute("SELECT machine, period_s FROM sessions").fetchone()
