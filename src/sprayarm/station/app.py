@@ -77,8 +77,8 @@ def run_station(
         raise InputError("can_log: only a machine on a bus has one (machine 'canopen')")
     period = period_s if period_s is not None else (2e-3 if chosen.on_a_bus else 1e-3)
     if chosen.on_a_bus and chosen.can_bitrate_bps is not None:  # refused before the page is served
-        from sprayarm import load_robot
         from sprayarm.machine.canopen.backend import check_traffic
+        from sprayarm.robot import load_robot
 
         check_traffic(load_robot().n_joints, dt=period, bitrate=chosen.can_bitrate_bps)
     if device is not None:
