@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 from sprayarm import __version__, _warmup
 
 if TYPE_CHECKING:
+    from sprayarm.machine import MachineSettings
     from sprayarm.sim.outdir import OutputFolder
     from sprayarm.sim.scenario import Scenario
 
@@ -373,12 +374,21 @@ def stopped_message(summary: dict[str, Any]) -> str:
     )
 
 
-def _machine(name: str | None, site: Path | None) -> Any:
+def _machine(name: str | None, site: Path | None) -> MachineSettings:
     """The machine of a command: --machine over the site file's `machine:` section."""
     from sprayarm.machine import settings
     from sprayarm.runtime.parameters import site_machine
 
     return settings(name, site_machine(site) if site is not None else None)
+
+
+def _rate(rate: float) -> float:
+    """--rate checked [Hz]."""
+    from sprayarm.errors import InputError
+
+    if not (math.isfinite(rate) and 10.0 <= rate <= 10_000.0):
+        raise InputError(f"--rate: {rate!r} Hz is not valid; expected 10 to 10000 Hz")
+    return rate
 
 
 def _run(
@@ -496,9 +506,7 @@ def _headless(args: argparse.Namespace) -> int:
 
             device = open_device(args.device)
         chosen = _machine(args.machine, args.site)
-        rate = args.rate if args.rate is not None else (500.0 if chosen.on_a_bus else 1000.0)
-        if not (math.isfinite(rate) and 10.0 <= rate <= 10_000.0):
-            raise InputError(f"--rate: {rate!r} Hz is not valid; expected 10 to 10000 Hz")
+        rate = _rate(args.rate if args.rate is not None else (500.0 if chosen.on_a_bus else 1000.0))
         duration = args.duration if args.duration is not None else BUILT_IN_DURATION_S
         summary = run_headless(
             duration, args.out, script=script, site_file=args.site, device=device, machine=chosen,
@@ -538,7 +546,7 @@ def _station(args: argparse.Namespace) -> int:
     """`sprayarm demo`: the operator station in the browser until Ctrl-C (sprayarm.station)."""
     import datetime
 
-    from sprayarm.errors import InputError, SprayarmError
+    from sprayarm.errors import SprayarmError
     from sprayarm.station.app import run_station
 
     out = args.out
@@ -547,11 +555,10 @@ def _station(args: argparse.Namespace) -> int:
         out = Path("runs") / f"station-{stamp}"
     try:
         machine = args.machine if args.replay is not None else _machine(args.machine, args.site)
-        if args.rate is not None and not (math.isfinite(args.rate) and 10.0 <= args.rate <= 10_000.0):
-            raise InputError(f"--rate: {args.rate!r} Hz is not valid; expected 10 to 10000 Hz")
+        period_s = None if args.rate is None else 1.0 / _rate(args.rate)
         return run_station(
             args.host, args.port, out, args.token, args.replay, device=args.device, site=args.site,
-            machine=machine, can_log=args.can_log, period_s=None if args.rate is None else 1.0 / args.rate,
+            machine=machine, can_log=args.can_log, period_s=period_s,
         )  # fmt: skip
     except SprayarmError as err:
         print(f"sprayarm demo: {err}", file=sys.stderr)

@@ -50,7 +50,7 @@ def _stuffed_length(cob_id: int, data: bytes) -> int:
     return len(fields) + stuffed + UNSTUFFED_TAIL
 
 
-def test_frame_bits_of_a_frame_without_stuffing_and_the_bounds() -> None:
+def test_frame_bits_of_the_sync_one_and_eight_bytes_and_the_bounds() -> None:
     assert [frame_bits(n) for n in (0, 1, 8)] == [55, 65, 135]
     for bad in (-1, 9, 1.0, True):
         with pytest.raises(InputError, match="data_bytes"):

@@ -67,7 +67,7 @@ class MachineSettings:
 
     def options(self) -> dict[str, Any]:
         """The backend's keyword arguments for the bus (none for `sim`)."""
-        if self.backend != "canopen":
+        if not self.on_a_bus:
             return {}
         return {"interface": self.can_interface, "channel": self.can_channel, "bitrate": self.can_bitrate_bps}
 

@@ -185,7 +185,10 @@ def run_headless(
     probe.tick()  # the compiled tick loaded before anything else
     site = Site.check_tunnel(probe.robot, seed=seed)
     parameters = probe.parameters.with_site_file(site_file) if site_file is not None else probe.parameters
-    chosen = machine_settings(machine, site_machine(site_file) if site_file is not None else None)
+    if isinstance(machine, MachineSettings):
+        chosen = machine  # a command's, its site file read already
+    else:
+        chosen = machine_settings(machine, site_machine(site_file) if site_file is not None else None)
     backend = open_machine(
         chosen, probe.hydraulics, probe.q_start, dt=period_s, seed=seed, can_log=can_log,
         nodes_priority=REALTIME_PRIORITY - 1 if paced else None,

@@ -154,6 +154,17 @@ class _Network(canopen.Network):
 _Dictionary = tuple[Any, Path, int, str, int]  # object dictionary, its file, node id, kind, joint
 
 
+def _eds_files(
+    valve: str | Path | None, encoder: str | Path | None, pump: str | Path | None
+) -> tuple[Path, Path, Path]:
+    """The EDS files of the valves, the encoders and the pump controller (None: the sc30's)."""
+    return (
+        Path(valve) if valve is not None else shipped_eds("valve"),
+        Path(encoder) if encoder is not None else shipped_eds("encoder"),
+        Path(pump) if pump is not None else shipped_eds("pump"),
+    )
+
+
 def _dictionaries(n: int, valve_file: Path, encoder_file: Path, pump_file: Path) -> list[_Dictionary]:
     """The object dictionary of every node of an arm of n joints, from its EDS file."""
     return (
@@ -214,10 +225,8 @@ def check_traffic(
     """The share of the bit rate a loop of an arm of n_joints at the period dt needs (None
     without a bit rate), from the EDS files alone, without a bus: InputError when it does
     not fit, as CanopenMachine refuses it (for a command to say so before it starts)."""
-    valve = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
-    encoder = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
-    pump = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
-    return _traffic(_dictionaries(n_joints, valve, encoder, pump), dt, heartbeat_s, _bitrate(bitrate))[1]
+    files = _eds_files(valve_eds, encoder_eds, pump_eds)
+    return _traffic(_dictionaries(n_joints, *files), dt, heartbeat_s, _bitrate(bitrate))[1]
 
 
 def _bitrate(value: object) -> int | None:
@@ -337,9 +346,7 @@ class CanopenMachine:
         if nodes not in NODES_PLACES:
             raise InputError(f"nodes: {nodes!r} is not valid; valid: {', '.join(NODES_PLACES)}")
         in_process = simulate and nodes == "process" and interface == "virtual"
-        valve_file = Path(valve_eds) if valve_eds is not None else shipped_eds("valve")
-        encoder_file = Path(encoder_eds) if encoder_eds is not None else shipped_eds("encoder")
-        pump_file = Path(pump_eds) if pump_eds is not None else shipped_eds("pump")
+        valve_file, encoder_file, pump_file = _eds_files(valve_eds, encoder_eds, pump_eds)
         names = list(hydraulics.joint_names)
         dictionaries = _dictionaries(self.n, valve_file, encoder_file, pump_file)
         self.bitrate_bps = _bitrate(bitrate)
